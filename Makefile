@@ -1,0 +1,44 @@
+# eyehand: `make demo` and `make test` set up .venv on a fresh machine, then run.
+PYTHON ?= python3
+VENV := .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed
+DEBIAN_PACKAGES := libegl1 libegl-mesa0 libgl1 libgl1-mesa-dri graphviz xvfb xauth
+OUT ?= out/demo
+
+.PHONY: demo test bench lint system-deps clean
+
+system-deps:
+	@missing=""; for p in $(DEBIAN_PACKAGES); do dpkg -s $$p >/dev/null 2>&1 || missing="$$missing $$p"; done; \
+	if [ -n "$$missing" ]; then \
+	  if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then \
+	    echo "installing Debian packages:$$missing"; \
+	    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $$missing >/dev/null; \
+	  else \
+	    echo "eyehand needs these Debian packages (headless rendering, diagram pictures):$$missing"; \
+	    echo "install them with: sudo apt-get install$$missing"; exit 1; \
+	  fi; \
+	fi
+
+$(STAMP): pyproject.toml
+	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -e '.[dev]'
+	@touch $(STAMP)
+
+demo: system-deps $(STAMP)
+	$(VENV)/bin/eyehand snapshot arm6-eye-to-hand --out $(OUT)
+	$(VENV)/bin/eyehand describe arm6-eye-to-hand --out $(OUT)
+	@echo "demo outputs are in $(OUT)/ (left.png, right.png, truth.json, diagram.json, diagram.png)"
+
+test: system-deps $(STAMP)
+	MPLBACKEND=Agg $(PY) -m pytest -q
+
+bench: system-deps $(STAMP)
+	$(VENV)/bin/eyehand bench render
+
+lint: $(STAMP)
+	$(VENV)/bin/ruff check .
+
+clean:
+	rm -rf $(VENV) out .pytest_cache

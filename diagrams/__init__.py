@@ -1,0 +1,1 @@
+"""Builders that wire systems into Diagrams from a typed scenario, and the eyehand command line."""

@@ -1,0 +1,94 @@
+"""The ``eyehand`` command line.
+
+    eyehand scenarios                          built-in scenarios, one line each
+    eyehand describe SCENARIO --out DIR        diagram.json and a picture of the Diagram
+    eyehand snapshot SCENARIO --out DIR        left.png, right.png and truth.json at t = 0
+    eyehand bench render                       render cost per frame and real-time factor
+
+SCENARIO is a built-in name or a path to a YAML file (see eyehand.diagrams.scenario).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from eyehand.diagrams.scenario import ScenarioError, builtin_scenarios, load_scenario
+
+
+def _cmd_scenarios(args) -> int:
+    for name, path in builtin_scenarios().items():
+        print(f"{name:28s} {load_scenario(path).description}")
+    return 0
+
+
+def _cmd_describe(args) -> int:
+    from eyehand.diagrams.cell import make_cell_diagram
+    from eyehand.diagrams.describe import describe_diagram, write_diagram_picture
+
+    scenario = load_scenario(args.scenario)
+    out = _out_dir(args.out)
+    diagram = make_cell_diagram(scenario)
+    (out / "diagram.json").write_text(json.dumps(describe_diagram(diagram), indent=2) + "\n")
+    picture = write_diagram_picture(diagram, out)
+    print(f"wrote {out / 'diagram.json'} and {picture}")
+    return 0
+
+
+def _cmd_snapshot(args) -> int:
+    from eyehand.diagrams.snapshot import write_snapshot
+
+    scenario = load_scenario(args.scenario)
+    out = _out_dir(args.out)
+    for path in write_snapshot(scenario, out):
+        print(f"wrote {path}")
+    return 0
+
+
+def _cmd_bench(args) -> int:
+    from eyehand.diagrams.bench import bench_render
+
+    bench_render(sim_seconds=args.sim_seconds, frames=args.frames)
+    return 0
+
+
+def _out_dir(path: str) -> Path:
+    out = Path(path)
+    out.mkdir(parents=True, exist_ok=True)
+    return out
+
+
+def make_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="eyehand", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+    sub.add_parser("scenarios", help="list the built-in scenarios").set_defaults(func=_cmd_scenarios)
+    for name, func, help_text in (
+        ("describe", _cmd_describe, "write diagram.json and a picture of the scenario's Diagram"),
+        ("snapshot", _cmd_snapshot, "write what the two cameras see at t = 0, with ground truth"),
+    ):
+        p = sub.add_parser(name, help=help_text)
+        p.add_argument("scenario", help="built-in scenario name or YAML file")
+        p.add_argument("--out", required=True, help="output directory")
+        p.set_defaults(func=func)
+    bench = sub.add_parser("bench", help="benchmarks that print figures")
+    bench_sub = bench.add_subparsers(dest="bench", required=True)
+    render = bench_sub.add_parser("render", help="render cost per frame and simulation real-time factor")
+    render.add_argument("--frames", type=int, default=30, help="frames timed per renderer and size")
+    render.add_argument("--sim-seconds", type=float, default=2.0, help="simulated seconds of arm motion")
+    render.set_defaults(func=_cmd_bench)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = make_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except ScenarioError as e:
+        print(f"eyehand: error: {e}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

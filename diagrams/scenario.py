@@ -1,0 +1,261 @@
+"""Typed scenarios: the YAML schema of a cell, loaded with Drake's ``yaml_load_typed``.
+
+A scenario says which arm is used, where the cameras are and what they are like, where the parts lie and how
+the plant is integrated. Every field carries its unit in its comment. Angles in YAML are written as
+``!Rpy { deg: [roll, pitch, yaw] }`` inside a Transform.
+
+Errors in a scenario file (an unknown key, a value of the wrong type, an impossible value) raise
+:class:`ScenarioError`, whose message names the offending field by its dotted path, e.g.
+``cameras.fps: must be > 0 (got -5.0)``.
+"""
+
+
+import dataclasses as dc
+import math
+import typing
+from pathlib import Path
+
+import yaml as pyyaml
+import numpy as np
+from pydrake.common.schema import Rotation, Transform
+from pydrake.common.yaml import yaml_load_typed
+from pydrake.math import RigidTransform, RollPitchYaw
+
+SCENARIO_DIR = Path(__file__).parent / "scenarios"
+
+ARMS = ("arm6", "pa10")
+MOUNTINGS = ("eye_to_hand", "eye_in_hand")
+RENDERERS = ("auto", "vtk", "gl")
+
+
+class ScenarioError(ValueError):
+    """A scenario is malformed; the message starts with the dotted path of the offending field."""
+
+
+@dc.dataclass
+class StereoCameraConfig:
+    """Two identical pinhole cameras L (left) and R (right) on one rig.
+
+    The rig frame sits midway between the two optical centres with optical-frame axes (+z forward, +x right,
+    +y down). L is at -baseline/2 and R at +baseline/2 along the rig's +x, each turned towards the other by
+    ``vergence_deg`` about its own y axis. Pixel coordinates follow OpenCV: the centre of the top-left pixel
+    is (0, 0).
+    """
+
+    # "eye_to_hand": the rig is fixed in the world W; "eye_in_hand": the rig is carried by the flange E.
+    mounting: str = "eye_to_hand"
+    # Pose of the rig frame in its parent (W for eye_to_hand, E for eye_in_hand) (m, rad).
+    X_parent_rig: Transform = dc.field(default_factory=Transform)
+    # Distance between the two optical centres (m).
+    baseline: float = 0.12
+    # Toe-in of each camera towards the other (deg).
+    vergence_deg: float = 0.0
+    # Image size (pixels).
+    width: int = 640
+    height: int = 480
+    # Focal lengths and principal point (pixels).
+    fx: float = 600.0
+    fy: float = 600.0
+    cx: float = 319.5
+    cy: float = 239.5
+    # Radial lens distortion of seed 000 eq 10-11 (same as OpenCV's k1, k2) (dimensionless).
+    q1: float = 0.0
+    q2: float = 0.0
+    # Capture rate (Hz) and output latency (whole frames): an image captured at t_k is output at t_{k+d}.
+    fps: float = 20.0
+    delay_frames: int = 0
+    # Standard deviation of additive Gaussian image noise (grey levels of 255).
+    noise_std: float = 0.0
+    # Clipping range of the renderer (m).
+    near: float = 0.03
+    far: float = 5.0
+    # "vtk" (headless EGL), "gl" (needs an X display) or "auto" (gl when a display exists, else vtk).
+    renderer: str = "auto"
+
+
+@dc.dataclass
+class Scenario:
+    """One cell: arm, tool, table, phone body P, back shell S, optional dot target O and board K."""
+
+    # One line shown by `eyehand scenarios`.
+    description: str = ""
+    # "arm6" (6-DOF industrial arm, seed 000) or "pa10" (7-DOF arm shaped like the PA-10, seed 001).
+    arm: str = "arm6"
+    # Pose of the arm base A in the world W (the table top is the plane z = 0 of W) (m, rad).
+    X_WA: Transform = dc.field(default_factory=Transform)
+    # Tool pose G in W at the start, reached by inverse kinematics at build time (m, rad).
+    X_WG_start: Transform = dc.field(
+        default_factory=lambda: Transform(translation=[0.45, 0.0, 0.35], rotation=_rpy_deg([180, 0, 180]))
+    )
+    cameras: StereoCameraConfig = dc.field(default_factory=StereoCameraConfig)
+    # Pose of the back shell S (top-face centre) in W at the start (m, rad).
+    X_WS: Transform = dc.field(
+        default_factory=lambda: Transform(translation=[0.45, 0.06, 0.003])
+    )
+    # Pose of the phone body P (top-face centre) in W at the start (m, rad).
+    X_WP: Transform = dc.field(
+        default_factory=lambda: Transform(translation=[0.45, -0.06, 0.007])
+    )
+    # Optional dot target O (seed 001) and chessboard K, welded to the table when given (m, rad).
+    X_WO: Transform | None = None
+    X_WK: Transform | None = None
+    # Plant time step (s); 0 makes the plant continuous (integrated with error control).
+    plant_time_step: float = 0.001
+    # Seed of every random draw (image noise and later perturbations).
+    random_seed: int = 0
+
+    def validate(self) -> "Scenario":
+        """Checks values that the schema types cannot; raises ScenarioError naming the field."""
+        c = self.cameras
+        _check_choice("arm", self.arm, ARMS)
+        _check_choice("cameras.mounting", c.mounting, MOUNTINGS)
+        _check_choice("cameras.renderer", c.renderer, RENDERERS)
+        for name in ("fx", "fy", "fps", "baseline", "near"):
+            _check_positive(f"cameras.{name}", getattr(c, name))
+        for name in ("width", "height"):
+            value = getattr(c, name)
+            if not 16 <= value <= 8192:
+                raise ScenarioError(f"cameras.{name}: must be between 16 and 8192 pixels (got {value})")
+        if not 0 <= c.cx < c.width:
+            raise ScenarioError(f"cameras.cx: must lie inside the image, 0 <= cx < width (got {c.cx})")
+        if not 0 <= c.cy < c.height:
+            raise ScenarioError(f"cameras.cy: must lie inside the image, 0 <= cy < height (got {c.cy})")
+        if c.far <= c.near:
+            raise ScenarioError(f"cameras.far: must exceed cameras.near (got far={c.far}, near={c.near})")
+        if c.delay_frames < 0:
+            raise ScenarioError(f"cameras.delay_frames: must be >= 0 (got {c.delay_frames})")
+        if not 0 <= c.noise_std <= 128:
+            raise ScenarioError(f"cameras.noise_std: must be in [0, 128] grey levels (got {c.noise_std})")
+        if abs(c.vergence_deg) >= 45:
+            raise ScenarioError(f"cameras.vergence_deg: must be within (-45, 45) (got {c.vergence_deg})")
+        for name in ("q1", "q2"):
+            if not math.isfinite(getattr(c, name)):
+                raise ScenarioError(f"cameras.{name}: must be finite (got {getattr(c, name)})")
+        if not (self.plant_time_step == 0 or 1e-5 <= self.plant_time_step <= 0.01):
+            raise ScenarioError(
+                f"plant_time_step: must be 0 (continuous) or within [1e-5, 0.01] s (got {self.plant_time_step})"
+            )
+        if self.random_seed < 0:
+            raise ScenarioError(f"random_seed: must be >= 0 (got {self.random_seed})")
+        for name in ("X_WA", "X_WG_start", "X_WS", "X_WP", "X_WO", "X_WK", "cameras.X_parent_rig"):
+            obj = self
+            for part in name.split("."):
+                obj = getattr(obj, part)
+            if obj is not None:
+                if obj.base_frame not in (None, ""):
+                    raise ScenarioError(f"{name}.base_frame: is not supported (got {obj.base_frame!r})")
+                if not obj.IsDeterministic():
+                    raise ScenarioError(f"{name}: must be deterministic (random poses belong in sweeps)")
+        return self
+
+
+def pose(transform: Transform) -> RigidTransform:
+    """The RigidTransform that a (deterministic) schema Transform describes."""
+    return transform.GetDeterministicValue()
+
+
+def _rpy_deg(deg):
+    return Rotation(RollPitchYaw(np.radians(deg)))
+
+
+def _check_choice(path, value, choices):
+    if value not in choices:
+        raise ScenarioError(f"{path}: must be one of {', '.join(choices)} (got {value!r})")
+
+
+def _check_positive(path, value):
+    if not (math.isfinite(value) and value > 0):
+        raise ScenarioError(f"{path}: must be > 0 (got {value})")
+
+
+def builtin_scenarios() -> dict[str, Path]:
+    """Built-in scenario names mapped to their YAML files."""
+    return {p.stem: p for p in sorted(SCENARIO_DIR.glob("*.yaml"))}
+
+
+def load_scenario(name_or_path: str | Path) -> Scenario:
+    """Loads a built-in scenario by name, or a scenario YAML file by path, and validates it.
+
+    Raises:
+        ScenarioError: the name is unknown, the file is missing, or a field is malformed (named by its path).
+    """
+    builtins = builtin_scenarios()
+    path = builtins.get(str(name_or_path), Path(name_or_path))
+    if not path.is_file():
+        raise ScenarioError(
+            f"scenario: {str(name_or_path)!r} is neither a built-in scenario ({', '.join(builtins)}) nor a file"
+        )
+    return load_scenario_text(path.read_text(), source=str(path))
+
+
+def load_scenario_text(text: str, *, source: str = "<string>") -> Scenario:
+    """Loads and validates a scenario from YAML text (see :func:`load_scenario`)."""
+    try:
+        raw = pyyaml.load(text, Loader=_TagTolerantLoader)
+    except pyyaml.YAMLError as e:
+        raise ScenarioError(f"{source}: not valid YAML: {e}") from None
+    if raw is None:
+        raw = {}
+    if not isinstance(raw, dict):
+        raise ScenarioError(f"{source}: the top level must be a mapping of scenario fields")
+    _check_shape(raw, Scenario, "")
+    try:
+        scenario = yaml_load_typed(schema=Scenario, data=text)
+    except (RuntimeError, ValueError, TypeError) as e:
+        raise ScenarioError(f"{source}: {e}") from None
+    return scenario.validate()
+
+
+class _TagTolerantLoader(pyyaml.SafeLoader):
+    """A YAML loader that keeps Drake's tags (``!Rpy``) as plain mappings for the shape check."""
+
+
+_TagTolerantLoader.add_multi_constructor(
+    "!", lambda loader, suffix, node: loader.construct_mapping(node, deep=True)
+    if isinstance(node, pyyaml.MappingNode) else loader.construct_object(node)
+)
+
+
+def _check_shape(data: dict, schema, prefix: str) -> None:
+    """Checks keys and primitive types against a dataclass schema, naming fields by dotted path."""
+    hints = typing.get_type_hints(schema)
+    for key, value in data.items():
+        path = f"{prefix}{key}"
+        if key not in hints:
+            known = ", ".join(f.name for f in dc.fields(schema))
+            raise ScenarioError(f"{path}: unknown field (known fields here: {known})")
+        _check_type(value, hints[key], path)
+
+
+def _check_type(value, hint, path: str) -> None:
+    args = typing.get_args(hint)
+    if type(None) in args:  # Optional[T]
+        if value is None:
+            return
+        hint = next(a for a in args if a is not type(None))
+    if dc.is_dataclass(hint):
+        if not isinstance(value, dict):
+            raise ScenarioError(f"{path}: expected a mapping of {hint.__name__} fields (got {value!r})")
+        _check_shape(value, hint, path + ".")
+    elif hint is float:
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise ScenarioError(f"{path}: expected a number (got {value!r})")
+    elif hint is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ScenarioError(f"{path}: expected a whole number (got {value!r})")
+    elif hint is str:
+        if not isinstance(value, str):
+            raise ScenarioError(f"{path}: expected a string (got {value!r})")
+    elif hint is Transform:
+        if not isinstance(value, dict):
+            raise ScenarioError(f"{path}: expected a transform {{translation: [x, y, z], rotation: ...}}")
+        unknown = set(value) - {"base_frame", "translation", "rotation"}
+        if unknown:
+            raise ScenarioError(f"{path}.{sorted(unknown)[0]}: unknown field (known: translation, rotation)")
+        t = value.get("translation", [0, 0, 0])
+        if not (isinstance(t, list) and len(t) == 3 and all(_is_number(x) for x in t)):
+            raise ScenarioError(f"{path}.translation: expected three numbers [x, y, z] in m (got {t!r})")
+
+
+def _is_number(x) -> bool:
+    return isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)

@@ -1,0 +1,1 @@
+"""Drake-free math: camera models, features, pose, calibration, control laws."""

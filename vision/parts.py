@@ -1,0 +1,62 @@
+"""Geometry of the parts the cameras look at, in each part's own frame (m).
+
+These numbers describe the models in ``models/`` (a test checks that they agree with the loaded SDF). Frames:
+S is the back shell's top-face centre, P the phone body's top-face centre, O the dot target's top-face centre,
+K the calibration board's top-face centre; each with +z up out of the face and +x along the long side.
+"""
+
+import numpy as np
+
+SHELL_SIZE = (0.150, 0.070, 0.003)  # length (x), width (y), thickness (z) of the back shell S (m)
+PHONE_SIZE = (0.150, 0.070, 0.007)  # length, width, thickness of the phone body P (m)
+
+# The shell's camera window and the phone's red marker sit near the +x end, towards +y: this asymmetry fixes
+# the corner order. Centre (x, y) in S or P (m) and side lengths (m).
+SHELL_WINDOW_CENTER = (0.055, 0.020)
+SHELL_WINDOW_SIZE = (0.018, 0.018)
+PHONE_MARKER_CENTER = (0.055, 0.020)
+PHONE_MARKER_SIZE = (0.012, 0.025)
+
+# The shell seated on the phone: shell bottom on phone top, outlines aligned.
+X_PS_SEATED = np.array([[1.0, 0, 0, 0], [0, 1.0, 0, 0], [0, 0, 1.0, SHELL_SIZE[2]], [0, 0, 0, 1.0]])
+
+DOT_PITCH = 0.040  # spacing of the 3 x 3 dot grid of the target O (m)
+DOT_DIAMETER = 0.012  # (m); the dot at (+pitch, +pitch) is larger, the asymmetric one
+DOT_BIG_DIAMETER = 0.018
+
+BOARD_SQUARE = 0.020  # chessboard square side (m)
+BOARD_INNER_CORNERS = (9, 6)  # inner corners along x and y (OpenCV's pattern size)
+
+
+def outline_corners(size) -> np.ndarray:
+    """The 4 top-face outline corners of a box part in its frame, in a fixed order (4 x 3, m).
+
+    Order: (+x, +y), (-x, +y), (-x, -y), (+x, -y): counter-clockwise seen from above, starting at the corner
+    nearest the asymmetric feature.
+    """
+    hx, hy = size[0] / 2, size[1] / 2
+    return np.array([[hx, hy, 0.0], [-hx, hy, 0.0], [-hx, -hy, 0.0], [hx, -hy, 0.0]])
+
+
+def shell_corners() -> np.ndarray:
+    """Outline corners of the back shell in S (4 x 3, m); see :func:`outline_corners` for the order."""
+    return outline_corners(SHELL_SIZE)
+
+
+def phone_corners() -> np.ndarray:
+    """Outline corners of the phone body in P (4 x 3, m); see :func:`outline_corners` for the order."""
+    return outline_corners(PHONE_SIZE)
+
+
+def dot_centers() -> np.ndarray:
+    """Centres of the nine target dots in O, row by row from (-pitch, -pitch) (9 x 3, m)."""
+    g = (np.arange(3) - 1) * DOT_PITCH
+    return np.array([[x, y, 0.0] for y in g for x in g])
+
+
+def board_corners() -> np.ndarray:
+    """Inner chessboard corners in K in OpenCV's order: x fastest, starting at (-x, -y) (54 x 3, m)."""
+    nx, ny = BOARD_INNER_CORNERS
+    xs = (np.arange(nx) - (nx - 1) / 2) * BOARD_SQUARE
+    ys = (np.arange(ny) - (ny - 1) / 2) * BOARD_SQUARE
+    return np.array([[x, y, 0.0] for y in ys for x in xs])
