@@ -32,6 +32,7 @@ demo: system-deps $(STAMP)
 	@echo "demo outputs are in $(OUT)/ (left.png, right.png, truth.json, diagram.json, diagram.png)"
 
 test: system-deps $(STAMP)
+	$(VENV)/bin/ruff check .
 	MPLBACKEND=Agg $(PY) -m pytest -q
 
 bench: system-deps $(STAMP)

@@ -6,19 +6,22 @@ import shutil
 import subprocess
 from pathlib import Path
 
+from pydrake.multibody.plant import MultibodyPlant
 from pydrake.systems.framework import Diagram, System
 
 
 def update_period(system: System) -> float | str:
     """The system's periodic update period (s), or "continuous" when it has no periodic event.
 
-    Our own systems keep their period in ``period_s``; Drake's discrete systems declare a unique periodic
-    discrete update. A system without either (continuous state, or stateless and evaluated on demand) is
-    "continuous" in the diagram's timing.
+    Our own systems keep their period in ``period_s``; a discrete MultibodyPlant steps at its time step;
+    other Drake discrete systems declare a unique periodic discrete update. A system with none of these
+    (continuous state, or stateless and evaluated on demand) is "continuous" in the diagram's timing.
     """
     period = getattr(system, "period_s", None)
     if period is not None:
         return float(period)
+    if isinstance(system, MultibodyPlant):
+        return float(system.time_step()) if system.time_step() > 0 else "continuous"
     attribute = system.GetUniquePeriodicDiscreteUpdateAttribute()
     if attribute is not None:
         return float(attribute.period_sec())

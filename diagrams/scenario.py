@@ -15,8 +15,8 @@ import math
 import typing
 from pathlib import Path
 
-import yaml as pyyaml
 import numpy as np
+import yaml as pyyaml
 from pydrake.common.schema import Rotation, Transform
 from pydrake.common.yaml import yaml_load_typed
 from pydrake.math import RigidTransform, RollPitchYaw

@@ -250,9 +250,12 @@ def _invert_radial(r_d: np.ndarray, q1: float, q2: float, s_lim: float,
                    tol: float, max_iter: int, name: str) -> np.ndarray:
     """Solves f(r) = r_d for r in [0, r_max) by bracketed Newton iteration.
 
-    Each point keeps a bracket [lo, hi] with f(lo) <= r_d <= f(hi). A Newton
-    step that leaves the bracket (or has f' <= 0) is replaced by bisection, so
-    the iteration cannot wander onto the folded-back branch.
+    Each point keeps a bracket [lo, hi] with f(lo) <= r_d <= f(hi). As in
+    Numerical Recipes' ``rtsafe``, a Newton step is replaced by bisection if it
+    would leave the bracket, if f' <= 0, or if it is not at least halving the
+    step taken two iterations earlier. So the iteration can neither wander onto
+    the folded-back branch nor cycle (plain Newton does cycle, e.g. for
+    q1 = 0.5, q2 = -0.2 near r = 1.05).
     """
     n = r_d.shape[0]
     lo = np.zeros(n)
@@ -267,6 +270,8 @@ def _invert_radial(r_d: np.ndarray, q1: float, q2: float, s_lim: float,
                 break
             hi[short] *= 2.0
     r = np.where(r_d < hi, r_d, 0.5 * hi)  # start at r = r_d (no distortion)
+    step_old = hi - lo  # |step| taken two iterations ago (rtsafe's dxold)
+    step = step_old.copy()  # |step| taken in the previous iteration
     active = np.arange(n)
     for _ in range(max_iter):
         if active.size == 0:
@@ -278,11 +283,15 @@ def _invert_radial(r_d: np.ndarray, q1: float, q2: float, s_lim: float,
         la = np.where(h <= 0.0, ra, lo[active])
         ha = np.where(h >= 0.0, ra, hi[active])
         with np.errstate(divide="ignore", invalid="ignore"):
-            rn = ra - h / deriv
-        ok = (deriv > 0.0) & (rn >= la) & (rn <= ha)
+            newton = h / deriv
+        rn = ra - newton
+        ok = ((deriv > 0.0) & (rn >= la) & (rn <= ha)
+              & (np.abs(newton) <= 0.5 * step_old[active]))
         rn = np.where(ok, rn, 0.5 * (la + ha))
+        taken = np.abs(rn - ra)
+        step_old[active], step[active] = step[active], taken
         lo[active], hi[active], r[active] = la, ha, rn
-        active = active[~(np.abs(rn - ra) <= tol)]
+        active = active[~(taken <= tol)]
     if active.size:
         raise ValueError(
             f"{name}: undistortion did not converge to tol={tol} within "

@@ -11,7 +11,6 @@ import re
 
 import numpy as np
 import pytest
-
 from pydrake.geometry import Role
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.multibody.parsing import Parser
@@ -108,9 +107,7 @@ def _geometries(plant, scene_graph, model, role):
 def _documented_down_config(name):
     """Parses 'q = (...) deg -> flange origin at (...) m' from the SDF comment."""
     text = (MODELS_DIR / f"{name}.sdf").read_text()
-    m = re.search(
-        r"q = \(([^)]*)\) deg\s*->\s*flange origin at \(([^)]*)\) m", text
-    )
+    m = re.search(r"q = \(([^)]*)\) deg\s*->\s*flange origin at \(([^)]*)\) m", text)
     assert m, f"{name}.sdf does not document a flange-down configuration"
     q_deg = [float(v) for v in m.group(1).split(",")]
     p = [float(v) for v in m.group(2).split(",")]
@@ -118,9 +115,7 @@ def _documented_down_config(name):
 
 
 def test_models_dir_and_package_xml():
-    spec = importlib.util.spec_from_file_location(
-        "eyehand_models_under_test", MODELS_DIR / "__init__.py"
-    )
+    spec = importlib.util.spec_from_file_location("eyehand_models_under_test", MODELS_DIR / "__init__.py")
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     assert module.models_dir() == MODELS_DIR
@@ -187,9 +182,7 @@ def test_collision_geometry_is_hydroelastic(name):
         props = inspector.GetProximityProperties(gid)
         assert props.GetProperty("hydroelastic", "hydroelastic_modulus") == 5e6
         assert props.GetProperty("hydroelastic", "resolution_hint") == 0.005
-        assert props.GetProperty(
-            "material", "coulomb_friction"
-        ).dynamic_friction() == pytest.approx(0.8)
+        assert props.GetProperty("material", "coulomb_friction").dynamic_friction() == pytest.approx(0.8)
 
 
 def test_all_collision_geometry_makes_hydroelastic_contact():
@@ -209,24 +202,19 @@ def test_all_collision_geometry_makes_hydroelastic_contact():
     plant_context = plant.GetMyContextFromRoot(context)
     # Spread the parts over the table, each pressed 0.5 mm into it (a real
     # overlap, so every pair must produce a contact surface).
-    xs = {"suction_cup": -0.45, "phone_body": -0.3, "back_shell": -0.1,
-          "dot_target": 0.1, "chessboard": 0.35}
+    xs = {"suction_cup": -0.45, "phone_body": -0.3, "back_shell": -0.1, "dot_target": 0.1, "chessboard": 0.35}
     for name, model in parts.items():
         body = plant.get_body(plant.GetBodyIndices(model)[0])
         if name == "suction_cup":
             # Cup face (frame G, z = 0.08 in the link) pressed into the table:
             # flip the tool so +z points down.
-            X = RigidTransform(
-                RotationMatrix.MakeXRotation(math.pi), [xs[name], 0.0, 0.08 - 0.0005]
-            )
+            X = RigidTransform(RotationMatrix.MakeXRotation(math.pi), [xs[name], 0.0, 0.08 - 0.0005])
         else:
             # Frame at the top face: bottom face 0.5 mm below the table top.
             X = RigidTransform([xs[name], 0.0, FLAT_PARTS[name][0][2] - 0.0005])
         plant.SetFreeBodyPose(plant_context, body, X)
     query = plant.get_geometry_query_input_port().Eval(plant_context)
-    surfaces = query.ComputeContactSurfaces(
-        representation=plant.get_contact_surface_representation()
-    )
+    surfaces = query.ComputeContactSurfaces(representation=plant.get_contact_surface_representation())
     inspector = query.inspector()
     touching = set()
     for s in surfaces:
@@ -253,8 +241,9 @@ def test_arm_joints_actuated_with_finite_limits(name):
         assert actuator.joint().index() == joint.index()
         assert actuator.effort_limit() == pytest.approx(ARM_EFFORTS[name][i - 1])
     # Masses decrease from the base to the wrist.
-    masses = [plant.GetBodyByName(b, model).default_mass()
-              for b in ["base"] + [f"link{i}" for i in range(1, n + 1)]]
+    masses = [
+        plant.GetBodyByName(b, model).default_mass() for b in ["base"] + [f"link{i}" for i in range(1, n + 1)]
+    ]
     assert masses == sorted(masses, reverse=True)
 
 
@@ -262,9 +251,7 @@ def test_arm_joints_actuated_with_finite_limits(name):
 def test_arm_zero_configuration(name):
     _, plant, _, model = _load(name, weld="base")
     context = plant.CreateDefaultContext()
-    X_WF = plant.CalcRelativeTransform(
-        context, plant.world_frame(), plant.GetFrameByName("flange", model)
-    )
+    X_WF = plant.CalcRelativeTransform(context, plant.world_frame(), plant.GetFrameByName("flange", model))
     p, z = ARM_ZERO_FLANGE[name]
     # 1e-9: pure round-off; the zero pose is exact by construction.
     np.testing.assert_allclose(X_WF.translation(), p, atol=1e-9)
@@ -280,14 +267,10 @@ def test_arm_documented_flange_down_configuration(name):
     assert np.all(q > lo) and np.all(q < hi)
     context = plant.CreateDefaultContext()
     plant.SetPositions(context, model, q)
-    X_WF = plant.CalcRelativeTransform(
-        context, plant.world_frame(), plant.GetFrameByName("flange", model)
-    )
+    X_WF = plant.CalcRelativeTransform(context, plant.world_frame(), plant.GetFrameByName("flange", model))
     # 1e-6 (brief): the documented angles sum exactly to a vertical tool axis,
     # so only round-off remains.
-    np.testing.assert_allclose(
-        X_WF.rotation().matrix()[:, 2], [0.0, 0.0, -1.0], atol=1e-6
-    )
+    np.testing.assert_allclose(X_WF.rotation().matrix()[:, 2], [0.0, 0.0, -1.0], atol=1e-6)
     # 1 mm (brief): the comment states the position to 0.01 mm.
     np.testing.assert_allclose(X_WF.translation(), p_doc, atol=1e-3)
     # 2.5 cm: the brief asks for "about" this point; rounded angles move it a few mm.
@@ -358,13 +341,16 @@ def test_dot_target_layout():
     vis = _visuals("dot_target")
     dots = {k: v for k, v in vis.items() if k.startswith("dot_")}
     assert len(dots) == 9
-    for k, (shape, p, rgb) in dots.items():
+    for k, (shape, p, _rgb) in dots.items():
         expected_r = 0.009 if k == "dot_pp" else 0.006
         assert shape.radius() == pytest.approx(expected_r)
         assert shape.length() == pytest.approx(0.0003)
         # Bottom of each dot on the top face (z = 0); 1e-12 is round-off.
         assert p[2] - shape.length() / 2 == pytest.approx(0.0, abs=1e-12)
-        assert np.all(np.isclose(np.abs(p[:2]) % 0.04, 0) | np.isclose(np.abs(p[:2]), 0.04))
+        # Centres on the 40 mm grid (i, j in {-1, 0, 1}); 1e-12 is round-off.
+        ij = p[:2] / 0.04
+        np.testing.assert_allclose(ij, np.round(ij), atol=1e-12)
+        assert set(np.round(ij)) <= {-1.0, 0.0, 1.0}
     np.testing.assert_allclose(dots["dot_pp"][1][:2], [0.04, 0.04], atol=1e-12)
 
 
@@ -413,9 +399,7 @@ def test_back_shell_settles_on_phone_on_table():
     phone_top = 0.007  # phone resting on the table top (z = 0)
     plant.SetFreeBodyPose(plant_context, phone_body, RigidTransform([0, 0, phone_top]))
     # Shell bottom 2 mm above the phone top.
-    plant.SetFreeBodyPose(
-        plant_context, shell_body, RigidTransform([0, 0, phone_top + 0.003 + 0.002])
-    )
+    plant.SetFreeBodyPose(plant_context, shell_body, RigidTransform([0, 0, phone_top + 0.003 + 0.002]))
     simulator.AdvanceTo(0.5)
     X_WP = plant.EvalBodyPoseInWorld(plant_context, phone_body)
     X_WS = plant.EvalBodyPoseInWorld(plant_context, shell_body)

@@ -76,8 +76,11 @@ def test_module_does_not_import_drake():
     assert set(n.split(".")[0] for n in names) <= {"__future__", "math", "numpy", "cv2"}
 
 
-@pytest.mark.parametrize("q1,q2", Q_PAIRS + [tuple(q) for q in
-                                          _random_q(np.random.default_rng(1), 12)])
+@pytest.mark.parametrize(
+    "q1,q2",
+    Q_PAIRS + [tuple(q) for q in _random_q(np.random.default_rng(1), 12)],
+    ids=lambda q: f"{q:.3f}",
+)
 def test_distort_undistort_round_trip(q1, q2):
     rng = np.random.default_rng(7)
     xy = (_random_pixels(rng, 2000) - [CX, CY]) / [FX, FY]
@@ -99,6 +102,19 @@ def test_distort_undistort_round_trip(q1, q2):
     xy_u = undistort_normalized(xy[inside], q1, q2)
     np.testing.assert_allclose(distort_normalized(xy_u, q1, q2), xy[inside],
                                rtol=0, atol=tol)
+
+
+def test_undistort_is_robust_near_the_fold_and_where_plain_newton_cycles():
+    # Unsafeguarded Newton from r = r_d cycles for q1=0.5, q2=-0.2 at r ~ 1.05
+    # (fold-back at r = sqrt(2)); also sweep radii up to 99.9% of the fold.
+    for q1, q2 in [(0.5, -0.2), (-1.0, 0.3), (-0.6, 0.0), (-0.4, -0.1)]:
+        r_max = np.sqrt(camera_model._radial_limit_sq(q1, q2))
+        r = np.linspace(0.0, 0.999 * r_max, 2001)
+        xy = np.column_stack((r * np.cos(0.7), r * np.sin(0.7)))
+        back = undistort_normalized(distort_normalized(xy, q1, q2), q1, q2)
+        # 1e-10: observed <= 1.1e-13; f'(r) falls to ~3e-3 at 99.9% of the
+        # fold, amplifying round-off (~1e-16) by ~300x, still far below 1e-10.
+        np.testing.assert_allclose(back, xy, rtol=0, atol=1e-10)
 
 
 def test_project_points_matches_cv2():
@@ -223,7 +239,7 @@ def test_distorted_blob_lands_on_projected_ray():
     map_x, map_y, (pl, pt, pr, pb) = distortion_remap(WIDTH, HEIGHT, K, q)
     w_ideal, h_ideal = WIDTH + pl + pr, HEIGHT + pt + pb
     vv, uu = np.indices((h_ideal, w_ideal), dtype=float)
-    sigma = 1.5  # px; small so distortion's curvature barely skews the blob
+    sigma = 2.0  # px; see the tolerance comment below
     # Rays through points near the corners, edges and centre of the output
     # (at arbitrary sub-pixel positions), scaled to various depths.
     target_uv = [[25.3, 22.7], [612.2, 455.6], [319.5, 239.5], [500.8, 120.1],
@@ -240,10 +256,15 @@ def test_distorted_blob_lands_on_projected_ray():
         assert distorted.shape == (HEIGHT, WIDTH) and distorted.dtype == np.uint8
         expected = project_points(ray[None], K, q)[0]
         assert 20 < expected[0] < WIDTH - 20 and 20 < expected[1] < HEIGHT - 20
-        # 0.05 px (the brief's bound). Error budget: uint8 rounding of a
-        # sigma=1.5 px blob, bilinear resampling and the blob's asymmetric
-        # stretching by the distortion's curvature and varying area scale,
-        # each ~1e-3..1e-2 px here (observed max ~0.01 px).
+        # 0.05 px (the brief's bound). The centroid is not exactly the
+        # projected ray even with perfect maps: (a) bilinear resampling of a
+        # locally scaled blob biases the centroid by ~0.06/0.04/0.025 px max
+        # for sigma = 1/1.5/2 px (measured over 40 random positions, same with
+        # a float64 numpy bilinear, so not cv2's fixed point); (b) the
+        # distortion's curvature and varying area scale skew it by ~0.002
+        # sigma^2 px; (c) uint8 rounding adds < 0.002 px. sigma = 2 px balances
+        # (a) and (b): max 0.026 px over random positions, <= 0.017 px for
+        # these five rays.
         np.testing.assert_allclose(_centroid(distorted), expected, rtol=0,
                                    atol=0.05)
 

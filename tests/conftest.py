@@ -1,0 +1,35 @@
+"""Shared fixtures: small scenarios built from YAML text, so tests state exactly what they use."""
+
+import pytest
+
+from eyehand.diagrams.scenario import load_scenario_text
+
+# Two cameras 0.35 m above the shell with both optical centres over its top face: from there no side face of
+# the 3 mm shell is visible, so its silhouette corners are exactly its top-face corners.
+OVERHEAD = """
+X_WG_start: {translation: [0.2, 0.35, 0.3], rotation: !Rpy {deg: [180, 0, 180]}}
+cameras:
+  mounting: eye_to_hand
+  X_parent_rig: {translation: [0.46, 0.045, 0.35], rotation: !Rpy {deg: [180, 0, 3]}}
+  baseline: 0.08
+  fx: 800
+  fy: 800
+  q1: -0.25
+  q2: 0.1
+  fps: 10
+X_WS: {translation: [0.45, 0.06, 0.003], rotation: !Rpy {deg: [0, 0, 10]}}
+X_WP: {translation: [0.45, -0.09, 0.007]}
+"""
+
+
+@pytest.fixture
+def overhead_text():
+    return OVERHEAD
+
+
+def scenario_from(text: str, **camera_overrides):
+    """A validated Scenario from YAML text, with camera fields replaced by ``camera_overrides``."""
+    import dataclasses as dc
+
+    scenario = load_scenario_text(text)
+    return dc.replace(scenario, cameras=dc.replace(scenario.cameras, **camera_overrides)).validate()

@@ -1,0 +1,102 @@
+"""The cell Diagram: every built-in scenario builds and runs; rendering agrees with the camera model."""
+
+import dataclasses as dc
+import json
+
+import numpy as np
+import pytest
+from pydrake.systems.analysis import Simulator
+
+from eyehand.diagrams.cell import make_cell_diagram
+from eyehand.diagrams.describe import describe_diagram
+from eyehand.diagrams.scenario import builtin_scenarios, load_scenario
+from eyehand.diagrams.snapshot import capture_initial, image_array
+from eyehand.diagrams.truth import camera_truth, part_poses
+from eyehand.vision.features import quad_corners
+from tests.conftest import OVERHEAD, scenario_from
+
+EXPORTED_OUTPUTS = [
+    "camera.left_image", "camera.right_image", "camera.X_WL", "camera.X_WR", "camera.frame_stamp",
+    "plant.state", "plant.body_poses", "arm.state", "scene_graph.query_object",
+]
+
+
+def test_there_are_the_three_required_scenarios():
+    names = set(builtin_scenarios())
+    assert {"arm6-eye-in-hand", "arm6-eye-to-hand", "pa10-eye-in-hand-dots"} <= names
+    assert load_scenario("pa10-eye-in-hand-dots").X_WO is not None
+
+
+@pytest.mark.parametrize("name", sorted(builtin_scenarios()))
+def test_builtin_scenario_builds_advances_and_sees_every_corner(name):
+    scenario = load_scenario(name)
+    diagram = make_cell_diagram(scenario)
+    assert [diagram.get_output_port(i).get_name() for i in range(diagram.num_output_ports())] == EXPORTED_OUTPUTS
+    simulator = Simulator(diagram)
+    simulator.Initialize()
+    context = simulator.get_context()
+    plant = diagram.GetSubsystemByName("plant")
+    q_arm0 = diagram.GetOutputPort("arm.state").Eval(context)[: plant.num_actuators()].copy()
+    parts0 = part_poses(diagram, context)
+
+    # At the start both cameras see all four outline corners of the shell and of the phone, 10 px or more
+    # inside the image (margin for the detector's search window).
+    for side, entry in camera_truth(diagram, context).items():
+        for key in ("shell_corners_px", "phone_corners_px"):
+            uv = np.array(entry[key])
+            assert (uv >= 10).all() and (uv[:, 0] <= entry["width"] - 11).all(), (side, key, uv)
+            assert (uv[:, 1] <= entry["height"] - 11).all(), (side, key, uv)
+
+    simulator.AdvanceTo(0.1)
+    q_arm = diagram.GetOutputPort("arm.state").Eval(context)[: plant.num_actuators()]
+    # The hold controller keeps the arm within 1 mrad of its start (gravity sag of a PID hold at these gains
+    # is about 0.1 mrad); the parts rest on the table within 0.1 mm (hydroelastic contact, no sinking).
+    np.testing.assert_allclose(q_arm, q_arm0, atol=1e-3)
+    for key, X0 in parts0.items():
+        X = part_poses(diagram, context)[key]
+        assert np.linalg.norm(X[:3, 3] - X0[:3, 3]) < 1e-4, key
+    # Frames at 0 and 0.05 s; the one due at 0.1 s is taken at the start of the next step (Drake applies
+    # update events at the end time of AdvanceTo only when the simulation goes on).
+    assert diagram.GetOutputPort("camera.frame_stamp").Eval(context)[1] == 1
+
+
+@pytest.mark.parametrize("principal_point", [(319.5, 239.5), (331.0, 228.0)])
+@pytest.mark.parametrize("dist", [(0.0, 0.0), (-0.25, 0.1)])
+def test_projection_agrees_with_rendering(principal_point, dist):
+    # The shell's corners projected through our camera model (distortion included) against the corners found
+    # in the rendered image by sub-pixel edge fits. Tolerance 0.5 px as the issue asks; measured here 0.01 px
+    # without distortion and < 0.1 px with it (the resampling blurs edges slightly). A half-pixel convention
+    # error would show as a 0.35-0.7 px offset on every corner, hence the off-centre principal point too.
+    cx, cy = principal_point
+    scenario = scenario_from(OVERHEAD, cx=cx, cy=cy, q1=dist[0], q2=dist[1])
+    diagram, _, context = capture_initial(scenario)
+    truth = camera_truth(diagram, context)
+    for side in ("left", "right"):
+        image = image_array(diagram, context, side)
+        expected = np.array(truth[side]["shell_corners_px"])
+        colour = image[int(expected[:, 1].mean()), int(expected[:, 0].mean())]
+        found = quad_corners(image, colour, np.array(truth[side]["K"]), truth[side]["dist"])
+        errors = [np.linalg.norm(found - e, axis=1).min() for e in expected]
+        assert max(errors) < 0.5, (side, errors)
+
+
+def test_describe_lists_every_subsystem_with_its_period():
+    scenario = load_scenario("arm6-eye-to-hand")
+    description = describe_diagram(make_cell_diagram(scenario))
+    json.dumps(description)  # JSON-ready
+    by_name = {s["name"]: s for s in description["subsystems"]}
+    assert {"plant", "scene_graph", "stereo_camera", "arm_controller", "arm_setpoint"} <= set(by_name)
+    assert by_name["stereo_camera"]["update_period_s"] == pytest.approx(1 / scenario.cameras.fps)
+    assert by_name["plant"]["update_period_s"] == pytest.approx(scenario.plant_time_step)
+    assert by_name["arm_controller"]["update_period_s"] == "continuous"
+    exported = [p["exported_as"] for s in description["subsystems"] for p in s["exported_outputs"]]
+    assert sorted(exported) == sorted(EXPORTED_OUTPUTS)
+    assert {"exported_as": "camera.X_WL", "port": "X_WL"} in by_name["stereo_camera"]["exported_outputs"]
+
+
+def test_continuous_plant_option_builds():
+    # plant_time_step 0 gives a continuous plant: no periodic update of its own.
+    scenario = dc.replace(load_scenario("arm6-eye-to-hand"), plant_time_step=0.0)
+    description = describe_diagram(make_cell_diagram(scenario))
+    plant = next(s for s in description["subsystems"] if s["name"] == "plant")
+    assert plant["update_period_s"] == "continuous"

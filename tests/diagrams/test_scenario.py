@@ -1,0 +1,57 @@
+"""Scenario loading: good files load; bad ones fail with a message naming the field, and no traceback."""
+
+import subprocess
+import sys
+
+import pytest
+
+from eyehand.diagrams.scenario import ScenarioError, builtin_scenarios, load_scenario, load_scenario_text
+
+
+def test_builtins_load_and_validate():
+    for name in builtin_scenarios():
+        scenario = load_scenario(name)
+        assert scenario.description
+
+
+@pytest.mark.parametrize(
+    "text, field",
+    [
+        ("cameras: {fpz: 10}", "cameras.fpz"),
+        ("bogus: 1", "bogus"),
+        ("cameras: {fps: fast}", "cameras.fps"),
+        ("cameras: {width: 640.5}", "cameras.width"),
+        ("cameras: {fps: -5}", "cameras.fps"),
+        ("cameras: {delay_frames: -1}", "cameras.delay_frames"),
+        ("cameras: {mounting: on_the_ceiling}", "cameras.mounting"),
+        ("cameras: {near: 2.0, far: 1.0}", "cameras.far"),
+        ("cameras: {cx: 700}", "cameras.cx"),
+        ("arm: ur5", "arm"),
+        ("plant_time_step: 0.5", "plant_time_step"),
+        ("X_WS: {translation: [1, 2]}", "X_WS.translation"),
+        ("X_WS: {translaton: [1, 2, 3]}", "X_WS.translaton"),
+        ("X_WG_start: {translation: [3.0, 0, 0.3]}", "X_WG_start"),
+    ],
+)
+def test_bad_field_is_named(text, field):
+    with pytest.raises((ScenarioError, ValueError)) as info:
+        scenario = load_scenario_text(text)
+        if field == "X_WG_start":  # reachability is checked when the cell is built
+            from eyehand.diagrams.cell import make_cell_diagram
+
+            make_cell_diagram(scenario)
+    assert str(info.value).split(":")[0].endswith(field) or f"{field}:" in str(info.value), str(info.value)
+
+
+def test_cli_reports_bad_file_without_traceback(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("cameras:\n  fps: -5\n")
+    result = subprocess.run(
+        [sys.executable, "-m", "eyehand.diagrams.cli", "snapshot", str(bad), "--out", str(tmp_path / "o")],
+        capture_output=True, text=True,
+    )
+    assert result.returncode == 2
+    assert "cameras.fps" in result.stderr and "Traceback" not in result.stderr
+    missing = subprocess.run([sys.executable, "-m", "eyehand.diagrams.cli", "describe", "nope", "--out", "x"],
+                             capture_output=True, text=True)
+    assert missing.returncode == 2 and "nope" in missing.stderr and "Traceback" not in missing.stderr

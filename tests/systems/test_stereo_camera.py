@@ -1,0 +1,103 @@
+"""StereoCamera: port contract, capture timing, delay, noise and determinism, on the real cell."""
+
+import numpy as np
+import pytest
+from pydrake.math import RigidTransform
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.sensors import ImageRgba8U
+
+from eyehand.diagrams.cell import make_cell_diagram
+from eyehand.diagrams.scenario import load_scenario
+from tests.conftest import OVERHEAD, scenario_from
+
+
+def _simulate(scenario, t_end):
+    diagram = make_cell_diagram(scenario)
+    simulator = Simulator(diagram)
+    simulator.Initialize()
+    if t_end > 0:
+        simulator.AdvanceTo(t_end)
+    return diagram, simulator.get_context()
+
+
+def test_port_contract():
+    diagram = make_cell_diagram(scenario_from(OVERHEAD))
+    camera = diagram.GetSubsystemByName("stereo_camera")
+    assert [camera.get_input_port(i).get_name() for i in range(camera.num_input_ports())] == ["query_object"]
+    assert [camera.get_output_port(i).get_name() for i in range(camera.num_output_ports())] == [
+        "left_image", "right_image", "X_WL", "X_WR", "frame_stamp"]
+    assert camera.query_object_input_port().get_name() == "query_object"
+    context = diagram.CreateDefaultContext()
+    camera_context = camera.GetMyContextFromRoot(context)
+    image = camera.left_image_output_port().Eval(camera_context)
+    assert isinstance(image, ImageRgba8U) and (image.width(), image.height()) == (640, 480)
+    assert isinstance(camera.X_WR_output_port().Eval(camera_context), RigidTransform)
+    # Outputs come from state only: no direct feedthrough from the scene to the images.
+    assert not camera.HasAnyDirectFeedthrough()
+    # Before any capture the stamp says so, and the image is black.
+    np.testing.assert_array_equal(camera.frame_stamp_output_port().Eval(camera_context), [-1, -1])
+    assert image.data[..., :3].max() == 0
+
+
+@pytest.mark.parametrize("fps", [10.0, 25.0])
+def test_renders_only_at_fps(fps):
+    # Advancing to 0.6 s the camera has captured at t = 0 (initialisation) and at every k / fps < 0.6 s (Drake
+    # applies the update due at the end time at the start of the next step): exactly ceil(0.6 fps) captures,
+    # whatever the plant's 1 ms step (600 steps).
+    diagram, context = _simulate(scenario_from(OVERHEAD, fps=fps), 0.6)
+    camera = diagram.GetSubsystemByName("stereo_camera")
+    camera_context = camera.GetMyContextFromRoot(context)
+    expected = int(np.ceil(0.6 * fps - 1e-9))
+    assert camera.captures_so_far(camera_context) == expected
+    stamp = camera.frame_stamp_output_port().Eval(camera_context)
+    # The newest frame was captured at the last multiple of the period (to 1 us, the event-time rounding).
+    assert stamp[0] == pytest.approx((expected - 1) / fps, abs=1e-6)
+
+
+def test_output_delay_in_frames():
+    # With a delay of 2 frames the images shown at t were captured 2 periods earlier.
+    diagram, context = _simulate(scenario_from(OVERHEAD, fps=10.0, delay_frames=2), 0.55)
+    camera = diagram.GetSubsystemByName("stereo_camera")
+    camera_context = camera.GetMyContextFromRoot(context)
+    newest = camera.newest_frame(camera_context)
+    time_shown, index_shown = camera.frame_stamp_output_port().Eval(camera_context)
+    assert newest.index == 5 and index_shown == 3
+    assert time_shown == pytest.approx(0.3, abs=1e-6)
+    # Early on, before the first delayed frame arrives, the output is the "no image yet" frame.
+    diagram, context = _simulate(scenario_from(OVERHEAD, fps=10.0, delay_frames=2), 0.15)
+    camera = diagram.GetSubsystemByName("stereo_camera")
+    np.testing.assert_array_equal(
+        camera.frame_stamp_output_port().Eval(camera.GetMyContextFromRoot(context)), [-1, -1])
+
+
+def test_noise_is_seeded_and_has_the_configured_spread():
+    def left(seed, noise):
+        scenario = scenario_from(OVERHEAD, noise_std=noise, q1=0.0, q2=0.0)
+        scenario.random_seed = seed
+        diagram, context = _simulate(scenario, 0.0)
+        return np.array(diagram.GetOutputPort("camera.left_image").Eval(context).data[..., :3], dtype=float)
+
+    clean = left(0, 0.0)
+    a, b, c = left(7, 4.0), left(7, 4.0), left(8, 4.0)
+    np.testing.assert_array_equal(a, b)  # same seed, same numbers
+    assert np.abs(a - c).max() > 0  # another seed, other numbers
+    # Away from saturation (rendered levels 30..225) the residual is the added noise: its spread must be
+    # within 5% of 4 grey levels (about 1e6 samples; rounding to integers adds 1/12 to the variance).
+    free = (clean > 30) & (clean < 225)
+    spread = np.std((a - clean)[free])
+    assert spread == pytest.approx(np.sqrt(16 + 1 / 12), rel=0.05)
+
+
+def test_eye_in_hand_cameras_ride_on_the_flange():
+    scenario = load_scenario("arm6-eye-in-hand")
+    diagram, context = _simulate(scenario, 0.0)
+    plant = diagram.GetSubsystemByName("plant")
+    plant_context = plant.GetMyContextFromRoot(context)
+    X_WE = plant.GetFrameByName("flange").CalcPoseInWorld(plant_context)
+    X_WL = diagram.GetOutputPort("camera.X_WL").Eval(context)
+    X_WR = diagram.GetOutputPort("camera.X_WR").Eval(context)
+    # The rig is 80 mm off the cup axis and the baseline 80 mm: L and R are 80 mm apart, both near E (1e-9 m,
+    # rounding only).
+    assert np.linalg.norm(X_WL.translation() - X_WR.translation()) == pytest.approx(0.08, abs=1e-9)
+    p_EL = (X_WE.inverse() @ X_WL).translation()
+    np.testing.assert_allclose(p_EL, [-0.04, 0.08, 0.0], atol=1e-9)
