@@ -28,26 +28,31 @@ def _scenario(renderer: str, width: int, height: int, fps: float = 20.0):
     return dc.replace(scenario, cameras=cameras)
 
 
-def time_render(renderer: str, width: int, height: int, frames: int) -> float:
-    """Median wall time (ms) of one stereo capture (two renders, distortion, noise) of the cell."""
+def time_render(renderer: str, width: int, height: int, frames: int) -> tuple[float, float]:
+    """Median wall times (ms per image) of a bare render and of a whole capture (render, distortion, noise)."""
     diagram = make_cell_diagram(_scenario(renderer, width, height))
     simulator = Simulator(diagram)
     simulator.Initialize()  # first capture: warms up the render engine
     camera = diagram.GetSubsystemByName("stereo_camera")
     context = simulator.get_mutable_context()
     camera_context = camera.GetMyMutableContextFromRoot(context)
-    samples = []
+    query_object = camera.query_object_input_port().Eval(camera_context)
+    world = query_object.inspector().world_frame_id()
+    X_WL = camera.X_WL_output_port().Eval(camera_context)
+    bare, whole = [], []
     for _ in range(frames):
-        state = camera_context.get_mutable_state()
         start = time.perf_counter()
-        camera._capture(camera_context, state)  # the camera's own sample event, timed alone
-        samples.append(time.perf_counter() - start)
-    return 1e3 * float(np.median(samples)) / 2  # per frame = per camera image
+        query_object.RenderColorImage(camera._render_camera, world, X_WL)
+        bare.append(time.perf_counter() - start)
+        start = time.perf_counter()
+        camera._capture(camera_context, camera_context.get_mutable_state())  # the sample event, both cameras
+        whole.append((time.perf_counter() - start) / 2)
+    return 1e3 * float(np.median(bare)), 1e3 * float(np.median(whole))
 
 
 def real_time_factor(sim_seconds: float, fps: float) -> float:
     """Real-time factor of a contact-free arm motion (a joint step) with both cameras at ``fps``."""
-    diagram = make_cell_diagram(_scenario("vtk" if not os.environ.get("DISPLAY") else "auto", 640, 480, fps))
+    diagram = make_cell_diagram(_scenario("vtk", 640, 480, fps))
     simulator = Simulator(diagram)
     context = simulator.get_mutable_context()
     setpoint = diagram.GetSubsystemByName("arm_setpoint")
@@ -61,29 +66,34 @@ def real_time_factor(sim_seconds: float, fps: float) -> float:
     return sim_seconds / (time.perf_counter() - start)
 
 
-def available_renderers() -> list[str]:
-    """"vtk" always; "gl" when an X display exists (run under xvfb-run to get one)."""
-    return ["vtk", "gl"] if os.environ.get("DISPLAY") else ["vtk"]
-
-
-def bench_render(*, sim_seconds: float = 2.0, frames: int = 30) -> None:
-    """Prints per-frame render time per renderer and size, and the simulation real-time factor."""
-    if not os.environ.get("DISPLAY") and shutil.which("xvfb-run") and not os.environ.get("EYEHAND_NO_XVFB"):
-        # Re-run under a virtual X display so RenderEngineGl can be measured beside VTK.
-        cmd = ["xvfb-run", "-a", "-s", "-screen 0 1280x1024x24", sys.executable, "-m", "eyehand.diagrams.cli",
-               "bench", "render", "--frames", str(frames), "--sim-seconds", str(sim_seconds)]
-        subprocess.run(cmd, check=True, env=dict(os.environ, EYEHAND_NO_XVFB="1"))
-        return
-    print(f"render cost per frame (median of {frames} stereo captures, ms per image):")
-    base = {}
-    for renderer in available_renderers():
+def print_render_rows(renderers: list[str], frames: int) -> None:
+    for renderer in renderers:
         for width, height in ((640, 480), (320, 240)):
-            ms = time_render(renderer, width, height, frames)
-            base.setdefault((width, height), ms)
-            ratio = base[(width, height)] / ms
-            print(f"  {renderer:4s} {width}x{height}: {ms:7.2f} ms   (speed-up vs vtk: {ratio:4.1f}x)")
+            bare, whole = time_render(renderer, width, height, frames)
+            print(f"  {renderer:4s} {width}x{height}: render {bare:7.2f} ms, whole capture {whole:7.2f} ms per image")
+
+
+def bench_render(*, sim_seconds: float = 2.0, frames: int = 30, renderers: list[str] | None = None) -> None:
+    """Prints per-frame render time per renderer and size, and the simulation real-time factor.
+
+    VTK is measured as the cell uses it (EGL, no display). RenderEngineGl needs an X display: when there is
+    none and xvfb-run exists, the GL rows are measured in a child process under a virtual display.
+    """
+    if renderers is not None:  # the child process: only the rows asked for
+        print_render_rows(renderers, frames)
+        return
+    print(f"render cost per image (median of {frames} stereo captures of {BENCH_SCENARIO}):")
+    print_render_rows(["vtk"], frames)
+    if os.environ.get("DISPLAY"):
+        print_render_rows(["gl"], frames)
+    elif shutil.which("xvfb-run"):
+        cmd = ["xvfb-run", "-a", "-s", "-screen 0 1280x1024x24", sys.executable, "-m", "eyehand.diagrams.cli",
+               "bench", "render", "--frames", str(frames), "--renderers", "gl"]
+        subprocess.run(cmd, check=True)
+    else:
+        print("  gl: not measured (no X display and no xvfb-run)")
     rtf_cameras = real_time_factor(sim_seconds, 20.0)
     rtf_free = real_time_factor(sim_seconds, 1.0 / (2 * sim_seconds))
-    print(f"real-time factor, arm joint step, {sim_seconds} s simulated, 1 ms plant:")
+    print(f"real-time factor, arm joint step of 0.5 rad, {sim_seconds} s simulated, 1 ms plant, VTK:")
     print(f"  cameras at 20 Hz: {rtf_cameras:6.3f}")
     print(f"  cameras idle:     {rtf_free:6.3f}   (rendering costs {rtf_free / rtf_cameras:4.1f}x)")

@@ -50,7 +50,8 @@ def _cmd_snapshot(args) -> int:
 def _cmd_bench(args) -> int:
     from eyehand.diagrams.bench import bench_render
 
-    bench_render(sim_seconds=args.sim_seconds, frames=args.frames)
+    bench_render(sim_seconds=args.sim_seconds, frames=args.frames,
+                 renderers=args.renderers.split(",") if args.renderers else None)
     return 0
 
 
@@ -77,6 +78,7 @@ def make_parser() -> argparse.ArgumentParser:
     render = bench_sub.add_parser("render", help="render cost per frame and simulation real-time factor")
     render.add_argument("--frames", type=int, default=30, help="frames timed per renderer and size")
     render.add_argument("--sim-seconds", type=float, default=2.0, help="simulated seconds of arm motion")
+    render.add_argument("--renderers", help="comma-separated renderers to time alone (vtk, gl); default all")
     render.set_defaults(func=_cmd_bench)
     return parser
 
