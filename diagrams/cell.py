@@ -212,7 +212,7 @@ def make_cell_diagram(scenario: Scenario, *, meshcat: Meshcat | None = None) -> 
 
     Returns:
         The Diagram, named "cell", with subsystems "plant", "scene_graph", "stereo_camera",
-        "arm_controller", "arm_setpoint" (and "meshcat_visualizer" when asked).
+        "arm_controller", "arm_setpoint" (and "meshcat_visualizer(visualizer)" when asked).
     """
     builder = DiagramBuilder()
     config = MultibodyPlantConfig(

@@ -100,3 +100,14 @@ def test_continuous_plant_option_builds():
     description = describe_diagram(make_cell_diagram(scenario))
     plant = next(s for s in description["subsystems"] if s["name"] == "plant")
     assert plant["update_period_s"] == "continuous"
+
+
+def test_meshcat_visualisation_is_optional_and_works():
+    from pydrake.geometry import Meshcat
+
+    meshcat = Meshcat()  # serves on localhost only
+    diagram = make_cell_diagram(load_scenario("arm6-eye-to-hand"), meshcat=meshcat)
+    assert diagram.HasSubsystemNamed("meshcat_visualizer(visualizer)")
+    simulator = Simulator(diagram)
+    simulator.AdvanceTo(0.02)
+    assert meshcat.HasPath("/drake/visualizer/back_shell")
