@@ -3,7 +3,7 @@ PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
-DEBIAN_PACKAGES := libegl1 libegl-mesa0 libgl1 libgl1-mesa-dri graphviz xvfb xauth
+DEBIAN_PACKAGES := libegl1 libegl-mesa0 libgl1 libgl1-mesa-dri graphviz xvfb xauth chromium
 OUT ?= out/demo
 
 .PHONY: demo test bench lint system-deps clean

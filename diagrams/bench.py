@@ -10,9 +10,8 @@ import sys
 import time
 
 import numpy as np
-from pydrake.systems.analysis import Simulator
 
-from eyehand.diagrams.cell import make_cell_diagram
+from eyehand.diagrams.cell import make_cell_diagram, make_simulator
 from eyehand.diagrams.scenario import load_scenario
 
 BENCH_SCENARIO = "arm6-eye-to-hand"
@@ -31,8 +30,8 @@ def _scenario(renderer: str, width: int, height: int, fps: float = 20.0):
 def time_render(renderer: str, width: int, height: int, frames: int) -> tuple[float, float]:
     """Median wall times (ms per image) of a bare render and of a whole capture (render, distortion, noise)."""
     diagram = make_cell_diagram(_scenario(renderer, width, height))
-    simulator = Simulator(diagram)
-    simulator.Initialize()  # first capture: warms up the render engine
+    simulator = make_simulator(diagram)
+    # make_simulator initialises: the first capture has warmed up the render engine
     camera = diagram.GetSubsystemByName("stereo_camera")
     context = simulator.get_mutable_context()
     camera_context = camera.GetMyMutableContextFromRoot(context)
@@ -51,16 +50,11 @@ def time_render(renderer: str, width: int, height: int, frames: int) -> tuple[fl
 
 
 def real_time_factor(sim_seconds: float, fps: float) -> float:
-    """Real-time factor of a contact-free arm motion (a joint step) with both cameras at ``fps``."""
-    diagram = make_cell_diagram(_scenario("vtk", 640, 480, fps))
-    simulator = Simulator(diagram)
-    context = simulator.get_mutable_context()
-    setpoint = diagram.GetSubsystemByName("arm_setpoint")
-    source = setpoint.get_mutable_source_value(setpoint.GetMyMutableContextFromRoot(context))
-    target = source.get_value().copy()
-    target[0] += 0.5  # swing the base joint by 0.5 rad, away from the parts
-    source.set_value(target)
-    simulator.Initialize()
+    """Real-time factor of the first ``sim_seconds`` of pick-place-truth with both cameras at ``fps``: the
+    approach, a contact-free arm motion from the start pose to above the shell."""
+    scenario = _scenario("vtk", 640, 480, fps)
+    scenario = dc.replace(scenario, task="pick_place_truth")
+    simulator = make_simulator(make_cell_diagram(scenario))
     start = time.perf_counter()
     simulator.AdvanceTo(sim_seconds)
     return sim_seconds / (time.perf_counter() - start)
@@ -94,6 +88,31 @@ def bench_render(*, sim_seconds: float = 2.0, frames: int = 30, renderers: list[
         print("  gl: not measured (no X display and no xvfb-run)")
     rtf_cameras = real_time_factor(sim_seconds, 20.0)
     rtf_free = real_time_factor(sim_seconds, 1.0 / (2 * sim_seconds))
-    print(f"real-time factor, arm joint step of 0.5 rad, {sim_seconds} s simulated, 1 ms plant, VTK:")
+    print(f"real-time factor, approach motion of pick-place, {sim_seconds} s simulated, 1 ms plant, VTK:")
     print(f"  cameras at 20 Hz: {rtf_cameras:6.3f}")
     print(f"  cameras idle:     {rtf_free:6.3f}   (rendering costs {rtf_free / rtf_cameras:4.1f}x)")
+
+
+def physics_real_time_factor(suction_mode: str, plant_time_step: float, cameras: bool = False) -> dict:
+    """Runs pick-place-truth to the end once; returns its report (real_time_factor, success, errors)."""
+    from eyehand.diagrams.run import run_scenario
+
+    scenario = load_scenario("pick-place-truth")
+    scenario = dc.replace(scenario, suction_mode=suction_mode, plant_time_step=plant_time_step,
+                          cameras=dc.replace(scenario.cameras, enabled=cameras))
+    return run_scenario(scenario, name="pick-place-truth")
+
+
+def bench_physics() -> None:
+    """Prints the real-time factor of pick-place-truth for each suction mode and plant step, cameras off,
+    with the force mode at 1 ms as the baseline of the ratios."""
+    print("pick-place-truth, cameras off (real-time factor = simulated s / wall s; > 1 is faster than real time)")
+    print(f"  {'suction':7s} {'step':>7s} {'RTF':>7s} {'vs force 1 ms':>14s} {'error mm':>9s} {'slip mm':>8s}  ok")
+    base = None
+    for mode, step in (("force", 0.001), ("weld", 0.001), ("force", 0.002), ("weld", 0.002)):
+        r = physics_real_time_factor(mode, step)
+        base = base or r["real_time_factor"]
+        print(f"  {mode:7s} {step * 1e3:5.1f}ms {r['real_time_factor']:7.2f} {r['real_time_factor'] / base:13.2f}x "
+              f"{r['placement_error_mm']:9.3f} {r['max_slip_mm']:8.3f}  {r['success']}")
+    r = physics_real_time_factor("force", 0.001, cameras=True)
+    print(f"  with both cameras at 20 Hz (force, 1 ms): RTF {r['real_time_factor']:.2f}")

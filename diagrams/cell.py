@@ -2,13 +2,14 @@
 
 The Diagram holds a MultibodyPlant and SceneGraph with the arm (base A welded to the world), the suction cup
 (tool frame G) welded to the flange E, the table, the phone body P and the back shell S (free bodies resting
-on the table), the optional dot target O and chessboard K, and a StereoCamera that renders the left and right
-images when it captures. Until the inner loop and the supervisor are wired in, the arm holds its start
-configuration with Drake's inverse-dynamics controller (gravity compensated PID).
+on the table), the optional dot target O and chessboard K; a StereoCamera that renders the left and right
+images when it captures; the continuous InnerLoop that turns a tool pose command into joint torques; the
+SuctionGripper; and what commands them, by ``scenario.task``: "hold" keeps the start pose with suction off,
+"pick_place_truth" runs the Supervisor on the true poses of the shell and phone.
 
 Exported ports (stable names):
 
-=========================  ====================================================================
+=========================== ====================================================================
 ``camera.left_image``       ImageRgba8U, left camera L (distorted, noisy, delayed as configured)
 ``camera.right_image``      ImageRgba8U, right camera R
 ``camera.X_WL``             RigidTransform, pose of L in W at capture time (m)
@@ -17,8 +18,14 @@ Exported ports (stable names):
 ``plant.state``             full plant state [q; v]
 ``plant.body_poses``        poses of all bodies in W
 ``arm.state``               arm joint state [q (rad); v (rad/s)]
+``arm.X_WG``                RigidTransform, measured tool pose (m)
+``suction.status``          [sealed, gap (m), pull (N), tilt (rad), part index or -1]
+``supervisor.phase``        phase index into eyehand.systems.supervisor.PHASES ("pick_place_truth" only)
 ``scene_graph.query_object`` QueryObject, for users adding their own sensors
-=========================  ====================================================================
+=========================== ====================================================================
+
+The camera ports are absent when ``cameras.enabled`` is false. Simulate with :func:`make_simulator`, which
+also switches the weld constraint in the "weld" suction mode.
 """
 
 from __future__ import annotations
@@ -27,6 +34,7 @@ import dataclasses as dc
 import os
 
 import numpy as np
+from pydrake.common.value import AbstractValue
 from pydrake.geometry import (
     MakeRenderEngineGl,
     MakeRenderEngineVtk,
@@ -47,13 +55,18 @@ from pydrake.multibody.plant import (
 )
 from pydrake.multibody.tree import ModelInstanceIndex
 from pydrake.solvers import Solve
-from pydrake.systems.controllers import InverseDynamicsController
-from pydrake.systems.framework import Diagram, DiagramBuilder
-from pydrake.systems.primitives import ConstantVectorSource
+from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
+from pydrake.systems.framework import Diagram, DiagramBuilder, EventStatus
+from pydrake.systems.primitives import ConstantValueSource, ConstantVectorSource
 
 from eyehand.diagrams.scenario import Scenario, pose
 from eyehand.models import models_dir
+from eyehand.systems.body_pose import BodyPose
+from eyehand.systems.inner_loop import InnerLoop
 from eyehand.systems.stereo_camera import CameraIntrinsics, StereoCamera
+from eyehand.systems.suction_gripper import SuctionGripper, SuctionTarget
+from eyehand.systems.supervisor import X_SG_GRASP, Supervisor
+from eyehand.vision.parts import PHONE_SIZE, SHELL_SIZE, X_PS_SEATED
 
 RENDERER_NAME = "eyehand_renderer"
 
@@ -70,9 +83,6 @@ ARM_MODELS = {
     "arm6": ArmModel("arm6.sdf", (0.0, 35.0, 10.0, 0.0, 45.0, 0.0)),
     "pa10": ArmModel("pa10.sdf", (0.0, 19.0, 0.0, 113.0, 0.0, 48.0, 0.0)),
 }
-
-# Hold gains of the start-pose controller: stiff enough that gravity sag stays below 0.1 mm.
-_HOLD_KP, _HOLD_KI, _HOLD_KD = 400.0, 10.0, 40.0
 
 
 @dc.dataclass
@@ -134,7 +144,10 @@ def add_cell_models(plant: MultibodyPlant, scenario: Scenario) -> CellModels:
     plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("table", table), RigidTransform([0.35, 0.0, 0.0]))
     phone = parser.AddModels(url="package://eyehand/phone_body.sdf")[0]
     shell = parser.AddModels(url="package://eyehand/back_shell.sdf")[0]
-    plant.SetDefaultFloatingBaseBodyPose(plant.GetBodyByName("phone_body", phone), pose(scenario.X_WP))
+    if scenario.phone_fixed:
+        plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("phone_body", phone), pose(scenario.X_WP))
+    else:
+        plant.SetDefaultFloatingBaseBodyPose(plant.GetBodyByName("phone_body", phone), pose(scenario.X_WP))
     plant.SetDefaultFloatingBaseBodyPose(plant.GetBodyByName("back_shell", shell), pose(scenario.X_WS))
     target = board = None
     if scenario.X_WO is not None:
@@ -211,8 +224,9 @@ def make_cell_diagram(scenario: Scenario, *, meshcat: Meshcat | None = None) -> 
         meshcat: when given, a MeshcatVisualizer draws the scene in it.
 
     Returns:
-        The Diagram, named "cell", with subsystems "plant", "scene_graph", "stereo_camera",
-        "arm_controller", "arm_setpoint" (and "meshcat_visualizer(visualizer)" when asked).
+        The Diagram, named "cell", with subsystems "plant", "scene_graph", "inner_loop", "suction_gripper",
+        "stereo_camera" (when enabled), "supervisor", "shell_pose", "phone_pose" (task pick_place_truth) or
+        "hold_pose", "suction_off" (task hold), and "meshcat_visualizer(visualizer)" when asked.
     """
     builder = DiagramBuilder()
     config = MultibodyPlantConfig(
@@ -222,60 +236,135 @@ def make_cell_diagram(scenario: Scenario, *, meshcat: Meshcat | None = None) -> 
     )
     plant, scene_graph = AddMultibodyPlant(config, builder)
     models = add_cell_models(plant, scenario)
+    cup_body = plant.GetBodyByName("cup", models.cup)
+    shell_body = plant.GetBodyByName("back_shell", models.shell)
+    if scenario.suction_mode == "weld":
+        # The weld holds the shell at the nominal grasp; make_simulator switches it on when the cup seals.
+        X_cup_G = plant.GetFrameByName("G", models.cup).GetFixedPoseInBodyFrame()
+        plant.AddWeldConstraint(cup_body, X_cup_G @ X_SG_GRASP.inverse(), shell_body, RigidTransform())
     plant.Finalize()
-
-    renderer = choose_renderer(scenario.cameras.renderer)
-    add_renderer(scene_graph, renderer)
 
     control_plant = make_arm_control_plant(scenario)
     q0 = solve_start_configuration(scenario, control_plant)
     plant.SetDefaultPositions(models.arm, q0)
-    n = control_plant.num_positions()
-    controller = builder.AddNamedSystem(
-        "arm_controller",
-        InverseDynamicsController(
-            control_plant, np.full(n, _HOLD_KP), np.full(n, _HOLD_KI), np.full(n, _HOLD_KD), False
-        ),
-    )
-    setpoint = builder.AddNamedSystem("arm_setpoint", ConstantVectorSource(np.concatenate([q0, np.zeros(n)])))
-    builder.Connect(setpoint.get_output_port(), controller.get_input_port_desired_state())
-    builder.Connect(plant.get_state_output_port(models.arm), controller.get_input_port_estimated_state())
-    builder.Connect(controller.get_output_port_control(), plant.get_actuation_input_port(models.arm))
+    inner_loop = builder.AddNamedSystem(
+        "inner_loop", InnerLoop(control_plant, q_nominal=q0, command="pose", gains=scenario.inner_loop))
+    builder.Connect(plant.get_state_output_port(models.arm), inner_loop.arm_state_input_port())
+    builder.Connect(inner_loop.arm_torque_output_port(), plant.get_actuation_input_port(models.arm))
 
-    parent_frame_id, X_PL, X_PR = camera_mounting(plant, scene_graph, models, scenario)
-    c = scenario.cameras
-    camera = builder.AddNamedSystem(
-        "stereo_camera",
-        StereoCamera(
-            intrinsics=camera_intrinsics(scenario),
-            parent_frame_id=parent_frame_id,
-            X_PL=X_PL,
-            X_PR=X_PR,
-            fps=c.fps,
-            delay_frames=c.delay_frames,
-            noise_std=c.noise_std,
-            seed=scenario.random_seed,
-            renderer_name=RENDERER_NAME,
-            clipping=(c.near, c.far),
-        ),
-    )
-    builder.Connect(scene_graph.get_query_output_port(), camera.query_object_input_port())
+    targets = [SuctionTarget(shell_body.index(), SHELL_SIZE[0] / 2, SHELL_SIZE[1] / 2),
+               SuctionTarget(plant.GetBodyByName("phone_body", models.phone).index(),
+                             PHONE_SIZE[0] / 2, PHONE_SIZE[1] / 2)]
+    gripper = builder.AddNamedSystem("suction_gripper", SuctionGripper(
+        cup_body_index=cup_body.index(), X_BG=plant.GetFrameByName("G", models.cup).GetFixedPoseInBodyFrame(),
+        targets=targets, params=scenario.suction, apply_forces=scenario.suction_mode == "force"))
+    builder.Connect(plant.get_body_poses_output_port(), gripper.body_poses_input_port())
+    builder.Connect(gripper.spatial_forces_output_port(), plant.get_applied_spatial_force_input_port())
+
+    if scenario.task == "hold":
+        hold = builder.AddNamedSystem("hold_pose", ConstantValueSource(AbstractValue.Make(pose(scenario.X_WG_start))))
+        off = builder.AddNamedSystem("suction_off", ConstantVectorSource([0.0]))
+        builder.Connect(hold.get_output_port(), inner_loop.X_WG_command_input_port())
+        builder.Connect(off.get_output_port(), gripper.suction_command_input_port())
+        supervisor = None
+    else:
+        supervisor = builder.AddNamedSystem("supervisor", Supervisor(
+            X_PS_seated=RigidTransform(X_PS_SEATED), params=scenario.supervisor))
+        for name, body, port in (("shell_pose", shell_body, supervisor.X_WS_input_port()),
+                                 ("phone_pose", plant.GetBodyByName("phone_body", models.phone),
+                                  supervisor.X_WP_input_port())):
+            truth = builder.AddNamedSystem(name, BodyPose(body.index()))
+            builder.Connect(plant.get_body_poses_output_port(), truth.body_poses_input_port())
+            builder.Connect(truth.X_WB_output_port(), port)
+        builder.Connect(inner_loop.X_WG_output_port(), supervisor.X_WG_input_port())
+        builder.Connect(gripper.status_output_port(), supervisor.suction_status_input_port())
+        builder.Connect(supervisor.X_WG_command_output_port(), inner_loop.X_WG_command_input_port())
+        builder.Connect(supervisor.suction_command_output_port(), gripper.suction_command_input_port())
+
+    if scenario.cameras.enabled:
+        add_renderer(scene_graph, choose_renderer(scenario.cameras.renderer))
+        parent_frame_id, X_PL, X_PR = camera_mounting(plant, scene_graph, models, scenario)
+        c = scenario.cameras
+        camera = builder.AddNamedSystem(
+            "stereo_camera",
+            StereoCamera(
+                intrinsics=camera_intrinsics(scenario),
+                parent_frame_id=parent_frame_id,
+                X_PL=X_PL,
+                X_PR=X_PR,
+                fps=c.fps,
+                delay_frames=c.delay_frames,
+                noise_std=c.noise_std,
+                seed=scenario.random_seed,
+                renderer_name=RENDERER_NAME,
+                clipping=(c.near, c.far),
+            ),
+        )
+        builder.Connect(scene_graph.get_query_output_port(), camera.query_object_input_port())
+        builder.ExportOutput(camera.left_image_output_port(), "camera.left_image")
+        builder.ExportOutput(camera.right_image_output_port(), "camera.right_image")
+        builder.ExportOutput(camera.X_WL_output_port(), "camera.X_WL")
+        builder.ExportOutput(camera.X_WR_output_port(), "camera.X_WR")
+        builder.ExportOutput(camera.frame_stamp_output_port(), "camera.frame_stamp")
 
     if meshcat is not None:
         MeshcatVisualizer.AddToBuilder(builder, scene_graph, meshcat)
 
-    builder.ExportOutput(camera.left_image_output_port(), "camera.left_image")
-    builder.ExportOutput(camera.right_image_output_port(), "camera.right_image")
-    builder.ExportOutput(camera.X_WL_output_port(), "camera.X_WL")
-    builder.ExportOutput(camera.X_WR_output_port(), "camera.X_WR")
-    builder.ExportOutput(camera.frame_stamp_output_port(), "camera.frame_stamp")
     builder.ExportOutput(plant.get_state_output_port(), "plant.state")
     builder.ExportOutput(plant.get_body_poses_output_port(), "plant.body_poses")
     builder.ExportOutput(plant.get_state_output_port(models.arm), "arm.state")
+    builder.ExportOutput(inner_loop.X_WG_output_port(), "arm.X_WG")
+    builder.ExportOutput(gripper.status_output_port(), "suction.status")
+    if supervisor is not None:
+        builder.ExportOutput(supervisor.phase_output_port(), "supervisor.phase")
     builder.ExportOutput(scene_graph.get_query_output_port(), "scene_graph.query_object")
     diagram = builder.Build()
     diagram.set_name("cell")
     return diagram
+
+
+def make_simulator(diagram: Diagram, *, integrator_accuracy: float = 1e-4) -> Simulator:
+    """A Simulator for a cell Diagram, initialised, with the inner loop's reference at the arm's pose.
+
+    With a discrete plant the continuous states (the inner loop's reference) are integrated by explicit Euler
+    at the plant's step; with a continuous plant by Drake's error-controlled RK3 at ``integrator_accuracy``.
+
+    In the "weld" suction mode it also switches the shell's weld constraint after every step: on while the
+    suction gripper reports a seal on the shell, off once suction stops.
+    """
+    simulator = Simulator(diagram)
+    context = simulator.get_mutable_context()
+    plant = diagram.GetSubsystemByName("plant")
+    inner_loop = diagram.GetSubsystemByName("inner_loop")
+    models = cell_models(diagram)
+    q0 = plant.GetPositions(plant.GetMyContextFromRoot(context), models.arm)
+    inner_loop.set_reference(inner_loop.GetMyMutableContextFromRoot(context), q0)
+    if plant.time_step() > 0:
+        # The plant steps discretely; the continuous inner loop is integrated in step with it (explicit Euler
+        # at the plant's step: its reference rates are smooth and held over the step anyway).
+        ResetIntegratorFromFlags(simulator, "explicit_euler", plant.time_step())
+    else:
+        simulator.get_mutable_integrator().set_target_accuracy(integrator_accuracy)
+    constraint_ids = plant.GetConstraintIds()
+    if constraint_ids:
+        weld = constraint_ids[0]
+        gripper = diagram.GetSubsystemByName("suction_gripper")
+        plant.SetConstraintActiveStatus(plant.GetMyMutableContextFromRoot(context), weld, False)
+
+        def switch_weld(root_context):
+            status = gripper.status_output_port().Eval(gripper.GetMyContextFromRoot(root_context))
+            command = gripper.suction_command_input_port().Eval(gripper.GetMyContextFromRoot(root_context))[0]
+            plant_context = plant.GetMyMutableContextFromRoot(root_context)
+            active = plant.GetConstraintActiveStatus(plant_context, weld)
+            if not active and status[0] > 0.5 and status[4] == 0:
+                plant.SetConstraintActiveStatus(plant_context, weld, True)
+            elif active and command < 0.5:
+                plant.SetConstraintActiveStatus(plant_context, weld, False)
+            return EventStatus.Succeeded()
+
+        simulator.set_monitor(switch_weld)
+    simulator.Initialize()
+    return simulator
 
 
 def cell_models(diagram: Diagram) -> CellModels:
@@ -285,7 +374,7 @@ def cell_models(diagram: Diagram) -> CellModels:
     def instance(name):
         return plant.GetModelInstanceByName(name) if plant.HasModelInstanceNamed(name) else None
 
-    arm = instance("arm6") or instance("pa10")
+    arm = instance("arm6") if plant.HasModelInstanceNamed("arm6") else instance("pa10")
     return CellModels(
         arm, instance("suction_cup"), instance("table"), instance("phone_body"), instance("back_shell"),
         instance("dot_target"), instance("chessboard"),

@@ -3,7 +3,9 @@
     eyehand scenarios                          built-in scenarios, one line each
     eyehand describe SCENARIO --out DIR        diagram.json and a picture of the Diagram
     eyehand snapshot SCENARIO --out DIR        left.png, right.png and truth.json at t = 0
+    eyehand run SCENARIO --out DIR             simulate the task: report.json, plots.png, replay.html
     eyehand bench render                       render cost per frame and real-time factor
+    eyehand bench physics                      real-time factor of pick-place-truth per suction mode and step
 
 SCENARIO is a built-in name or a path to a YAML file (see eyehand.diagrams.scenario).
 """
@@ -47,11 +49,33 @@ def _cmd_snapshot(args) -> int:
     return 0
 
 
-def _cmd_bench(args) -> int:
-    from eyehand.diagrams.bench import bench_render
+def _cmd_run(args) -> int:
+    from eyehand.diagrams.run import run_scenario
 
-    bench_render(sim_seconds=args.sim_seconds, frames=args.frames,
-                 renderers=args.renderers.split(",") if args.renderers else None)
+    scenario = load_scenario(args.scenario)
+    out = _out_dir(args.out)
+    meshcat = None
+    if not args.no_replay:
+        from pydrake.geometry import Meshcat, MeshcatParams
+
+        meshcat = Meshcat(MeshcatParams(host="localhost"))  # serves on this machine only
+    report = run_scenario(scenario, name=str(args.scenario), out=out, meshcat=meshcat, progress=True)
+    verdict = "succeeded" if report["success"] else f"did not succeed ({report['final_phase']} {report['failure']})"
+    print(f"{args.scenario} {verdict}: placement error {report['placement_error_mm']:.3f} mm, "
+          f"{report['placement_error_deg']:.3f} deg; slip {report['max_slip_mm']:.3f} mm; "
+          f"real-time factor {report['real_time_factor']:.2f}")
+    print(f"wrote {out / 'report.json'}, {out / 'plots.png'}" + ("" if args.no_replay else f", {out / 'replay.html'}"))
+    return 0
+
+
+def _cmd_bench(args) -> int:
+    from eyehand.diagrams import bench
+
+    if args.bench == "render":
+        bench.bench_render(sim_seconds=args.sim_seconds, frames=args.frames,
+                           renderers=args.renderers.split(",") if args.renderers else None)
+    else:
+        bench.bench_physics()
     return 0
 
 
@@ -73,6 +97,11 @@ def make_parser() -> argparse.ArgumentParser:
         p.add_argument("scenario", help="built-in scenario name or YAML file")
         p.add_argument("--out", required=True, help="output directory")
         p.set_defaults(func=func)
+    run = sub.add_parser("run", help="simulate a scenario's task and write report.json, plots and a replay")
+    run.add_argument("scenario", help="built-in scenario name or YAML file")
+    run.add_argument("--out", required=True, help="output directory")
+    run.add_argument("--no-replay", action="store_true", help="skip the Meshcat recording (replay.html)")
+    run.set_defaults(func=_cmd_run)
     bench = sub.add_parser("bench", help="benchmarks that print figures")
     bench_sub = bench.add_subparsers(dest="bench", required=True)
     render = bench_sub.add_parser("render", help="render cost per frame and simulation real-time factor")
@@ -80,6 +109,8 @@ def make_parser() -> argparse.ArgumentParser:
     render.add_argument("--sim-seconds", type=float, default=2.0, help="simulated seconds of arm motion")
     render.add_argument("--renderers", help="comma-separated renderers to time alone (vtk, gl); default all")
     render.set_defaults(func=_cmd_bench)
+    bench_sub.add_parser("physics", help="real-time factor of pick-place-truth, per suction mode and plant step"
+                         ).set_defaults(func=_cmd_bench)
     return parser
 
 

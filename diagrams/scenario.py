@@ -21,9 +21,15 @@ from pydrake.common.schema import Rotation, Transform
 from pydrake.common.yaml import yaml_load_typed
 from pydrake.math import RigidTransform, RollPitchYaw
 
+from eyehand.systems.inner_loop import InnerLoopGains
+from eyehand.systems.suction_gripper import SuctionParams
+from eyehand.systems.supervisor import SupervisorParams
+
 SCENARIO_DIR = Path(__file__).parent / "scenarios"
 
 ARMS = ("arm6", "pa10")
+TASKS = ("hold", "pick_place_truth")
+SUCTION_MODES = ("force", "weld")
 MOUNTINGS = ("eye_to_hand", "eye_in_hand")
 RENDERERS = ("auto", "vtk", "gl")
 
@@ -42,6 +48,8 @@ class StereoCameraConfig:
     is (0, 0).
     """
 
+    # False leaves the cameras out of the Diagram (for controllers that do not look, and for benchmarks).
+    enabled: bool = True
     # "eye_to_hand": the rig is fixed in the world W; "eye_in_hand": the rig is carried by the flange E.
     mounting: str = "eye_to_hand"
     # Pose of the rig frame in its parent (W for eye_to_hand, E for eye_in_hand) (m, rad).
@@ -96,9 +104,21 @@ class Scenario:
     X_WP: Transform = dc.field(
         default_factory=lambda: Transform(translation=[0.45, -0.06, 0.007])
     )
+    # The phone lies in a fixture (welded to the table at X_WP); false makes it a free body on the table.
+    phone_fixed: bool = True
     # Optional dot target O (seed 001) and chessboard K, welded to the table when given (m, rad).
     X_WO: Transform | None = None
     X_WK: Transform | None = None
+    # What drives the arm: "hold" keeps the start pose; "pick_place_truth" runs the Supervisor on true poses.
+    task: str = "hold"
+    # "force": the cup pulls with vacuum pressure x area (SuctionGripper); "weld": a weld constraint holds
+    # the shell from the moment the cup seals (faster; needs the discrete plant).
+    suction_mode: str = "force"
+    suction: SuctionParams = dc.field(default_factory=SuctionParams)
+    inner_loop: InnerLoopGains = dc.field(default_factory=InnerLoopGains)
+    supervisor: SupervisorParams = dc.field(default_factory=SupervisorParams)
+    # Simulated time after which `eyehand run` stops if the task has not ended (s).
+    t_max: float = 20.0
     # Plant time step (s); 0 makes the plant continuous (integrated with error control).
     plant_time_step: float = 0.001
     # Seed of every random draw (image noise and later perturbations).
@@ -110,6 +130,15 @@ class Scenario:
         _check_choice("arm", self.arm, ARMS)
         _check_choice("cameras.mounting", c.mounting, MOUNTINGS)
         _check_choice("cameras.renderer", c.renderer, RENDERERS)
+        _check_choice("task", self.task, TASKS)
+        _check_choice("suction_mode", self.suction_mode, SUCTION_MODES)
+        if self.suction_mode == "weld" and self.plant_time_step == 0:
+            raise ScenarioError("suction_mode: 'weld' needs a discrete plant (plant_time_step > 0)")
+        for group in ("suction", "inner_loop", "supervisor"):
+            for f in dc.fields(getattr(self, group)):
+                value = getattr(getattr(self, group), f.name)
+                _check_positive(f"{group}.{f.name}", value)
+        _check_positive("t_max", self.t_max)
         for name in ("fx", "fy", "fps", "baseline", "near"):
             _check_positive(f"cameras.{name}", getattr(c, name))
         for name in ("width", "height"):
@@ -237,6 +266,9 @@ def _check_type(value, hint, path: str) -> None:
         if not isinstance(value, dict):
             raise ScenarioError(f"{path}: expected a mapping of {hint.__name__} fields (got {value!r})")
         _check_shape(value, hint, path + ".")
+    elif hint is bool:
+        if not isinstance(value, bool):
+            raise ScenarioError(f"{path}: expected true or false (got {value!r})")
     elif hint is float:
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise ScenarioError(f"{path}: expected a number (got {value!r})")

@@ -9,10 +9,9 @@ import cv2
 import numpy as np
 from pydrake.geometry import ClippingRange, ColorRenderCamera, RenderCameraCore
 from pydrake.math import RigidTransform, RotationMatrix
-from pydrake.systems.analysis import Simulator
 from pydrake.systems.sensors import CameraInfo
 
-from eyehand.diagrams.cell import RENDERER_NAME, make_cell_diagram
+from eyehand.diagrams.cell import RENDERER_NAME, make_cell_diagram, make_simulator
 from eyehand.diagrams.scenario import Scenario
 from eyehand.diagrams.truth import camera_truth
 
@@ -20,9 +19,7 @@ from eyehand.diagrams.truth import camera_truth
 def capture_initial(scenario: Scenario):
     """Builds the cell, initialises it (the first capture happens then) and returns (diagram, context)."""
     diagram = make_cell_diagram(scenario)
-    simulator = Simulator(diagram)
-    simulator.get_mutable_context().SetTime(0.0)
-    simulator.Initialize()
+    simulator = make_simulator(diagram)
     return diagram, simulator, simulator.get_context()
 
 

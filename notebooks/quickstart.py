@@ -14,51 +14,72 @@
 # %% [markdown]
 # # eyehand quick start
 #
-# Build the cell Diagram of a built-in scenario from Python, simulate it for a moment, and look at what the
-# two cameras see beside the ground truth. In the test suite this runs with `EYEHAND_TEST_MODE=1`, which
-# shortens the simulation.
+# Build the cell Diagram of the built-in scenario `pick-place-truth` from Python, simulate the ground-truth
+# pick and place, look at what a camera sees, and plot the shell's height and the suction force. In the test
+# suite this runs with `EYEHAND_TEST_MODE=1`, which stops the simulation early.
 
 # %%
 import os
 
 import matplotlib.pyplot as plt
 import numpy as np
-from pydrake.systems.analysis import Simulator
 
-from eyehand.diagrams.cell import make_cell_diagram
+from eyehand.diagrams.cell import make_cell_diagram, make_simulator
 from eyehand.diagrams.scenario import builtin_scenarios, load_scenario
 from eyehand.diagrams.truth import camera_truth
+from eyehand.systems.supervisor import PHASES
 
 TEST_MODE = os.environ.get("EYEHAND_TEST_MODE") == "1"
 print("built-in scenarios:", ", ".join(builtin_scenarios()))
 
 # %% [markdown]
-# A scenario is a typed dataclass loaded from YAML; change any field in Python before building.
+# A scenario is a typed dataclass loaded from YAML; change any field in Python before building. Here the
+# cameras render at 10 Hz to save time; the weld suction mode would be faster still.
 
 # %%
-scenario = load_scenario("arm6-eye-in-hand")
-scenario.cameras.noise_std = 2.0  # grey levels
+scenario = load_scenario("pick-place-truth")
+scenario.cameras.fps = 10.0
 diagram = make_cell_diagram(scenario)
-simulator = Simulator(diagram)
-simulator.Initialize()
-simulator.AdvanceTo(0.06 if TEST_MODE else 1.0)
+simulator = make_simulator(diagram)
 context = simulator.get_context()
-print("frame stamp [capture time (s), index]:", diagram.GetOutputPort("camera.frame_stamp").Eval(context))
+plant = diagram.GetSubsystemByName("plant")
+shell = plant.GetBodyByName("back_shell")
+
+t_end = 3.2 if TEST_MODE else scenario.t_max
+times, heights, pulls, phases = [], [], [], []
+while context.get_time() < t_end:
+    simulator.AdvanceTo(context.get_time() + 0.02)
+    times.append(context.get_time())
+    heights.append(plant.EvalBodyPoseInWorld(plant.GetMyContextFromRoot(context), shell).translation()[2])
+    pulls.append(diagram.GetOutputPort("suction.status").Eval(context)[2])
+    phases.append(PHASES[int(diagram.GetOutputPort("supervisor.phase").Eval(context)[0])])
+    if phases[-1] in ("done", "failed"):
+        break
+print("final phase:", phases[-1], "at", round(times[-1], 2), "s")
 
 # %% [markdown]
-# The left and right images, with the projected ground-truth outline corners of the shell (S) and phone (P).
+# The shell's height and the cup's pull over the task.
+
+# %%
+fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
+ax1.plot(times, 1e3 * np.array(heights))
+ax1.set_ylabel("shell height z_WS (mm)")
+ax2.plot(times, pulls)
+ax2.set_ylabel("suction pull (N)")
+ax2.set_xlabel("time (s)")
+fig.tight_layout()
+assert max(heights) > 0.02, "the shell was lifted"  # more than 2 cm above the table
+
+# %% [markdown]
+# What the left camera sees now, with the ground-truth outline corners of the shell (S) and phone (P).
 
 # %%
 truth = camera_truth(diagram, context)
-fig, axes = plt.subplots(1, 2, figsize=(11, 4))
-for ax, side in zip(axes, ("left", "right"), strict=True):
-    image = diagram.GetOutputPort(f"camera.{side}_image").Eval(context).data[..., :3]
-    ax.imshow(image)
-    for key, colour in (("shell_corners_px", "yellow"), ("phone_corners_px", "red")):
-        uv = np.array(truth[side][key])
-        ax.plot(*np.vstack([uv, uv[:1]]).T, "+-", color=colour, lw=0.8)
-    ax.set_title(f"{side} camera")
-    ax.set_xlabel("u (px)")
-    ax.set_ylabel("v (px)")
-fig.tight_layout()
-assert all(np.isfinite(np.array(truth[s]["shell_corners_px"])).all() for s in truth)
+image = diagram.GetOutputPort("camera.left_image").Eval(context).data[..., :3]
+fig, ax = plt.subplots(figsize=(6, 4.5))
+ax.imshow(image)
+for key, colour in (("shell_corners_px", "yellow"), ("phone_corners_px", "red")):
+    uv = np.array(truth["left"][key])
+    ax.plot(*np.vstack([uv, uv[:1]]).T, "+-", color=colour, lw=0.8)
+ax.set_xlabel("u (px)")
+ax.set_ylabel("v (px)")

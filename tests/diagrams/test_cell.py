@@ -5,9 +5,8 @@ import json
 
 import numpy as np
 import pytest
-from pydrake.systems.analysis import Simulator
 
-from eyehand.diagrams.cell import make_cell_diagram
+from eyehand.diagrams.cell import make_cell_diagram, make_simulator
 from eyehand.diagrams.describe import describe_diagram
 from eyehand.diagrams.scenario import builtin_scenarios, load_scenario
 from eyehand.diagrams.snapshot import capture_initial, image_array
@@ -17,7 +16,7 @@ from tests.conftest import OVERHEAD, scenario_from
 
 EXPORTED_OUTPUTS = [
     "camera.left_image", "camera.right_image", "camera.X_WL", "camera.X_WR", "camera.frame_stamp",
-    "plant.state", "plant.body_poses", "arm.state", "scene_graph.query_object",
+    "plant.state", "plant.body_poses", "arm.state", "arm.X_WG", "suction.status", "scene_graph.query_object",
 ]
 
 
@@ -31,9 +30,11 @@ def test_there_are_the_three_required_scenarios():
 def test_builtin_scenario_builds_advances_and_sees_every_corner(name):
     scenario = load_scenario(name)
     diagram = make_cell_diagram(scenario)
-    assert [diagram.get_output_port(i).get_name() for i in range(diagram.num_output_ports())] == EXPORTED_OUTPUTS
-    simulator = Simulator(diagram)
-    simulator.Initialize()
+    expected = list(EXPORTED_OUTPUTS)
+    if scenario.task != "hold":
+        expected.insert(-1, "supervisor.phase")
+    assert [diagram.get_output_port(i).get_name() for i in range(diagram.num_output_ports())] == expected
+    simulator = make_simulator(diagram)
     context = simulator.get_context()
     plant = diagram.GetSubsystemByName("plant")
     q_arm0 = diagram.GetOutputPort("arm.state").Eval(context)[: plant.num_actuators()].copy()
@@ -49,9 +50,11 @@ def test_builtin_scenario_builds_advances_and_sees_every_corner(name):
 
     simulator.AdvanceTo(0.1)
     q_arm = diagram.GetOutputPort("arm.state").Eval(context)[: plant.num_actuators()]
-    # The hold controller keeps the arm within 1 mrad of its start (gravity sag of a PID hold at these gains
-    # is about 0.1 mrad); the parts rest on the table within 0.1 mm (hydroelastic contact, no sinking).
-    np.testing.assert_allclose(q_arm, q_arm0, atol=1e-3)
+    # The inner loop holds the arm within 1 mrad of its start (computed torque with gravity compensation on an
+    # exact model: the residual is the integrator's error); the parts rest on the table within 0.1 mm
+    # (hydroelastic contact, no sinking).
+    if scenario.task == "hold":
+        np.testing.assert_allclose(q_arm, q_arm0, atol=1e-3)
     for key, X0 in parts0.items():
         X = part_poses(diagram, context)[key]
         assert np.linalg.norm(X[:3, 3] - X0[:3, 3]) < 1e-4, key
@@ -85,10 +88,10 @@ def test_describe_lists_every_subsystem_with_its_period():
     description = describe_diagram(make_cell_diagram(scenario))
     json.dumps(description)  # JSON-ready
     by_name = {s["name"]: s for s in description["subsystems"]}
-    assert {"plant", "scene_graph", "stereo_camera", "arm_controller", "arm_setpoint"} <= set(by_name)
+    assert {"plant", "scene_graph", "stereo_camera", "inner_loop", "suction_gripper", "hold_pose"} <= set(by_name)
     assert by_name["stereo_camera"]["update_period_s"] == pytest.approx(1 / scenario.cameras.fps)
     assert by_name["plant"]["update_period_s"] == pytest.approx(scenario.plant_time_step)
-    assert by_name["arm_controller"]["update_period_s"] == "continuous"
+    assert by_name["inner_loop"]["update_period_s"] == "continuous"
     exported = [p["exported_as"] for s in description["subsystems"] for p in s["exported_outputs"]]
     assert sorted(exported) == sorted(EXPORTED_OUTPUTS)
     assert {"exported_as": "camera.X_WL", "port": "X_WL"} in by_name["stereo_camera"]["exported_outputs"]
@@ -108,6 +111,6 @@ def test_meshcat_visualisation_is_optional_and_works():
     meshcat = Meshcat()  # serves on localhost only
     diagram = make_cell_diagram(load_scenario("arm6-eye-to-hand"), meshcat=meshcat)
     assert diagram.HasSubsystemNamed("meshcat_visualizer(visualizer)")
-    simulator = Simulator(diagram)
+    simulator = make_simulator(diagram)
     simulator.AdvanceTo(0.02)
     assert meshcat.HasPath("/drake/visualizer/back_shell")

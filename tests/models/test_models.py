@@ -51,10 +51,10 @@ EXPECTED = {
 # Flat parts: (box size [m], hydroelastic modulus or None for rigid, mu).
 FLAT_PARTS = {
     "phone_body": ((0.15, 0.07, 0.007), 1e7, 0.5),
-    "back_shell": ((0.15, 0.07, 0.003), 1e7, 0.6),
+    "back_shell": ((0.15, 0.07, 0.003), None, 0.6),
     "dot_target": ((0.12, 0.12, 0.002), 1e7, 0.5),
     "chessboard": ((0.24, 0.18, 0.003), 1e7, 0.5),
-    "table": ((1.2, 0.9, 0.04), None, 0.6),
+    "table": ((1.2, 0.9, 0.04), 1e7, 0.6),
 }
 
 ARM_EFFORTS = {
@@ -169,9 +169,9 @@ def test_collision_geometry_is_hydroelastic(name):
         # carry a modulus, rigid ones do not.
         assert props.HasProperty("hydroelastic", "compliance_type")
         friction = props.GetProperty("material", "coulomb_friction")
-        if name == "table":
+        if name in FLAT_PARTS and FLAT_PARTS[name][1] is None:  # rigid (the shell: all it touches is soft)
             assert not props.HasProperty("hydroelastic", "hydroelastic_modulus")
-            assert friction.dynamic_friction() == pytest.approx(0.6)
+            assert friction.dynamic_friction() == pytest.approx(FLAT_PARTS[name][2])
         else:
             assert props.HasProperty("hydroelastic", "hydroelastic_modulus")
             assert props.HasProperty("material", "hunt_crossley_dissipation")
@@ -181,13 +181,14 @@ def test_collision_geometry_is_hydroelastic(name):
         assert len(geoms) == 1
         props = inspector.GetProximityProperties(gid)
         assert props.GetProperty("hydroelastic", "hydroelastic_modulus") == 5e6
-        assert props.GetProperty("hydroelastic", "resolution_hint") == 0.005
+        # Coarse on purpose: the cup face is flat, and a finer mesh only multiplies contact polygons.
+        assert props.GetProperty("hydroelastic", "resolution_hint") == 0.05
         assert props.GetProperty("material", "coulomb_friction").dynamic_friction() == pytest.approx(0.8)
 
 
 def test_all_collision_geometry_makes_hydroelastic_contact():
     """Strict hydroelastic contact (no point fallback) between every part and
-    the rigid table: ComputeContactSurfaces throws if a geometry has no
+    the table: ComputeContactSurfaces throws if a geometry has no
     hydroelastic representation."""
     builder, plant, scene_graph, parser = _make()
     plant.set_contact_model(ContactModel.kHydroelastic)

@@ -3,18 +3,16 @@
 import numpy as np
 import pytest
 from pydrake.math import RigidTransform
-from pydrake.systems.analysis import Simulator
 from pydrake.systems.sensors import ImageRgba8U
 
-from eyehand.diagrams.cell import make_cell_diagram
+from eyehand.diagrams.cell import make_cell_diagram, make_simulator
 from eyehand.diagrams.scenario import load_scenario
 from tests.conftest import OVERHEAD, scenario_from
 
 
 def _simulate(scenario, t_end):
     diagram = make_cell_diagram(scenario)
-    simulator = Simulator(diagram)
-    simulator.Initialize()
+    simulator = make_simulator(diagram)
     if t_end > 0:
         simulator.AdvanceTo(t_end)
     return diagram, simulator.get_context()

@@ -1,0 +1,149 @@
+"""Running a whole scenario: ``eyehand run SCENARIO --out DIR`` writes report.json, plots and replay.html."""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from eyehand.diagrams.cell import cell_models, choose_renderer, make_cell_diagram, make_simulator
+from eyehand.diagrams.scenario import Scenario
+from eyehand.systems.supervisor import LIFT, PHASES, PLACE
+from eyehand.vision.parts import X_PS_SEATED
+from eyehand.vision.resolved_rate import rotation_log
+
+RECORD_PERIOD = 0.01  # the runner advances and records in steps of this (s)
+
+
+def placement_error(X_WP: np.ndarray, X_WS: np.ndarray) -> tuple[float, float]:
+    """Position (mm) and rotation (deg) error of the shell's pose on the phone against its seat X_PS_seated."""
+    X_PS = np.linalg.inv(X_WP) @ X_WS
+    E = np.linalg.inv(X_PS_SEATED) @ X_PS
+    return 1e3 * float(np.linalg.norm(E[:3, 3])), float(np.degrees(np.linalg.norm(rotation_log(E[:3, :3]))))
+
+
+class _Progress:
+    """A one-line text progress bar on stderr (silent when stderr is not a terminal, except at the end)."""
+
+    def __init__(self, total: float, enabled: bool):
+        self.total, self.enabled, self.shown = total, enabled and sys.stderr.isatty(), -1
+
+    def update(self, t: float, phase: str):
+        k = int(40 * min(1.0, t / self.total))
+        if self.enabled and k != self.shown:
+            sys.stderr.write(f"\r[{'#' * k}{'.' * (40 - k)}] {t:6.2f} s  {phase:10s}")
+            sys.stderr.flush()
+            self.shown = k
+
+    def close(self):
+        if self.enabled:
+            sys.stderr.write("\n")
+
+
+def run_scenario(scenario: Scenario, *, name: str = "", out: Path | None = None, meshcat=None,
+                 progress: bool = False) -> dict:
+    """Simulates ``scenario`` until its task ends (done or failed) or ``t_max``; returns the report.
+
+    With ``out`` it also writes report.json, plots.png and, when ``meshcat`` is given, replay.html there.
+    """
+    diagram = make_cell_diagram(scenario, meshcat=meshcat)
+    simulator = make_simulator(diagram)
+    context = simulator.get_mutable_context()
+    plant = diagram.GetSubsystemByName("plant")
+    plant_context = plant.GetMyContextFromRoot(context)
+    models = cell_models(diagram)
+    shell = plant.GetBodyByName("back_shell", models.shell)
+    phone = plant.GetBodyByName("phone_body", models.phone)
+    cup_G = plant.GetFrameByName("G", models.cup)
+    supervisor = diagram.GetSubsystemByName("supervisor") if diagram.HasSubsystemNamed("supervisor") else None
+    visualizer = None
+    if meshcat is not None:
+        visualizer = diagram.GetSubsystemByName("meshcat_visualizer(visualizer)")
+        visualizer.StartRecording(False)
+
+    rows, X_GS_sealed, max_slip = [], None, 0.0
+    bar = _Progress(scenario.t_max, progress)
+    wall_start = time.perf_counter()
+    while True:
+        t = context.get_time()
+        status = diagram.GetOutputPort("suction.status").Eval(context)
+        X_WS = plant.EvalBodyPoseInWorld(plant_context, shell).GetAsMatrix4()
+        X_WG = cup_G.CalcPoseInWorld(plant_context).GetAsMatrix4()
+        X_GS = np.linalg.inv(X_WG) @ X_WS
+        index = int(diagram.GetOutputPort("supervisor.phase").Eval(context)[0]) if supervisor else -1
+        phase = PHASES[index] if supervisor else "hold"
+        if LIFT <= index <= PLACE:  # the shell is carried: from the lift until the release
+            if X_GS_sealed is None:
+                X_GS_sealed = X_GS
+            max_slip = max(max_slip, 1e3 * float(np.linalg.norm(X_GS[:3, 3] - X_GS_sealed[:3, 3])))
+        rows.append([t, X_WS[2, 3], status[2], status[0], status[1], *X_WG[:3, 3]])
+        bar.update(t, phase)
+        if phase in ("done", "failed") or t >= scenario.t_max - 1e-9:
+            break
+        simulator.AdvanceTo(min(scenario.t_max, t + RECORD_PERIOD))
+    wall = time.perf_counter() - wall_start
+    bar.close()
+
+    X_WP = plant.EvalBodyPoseInWorld(plant_context, phone).GetAsMatrix4()
+    err_mm, err_deg = placement_error(X_WP, X_WS)
+    sim_time = context.get_time()
+    log = supervisor.phase_log(supervisor.GetMyContextFromRoot(context)) if supervisor else [("hold", 0.0)]
+    tol_mm, tol_deg, tol_slip = 0.5, 0.5, 1.0
+    report = {
+        "scenario": name,
+        "seed": scenario.random_seed,
+        "sim_time_s": sim_time,
+        "wall_time_s": wall,
+        "real_time_factor": sim_time / wall if wall > 0 else None,
+        "plant_time_step_s": scenario.plant_time_step,
+        "renderer": choose_renderer(scenario.cameras.renderer) if scenario.cameras.enabled else "none",
+        "suction_mode": scenario.suction_mode,
+        "success": bool(phase == "done" and err_mm <= tol_mm and err_deg <= tol_deg and max_slip <= tol_slip),
+        "success_criteria": {"placement_error_mm": tol_mm, "placement_error_deg": tol_deg, "max_slip_mm": tol_slip},
+        "placement_error_mm": err_mm,
+        "placement_error_deg": err_deg,
+        "max_slip_mm": max_slip,
+        "final_phase": phase,
+        "failure": supervisor.failure(supervisor.GetMyContextFromRoot(context)) if supervisor else "",
+        "phases": [{"name": n, "start_s": s} for n, s in log],
+    }
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "report.json").write_text(json.dumps(report, indent=2) + "\n")
+        _plot(np.array(rows), log, out / "plots.png")
+        if visualizer is not None:
+            visualizer.StopRecording()
+            visualizer.PublishRecording()
+            (out / "replay.html").write_text(meshcat.StaticHtml())
+    return report
+
+
+def _plot(rows: np.ndarray, log, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    t = rows[:, 0]
+    fig, axes = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
+    axes[0].plot(t, 1e3 * rows[:, 1])
+    axes[0].set_ylabel("shell height z_WS (mm)")
+    axes[1].plot(t, rows[:, 2])
+    axes[1].set_ylabel("suction pull (N)")
+    for k, label in enumerate(("x", "y", "z")):
+        axes[2].plot(t, 1e3 * rows[:, 5 + k], label=f"p_WG {label}")
+    axes[2].set_ylabel("tool position (mm)")
+    axes[2].set_xlabel("time (s)")
+    axes[2].legend(loc="best", fontsize=8)
+    for ax in axes:
+        for _, start in log:
+            ax.axvline(start, color="0.8", lw=0.8)
+    for name, start in log:
+        axes[0].text(start, axes[0].get_ylim()[1], name, rotation=90, va="top", fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+

@@ -1,0 +1,218 @@
+"""Supervisor: the task phases of the two-step assembly (pick the back shell, place it on the phone)."""
+
+import dataclasses as dc
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.math import RigidTransform, RotationMatrix
+from pydrake.systems.framework import BasicVector, LeafSystem
+
+from eyehand.vision.resolved_rate import rotation_log
+
+PHASES = ("approach", "descend", "seal", "lift", "transfer", "align", "descend", "release", "retreat", "done",
+          "failed")
+APPROACH, DESCEND, SEAL, LIFT, TRANSFER, ALIGN, PLACE, RELEASE, RETREAT, DONE, FAILED = range(len(PHASES))
+
+# The tool's grasp of the shell: cup face G on the shell's top-face centre S, cup axis into the face
+# (z_G = -z_S), x_G = -x_S (the arm's natural wrist orientation over a part lying along the world x axis).
+X_SG_GRASP = RigidTransform(RotationMatrix.MakeZRotation(np.pi) @ RotationMatrix.MakeXRotation(np.pi), [0, 0, 0])
+
+
+@dc.dataclass
+class SupervisorParams:
+    """Heights (m), tolerances (m, deg), dwell times and timeouts (s) of the task phases."""
+
+    period: float = 0.01  # update period (s)
+    approach_height: float = 0.05  # above the grasp, before descending
+    press_depth: float = 0.001  # how far below the face the cup is commanded when picking (m)
+    place_press_depth: float = 0.0005  # how far below the seat the shell is commanded when placing (m)
+    lift_height: float = 0.08
+    transfer_height: float = 0.04  # above the seat at the end of the transfer
+    align_height: float = 0.006  # above the seat for the fine alignment
+    retreat_height: float = 0.06
+    reach_tol: float = 0.001  # position tolerance for "reached" (m)
+    reach_tol_deg: float = 0.5
+    align_tol: float = 0.0002  # tighter tolerance of the align phase (m)
+    align_tol_deg: float = 0.1
+    seal_dwell: float = 0.2  # sealed this long before lifting (s)
+    release_dwell: float = 0.4  # suction off this long before retreating (s)
+    timeout: float = 6.0  # any phase longer than this fails the task (s)
+
+
+@dc.dataclass
+class _State:
+    phase: int = APPROACH
+    t_start: float = 0.0
+    log: tuple = ()  # ((phase name, start time (s)), ...)
+    X_SG_held: RigidTransform | None = None  # grasp measured at the end of the lift
+    t_sealed: float | None = None
+    failure: str = ""
+
+
+class Supervisor(LeafSystem):
+    """Sequences the assembly: approach, descend, seal, lift, transfer, align, descend, release, retreat.
+
+    .. pydrake_system::
+
+        name: Supervisor
+        input_ports:
+        - X_WG
+        - X_WS
+        - X_WP
+        - suction_status
+        output_ports:
+        - X_WG_command
+        - suction_command
+        - phase
+
+    Frames: W world; G tool (cup face); S back shell (top-face centre); P phone body (top-face centre). X_WS and
+    X_WP are the poses the supervisor believes (ground truth, or a vision estimate); the goal is the shell
+    seated on the phone, X_PS = X_PS_seated.
+
+    The phase (abstract state) advances on periodic updates every ``params.period`` s: a motion phase ends
+    when the measured tool pose X_WG is within tolerance of its target; the seal phase when the cup has been
+    sealed for ``seal_dwell``; the release phase after ``release_dwell``. A phase lasting longer than
+    ``timeout`` moves to "failed", and the tool then holds still. The grasp X_SG actually obtained is measured
+    at the end of the lift, and the place target is X_WG = X_WP X_PS_seated X_SG_held, so a grasp offset does
+    not become a placement error. ``phase`` is the phase index into PHASES; ``phase_log(context)`` gives each
+    phase with its start time (s).
+    """
+
+    def __init__(self, *, X_PS_seated: RigidTransform, params: SupervisorParams | None = None):
+        super().__init__()
+        self.params = params or SupervisorParams()
+        self.period_s = self.params.period
+        self._X_PS_seated = X_PS_seated
+        pose = AbstractValue.Make(RigidTransform())
+        self._X_WG_port = self.DeclareAbstractInputPort("X_WG", pose)
+        self._X_WS_port = self.DeclareAbstractInputPort("X_WS", pose)
+        self._X_WP_port = self.DeclareAbstractInputPort("X_WP", pose)
+        self._status_port = self.DeclareVectorInputPort("suction_status", 5)
+        self._state_index = self.DeclareAbstractState(AbstractValue.Make(_State()))
+        self.DeclareInitializationUnrestrictedUpdateEvent(self._initialize)
+        self.DeclarePeriodicUnrestrictedUpdateEvent(self.period_s, 0.0, self._update)
+        self._X_WGd_index = self.DeclareAbstractState(AbstractValue.Make(RigidTransform()))
+        ticket = {self.abstract_state_ticket(self._state_index), self.abstract_state_ticket(self._X_WGd_index)}
+        self._command_port = self.DeclareAbstractOutputPort(
+            "X_WG_command", lambda: AbstractValue.Make(RigidTransform()), self._calc_command,
+            prerequisites_of_calc=ticket)
+        self._suction_port = self.DeclareVectorOutputPort("suction_command", 1, self._calc_suction,
+                                                          prerequisites_of_calc=ticket)
+        self._phase_port = self.DeclareVectorOutputPort("phase", 1, self._calc_phase, prerequisites_of_calc=ticket)
+
+    def X_WG_input_port(self):
+        return self._X_WG_port
+
+    def X_WS_input_port(self):
+        return self._X_WS_port
+
+    def X_WP_input_port(self):
+        return self._X_WP_port
+
+    def suction_status_input_port(self):
+        return self._status_port
+
+    def X_WG_command_output_port(self):
+        return self._command_port
+
+    def suction_command_output_port(self):
+        return self._suction_port
+
+    def phase_output_port(self):
+        return self._phase_port
+
+    def phase_log(self, context) -> list[tuple[str, float]]:
+        """Each phase entered, with its start time (s)."""
+        return list(self._state(context).log)
+
+    def failure(self, context) -> str:
+        """Why the task failed, or "" when it has not."""
+        return self._state(context).failure
+
+    def phase(self, context) -> str:
+        return PHASES[self._state(context).phase]
+
+    # Implementation.
+    def _state(self, context) -> _State:
+        return context.get_abstract_state(self._state_index).get_value()
+
+    def _initialize(self, context, state):
+        t = context.get_time()
+        s = _State(phase=APPROACH, t_start=t, log=(("approach", t),))
+        state.get_mutable_abstract_state(self._state_index).set_value(s)
+        state.get_mutable_abstract_state(self._X_WGd_index).set_value(self._target(context, s))
+
+    def _target(self, context, s: _State) -> RigidTransform:
+        """The tool pose commanded in the phase of ``s``."""
+        p = self.params
+        X_WS = self._X_WS_port.Eval(context)
+        X_WP = self._X_WP_port.Eval(context)
+
+        def up(X, h):
+            return RigidTransform(X.rotation(), X.translation() + [0.0, 0.0, h])
+
+        if s.phase in (APPROACH, DESCEND, SEAL, LIFT):
+            X_WG_grasp = X_WS @ X_SG_GRASP
+            height = {APPROACH: p.approach_height, DESCEND: -p.press_depth, SEAL: -p.press_depth,
+                      LIFT: p.lift_height}[s.phase]
+            return up(X_WG_grasp, height)
+        if s.phase in (TRANSFER, ALIGN, PLACE, RELEASE, RETREAT):
+            X_WG_place = X_WP @ self._X_PS_seated @ (s.X_SG_held or X_SG_GRASP)
+            height = {TRANSFER: p.transfer_height, ALIGN: p.align_height, PLACE: -p.place_press_depth,
+                      RELEASE: -p.place_press_depth, RETREAT: p.retreat_height}[s.phase]
+            return up(X_WG_place, height)
+        return self._X_WG_port.Eval(context)  # done or failed: hold where the tool is
+
+    def _update(self, context, state):
+        s = self._state(context)
+        if s.phase in (DONE, FAILED):
+            return
+        t = context.get_time()
+        p = self.params
+        X_WGd = context.get_abstract_state(self._X_WGd_index).get_value()
+        X_WG = self._X_WG_port.Eval(context)
+        sealed = self._status_port.Eval(context)[0] > 0.5
+        err_m = np.linalg.norm(X_WG.translation() - X_WGd.translation())
+        err_deg = np.degrees(np.linalg.norm(rotation_log((X_WGd.rotation() @ X_WG.rotation().inverse()).matrix())))
+        tol, tol_deg = (p.align_tol, p.align_tol_deg) if s.phase == ALIGN else (p.reach_tol, p.reach_tol_deg)
+        reached = err_m < tol and err_deg < tol_deg
+        elapsed = t - s.t_start
+        new = dc.replace(s)
+        advance = False
+        if s.phase == DESCEND:
+            advance = sealed
+        elif s.phase == SEAL:
+            if not sealed:
+                new.t_sealed = None
+            elif new.t_sealed is None:
+                new.t_sealed = t
+            advance = new.t_sealed is not None and t - new.t_sealed >= p.seal_dwell
+        elif s.phase == PLACE:
+            advance = reached or (err_m < tol + p.place_press_depth and err_deg < tol_deg)
+        elif s.phase == RELEASE:
+            advance = elapsed >= p.release_dwell
+        else:
+            advance = reached
+        if s.phase in (LIFT, TRANSFER, ALIGN, PLACE) and not sealed:
+            new.phase, new.failure = FAILED, f"the shell was dropped during {PHASES[s.phase]} at t = {t:.3f} s"
+        elif advance:
+            if s.phase == LIFT:
+                new.X_SG_held = self._X_WS_port.Eval(context).inverse() @ X_WG
+            new.phase = s.phase + 1
+        elif elapsed > p.timeout:
+            new.phase, new.failure = FAILED, f"{PHASES[s.phase]} timed out after {p.timeout} s"
+        if new.phase != s.phase:
+            new.t_start = t
+            new.log = s.log + ((PHASES[new.phase], t),)
+            state.get_mutable_abstract_state(self._X_WGd_index).set_value(self._target(context, new))
+        state.get_mutable_abstract_state(self._state_index).set_value(new)
+
+    def _calc_command(self, context, output):
+        output.set_value(context.get_abstract_state(self._X_WGd_index).get_value())
+
+    def _calc_suction(self, context, output: BasicVector):
+        phase = self._state(context).phase
+        output.SetFromVector([1.0 if DESCEND <= phase <= PLACE else 0.0])
+
+    def _calc_phase(self, context, output: BasicVector):
+        output.SetFromVector([self._state(context).phase])

@@ -1,0 +1,103 @@
+"""Whole runs of pick-place-truth: physical success in both suction modes and on both arms, the report,
+determinism, the failure phase, and the Meshcat replay drawn by headless Chromium."""
+
+import dataclasses as dc
+import json
+import shutil
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from eyehand.diagrams.run import run_scenario
+from eyehand.diagrams.scenario import builtin_scenarios, load_scenario
+
+# The issue's bounds for a ground-truth pick and place: the shell seated within 0.5 mm and 0.5 deg of its
+# nominal seat, and it moves at most 1 mm in the cup while carried (measured here: about 0.1 mm / 0.02 deg
+# in the force mode, 0.03 mm in the weld mode).
+PLACE_MM, PLACE_DEG, SLIP_MM = 0.5, 0.5, 1.0
+REPORT_KEYS = {"scenario", "seed", "sim_time_s", "wall_time_s", "real_time_factor", "plant_time_step_s", "renderer",
+               "success", "placement_error_mm", "placement_error_deg", "max_slip_mm", "phases"}
+
+
+def _no_cameras(name, **changes):
+    scenario = load_scenario(name)
+    return dc.replace(scenario, cameras=dc.replace(scenario.cameras, enabled=False), **changes)
+
+
+@pytest.fixture(scope="module")
+def force_report():
+    return run_scenario(_no_cameras("pick-place-truth"), name="pick-place-truth")
+
+
+def test_force_mode_places_the_shell(force_report):
+    r = force_report
+    assert REPORT_KEYS <= set(r)
+    assert r["success"] and r["final_phase"] == "done"
+    assert r["placement_error_mm"] <= PLACE_MM and r["placement_error_deg"] <= PLACE_DEG
+    assert r["max_slip_mm"] <= SLIP_MM
+    names = [p["name"] for p in r["phases"]]
+    assert names == ["approach", "descend", "seal", "lift", "transfer", "align", "descend", "release", "retreat",
+                     "done"]
+    starts = [p["start_s"] for p in r["phases"]]
+    assert starts == sorted(starts) and starts[0] == 0.0
+
+
+@pytest.mark.parametrize("name, mode", [("pick-place-truth", "weld"), ("pick-place-truth-pa10", "force")])
+def test_other_modes_and_the_seven_dof_arm(name, mode):
+    r = run_scenario(_no_cameras(name, suction_mode=mode), name=name)
+    assert r["success"], r
+    assert r["placement_error_mm"] <= PLACE_MM and r["placement_error_deg"] <= PLACE_DEG
+    assert r["max_slip_mm"] <= SLIP_MM
+
+
+def test_same_seed_same_numbers(force_report):
+    again = run_scenario(_no_cameras("pick-place-truth"), name="pick-place-truth")
+    for key in ("sim_time_s", "placement_error_mm", "placement_error_deg", "max_slip_mm", "phases", "success"):
+        assert again[key] == force_report[key], key
+
+
+def test_timeout_moves_to_the_failure_phase():
+    # The shell 0.1 m beyond the arm's reach along x: the approach cannot finish and times out after 1 s.
+    scenario = _no_cameras("pick-place-truth")
+    from pydrake.common.schema import Transform
+
+    scenario = dc.replace(scenario, X_WS=Transform(translation=[1.2, 0.0, 0.003]),
+                          supervisor=dc.replace(scenario.supervisor, timeout=1.0))
+    r = run_scenario(scenario, name="unreachable")
+    assert not r["success"] and r["final_phase"] == "failed"
+    assert "approach timed out" in r["failure"]
+    assert [p["name"] for p in r["phases"]] == ["approach", "failed"]
+    assert r["phases"][1]["start_s"] == pytest.approx(1.0, abs=0.02)
+
+
+@pytest.mark.skipif(shutil.which("chromium") is None, reason="Debian chromium is installed by `make test`")
+def test_cli_run_writes_report_plots_and_a_replay_that_chromium_draws(tmp_path):
+    scenario = tmp_path / "short.yaml"
+    # pick-place-truth in the weld mode without cameras, cut at 1 s (the approach): enough to record a replay.
+    text = builtin_scenarios()["pick-place-truth"].read_text()
+    scenario.write_text(text.replace("cameras:\n", "suction_mode: weld\nt_max: 1.0\ncameras:\n  enabled: false\n"))
+    out = tmp_path / "out"
+    result = subprocess.run([sys.executable, "-m", "eyehand.diagrams.cli", "run", str(scenario), "--out", str(out)],
+                            capture_output=True, text=True, timeout=600)
+    assert result.returncode == 0, result.stderr
+    report = json.loads((out / "report.json").read_text())
+    assert REPORT_KEYS <= set(report) and report["sim_time_s"] == pytest.approx(1.0)
+    assert (out / "plots.png").stat().st_size > 10_000
+    html = (out / "replay.html").read_text()
+    assert "<html" in html.lower() and "http://" not in html.split("<script")[0]  # self-contained
+    shot = tmp_path / "shot.png"
+    subprocess.run(["chromium", "--headless", "--no-sandbox", "--disable-gpu", "--enable-unsafe-swiftshader",
+                    "--use-angle=swiftshader", "--disable-background-networking", "--disable-component-update",
+                    "--disable-sync", "--no-first-run", "--disable-quic", f"--user-data-dir={tmp_path / 'profile'}",
+                    "--window-size=800,600", "--virtual-time-budget=8000", f"--screenshot={shot}",
+                    (out / "replay.html").as_uri()], capture_output=True, timeout=180, check=True)
+    import cv2
+
+    image = cv2.imread(str(shot))[..., ::-1].astype(int)
+    # The scene is drawn: the arm's orange links (diffuse 0.93 0.45 0.05 in arm6.sdf) cover hundreds of pixels;
+    # Meshcat's empty scene (grey background and grid) has none.
+    orange = (image[..., 0] > 180) & (image[..., 1] > 60) & (image[..., 1] < 150) & (image[..., 2] < 80)
+    assert orange.sum() > 300, orange.sum()
+    assert np.ptp(image) > 100

@@ -1,0 +1,472 @@
+"""Zhang's method and stereo calibration (eyehand.vision.calibration), side by side with OpenCV on real data.
+
+Real data (tests/data, see each folder's SOURCE.txt): Zhang's own points and published result (zhang_msr) and
+OpenCV's stereo chessboard sample (opencv_stereo). OpenCV's side of every comparison is computed here, on the
+same points.
+"""
+
+import json
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from eyehand.vision import calibration as cal
+from eyehand.vision.chessboard import (
+    as_points,
+    chessboard_object_points,
+    detect_in_files,
+    find_chessboard_corners,
+    parse_pattern_size,
+)
+
+DATA = Path(__file__).resolve().parents[1] / "data"
+ZHANG = DATA / "zhang_msr"
+STEREO = DATA / "opencv_stereo"
+SIZE = (640, 480)
+# OpenCV's flags for our model: radial k1, k2 only (zero skew is OpenCV's default).
+RADIAL = cv2.CALIB_ZERO_TANGENT_DIST | cv2.CALIB_FIX_K3
+
+
+def f32(arrays):
+    return [np.asarray(a, np.float32) for a in arrays]
+
+
+def cv_calibrate(objs, imgs, size=SIZE):
+    rms, K, d, rvecs, tvecs = cv2.calibrateCamera(f32(objs), f32(imgs), size, None, None, flags=RADIAL)
+    return rms, K, d.ravel(), rvecs, tvecs
+
+
+# --------------------------------------------------------------------------
+# Zhang's data
+# --------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def zhang():
+    """Zhang's model (256 corners of 64 squares, inches) and its 5 views; each line of Model.txt and dataN.txt
+    lists the 4 corners of one square, x y pairs, in the same order."""
+    model = np.loadtxt(ZHANG / "Model.txt").reshape(-1, 2)
+    obj = np.column_stack((model, np.zeros(len(model))))
+    imgs = [np.loadtxt(ZHANG / f"data{i}.txt").reshape(-1, 2) for i in range(1, 6)]
+    published = np.loadtxt(ZHANG / "calibration-result-zhang-withdistortion.txt", max_rows=1)
+    k = np.loadtxt(ZHANG / "calibration-result-zhang-withdistortion.txt", skiprows=2, max_rows=1)
+    alpha, gamma, beta, u0, v0 = published
+    return [obj] * 5, imgs, dict(alpha=alpha, gamma=gamma, beta=beta, u0=u0, v0=v0, k1=k[0], k2=k[1])
+
+
+def test_zhang_published_result_with_skew(zhang):
+    objs, imgs, pub = zhang
+    assert pub["alpha"] == 832.5 and pub["k1"] == -0.228601  # the file is the one the issue quotes
+    res = cal.calibrate_camera(objs, imgs, SIZE, fix_skew=False)
+    K = res.K
+    # With skew estimated, our model is Zhang's, so we must reach his optimum: his printed values have 2-3
+    # decimals (beta = 832.53) and 6 digits for k1, k2. 0.005 px is half the last printed digit of beta; we
+    # measured |differences| <= 4e-4 px. k to 1e-5 (measured 1e-6): the cost is shallow in k2 (OpenCV's own
+    # standard deviation for k2 on these points is 0.025), so 1e-5 still pins the same optimum.
+    assert K[0, 0] == pytest.approx(pub["alpha"], abs=0.005)
+    assert K[1, 1] == pytest.approx(pub["beta"], abs=0.005)
+    assert K[0, 1] == pytest.approx(pub["gamma"], abs=1e-4)
+    assert K[0, 2] == pytest.approx(pub["u0"], abs=0.005)
+    assert K[1, 2] == pytest.approx(pub["v0"], abs=0.005)
+    assert res.dist == pytest.approx([pub["k1"], pub["k2"]], abs=1e-5)
+
+
+def test_zhang_published_result_zero_skew_and_opencv_rms(zhang):
+    objs, imgs, pub = zhang
+    res = cal.calibrate_camera(objs, imgs, SIZE)  # skew fixed at 0, seed eq 1
+    assert res.K[0, 1] == 0.0
+    # Fixing the skew at 0 instead of Zhang's 0.2045 px is a model change smaller than the estimate's own
+    # uncertainty: OpenCV's standard deviations on these points are fx 1.40 px, cx 0.71 px, cy 0.65 px,
+    # k1 0.004, k2 0.025 (calibrateCameraExtended). So the published values must lie well inside one sigma:
+    # focal lengths 0.1% (0.83 px, 0.6 sigma; measured 0.035%), principal point 1 px (measured 0.11, 0.21 px),
+    # k1 0.002 and k2 0.01 (measured 7e-5 and 6.5e-4).
+    assert res.fx == pytest.approx(pub["alpha"], rel=1e-3)
+    assert res.fy == pytest.approx(pub["beta"], rel=1e-3)
+    assert res.cx == pytest.approx(pub["u0"], abs=1.0)
+    assert res.cy == pytest.approx(pub["v0"], abs=1.0)
+    assert res.dist[0] == pytest.approx(pub["k1"], abs=2e-3)
+    assert res.dist[1] == pytest.approx(pub["k2"], abs=1e-2)
+    rms_cv, K_cv, d_cv, rvecs_cv, tvecs_cv = cv_calibrate(objs, imgs)
+    # The issue's bar: RMS within 1% of OpenCV's with the same model (measured: equal to 1e-8 px).
+    assert res.rms_px == pytest.approx(rms_cv, rel=0.01)
+    # Same model, same points, same cost: the same optimum, so K agrees far inside the 1.4 px sigma (measured
+    # 1e-4 px; 0.01 px allows for the two optimisers' stopping rules).
+    np.testing.assert_allclose(res.K, K_cv, atol=0.01)
+    np.testing.assert_allclose(res.dist, d_cv[:2], atol=1e-4)
+    # Per-view poses: rotation within 1e-4 rad, translation within 1e-4 inch of OpenCV's.
+    for i in range(5):
+        np.testing.assert_allclose(res.rvecs[i], rvecs_cv[i].ravel(), atol=1e-4)
+        np.testing.assert_allclose(res.tvecs[i], tvecs_cv[i].ravel(), atol=1e-4)
+
+
+def test_zhang_closed_form_stages(zhang):
+    """The closed form alone (no refinement) is Zhang's 'without distortion' estimate; refinement improves RMS."""
+    objs, imgs, _ = zhang
+    closed = cal.calibrate_camera(objs, imgs, SIZE, refine=False)
+    full = cal.calibrate_camera(objs, imgs, SIZE)
+    # Zhang's report gives alpha = 867.3 px for the model without distortion; the closed form ignores
+    # distortion, so it must land near that value, 4% above the distorted model's 832.5 (within 2%).
+    assert closed.K[0, 0] == pytest.approx(867.3, rel=0.02)
+    np.testing.assert_allclose(closed.K, full.K_closed_form)
+    assert full.rms_px < 0.5 * closed.rms_px  # distortion and refinement halve the error at least
+    assert full.nfev > 0 and closed.nfev == 0
+
+
+# --------------------------------------------------------------------------
+# OpenCV's stereo sample
+# --------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def stereo_corners():
+    """Our detections in OpenCV's 13 stereo pairs (used by ours and OpenCV's alike)."""
+    _, left, size = detect_in_files(str(STEREO / "left*.jpg"), (9, 6))
+    _, right, _ = detect_in_files(str(STEREO / "right*.jpg"), (9, 6))
+    assert size == SIZE and all(c is not None for c in left + right)
+    return [chessboard_object_points((9, 6), 1.0)] * len(left), left, right
+
+
+def test_detection_matches_opencv_reference_pipeline():
+    """With OpenCV's samples' 23 x 23 window our detector reproduces the recorded OpenCV 5.1 detections."""
+    ref = json.loads((STEREO / "corners_opencv.json").read_text())["corners"]
+    for name in ("left01.jpg", "right05.jpg", "left13.jpg"):
+        img = cv2.imread(str(STEREO / name), cv2.IMREAD_GRAYSCALE)
+        ours = find_chessboard_corners(img, (9, 6), half_window=11)
+        assert ours.shape == (54, 2) and ours.dtype == np.float64
+        # Identical calls on identical pixels: equal to float32 rounding.
+        np.testing.assert_allclose(ours, as_points(ref[name]["after_cornerSubPix"]), atol=1e-4)
+
+
+def test_adaptive_subpixel_window_halves_the_rms(stereo_corners):
+    """OpenCV's fixed 23 px window reaches the neighbouring corners (21.8 px apart) and spoils view 02."""
+    objs, left, _ = stereo_corners
+    _, wide, _ = detect_in_files(str(STEREO / "left*.jpg"), (9, 6), half_window=11)
+    ours, samples = cal.calibrate_camera(objs, left, SIZE), cal.calibrate_camera(objs, wide, SIZE)
+    # Measured 0.186 vs 0.418 px overall and 0.18 vs 1.24 px in view 02.
+    assert ours.rms_px < 0.6 * samples.rms_px
+    assert ours.per_view_rms_px[1] < 0.3 * samples.per_view_rms_px[1]
+
+
+def test_opencv_stereo_sample_mono_and_stereo(stereo_corners):
+    objs, left, right = stereo_corners
+    mono = {}
+    for name, imgs in (("left", left), ("right", right)):
+        ours = cal.calibrate_camera(objs, imgs, SIZE)
+        rms_cv, K_cv, d_cv, _, _ = cv_calibrate(objs, imgs)
+        # The issue's bar: per-camera RMS within 2% of OpenCV's on the same detections (measured 1e-15 relative).
+        assert ours.rms_px == pytest.approx(rms_cv, rel=0.02)
+        # Same optimum (OpenCV's sigma for fx here is ~0.9 px; measured 1e-7 px): 0.01 px.
+        np.testing.assert_allclose(ours.K, K_cv, atol=0.01)
+        mono[name] = (ours, K_cv, d_cv)
+    (L, K1, D1), (R, K2, D2) = mono["left"], mono["right"]
+
+    ours = cal.stereo_calibrate(objs, left, right, SIZE, left=L, right=R)
+    out = cv2.stereoCalibrate(f32(objs), f32(left), f32(right), K1, D1, K2, D2, SIZE, flags=cv2.CALIB_FIX_INTRINSIC)
+    rms_cv, R_cv, T_cv = out[0], out[5], out[6].ravel()
+    # The issue's bars: stereo RMS within 2%, baseline within 0.5% (measured 7e-10 and 5e-7 relative).
+    assert ours.rms_px == pytest.approx(rms_cv, rel=0.02)
+    assert ours.baseline == pytest.approx(np.linalg.norm(T_cv), rel=0.005)
+    # OpenCV's (R, T) is our X_RL; X_LR is its inverse. Same optimum: 1e-4 rad, 1e-4 squares.
+    assert cal.rotation_angle_deg(ours.R.T @ R_cv) < np.degrees(1e-4)
+    np.testing.assert_allclose(ours.T, T_cv, atol=1e-4)
+    np.testing.assert_allclose(ours.X_LR, np.linalg.inv(cal.pose_matrix(R_cv, T_cv)), atol=1e-4)
+    # The right camera sits at +x of the left one (p_LR_x > 0), 3.33 squares away, as a horizontal rig does.
+    assert ours.X_LR[0, 3] > 3.0
+    # The closed form of seed eq 14-15 alone is already close: 1% of the baseline.
+    assert np.linalg.norm(ours.X_LR_closed_form[:3, 3] - ours.X_LR[:3, 3]) < 0.01 * ours.baseline
+
+    full = cal.stereo_calibrate(objs, left, right, SIZE, left=L, right=R, fix_intrinsics=False)
+    out = cv2.stereoCalibrate(f32(objs), f32(left), f32(right), K1.copy(), D1.copy(), K2.copy(), D2.copy(), SIZE,
+                              flags=cv2.CALIB_USE_INTRINSIC_GUESS | RADIAL)
+    assert full.rms_px == pytest.approx(out[0], rel=0.02)
+    assert full.baseline == pytest.approx(np.linalg.norm(out[6]), rel=0.005)
+    np.testing.assert_allclose(full.K_left, out[1], atol=0.01)  # same optimum, as above
+    assert full.rms_px <= ours.rms_px + 1e-12  # more freedom cannot fit worse
+
+
+# --------------------------------------------------------------------------
+# Synthetic ground truth and noise sweeps
+# --------------------------------------------------------------------------
+
+K_TRUE = np.array([[800.0, 0.0, 330.0], [0.0, 790.0, 235.0], [0.0, 0.0, 1.0]])
+DIST_TRUE = np.array([-0.25, 0.12])
+BOARD = chessboard_object_points((9, 6), 0.03, centred=True)
+
+
+def synthetic_views(rng, n=6, tilt_deg=(20.0, 40.0), noise_px=0.0, K=K_TRUE, dist=DIST_TRUE):
+    """n views of a 9x6 board (30 mm squares) 0.45-0.65 m away, tilted about random in-plane axes."""
+    rvecs, tvecs, uvs = [], [], []
+    for _ in range(n):
+        axis = rng.normal(size=2)
+        axis /= np.linalg.norm(axis)
+        rvec = np.radians(rng.uniform(*tilt_deg)) * np.array([axis[0], axis[1], 0.0])
+        rvec[2] = rng.uniform(-0.4, 0.4)
+        tvec = np.array([rng.uniform(-0.04, 0.04), rng.uniform(-0.03, 0.03), rng.uniform(0.45, 0.65)])
+        uv = cal.project_board_points(K, dist, rvec, tvec, BOARD) + rng.normal(scale=noise_px, size=(len(BOARD), 2))
+        rvecs.append(rvec)
+        tvecs.append(tvec)
+        uvs.append(uv)
+    return [BOARD] * n, uvs, np.array(rvecs), np.array(tvecs)
+
+
+def test_noise_free_recovery():
+    rng = np.random.default_rng(0)
+    objs, uvs, rvecs, tvecs = synthetic_views(rng)
+    res = cal.calibrate_camera(objs, uvs, SIZE)
+    # Exact data: only round-off remains (1e-6 px, 1e-9 relative on the focal length).
+    np.testing.assert_allclose(res.K, K_TRUE, atol=1e-6)
+    np.testing.assert_allclose(res.dist, DIST_TRUE, atol=1e-9)
+    np.testing.assert_allclose(res.rvecs, rvecs, atol=1e-9)
+    np.testing.assert_allclose(res.tvecs, tvecs, atol=1e-9)
+    assert res.rms_px < 1e-6
+
+
+def test_noise_sweep_ours_vs_opencv():
+    """Estimate error vs pixel noise, ours and OpenCV's on the same seeded data."""
+    rng = np.random.default_rng(5)
+    focal_errors = []
+    for noise in (0.1, 0.5, 1.0, 2.0):
+        err_ours, err_cv = [], []
+        for _ in range(12):
+            objs, uvs, _, _ = synthetic_views(rng, noise_px=noise)
+            ours = cal.calibrate_camera(objs, uvs, SIZE)
+            _, K_cv, d_cv, _, _ = cv_calibrate(objs, uvs)
+            err_ours.append([abs(ours.fx - 800) / 800, abs(ours.cx - 330), abs(ours.dist[0] + 0.25)])
+            err_cv.append([abs(K_cv[0, 0] - 800) / 800, abs(K_cv[0, 2] - 330), abs(d_cv[0] + 0.25)])
+        e_ours, e_cv = np.mean(err_ours, axis=0), np.mean(err_cv, axis=0)
+        # Same model and cost, so the same optimum: mean errors within 1% of OpenCV's (plus round-off).
+        assert np.all(e_ours <= 1.01 * e_cv + 1e-9), (noise, e_ours, e_cv)
+        focal_errors.append(e_ours[0])
+    # The error grows about linearly with the noise (measured mean relative focal errors 0.10%, 0.35%, 0.88%,
+    # 1.9%: six views of a board filling half the image is a weak geometry). Over 12 trials the means are
+    # ordered, and at 2 px the error is below 4%, twice the measured value.
+    assert np.all(np.diff(focal_errors) > 0) and focal_errors[-1] < 0.04
+
+
+def test_stereo_noise_sweep_ours_vs_opencv():
+    rng = np.random.default_rng(7)
+    X_LR_true = cal.pose_matrix([0.01, -0.03, 0.005], [0.12, 0.002, -0.004])
+    X_RL_true = np.linalg.inv(X_LR_true)
+    for noise in (0.2, 1.0):
+        objs, uv_l, rvecs, tvecs = synthetic_views(rng, n=8, noise_px=noise)
+        uv_r = []
+        for rv, tv in zip(rvecs, tvecs, strict=True):
+            X_RK = X_RL_true @ cal.pose_matrix(rv, tv)
+            rv_r = cv2.Rodrigues(X_RK[:3, :3])[0].ravel()
+            uv_r.append(cal.project_board_points(K_TRUE, DIST_TRUE, rv_r, X_RK[:3, 3], BOARD)
+                        + rng.normal(scale=noise, size=(len(BOARD), 2)))
+        L, R = cal.calibrate_camera(objs, uv_l, SIZE), cal.calibrate_camera(objs, uv_r, SIZE)
+        ours = cal.stereo_calibrate(objs, uv_l, uv_r, SIZE, left=L, right=R)
+        out = cv2.stereoCalibrate(f32(objs), f32(uv_l), f32(uv_r), L.K, L.dist_opencv, R.K, R.dist_opencv, SIZE,
+                                  flags=cv2.CALIB_FIX_INTRINSIC)
+        err_ours = abs(ours.baseline - 0.12)
+        err_cv = abs(np.linalg.norm(out[6]) - 0.12)
+        # Same intrinsics and cost: baseline errors within 1% of each other (plus 1 um of round-off).
+        assert err_ours <= 1.01 * err_cv + 1e-6
+        assert err_ours < 2e-3 * noise  # under 2 mm per px of noise on a 120 mm baseline at 0.5 m
+
+
+# --------------------------------------------------------------------------
+# Building blocks
+# --------------------------------------------------------------------------
+
+
+def numerical_jacobian(f, x, eps=1e-6):
+    cols = []
+    for i in range(len(x)):
+        d = np.zeros_like(x)
+        d[i] = eps
+        cols.append((f(x + d) - f(x - d)) / (2 * eps))
+    return np.stack(cols, axis=-1)
+
+
+@pytest.mark.parametrize("with_skew", [False, True])
+def test_projection_jacobians_match_numerical(with_skew):
+    rng = np.random.default_rng(3)
+    intr = np.array([800.0, 790.0, 330.0, 235.0] + ([0.7] if with_skew else []) + [-0.25, 0.12])
+    p = np.column_stack((rng.uniform(-0.2, 0.2, 7), rng.uniform(-0.2, 0.2, 7), rng.uniform(0.4, 0.8, 7)))
+    _, J_in, J_p = cal._project(intr, p, with_skew)
+    num_in = numerical_jacobian(lambda x: cal._project(x, p, with_skew, jac=False), intr)
+    num_p = np.stack([numerical_jacobian(lambda q, i=i: cal._project(intr, q[None], with_skew, jac=False)[0], p[i])
+                      for i in range(len(p))])
+    # Central differences with eps = 1e-6 are accurate to ~1e-6 relative here.
+    np.testing.assert_allclose(J_in, num_in, rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(J_p, num_p, rtol=1e-5, atol=1e-3)
+    rvec = np.array([0.3, -0.5, 0.2])
+    _, _, dRP = cal._rotate_with_jacobian(rvec, p)
+    num_r = numerical_jacobian(lambda r: p @ cv2.Rodrigues(r.reshape(3, 1))[0].T, rvec)
+    np.testing.assert_allclose(dRP, num_r, atol=1e-8)
+
+
+def test_homography_dlt_and_refinement_vs_opencv():
+    rng = np.random.default_rng(11)
+    H_true = np.array([[700.0, 40.0, 300.0], [-30.0, 650.0, 200.0], [0.2, 0.4, 1.0]])
+    xy = BOARD[:, :2] * 10
+    q = np.column_stack((xy, np.ones(len(xy)))) @ H_true.T
+    uv = q[:, :2] / q[:, 2:]
+    H = cal.estimate_homography(xy, uv)
+    np.testing.assert_allclose(H / H[2, 2], H_true, rtol=1e-9)  # exact data: exact H
+    uv_noisy = uv + rng.normal(scale=0.5, size=uv.shape)
+
+    def err(H):
+        p = np.column_stack((xy, np.ones(len(xy)))) @ H.T
+        return np.sqrt(np.mean(np.sum((p[:, :2] / p[:, 2:] - uv_noisy) ** 2, axis=1)))
+
+    dlt = cal.estimate_homography(xy, uv_noisy, refine=False)
+    ours = cal.estimate_homography(xy, uv_noisy)
+    H_cv, _ = cv2.findHomography(xy, uv_noisy, 0)  # least squares, then LM refinement
+    assert err(ours) <= err(dlt)
+    assert err(ours) <= err(H_cv) * (1 + 1e-6)  # both minimise the same image distance
+
+
+def test_board_pose_vs_solvepnp():
+    rng = np.random.default_rng(2)
+    objs, uvs, rvecs, tvecs = synthetic_views(rng, n=1, noise_px=0.3)
+    rvec, tvec = cal.estimate_board_pose(K_TRUE, DIST_TRUE, objs[0], uvs[0])
+    ok, rv_cv, tv_cv = cv2.solvePnP(objs[0], uvs[0], K_TRUE, np.r_[DIST_TRUE, 0, 0, 0], flags=cv2.SOLVEPNP_ITERATIVE)
+    # Both are the maximum-likelihood pose: equal to 1e-6 rad and 1e-6 m.
+    np.testing.assert_allclose(rvec, rv_cv.ravel(), atol=1e-6)
+    np.testing.assert_allclose(tvec, tv_cv.ravel(), atol=1e-6)
+
+
+def test_stereo_closed_form_is_seed_eq_14_15():
+    X_LR = cal.pose_matrix([0.02, -0.1, 0.03], [0.1, 0.0, 0.01])
+    X_LK = np.array([cal.pose_matrix([0.3 * i, 0.1, -0.2], [0.0, 0.01 * i, 0.5]) for i in range(3)])
+    X_RK = np.array([np.linalg.inv(X_LR) @ X for X in X_LK])
+    np.testing.assert_allclose(cal.stereo_extrinsics_closed_form(X_LK, X_RK), X_LR, atol=1e-12)
+    # Eq 14-15 literally: R_LR = R_LK R_RK^-1, p_LR = -R_LR p_RK + p_LK.
+    R = X_LK[0, :3, :3] @ np.linalg.inv(X_RK[0, :3, :3])
+    np.testing.assert_allclose(R, X_LR[:3, :3], atol=1e-12)
+    np.testing.assert_allclose(-R @ X_RK[0, :3, 3] + X_LK[0, :3, 3], X_LR[:3, 3], atol=1e-12)
+
+
+# --------------------------------------------------------------------------
+# Degenerate and malformed input
+# --------------------------------------------------------------------------
+
+
+def fronto_parallel_views(rng, noise_px):
+    uvs = []
+    for _ in range(5):
+        rvec = np.array([0.0, 0.0, rng.uniform(-0.5, 0.5)])
+        tvec = np.array([rng.uniform(-0.03, 0.03), rng.uniform(-0.02, 0.02), rng.uniform(0.4, 0.6)])
+        uvs.append(cal.project_board_points(K_TRUE, DIST_TRUE, rvec, tvec, BOARD)
+                   + rng.normal(scale=noise_px, size=(len(BOARD), 2)))
+    return [BOARD] * 5, uvs
+
+
+@pytest.mark.parametrize("noise_px", [0.0, 0.5])
+def test_fronto_parallel_views_raise_where_opencv_returns_garbage(noise_px):
+    objs, uvs = fronto_parallel_views(np.random.default_rng(4), noise_px)
+    with pytest.raises(cal.CalibrationError, match="degenerate.*fronto-parallel"):
+        cal.calibrate_camera(objs, uvs, SIZE)
+    if noise_px:
+        rms, K, _, _, _ = cv_calibrate(objs, uvs)
+        # OpenCV returns a plausible RMS with a focal length far from the true 800 px, and no warning.
+        assert rms < 1.5 and abs(K[0, 0] - 800.0) > 100.0
+
+
+def test_slightly_tilted_views_are_accepted():
+    objs, uvs, _, _ = synthetic_views(np.random.default_rng(8), n=5, tilt_deg=(10.0, 12.0), noise_px=0.5)
+    res = cal.calibrate_camera(objs, uvs, SIZE)
+    assert res.fx == pytest.approx(800.0, rel=0.03)  # 10 deg tilts at 0.5 px: a few % at worst
+
+
+def test_malformed_input_names_the_argument():
+    objs, uvs, _, _ = synthetic_views(np.random.default_rng(9), n=4)
+    with pytest.raises(cal.CalibrationError, match="at least 3 board views"):
+        cal.calibrate_camera(objs[:2], uvs[:2], SIZE)
+    bad = [u.copy() for u in uvs]
+    bad[1][5, 0] = np.nan
+    with pytest.raises(cal.CalibrationError, match=r"image_points\[1\]: contains NaN"):
+        cal.calibrate_camera(objs, bad, SIZE)
+    with pytest.raises(cal.CalibrationError, match=r"image_points\[2\]: must have shape \(N, 2\)"):
+        cal.calibrate_camera(objs, uvs[:2] + [np.zeros((54, 3))] + uvs[3:], SIZE)
+    with pytest.raises(cal.CalibrationError, match=r"image_points\[0\]: 50 points but object_points\[0\] has 54"):
+        cal.calibrate_camera(objs, [uvs[0][:50]] + uvs[1:], SIZE)
+    with pytest.raises(cal.CalibrationError, match="image_points: 3 views but object_points has 4"):
+        cal.calibrate_camera(objs, uvs[:3], SIZE)
+    lifted = BOARD.copy()
+    lifted[0, 2] = 0.01
+    with pytest.raises(cal.CalibrationError, match=r"object_points\[0\]: .*plane z = 0"):
+        cal.calibrate_camera([lifted] + objs[1:], uvs, SIZE)
+    with pytest.raises(cal.CalibrationError, match="image_size"):
+        cal.calibrate_camera(objs, uvs, (640, 0))
+    line = np.column_stack((np.arange(10.0), np.zeros(10)))
+    with pytest.raises(cal.CalibrationError, match="collinear"):
+        cal.estimate_homography(line, line * 10 + 5)
+    # OpenCV 4.x-shaped (N, 1, 2) corners are accepted.
+    res = cal.calibrate_camera(objs, [u.reshape(-1, 1, 2) for u in uvs], SIZE)
+    assert res.rms_px < 1e-6
+
+
+# --------------------------------------------------------------------------
+# OpenCV FileStorage YAML
+# --------------------------------------------------------------------------
+
+
+def test_camera_yaml_round_trip_through_cv_filestorage(tmp_path, zhang):
+    objs, imgs, _ = zhang
+    res = cal.calibrate_camera(objs, imgs, SIZE)
+    path = cal.save_calibration(tmp_path / "camera.yaml", res)
+    fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
+    np.testing.assert_array_equal(fs.getNode("camera_matrix").mat(), res.K)
+    d = fs.getNode("distortion_coefficients").mat()
+    assert d.shape == (1, 5)
+    np.testing.assert_array_equal(d.ravel(), [res.dist[0], res.dist[1], 0, 0, 0])
+    assert int(fs.getNode("image_width").real()) == 640 and int(fs.getNode("image_height").real()) == 480
+    assert fs.getNode("rms").real() == res.rms_px
+    fs.release()
+    back = cal.load_calibration(path)
+    assert isinstance(back, cal.CameraCalibration)
+    np.testing.assert_array_equal(back.K, res.K)
+    np.testing.assert_array_equal(back.dist, res.dist)
+    np.testing.assert_array_equal(back.rvecs, res.rvecs)
+    np.testing.assert_array_equal(back.tvecs, res.tvecs)
+    assert back.image_size == res.image_size and back.rms_px == res.rms_px
+
+
+def test_stereo_yaml_round_trip_through_cv_filestorage(tmp_path):
+    rng = np.random.default_rng(12)
+    objs, uv_l, rvecs, tvecs = synthetic_views(rng)
+    X_RL = cal.pose_matrix([0.0, 0.02, 0.0], [-0.1, 0.0, 0.0])
+    uv_r = []
+    for rv, tv in zip(rvecs, tvecs, strict=True):
+        X = X_RL @ cal.pose_matrix(rv, tv)
+        uv_r.append(cal.project_board_points(K_TRUE, DIST_TRUE, cv2.Rodrigues(X[:3, :3])[0].ravel(), X[:3, 3], BOARD))
+    res = cal.stereo_calibrate(objs, uv_l, uv_r, SIZE)
+    np.testing.assert_allclose(res.X_RL, X_RL, atol=1e-9)  # exact data
+    path = cal.save_calibration(tmp_path / "stereo.yaml", res)
+    fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
+    np.testing.assert_array_equal(fs.getNode("R").mat(), res.R)
+    np.testing.assert_array_equal(fs.getNode("T").mat().ravel(), res.T)
+    np.testing.assert_array_equal(fs.getNode("camera_matrix_left").mat(), res.K_left)
+    assert fs.getNode("baseline").real() == pytest.approx(0.1, abs=1e-9)
+    fs.release()
+    back = cal.load_calibration(path)
+    assert isinstance(back, cal.StereoCalibration)
+    np.testing.assert_array_equal(back.X_LR, res.X_LR)
+    np.testing.assert_array_equal(back.K_right, res.K_right)
+    assert back.rms_px == res.rms_px and back.fix_intrinsics
+
+
+def test_load_rejects_missing_and_foreign_files(tmp_path):
+    with pytest.raises(cal.CalibrationError, match="no such file"):
+        cal.load_calibration(tmp_path / "nope.yaml")
+    fs = cv2.FileStorage(str(tmp_path / "other.yaml"), cv2.FILE_STORAGE_WRITE)
+    fs.write("image_width", 640)
+    fs.write("image_height", 480)
+    fs.write("camera_matrix", K_TRUE)
+    fs.write("distortion_coefficients", np.array([[0.1, 0.01, 0.001, 0.0, 0.0]]))
+    fs.write("rms", 0.3)
+    fs.release()
+    with pytest.raises(cal.CalibrationError, match="only the radial model"):
+        cal.load_calibration(tmp_path / "other.yaml")
+
+
+def test_parse_pattern_size():
+    assert parse_pattern_size("9x6") == (9, 6)
+    with pytest.raises(ValueError, match="COLSxROWS"):
+        parse_pattern_size("9by6")

@@ -1,0 +1,593 @@
+"""Hand-eye calibration: seed 000's touched points (eq 16-22) and AX = XB by Tsai and Lenz (seed 001).
+
+Pure numpy/scipy/OpenCV; no Drake. Frames (Drake monogram notation, ``X_AB`` the pose of B in A,
+``p_AQ = X_AB p_BQ``):
+
+    A  arm base                  E  flange            G  tool (suction-cup face)
+    L  left camera (the "two-camera frame" of seed 000)       C  the camera used for AX = XB
+    K  calibration board / marker
+
+Touched points (seed 000 eq 16-22)
+    At least 4 non-coplanar points Q are reconstructed by the stereo pair, ``p_LQ`` (eq 16), and touched by
+    the tool tip, ``p_AQ`` from the arm's kinematics (eq 17). ``p_AQ = X_AL p_LQ`` (eq 18-19) is linear in the
+    12 entries of ``[R_AL | p_AL]`` (eq 20-21), solved by least squares; the 3x3 part is then projected onto
+    SO(3) and ``p_AL`` re-fitted for that rotation. Eye-to-hand, ``X_AL`` is the answer. Eye-in-hand, the
+    cameras ride on the tool and were held at one pose ``X_AG`` (from kinematics) while reconstructing, so
+    ``X_GL = X_GA X_AL = inv(X_AG) X_AL`` (eq 22, the seed's ``T_L T = T_0 T  0_L T``); pass the flange pose
+    ``X_AE`` instead to get ``X_EL``. The Kabsch/Umeyama SVD solution (the least-squares rigid fit) is offered
+    beside it.
+
+AX = XB (Tsai and Lenz 1989)
+    Robot flange poses ``X_AE_i`` and board poses in the camera ``X_CK_i`` at n >= 3 stations.
+    Eye-in-hand (camera on the flange, board fixed in the cell): ``X_AK = X_AE_i X_EC X_CK_i`` is the same for
+    every i, so for stations i, j, ``A X = X B`` with ``A = inv(X_AE_j) X_AE_i``, ``B = X_CK_j inv(X_CK_i)``,
+    ``X = X_EC``. Eye-to-hand (camera fixed, board on the flange): ``X_EK = inv(X_AE_i) X_AC X_CK_i`` is
+    constant, giving the same equation with ``A = X_AE_j inv(X_AE_i)`` and ``X = X_AC``. These are the
+    conventions of ``cv2.calibrateHandEye`` (its gripper2base is ``X_AE``; for eye-to-hand it is given
+    ``inv(X_AE)``).
+
+Chain closure
+    A real-data check needs no ground truth: with a good X the constant end of the chain (``X_AK`` eye-in-hand,
+    ``X_EK`` eye-to-hand) inferred from each station agrees. :func:`chain_closure` reports the RMS distance of
+    its per-station translations from their mean and the RMS angle of its rotations from their chordal mean.
+
+Degenerate input raises :class:`~eyehand.vision.calibration.CalibrationError` (a ValueError) naming the
+problem: fewer than 4 or coplanar touched points; fewer than 3 stations, no two motions rotating by at least
+``min_rotation_deg`` (pure translations), or motions whose rotation axes are all parallel (Tsai-Lenz needs two
+motions with non-parallel axes, which takes at least 3 stations).
+"""
+
+from __future__ import annotations
+
+import dataclasses as dc
+import json
+import math
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from eyehand.vision.calibration import (
+    CalibrationError,
+    _node_matrix,
+    _read_storage,
+    invert_pose,
+    mean_rotation,
+    pose_matrix,
+    project_to_so3,
+    rotation_angle_deg,
+)
+
+__all__ = [
+    "RigidFit",
+    "HandEyeCalibration",
+    "fit_rigid_linear",
+    "fit_rigid_kabsch",
+    "calibrate_hand_eye_touched_points",
+    "motion_pairs",
+    "solve_ax_xb_tsai",
+    "calibrate_hand_eye_tsai",
+    "chain_closure",
+    "load_poses",
+    "hand_eye_storage_fields",
+    "hand_eye_from_storage",
+]
+
+SETUPS = ("eye-in-hand", "eye-to-hand")
+# Touched points within this fraction of their extent from a plane count as coplanar: the linear solve of
+# eq 21 then amplifies measurement noise along the plane normal by more than 1 / ratio = 100 times.
+MIN_THICKNESS_RATIO = 0.01
+# Points within this fraction of their extent from a line count as collinear (Kabsch needs a plane).
+MIN_WIDTH_RATIO = 1e-3
+# A motion rotating less than this is a pure translation for Tsai-Lenz: its axis is noise.
+MIN_ROTATION_DEG = 1.0
+# Motions whose rotation axes all lie within this angle of each other count as parallel (X's rotation about
+# the common axis is then undetermined and its translation along it too).
+MIN_AXIS_SPREAD_DEG = 2.0
+_RIGID_ATOL = 1e-6
+
+
+# --------------------------------------------------------------------------
+# Input checking
+# --------------------------------------------------------------------------
+
+
+def _points3(value, name: str) -> np.ndarray:
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise CalibrationError(f"{name}: must be a numeric (N, 3) array ({exc})") from None
+    if arr.ndim != 2 or arr.shape[1] != 3:
+        raise CalibrationError(f"{name}: must have shape (N, 3), got {arr.shape}")
+    if not np.isfinite(arr).all():
+        rows = np.flatnonzero(~np.isfinite(arr).all(axis=1))
+        raise CalibrationError(f"{name}: contains NaN or inf (rows {list(map(int, rows[:5]))})")
+    return arr
+
+
+def _poses(value, name: str) -> np.ndarray:
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise CalibrationError(f"{name}: must be a sequence of 4x4 poses ({exc})") from None
+    if arr.ndim != 3 or arr.shape[1:] != (4, 4):
+        raise CalibrationError(f"{name}: must have shape (n, 4, 4), got {arr.shape}")
+    if not np.isfinite(arr).all():
+        bad = np.flatnonzero(~np.isfinite(arr).reshape(len(arr), -1).all(axis=1))
+        raise CalibrationError(f"{name}: contains NaN or inf (poses {list(map(int, bad[:5]))})")
+    for i, X in enumerate(arr):
+        R = X[:3, :3]
+        if (np.abs(X[3] - [0, 0, 0, 1]).max() > _RIGID_ATOL or np.abs(R.T @ R - np.eye(3)).max() > _RIGID_ATOL
+                or np.linalg.det(R) <= 0):
+            raise CalibrationError(f"{name}[{i}]: not a rigid transform (rotation block not orthonormal with "
+                                   f"det +1, or last row not [0, 0, 0, 1])")
+    return arr
+
+
+def _setup(value: str) -> str:
+    v = str(value).replace("_", "-")
+    if v not in SETUPS:
+        raise CalibrationError(f"setup: must be one of {', '.join(SETUPS)}, got {value!r}")
+    return v
+
+
+# --------------------------------------------------------------------------
+# Touched points
+# --------------------------------------------------------------------------
+
+
+@dc.dataclass(frozen=True)
+class RigidFit:
+    """A rigid transform fitted to point pairs, ``p_AQ ~ X_AB p_BQ``.
+
+    Attributes:
+        X_AB: 4x4 fitted pose.
+        rms: RMS residual ``|X_AB p_BQ - p_AQ|`` (units of the points).
+        max: largest residual.
+        M_linear: for the linear method, the 3x4 least-squares ``[R | p]`` of seed eq 21 before the rotation
+            was projected onto SO(3); None for Kabsch.
+    """
+
+    X_AB: np.ndarray
+    rms: float
+    max: float
+    M_linear: np.ndarray | None = None
+
+
+def _shape_ratios(p: np.ndarray) -> np.ndarray:
+    s = np.linalg.svd(p - p.mean(axis=0), compute_uv=False)
+    return s / s[0] if s[0] > 0 else np.zeros(3)
+
+
+def _pairs(p_BQ, p_AQ, names, min_points: int) -> tuple[np.ndarray, np.ndarray]:
+    b, a = _points3(p_BQ, names[0]), _points3(p_AQ, names[1])
+    if len(a) != len(b):
+        raise CalibrationError(f"{names[1]}: {len(a)} points but {names[0]} has {len(b)}")
+    if len(b) < min_points:
+        raise CalibrationError(f"{names[0]}: need at least {min_points} non-coplanar touched points (seed eq 16-21),"
+                               f" got {len(b)}")
+    return b, a
+
+
+def _fit_result(X: np.ndarray, b: np.ndarray, a: np.ndarray, M=None) -> RigidFit:
+    r = np.linalg.norm(b @ X[:3, :3].T + X[:3, 3] - a, axis=1)
+    return RigidFit(X_AB=X, rms=float(np.sqrt(np.mean(r * r))), max=float(r.max()), M_linear=M)
+
+
+def fit_rigid_linear(p_BQ, p_AQ, *, names=("p_BQ", "p_AQ")) -> RigidFit:
+    """Seed 000 eq 18-21: least squares for the 12 entries of ``[R | p]``, then R projected onto SO(3).
+
+    Each point gives ``[x y z 1] [r1; r2; r3; p] = p_AQ`` per coordinate (eq 21), so the three rows of
+    ``[R | p]`` share one N x 4 design matrix ``[p_BQ 1]``, which has full rank only for >= 4 non-coplanar
+    points. The 3x3 block is then replaced by the nearest rotation (SVD) and ``p`` re-fitted for it as
+    ``mean(p_AQ) - R mean(p_BQ)``.
+
+    Args:
+        p_BQ: (N, 3) points in frame B (e.g. the left camera L, from stereo).
+        p_AQ: (N, 3) the same points in frame A (e.g. the arm base, touched by the tool tip).
+        names: argument names for error messages.
+
+    Returns:
+        RigidFit with X_AB.
+
+    Raises:
+        CalibrationError: fewer than 4 points, coplanar points, shapes or NaN.
+    """
+    b, a = _pairs(p_BQ, p_AQ, names, 4)
+    ratios = _shape_ratios(b)
+    if ratios[2] < MIN_THICKNESS_RATIO:
+        raise CalibrationError(
+            f"{names[0]}: the touched points are coplanar (their thickness is {ratios[2]:.2g} of their extent, "
+            f"below {MIN_THICKNESS_RATIO}): seed eq 21 needs >= 4 non-coplanar points; add points off the plane")
+    D = np.column_stack((b, np.ones(len(b))))
+    M = np.linalg.lstsq(D, a, rcond=None)[0].T  # 3 x 4 = [R | p]
+    R = project_to_so3(M[:, :3])
+    return _fit_result(pose_matrix(R, a.mean(axis=0) - R @ b.mean(axis=0)), b, a, M)
+
+
+def fit_rigid_kabsch(p_BQ, p_AQ, *, names=("p_BQ", "p_AQ")) -> RigidFit:
+    """The least-squares rigid transform (Kabsch / Umeyama without scale) by SVD of the cross-covariance.
+
+    Needs >= 3 non-collinear points (coplanar points are fine here).
+
+    Returns:
+        RigidFit with X_AB.
+    """
+    b, a = _pairs(p_BQ, p_AQ, names, 3)
+    if _shape_ratios(b)[1] < MIN_WIDTH_RATIO:
+        raise CalibrationError(f"{names[0]}: the points are collinear: the rotation about their line is undetermined")
+    cb, ca = b.mean(axis=0), a.mean(axis=0)
+    R = project_to_so3((a - ca).T @ (b - cb))
+    return _fit_result(pose_matrix(R, ca - R @ cb), b, a)
+
+
+@dc.dataclass(frozen=True)
+class HandEyeCalibration:
+    """A hand-eye result.
+
+    Attributes:
+        X: 4x4 hand-eye pose, named by ``name``: ``X_EC`` (AX = XB eye-in-hand), ``X_AC`` (AX = XB
+            eye-to-hand), ``X_AL`` (touched points eye-to-hand), ``X_GL`` or ``X_EL`` (touched points
+            eye-in-hand). Translations in the units of the input (metres for robots).
+        name: the monogram name of X.
+        setup: "eye-in-hand" or "eye-to-hand".
+        method: "tsai-lenz", "touched-points-linear" or "touched-points-kabsch".
+        X_fixed: the other constant of the problem: ``X_AK`` (board in base, AX = XB eye-in-hand), ``X_EK``
+            (board on the flange, AX = XB eye-to-hand), or ``X_AL`` at the fixed pose (touched points
+            eye-in-hand); None otherwise.
+        fixed_name: its monogram name ("" when None).
+        spread_translation: AX = XB chain closure, RMS translation spread of X_fixed over stations; touched
+            points, the RMS fit residual (input units).
+        spread_rotation_deg: AX = XB chain closure, RMS rotation spread (deg); 0 for touched points.
+        n: number of stations (AX = XB) or touched points.
+    """
+
+    X: np.ndarray
+    name: str
+    setup: str
+    method: str
+    X_fixed: np.ndarray | None = None
+    fixed_name: str = ""
+    spread_translation: float = 0.0
+    spread_rotation_deg: float = 0.0
+    n: int = 0
+
+
+def calibrate_hand_eye_touched_points(p_LQ, p_AQ, *, setup: str, X_AG=None, method: str = "linear",
+                                      tool_frame: str = "G") -> HandEyeCalibration:
+    """Seed 000's hand-eye procedure from >= 4 non-coplanar touched points (eq 16-22).
+
+    Args:
+        p_LQ: (N, 3) points reconstructed by the stereo pair, in the left camera frame (eq 16).
+        p_AQ: (N, 3) the same points touched by the tool tip, in the arm base frame (eq 17).
+        setup: "eye-to-hand" (returns X_AL) or "eye-in-hand" (returns X_GL = inv(X_AG) X_AL, eq 22).
+        X_AG: eye-in-hand, 4x4 pose of the tool (or flange) in the base while the cameras reconstructed the
+            points (from kinematics).
+        method: "linear" (seed eq 21 with SO(3) projection) or "kabsch" (least-squares rigid fit).
+        tool_frame: letter of the frame X_AG locates: "G" (tool) or "E" (flange); names the result.
+
+    Returns:
+        HandEyeCalibration; ``spread_translation`` is the RMS point residual of the fit.
+
+    Raises:
+        CalibrationError: fewer than 4 or coplanar points (linear), collinear points (kabsch), NaN, shapes,
+            a missing X_AG for eye-in-hand, an unknown method or setup.
+    """
+    setup = _setup(setup)
+    names = ("p_LQ", "p_AQ")
+    if method == "linear":
+        fit = fit_rigid_linear(p_LQ, p_AQ, names=names)
+    elif method == "kabsch":
+        fit = fit_rigid_kabsch(p_LQ, p_AQ, names=names)
+    else:
+        raise CalibrationError(f"method: must be 'linear' or 'kabsch', got {method!r}")
+    label = f"touched-points-{method}"
+    n = len(np.asarray(p_LQ))
+    if setup == "eye-to-hand":
+        return HandEyeCalibration(X=fit.X_AB, name="X_AL", setup=setup, method=label, spread_translation=fit.rms,
+                                  n=n)
+    if X_AG is None:
+        raise CalibrationError("X_AG: eye-in-hand needs the tool pose at which the cameras saw the points (eq 22)")
+    X_AG = _poses([X_AG], "X_AG")[0]
+    return HandEyeCalibration(X=invert_pose(X_AG) @ fit.X_AB, name=f"X_{tool_frame}L", setup=setup, method=label,
+                              X_fixed=fit.X_AB, fixed_name="X_AL", spread_translation=fit.rms, n=n)
+
+
+# --------------------------------------------------------------------------
+# AX = XB, Tsai and Lenz
+# --------------------------------------------------------------------------
+
+
+def _skew(v: np.ndarray) -> np.ndarray:
+    """(n, 3) -> (n, 3, 3) cross-product matrices."""
+    v = np.atleast_2d(v)
+    S = np.zeros((len(v), 3, 3))
+    S[:, 0, 1], S[:, 0, 2] = -v[:, 2], v[:, 1]
+    S[:, 1, 0], S[:, 1, 2] = v[:, 2], -v[:, 0]
+    S[:, 2, 0], S[:, 2, 1] = -v[:, 1], v[:, 0]
+    return S
+
+
+def _modified_rodrigues(R: np.ndarray) -> np.ndarray:
+    """(n, 3, 3) -> (n, 3) Tsai's ``P = 2 sin(theta / 2) n`` (twice the quaternion's vector part)."""
+    out = np.empty((len(R), 3))
+    for i, Ri in enumerate(R):
+        rvec = cv2.Rodrigues(Ri)[0].ravel()
+        theta = np.linalg.norm(rvec)
+        out[i] = 0.0 if theta == 0.0 else 2.0 * math.sin(theta / 2.0) * rvec / theta
+    return out
+
+
+def motion_pairs(X_AE, X_CK, *, setup: str, pairs: str = "all") -> tuple[np.ndarray, np.ndarray]:
+    """The motions (A, B) of ``A X = X B`` from stations (see the module docstring for the conventions).
+
+    Args:
+        X_AE: (n, 4, 4) flange poses in the base.
+        X_CK: (n, 4, 4) board poses in the camera.
+        setup: "eye-in-hand" or "eye-to-hand".
+        pairs: "all" (every pair i < j, as cv2.calibrateHandEye) or "consecutive" (i, i + 1).
+
+    Returns:
+        (A, B), each (m, 4, 4).
+    """
+    setup = _setup(setup)
+    X_AE, X_CK = _poses(X_AE, "X_AE"), _poses(X_CK, "X_CK")
+    if len(X_AE) != len(X_CK):
+        raise CalibrationError(f"X_CK: {len(X_CK)} poses but X_AE has {len(X_AE)}")
+    if pairs == "all":
+        ij = [(i, j) for i in range(len(X_AE)) for j in range(i + 1, len(X_AE))]
+    elif pairs == "consecutive":
+        ij = [(i, i + 1) for i in range(len(X_AE) - 1)]
+    else:
+        raise CalibrationError(f"pairs: must be 'all' or 'consecutive', got {pairs!r}")
+    G = X_AE if setup == "eye-in-hand" else np.array([invert_pose(X) for X in X_AE])
+    Ginv = np.array([invert_pose(X) for X in G])
+    Cinv = np.array([invert_pose(X) for X in X_CK])
+    A = np.array([Ginv[j] @ G[i] for i, j in ij]).reshape(-1, 4, 4)
+    B = np.array([X_CK[j] @ Cinv[i] for i, j in ij]).reshape(-1, 4, 4)
+    return A, B
+
+
+def _check_motions(A: np.ndarray, min_rotation_deg: float, min_axis_spread_deg: float) -> None:
+    rvecs = np.array([cv2.Rodrigues(R)[0].ravel() for R in A[:, :3, :3]]).reshape(-1, 3)
+    angles = np.degrees(np.linalg.norm(rvecs, axis=1))
+    big = angles >= min_rotation_deg
+    if big.sum() < 2:
+        raise CalibrationError(
+            f"motions are (nearly) pure translations: only {int(big.sum())} of {len(A)} robot motions rotate by "
+            f">= {min_rotation_deg} deg (largest {angles.max(initial=0.0):.3g} deg); AX = XB needs two motions with "
+            "rotations about non-parallel axes")
+    axes = rvecs[big] / np.linalg.norm(rvecs[big], axis=1, keepdims=True)
+    # For axes n_k, the second eigenvalue of mean(n n^T) is sin^2(phi / 2) for two axes phi apart.
+    lam = np.linalg.eigvalsh(axes.T @ axes / len(axes))[1]
+    spread = math.degrees(2.0 * math.asin(math.sqrt(max(lam, 0.0))))
+    if spread < min_axis_spread_deg:
+        raise CalibrationError(
+            f"motions rotate about parallel axes (axis spread {spread:.3g} deg, below {min_axis_spread_deg} deg): "
+            "the rotation of X about that axis is undetermined; rotate the robot about at least two different "
+            "axes")
+
+
+def _tsai_rotation(RA: np.ndarray, RB: np.ndarray) -> np.ndarray:
+    PA, PB = _modified_rodrigues(RA), _modified_rodrigues(RB)
+    # skew(P_A + P_B) P' = P_B - P_A, with P' = P_X / sqrt(4 - |P_X|^2) (Tsai-Lenz eq 12).
+    Pp = np.linalg.lstsq(_skew(PA + PB).reshape(-1, 3), (PB - PA).ravel(), rcond=None)[0]
+    P = 2.0 * Pp / math.sqrt(1.0 + Pp @ Pp)
+    n2 = P @ P
+    R = (1.0 - n2 / 2.0) * np.eye(3) + 0.5 * (np.outer(P, P) + math.sqrt(max(4.0 - n2, 0.0)) * _skew(P)[0])
+    return project_to_so3(R)
+
+
+def solve_ax_xb_tsai(A, B, *, recentre: bool = True, min_rotation_deg: float = MIN_ROTATION_DEG,
+                     min_axis_spread_deg: float = MIN_AXIS_SPREAD_DEG) -> np.ndarray:
+    """Solves ``A_k X = X B_k`` for a rigid X by Tsai and Lenz's two-step method.
+
+    Rotation: with ``P = 2 sin(theta / 2) n`` of each rotation, ``skew(P_A + P_B) P' = P_B - P_A`` is linear in
+    ``P' = P_X / sqrt(4 - |P_X|^2)``, solved by least squares over all motions. Translation:
+    ``(R_A - I) t_X = R_X t_B - t_A``, least squares. ``P'`` is ``tan(theta_X / 2) n_X``, which grows without
+    bound as theta_X nears 180 deg (a camera facing back at the robot, common eye-to-hand), where the solve
+    loses accuracy; ``recentre`` repeats the rotation step on ``A' = R0^T A R0`` with the first estimate R0,
+    so that the remaining rotation is small, and composes the two (``recentre=False`` is the method as
+    published, as cv2.calibrateHandEye's TSAI).
+
+    Args:
+        A: (m, 4, 4) motions of the robot side.
+        B: (m, 4, 4) motions of the camera side.
+        recentre: do the second, re-centred rotation step.
+        min_rotation_deg: motions rotating less count as pure translations.
+        min_axis_spread_deg: smallest spread of rotation axes accepted.
+
+    Returns:
+        4x4 X.
+
+    Raises:
+        CalibrationError: fewer than 2 motions, pure translations, parallel rotation axes, shapes, NaN.
+    """
+    A, B = _poses(A, "A"), _poses(B, "B")
+    if len(A) != len(B):
+        raise CalibrationError(f"B: {len(B)} motions but A has {len(A)}")
+    if len(A) < 2:
+        raise CalibrationError(f"A: AX = XB needs >= 2 motions (>= 3 stations), got {len(A)}")
+    _check_motions(A, min_rotation_deg, min_axis_spread_deg)
+    RA, RB = A[:, :3, :3], B[:, :3, :3]
+    R = _tsai_rotation(RA, RB)
+    if recentre:
+        # A X = X B with X = X0 X': (X0^-1 A X0) X' = X' B; rotation part only.
+        R = project_to_so3(R @ _tsai_rotation(np.einsum("ji,njk,kl->nil", R, RA, R), RB))
+    C = (RA - np.eye(3)).reshape(-1, 3)
+    d = (np.einsum("ij,nj->ni", R, B[:, :3, 3]) - A[:, :3, 3]).ravel()
+    t = np.linalg.lstsq(C, d, rcond=None)[0]
+    return pose_matrix(R, t)
+
+
+def chain_closure(X_AE, X_CK, X, *, setup: str) -> tuple[np.ndarray, float, float]:
+    """How well a hand-eye X closes the pose chain over all stations (no ground truth needed).
+
+    Eye-in-hand, ``X_AK_i = X_AE_i X X_CK_i`` (board in base); eye-to-hand, ``X_EK_i = inv(X_AE_i) X X_CK_i``
+    (board on the flange). Both should be one constant pose.
+
+    Args:
+        X_AE: (n, 4, 4) flange poses in the base.
+        X_CK: (n, 4, 4) board poses in the camera.
+        X: 4x4 hand-eye pose (X_EC eye-in-hand, X_AC eye-to-hand).
+        setup: "eye-in-hand" or "eye-to-hand".
+
+    Returns:
+        (X_mean, translation_spread, rotation_spread_deg): the mean constant pose (chordal mean rotation,
+        mean translation), the RMS distance of the per-station translations from the mean (input units), and
+        the RMS angle of the per-station rotations from the mean rotation (deg).
+    """
+    setup = _setup(setup)
+    X_AE, X_CK = _poses(X_AE, "X_AE"), _poses(X_CK, "X_CK")
+    X = _poses([X], "X")[0]
+    if len(X_AE) != len(X_CK):
+        raise CalibrationError(f"X_CK: {len(X_CK)} poses but X_AE has {len(X_AE)}")
+    G = X_AE if setup == "eye-in-hand" else np.array([invert_pose(T) for T in X_AE])
+    chain = np.einsum("nij,jk,nkl->nil", G, X, X_CK)
+    R_mean = mean_rotation(chain[:, :3, :3])
+    p = chain[:, :3, 3]
+    p_mean = p.mean(axis=0)
+    trans = float(np.sqrt(np.mean(np.sum((p - p_mean) ** 2, axis=1))))
+    rot = float(np.sqrt(np.mean([rotation_angle_deg(R_mean.T @ R) ** 2 for R in chain[:, :3, :3]])))
+    return pose_matrix(R_mean, p_mean), trans, rot
+
+
+def calibrate_hand_eye_tsai(X_AE, X_CK, *, setup: str, pairs: str = "all", recentre: bool = True,
+                            min_rotation_deg: float = MIN_ROTATION_DEG,
+                            min_axis_spread_deg: float = MIN_AXIS_SPREAD_DEG) -> HandEyeCalibration:
+    """Hand-eye calibration by AX = XB (Tsai-Lenz) from robot and board poses at >= 3 stations.
+
+    Args:
+        X_AE: (n, 4, 4) flange poses in the base (kinematics), n >= 3.
+        X_CK: (n, 4, 4) board poses in the camera (e.g. from :func:`~eyehand.vision.calibration.estimate_board_pose`).
+        setup: "eye-in-hand" (camera on the flange: returns X_EC) or "eye-to-hand" (camera fixed, board on the
+            flange: returns X_AC).
+        pairs: "all" station pairs (as OpenCV) or "consecutive" ones.
+        recentre: see :func:`solve_ax_xb_tsai`.
+        min_rotation_deg: see :func:`solve_ax_xb_tsai`.
+        min_axis_spread_deg: see :func:`solve_ax_xb_tsai`.
+
+    Returns:
+        HandEyeCalibration with X, the mean constant pose (X_AK or X_EK) and the chain closure spreads.
+
+    Raises:
+        CalibrationError: fewer than 3 stations, pure translations, parallel axes, shapes, NaN, non-rigid poses.
+    """
+    setup = _setup(setup)
+    X_AE, X_CK = _poses(X_AE, "X_AE"), _poses(X_CK, "X_CK")
+    if len(X_AE) != len(X_CK):
+        raise CalibrationError(f"X_CK: {len(X_CK)} poses but X_AE has {len(X_AE)}")
+    if len(X_AE) < 3:
+        raise CalibrationError(f"X_AE: AX = XB needs >= 3 stations (2 motions with non-parallel rotation axes), "
+                               f"got {len(X_AE)}")
+    A, B = motion_pairs(X_AE, X_CK, setup=setup, pairs=pairs)
+    X = solve_ax_xb_tsai(A, B, recentre=recentre, min_rotation_deg=min_rotation_deg,
+                         min_axis_spread_deg=min_axis_spread_deg)
+    X_fixed, trans, rot = chain_closure(X_AE, X_CK, X, setup=setup)
+    eye_in_hand = setup == "eye-in-hand"
+    return HandEyeCalibration(X=X, name="X_EC" if eye_in_hand else "X_AC", setup=setup, method="tsai-lenz",
+                              X_fixed=X_fixed, fixed_name="X_AK" if eye_in_hand else "X_EK",
+                              spread_translation=trans, spread_rotation_deg=rot, n=len(X_AE))
+
+
+# --------------------------------------------------------------------------
+# Files
+# --------------------------------------------------------------------------
+
+
+def hand_eye_storage_fields(result: HandEyeCalibration) -> dict:
+    """The FileStorage fields of a hand-eye result (used by calibration.save_calibration)."""
+    fields = {"calibration_type": "hand_eye", "setup": result.setup, "method": result.method, result.name: result.X}
+    if result.X_fixed is not None:
+        fields[result.fixed_name] = result.X_fixed
+    fields.update({"spread_translation": result.spread_translation,
+                   "spread_rotation_deg": result.spread_rotation_deg, "n": int(result.n)})
+    return fields
+
+
+_NAMES = ("X_EC", "X_AC", "X_AL", "X_GL", "X_EL")
+_FIXED = ("X_AK", "X_EK", "X_AL")
+
+
+def hand_eye_from_storage(fs: cv2.FileStorage, path) -> HandEyeCalibration:
+    """Reads a hand-eye result from an open FileStorage (see hand_eye_storage_fields)."""
+    setup = _setup(fs.getNode("setup").string())
+    method = fs.getNode("method").string()
+    found = [k for k in _NAMES if not fs.getNode(k).empty()]
+    if method.startswith("touched") and setup == "eye-in-hand":
+        found = [k for k in found if k != "X_AL"]
+    if not found:
+        raise CalibrationError(f"X: none of {', '.join(_NAMES)} in {path}")
+    name = found[0]
+    fixed = [k for k in _FIXED if k != name and not fs.getNode(k).empty()]
+    return HandEyeCalibration(
+        X=_node_matrix(fs, name, path, (4, 4)), name=name, setup=setup, method=method,
+        X_fixed=_node_matrix(fs, fixed[0], path, (4, 4)) if fixed else None, fixed_name=fixed[0] if fixed else "",
+        spread_translation=float(fs.getNode("spread_translation").real()),
+        spread_rotation_deg=float(fs.getNode("spread_rotation_deg").real()), n=int(fs.getNode("n").real()))
+
+
+def load_poses(path, *, role: str) -> np.ndarray:
+    """Reads a list of 4x4 poses from a file.
+
+    Formats:
+        * OpenCV FileStorage YAML/XML/JSON (a YAML file starting ``%YAML:1.0``, or ``.xml``) with
+          - camodocal's TransformPairs file (jhu-lcsr/handeye_calib_camodocal ``TransformPairsOutput.yml``):
+            ``frameCount`` and ``T1_<i>`` (the robot flange pose in the base, ``X_AE_i``) and ``T2_<i>`` (the
+            marker pose in the camera, ``X_CK_i``), 4x4 ``!!opencv-matrix``; the same file serves as both robot
+            and target poses;
+          - or a sequence ``poses: [ !!opencv-matrix ..., ... ]`` of 4x4 matrices.
+        * Plain YAML or JSON: a list of 4x4 nested lists, or a mapping ``{poses: [...]}``.
+
+    Args:
+        path: the file.
+        role: "robot" (X_AE poses; reads T1_i of a camodocal file) or "target" (X_CK; reads T2_i).
+
+    Returns:
+        (n, 4, 4) float64 poses, translations in the file's units (metres for camodocal).
+
+    Raises:
+        CalibrationError: unreadable file, unknown layout, or entries that are not 4x4.
+    """
+    path = Path(path)
+    if role not in ("robot", "target"):
+        raise CalibrationError(f"role: must be 'robot' or 'target', got {role!r}")
+    if not path.is_file():
+        raise CalibrationError(f"{path}: no such file")
+    text_head = path.read_text(errors="replace")[:64].lstrip()
+    if text_head.startswith("%YAML") or path.suffix.lower() == ".xml":
+        fs = _read_storage(path)
+        try:
+            if not fs.getNode("frameCount").empty():
+                n = int(fs.getNode("frameCount").real())
+                key = "T1" if role == "robot" else "T2"
+                poses = [_node_matrix(fs, f"{key}_{i}", path, (4, 4)) for i in range(n)]
+            elif not fs.getNode("poses").empty():
+                node = fs.getNode("poses")
+                poses = [np.asarray(node.at(i).mat(), float).reshape(4, 4) for i in range(node.size())]
+            else:
+                raise CalibrationError(f"{path}: expected camodocal's frameCount/T1_i/T2_i or a 'poses' sequence")
+        finally:
+            fs.release()
+    else:
+        try:
+            if path.suffix.lower() == ".json":
+                data = json.loads(path.read_text())
+            else:
+                import yaml
+
+                data = yaml.safe_load(path.read_text())
+        except Exception as exc:  # the parsers' many error types
+            raise CalibrationError(f"{path}: cannot parse ({exc})") from None
+        if isinstance(data, dict):
+            data = data.get("poses")
+        if not isinstance(data, list):
+            raise CalibrationError(f"{path}: expected a list of 4x4 matrices or a mapping with 'poses'")
+        poses = data
+    try:
+        arr = np.asarray(poses, dtype=float)
+    except (TypeError, ValueError):
+        raise CalibrationError(f"{path}: every pose must be a 4x4 matrix") from None
+    if arr.ndim != 3 or arr.shape[1:] != (4, 4):
+        raise CalibrationError(f"{path}: every pose must be a 4x4 matrix, got shape {arr.shape}")
+    return _poses(arr, str(path))

@@ -1,0 +1,81 @@
+"""Resolved motion rate control (seed 001's inner loop): tool twists to joint rates, and pose errors to twists.
+
+Twists here are Drake-ordered, V = [w; v] (angular then linear), expressed in the world frame W, for the tool
+frame G: ``V_WG``. Poses are 4x4 homogeneous arrays ``X_WG``. Pure numpy: usable on a real controller.
+"""
+
+import numpy as np
+
+
+def damped_pseudo_inverse(J: np.ndarray, damping: float, *, manipulability_threshold: float = 0.0) -> np.ndarray:
+    """Damped least-squares inverse J^T (J J^T + lambda^2 I)^-1, from one SVD of J.
+
+    The damping grows as the smallest singular value of J falls below ``manipulability_threshold`` (a variable
+    damping as in Nakamura and Chiaverini): far from singularities the inverse is the plain pseudo-inverse
+    (lambda = ``damping``, usually tiny), near them the joint rates stay bounded.
+
+    Args:
+        J: m x n Jacobian with m <= n.
+        damping: minimum damping lambda (units of J's singular values).
+        manipulability_threshold: below this smallest singular value the damping ramps up to
+            ``manipulability_threshold`` itself.
+    """
+    J = np.asarray(J, float)
+    if J.ndim != 2 or not np.isfinite(J).all():
+        raise ValueError(f"J: expected a finite 2-D Jacobian (got shape {J.shape})")
+    U, sigma, Vt = np.linalg.svd(J, full_matrices=False)
+    sigma_min = sigma[-1] if J.shape[0] <= J.shape[1] else 0.0
+    lam = damping
+    if manipulability_threshold > 0 and sigma_min < manipulability_threshold:
+        lam = max(damping, manipulability_threshold * np.sqrt(1.0 - (sigma_min / manipulability_threshold) ** 2))
+    return (Vt.T * (sigma / (sigma**2 + lam**2))) @ U.T
+
+
+def saturate(vector: np.ndarray, limit: float) -> np.ndarray:
+    """Scales ``vector`` down so that its norm is at most ``limit``, keeping its direction."""
+    norm = float(np.linalg.norm(vector))
+    return vector * (limit / norm) if norm > limit > 0 else vector
+
+
+def limit_joint_rates(qdot: np.ndarray, q: np.ndarray, q_lower: np.ndarray, q_upper: np.ndarray,
+                      v_max: np.ndarray, *, margin: float = 0.02) -> np.ndarray:
+    """Joint rates that respect position limits (no motion further into a limit within ``margin`` rad of it)
+    and velocity limits (all rates scaled by one factor, so that the tool keeps its direction of motion)."""
+    qdot = np.array(qdot, float)
+    into_lower = (q <= q_lower + margin) & (qdot < 0)
+    into_upper = (q >= q_upper - margin) & (qdot > 0)
+    qdot[into_lower | into_upper] = 0.0
+    ratio = np.max(np.abs(qdot) / v_max) if len(qdot) else 0.0
+    return qdot / ratio if ratio > 1.0 else qdot
+
+
+def rotation_log(R: np.ndarray) -> np.ndarray:
+    """The rotation vector (axis times angle, rad) of a rotation matrix, robust near 0 and pi."""
+    cos = np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0)
+    angle = np.arccos(cos)
+    axis_sin = 0.5 * np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+    if angle < 1e-7:
+        return axis_sin  # sin(angle) ~ angle
+    if np.pi - angle < 1e-4:
+        # Near pi the skew part vanishes: take the axis from the symmetric part.
+        B = (R + np.eye(3)) / 2.0
+        axis = np.sqrt(np.clip(np.diag(B), 0.0, None))
+        k = int(np.argmax(axis))
+        axis = B[k] / axis[k]
+        axis /= np.linalg.norm(axis)
+        if axis @ axis_sin < 0:
+            axis = -axis
+        return angle * axis
+    return angle / np.sin(angle) * axis_sin
+
+
+def pose_error_twist(X_WG: np.ndarray, X_WGd: np.ndarray, *, k_angular: float, k_linear: float,
+                     w_max: float, v_max: float) -> np.ndarray:
+    """A proportional tool twist V_WG = [w; v] (rad/s, m/s) that drives G towards the desired pose Gd.
+
+    w = k_angular log(R_WGd R_WG^T), v = k_linear (p_WGd - p_WG), each saturated in norm (rad/s, m/s) keeping
+    its direction, so that long moves run at constant speed and end exponentially.
+    """
+    w = k_angular * rotation_log(X_WGd[:3, :3] @ X_WG[:3, :3].T)
+    v = k_linear * (X_WGd[:3, 3] - X_WG[:3, 3])
+    return np.concatenate([saturate(w, w_max), saturate(v, v_max)])
