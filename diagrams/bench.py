@@ -105,7 +105,7 @@ def physics_real_time_factor(suction_mode: str, plant_time_step: float, cameras:
 
 def bench_physics() -> None:
     """Prints the real-time factor of pick-place-truth for each suction mode and plant step, cameras off,
-    with the force mode at 1 ms as the baseline of the ratios."""
+    with the force mode at 1 ms as the baseline of the ratios. The scenario's default is weld at 2 ms."""
     print("pick-place-truth, cameras off (real-time factor = simulated s / wall s; > 1 is faster than real time)")
     print(f"  {'suction':7s} {'step':>7s} {'RTF':>7s} {'vs force 1 ms':>14s} {'error mm':>9s} {'slip mm':>8s}  ok")
     base = None
@@ -114,5 +114,5 @@ def bench_physics() -> None:
         base = base or r["real_time_factor"]
         print(f"  {mode:7s} {step * 1e3:5.1f}ms {r['real_time_factor']:7.2f} {r['real_time_factor'] / base:13.2f}x "
               f"{r['placement_error_mm']:9.3f} {r['max_slip_mm']:8.3f}  {r['success']}")
-    r = physics_real_time_factor("force", 0.001, cameras=True)
-    print(f"  with both cameras at 20 Hz (force, 1 ms): RTF {r['real_time_factor']:.2f}")
+    r = physics_real_time_factor("weld", 0.002, cameras=True)
+    print(f"  default (weld, 2 ms) with both cameras at 20 Hz: RTF {r['real_time_factor']:.2f}")

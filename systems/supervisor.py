@@ -34,6 +34,7 @@ class SupervisorParams:
     reach_tol_deg: float = 0.5
     align_tol: float = 0.0002  # tighter tolerance of the align phase (m)
     align_tol_deg: float = 0.1
+    seat_tol: float = 0.0001  # the shell counts as seated within this height of its seat (m)
     seal_dwell: float = 0.2  # sealed this long before lifting (s)
     release_dwell: float = 0.4  # suction off this long before retreating (s)
     timeout: float = 6.0  # any phase longer than this fails the task (s)
@@ -71,7 +72,8 @@ class Supervisor(LeafSystem):
 
     The phase (abstract state) advances on periodic updates every ``params.period`` s: a motion phase ends
     when the measured tool pose X_WG is within tolerance of its target; the seal phase when the cup has been
-    sealed for ``seal_dwell``; the release phase after ``release_dwell``. A phase lasting longer than
+    sealed for ``seal_dwell``; the place descent when the shell is believed seated (its height on the phone
+    within ``seat_tol`` of the seat); the release phase after ``release_dwell``. A phase lasting longer than
     ``timeout`` moves to "failed", and the tool then holds still. The grasp X_SG actually obtained is measured
     at the end of the lift, and the place target is X_WG = X_WP X_PS_seated X_SG_held, so a grasp offset does
     not become a placement error. ``phase`` is the phase index into PHASES; ``phase_log(context)`` gives each
@@ -188,7 +190,9 @@ class Supervisor(LeafSystem):
                 new.t_sealed = t
             advance = new.t_sealed is not None and t - new.t_sealed >= p.seal_dwell
         elif s.phase == PLACE:
-            advance = reached or (err_m < tol + p.place_press_depth and err_deg < tol_deg)
+            # Seated: the shell's believed pose on the phone is within seat_tol of X_PS_seated in height.
+            X_PS = self._X_WP_port.Eval(context).inverse() @ self._X_WS_port.Eval(context)
+            advance = abs(X_PS.translation()[2] - self._X_PS_seated.translation()[2]) < p.seat_tol
         elif s.phase == RELEASE:
             advance = elapsed >= p.release_dwell
         else:

@@ -2,6 +2,10 @@
 description: "7-DOF PA-10-like arm picks the shell and seats it on the phone using true poses"
 arm: pa10
 task: pick_place_truth
+# The fast default that keeps contact correct: a weld holds the shell from the seal, 2 ms plant steps
+# (the physical suction force at 1 ms is `suction_mode: force` with `plant_time_step: 0.001`).
+suction_mode: weld
+plant_time_step: 0.002
 X_WG_start:
   translation: [0.30, 0.25, 0.25]
   rotation: !Rpy { deg: [180, 0, 180] }

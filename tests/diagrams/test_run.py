@@ -27,12 +27,13 @@ def _no_cameras(name, **changes):
 
 
 @pytest.fixture(scope="module")
-def force_report():
+def default_report():
+    # The scenario's own configuration: weld suction mode, 2 ms plant.
     return run_scenario(_no_cameras("pick-place-truth"), name="pick-place-truth")
 
 
-def test_force_mode_places_the_shell(force_report):
-    r = force_report
+def test_default_configuration_places_the_shell(default_report):
+    r = default_report
     assert REPORT_KEYS <= set(r)
     assert r["success"] and r["final_phase"] == "done"
     assert r["placement_error_mm"] <= PLACE_MM and r["placement_error_deg"] <= PLACE_DEG
@@ -44,18 +45,32 @@ def test_force_mode_places_the_shell(force_report):
     assert starts == sorted(starts) and starts[0] == 0.0
 
 
-@pytest.mark.parametrize("name, mode", [("pick-place-truth", "weld"), ("pick-place-truth-pa10", "force")])
-def test_other_modes_and_the_seven_dof_arm(name, mode):
-    r = run_scenario(_no_cameras(name, suction_mode=mode), name=name)
+@pytest.mark.parametrize("name, mode, step", [
+    ("pick-place-truth", "force", 0.001),  # the physical suction force, which holds the shell by friction
+    ("pick-place-truth-pa10", "force", 0.001),
+    ("pick-place-truth-pa10", "weld", 0.002),
+])
+def test_force_mode_and_the_seven_dof_arm(name, mode, step):
+    r = run_scenario(_no_cameras(name, suction_mode=mode, plant_time_step=step), name=name)
     assert r["success"], r
     assert r["placement_error_mm"] <= PLACE_MM and r["placement_error_deg"] <= PLACE_DEG
     assert r["max_slip_mm"] <= SLIP_MM
 
 
-def test_same_seed_same_numbers(force_report):
+def test_same_seed_same_numbers(default_report):
     again = run_scenario(_no_cameras("pick-place-truth"), name="pick-place-truth")
     for key in ("sim_time_s", "placement_error_mm", "placement_error_deg", "max_slip_mm", "phases", "success"):
-        assert again[key] == force_report[key], key
+        assert again[key] == default_report[key], key
+
+
+def test_fast_transfer_does_not_slip():
+    # Twice the default tool speed limits (0.5 m/s, 2 rad/s) with the physical suction force: the shell still
+    # moves less than 1 mm in the cup, and is seated within the bounds.
+    scenario = _no_cameras("pick-place-truth", suction_mode="force", plant_time_step=0.001)
+    scenario = dc.replace(scenario, inner_loop=dc.replace(scenario.inner_loop, v_max=0.5, w_max=2.0))
+    r = run_scenario(scenario, name="fast")
+    assert r["success"], r
+    assert r["max_slip_mm"] <= SLIP_MM
 
 
 def test_timeout_moves_to_the_failure_phase():
@@ -75,9 +90,9 @@ def test_timeout_moves_to_the_failure_phase():
 @pytest.mark.skipif(shutil.which("chromium") is None, reason="Debian chromium is installed by `make test`")
 def test_cli_run_writes_report_plots_and_a_replay_that_chromium_draws(tmp_path):
     scenario = tmp_path / "short.yaml"
-    # pick-place-truth in the weld mode without cameras, cut at 1 s (the approach): enough to record a replay.
+    # pick-place-truth without cameras, cut at 1 s (the approach): enough to record a replay.
     text = builtin_scenarios()["pick-place-truth"].read_text()
-    scenario.write_text(text.replace("cameras:\n", "suction_mode: weld\nt_max: 1.0\ncameras:\n  enabled: false\n"))
+    scenario.write_text(text.replace("cameras:\n", "t_max: 1.0\ncameras:\n  enabled: false\n"))
     out = tmp_path / "out"
     result = subprocess.run([sys.executable, "-m", "eyehand.diagrams.cli", "run", str(scenario), "--out", str(out)],
                             capture_output=True, text=True, timeout=600)

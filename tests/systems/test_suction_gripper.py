@@ -48,8 +48,8 @@ def test_pulls_only_within_reach(height, expect_pull):
     X_SG = RigidTransform(RotationMatrix.MakeZRotation(np.pi) @ RotationMatrix.MakeXRotation(np.pi), [0, 0, 0])
     X_WG = X_WS @ X_SG
     X_WG = RigidTransform(X_WG.rotation(), X_WG.translation() + [0, 0, height])
-    scenario = dc.replace(scenario, task="hold", X_WG_start=_transform(X_WG),
-                          cameras=dc.replace(scenario.cameras, enabled=False))
+    scenario = dc.replace(scenario, task="hold", X_WG_start=_transform(X_WG), suction_mode="force",
+                          plant_time_step=0.001, cameras=dc.replace(scenario.cameras, enabled=False))
     diagram = make_cell_diagram(scenario)
     simulator = make_simulator(diagram)
     context = simulator.get_mutable_context()
