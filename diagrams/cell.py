@@ -24,8 +24,9 @@ Exported ports (stable names):
 ``scene_graph.query_object`` QueryObject, for users adding their own sensors
 =========================== ====================================================================
 
-The camera ports are absent when ``cameras.enabled`` is false. Simulate with :func:`make_simulator`, which
-also switches the weld constraint in the "weld" suction mode.
+The camera ports are absent when ``cameras.enabled`` is false. With task "calibrate" the Diagram has one
+input port, ``arm.X_WG_command`` (RigidTransform, the tool pose to go to), which the caller fixes. Simulate
+with :func:`make_simulator`, which also switches the weld constraint in the "weld" suction mode.
 """
 
 from __future__ import annotations
@@ -153,9 +154,13 @@ def add_cell_models(plant: MultibodyPlant, scenario: Scenario) -> CellModels:
     if scenario.X_WO is not None:
         target = parser.AddModels(url="package://eyehand/dot_target.sdf")[0]
         plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("dot_target", target), pose(scenario.X_WO))
-    if scenario.X_WK is not None:
+    if scenario.X_WK is not None or scenario.X_GK is not None:
         board = parser.AddModels(url="package://eyehand/chessboard.sdf")[0]
-        plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("chessboard", board), pose(scenario.X_WK))
+        K = plant.GetFrameByName("chessboard", board)
+        if scenario.X_WK is not None:
+            plant.WeldFrames(plant.world_frame(), K, pose(scenario.X_WK))
+        else:
+            plant.WeldFrames(plant.GetFrameByName("G", cup), K, pose(scenario.X_GK))
     return CellModels(arm, cup, table, phone, shell, target, board)
 
 
@@ -261,12 +266,16 @@ def make_cell_diagram(scenario: Scenario, *, meshcat: Meshcat | None = None) -> 
     builder.Connect(plant.get_body_poses_output_port(), gripper.body_poses_input_port())
     builder.Connect(gripper.spatial_forces_output_port(), plant.get_applied_spatial_force_input_port())
 
-    if scenario.task == "hold":
-        hold = builder.AddNamedSystem("hold_pose", ConstantValueSource(AbstractValue.Make(pose(scenario.X_WG_start))))
+    supervisor = None
+    if scenario.task in ("hold", "calibrate"):
         off = builder.AddNamedSystem("suction_off", ConstantVectorSource([0.0]))
-        builder.Connect(hold.get_output_port(), inner_loop.X_WG_command_input_port())
         builder.Connect(off.get_output_port(), gripper.suction_command_input_port())
-        supervisor = None
+        if scenario.task == "hold":
+            hold = builder.AddNamedSystem(
+                "hold_pose", ConstantValueSource(AbstractValue.Make(pose(scenario.X_WG_start))))
+            builder.Connect(hold.get_output_port(), inner_loop.X_WG_command_input_port())
+        else:
+            builder.ExportInput(inner_loop.X_WG_command_input_port(), "arm.X_WG_command")
     else:
         supervisor = builder.AddNamedSystem("supervisor", Supervisor(
             X_PS_seated=RigidTransform(X_PS_SEATED), params=scenario.supervisor))

@@ -6,6 +6,8 @@
     eyehand run SCENARIO --out DIR             simulate the task: report.json, plots.png, replay.html
     eyehand bench render                       render cost per frame and real-time factor
     eyehand bench physics                      real-time factor of pick-place-truth per suction mode and step
+    eyehand bench calibration                  accuracy and time of our calibration against OpenCV's
+    eyehand calibrate camera|stereo|hand-eye   calibrate from real images or pose files (see --help)
 
 SCENARIO is a built-in name or a path to a YAML file (see eyehand.diagrams.scenario).
 """
@@ -17,6 +19,7 @@ import json
 import sys
 from pathlib import Path
 
+from eyehand.diagrams.calibrate_cli import add_calibrate_parser
 from eyehand.diagrams.scenario import ScenarioError, builtin_scenarios, load_scenario
 
 
@@ -74,8 +77,12 @@ def _cmd_bench(args) -> int:
     if args.bench == "render":
         bench.bench_render(sim_seconds=args.sim_seconds, frames=args.frames,
                            renderers=args.renderers.split(",") if args.renderers else None)
-    else:
+    elif args.bench == "physics":
         bench.bench_physics()
+    else:
+        from eyehand.diagrams.bench_calibration import bench_calibration
+
+        bench_calibration(repeats=5, seed=0)
     return 0
 
 
@@ -111,6 +118,9 @@ def make_parser() -> argparse.ArgumentParser:
     render.set_defaults(func=_cmd_bench)
     bench_sub.add_parser("physics", help="real-time factor of pick-place-truth, per suction mode and plant step"
                          ).set_defaults(func=_cmd_bench)
+    bench_sub.add_parser("calibration", help="accuracy and time of ours against OpenCV for each calibration method"
+                         ).set_defaults(func=_cmd_bench)
+    add_calibrate_parser(sub)
     return parser
 
 

@@ -28,7 +28,7 @@ from eyehand.systems.supervisor import SupervisorParams
 SCENARIO_DIR = Path(__file__).parent / "scenarios"
 
 ARMS = ("arm6", "pa10")
-TASKS = ("hold", "pick_place_truth")
+TASKS = ("hold", "pick_place_truth", "calibrate")
 SUCTION_MODES = ("force", "weld")
 MOUNTINGS = ("eye_to_hand", "eye_in_hand")
 RENDERERS = ("auto", "vtk", "gl")
@@ -109,7 +109,11 @@ class Scenario:
     # Optional dot target O (seed 001) and chessboard K, welded to the table when given (m, rad).
     X_WO: Transform | None = None
     X_WK: Transform | None = None
-    # What drives the arm: "hold" keeps the start pose; "pick_place_truth" runs the Supervisor on true poses.
+    # Or the chessboard carried by the tool: its pose K in the tool frame G, welded to the cup (m, rad).
+    X_GK: Transform | None = None
+    # What drives the arm: "hold" keeps the start pose; "pick_place_truth" runs the Supervisor on true poses;
+    # "calibrate" leaves the tool pose command as the Diagram's input port arm.X_WG_command (the calibration
+    # procedures drive it).
     task: str = "hold"
     # "force": the cup pulls with vacuum pressure x area (SuctionGripper); "weld": a weld constraint holds
     # the shell from the moment the cup seals (faster; needs the discrete plant).
@@ -166,7 +170,9 @@ class Scenario:
             )
         if self.random_seed < 0:
             raise ScenarioError(f"random_seed: must be >= 0 (got {self.random_seed})")
-        for name in ("X_WA", "X_WG_start", "X_WS", "X_WP", "X_WO", "X_WK", "cameras.X_parent_rig"):
+        if self.X_WK is not None and self.X_GK is not None:
+            raise ScenarioError("X_GK: the chessboard is either on the table (X_WK) or on the tool (X_GK), not both")
+        for name in ("X_WA", "X_WG_start", "X_WS", "X_WP", "X_WO", "X_WK", "X_GK", "cameras.X_parent_rig"):
             obj = self
             for part in name.split("."):
                 obj = getattr(obj, part)
