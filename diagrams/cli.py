@@ -58,11 +58,15 @@ def _cmd_run(args) -> int:
     scenario = load_scenario(args.scenario)
     out = _out_dir(args.out)
     meshcat = None
-    if not args.no_replay:
+    if not args.no_replay and scenario.task != "calibrate":
         from pydrake.geometry import Meshcat, MeshcatParams
 
         meshcat = Meshcat(MeshcatParams(host="localhost"))  # serves on this machine only
     report = run_scenario(scenario, name=str(args.scenario), out=out, meshcat=meshcat, progress=True)
+    if scenario.task == "calibrate":
+        print(f"{args.scenario}: calibration {'succeeded' if report['success'] else 'did not succeed'}; "
+              f"wrote {out / 'report.json'} and the calibration files")
+        return 0
     verdict = "succeeded" if report["success"] else f"did not succeed ({report['final_phase']} {report['failure']})"
     print(f"{args.scenario} {verdict}: placement error {report['placement_error_mm']:.3f} mm, "
           f"{report['placement_error_deg']:.3f} deg; slip {report['max_slip_mm']:.3f} mm; "

@@ -48,7 +48,12 @@ def run_scenario(scenario: Scenario, *, name: str = "", out: Path | None = None,
     """Simulates ``scenario`` until its task ends (done or failed) or ``t_max``; returns the report.
 
     With ``out`` it also writes report.json, plots.png and, when ``meshcat`` is given, replay.html there.
+    A scenario with task "calibrate" runs the calibration procedure instead (see calibration_run).
     """
+    if scenario.task == "calibrate":
+        from eyehand.diagrams.calibration_run import run_calibration
+
+        return run_calibration(scenario, name=name, out=out)
     diagram = make_cell_diagram(scenario, meshcat=meshcat)
     simulator = make_simulator(diagram)
     context = simulator.get_mutable_context()
