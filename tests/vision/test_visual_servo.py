@@ -1,0 +1,131 @@
+"""Visual servoing laws: twist orders, the interaction matrix against finite differences, and sign tests."""
+
+import numpy as np
+import pytest
+
+from eyehand.vision.resolved_rate import rotation_log
+from eyehand.vision.visual_servo import (
+    PiLaw,
+    ServoError,
+    camera_to_tool_twist,
+    ibvs_twist,
+    point_interaction_matrix,
+    pose_error_camera,
+    saturate_twist,
+    vw_to_wv,
+    wv_to_vw,
+)
+
+
+def _exp(w):
+    from scipy.spatial.transform import Rotation
+
+    return Rotation.from_rotvec(w).as_matrix()
+
+
+def _move_camera(X_WC, v_C_vw, dt):
+    """The camera pose after moving with the constant twist [v; w] (expressed in C) for dt (first order)."""
+    X = X_WC.copy()
+    X[:3, :3] = X_WC[:3, :3] @ _exp(v_C_vw[3:] * dt)
+    X[:3, 3] = X_WC[:3, 3] + X_WC[:3, :3] @ v_C_vw[:3] * dt
+    return X
+
+
+def _project(X_WC, p_WP):
+    p_CP = (np.linalg.inv(X_WC) @ np.column_stack([p_WP, np.ones(len(p_WP))]).T).T[:, :3]
+    return p_CP[:, :2] / p_CP[:, 2:], p_CP[:, 2]
+
+
+POINTS = np.array([[0.1, 0.1, 0.0], [-0.1, 0.1, 0.0], [-0.1, -0.1, 0.0], [0.1, -0.1, 0.0]])
+
+
+def test_twist_orders():
+    V_vw = np.arange(6.0)
+    np.testing.assert_array_equal(vw_to_wv(V_vw), [3, 4, 5, 0, 1, 2])
+    np.testing.assert_array_equal(wv_to_vw(vw_to_wv(V_vw)), V_vw)
+    with pytest.raises(ServoError, match="V_vw"):
+        vw_to_wv(np.zeros(5))
+
+
+def test_interaction_matrix_matches_finite_differences():
+    # d s / dt = L v_C: a 1e-6 s step of a 0.1 m/s, 0.2 rad/s twist moves each point as L predicts, to 1e-9
+    # (the second-order term of the step).
+    X_WC = np.eye(4)
+    X_WC[:3, :3] = _exp([np.pi, 0, 0])  # looking down at the points from 0.8 m
+    X_WC[:3, 3] = [0.02, -0.01, 0.8]
+    v = np.array([0.1, -0.05, 0.08, 0.2, -0.1, 0.15])
+    xy0, Z0 = _project(X_WC, POINTS)
+    dt = 1e-6
+    xy1, _ = _project(_move_camera(X_WC, v, dt), POINTS)
+    predicted = point_interaction_matrix(xy0, Z0) @ v * dt
+    np.testing.assert_allclose((xy1 - xy0).ravel(), predicted, atol=1e-9)
+
+
+@pytest.mark.parametrize("interaction", ["current", "desired", "mean"])
+def test_ibvs_reduces_the_error_and_converges(interaction):
+    # A kinematic camera at 25 Hz with k = 0.5 starting 5 cm and 10 deg off: every step reduces ||e||, and
+    # after 300 steps (12 s, e^-6 of the start) the camera is within 1 mm and 0.1 deg of the goal.
+    X_goal = np.eye(4)
+    X_goal[:3, :3] = _exp([np.pi, 0, 0])
+    X_goal[:3, 3] = [0, 0, 0.6]
+    xy_d, Z_d = _project(X_goal, POINTS)
+    X = X_goal.copy()
+    X[:3, :3] = X_goal[:3, :3] @ _exp([0, 0, np.radians(10)])
+    X[:3, 3] += [0.05, -0.03, 0.1]
+    errors = []
+    for _ in range(300):
+        xy, Z = _project(X, POINTS)
+        v, e = ibvs_twist(xy, xy_d, Z, Z_d, gain=0.5, interaction=interaction)
+        errors.append(np.linalg.norm(e))
+        X = _move_camera(X, v, 0.04)
+    assert all(b < a for a, b in zip(errors[:50], errors[1:51], strict=True))
+    assert np.linalg.norm(X[:3, 3] - X_goal[:3, 3]) < 1e-3
+    assert np.degrees(np.linalg.norm(rotation_log(X[:3, :3] @ X_goal[:3, :3].T))) < 0.1
+
+
+def test_pbvs_pi_step_reduces_the_error_and_winds_up_no_further_than_its_limit():
+    # Target seen 3 cm right and 2 deg rotated of where it should be: one PI step moves the camera so that
+    # the error shrinks (sign test), and a long error keeps |Ki sum e| at the windup limit.
+    X_CO_d = np.eye(4)
+    X_CO_d[:3, 3] = [0, 0, 0.3]
+    X_CO = X_CO_d.copy()
+    X_CO[:3, 3] += [0.03, 0, 0]
+    X_CO[:3, :3] = _exp([0, 0, np.radians(2)])
+    law = PiLaw(Kp=1.0, Ki=0.2, period=0.05, windup_limit=0.02, output_limit=[0.1, 0.1, 0.1, 0.5, 0.5, 0.5])
+    e = pose_error_camera(X_CO, X_CO_d)
+    v, integral = law.step(e, np.zeros(6))
+    # The camera moves by the twist for one period: the target's pose in the new camera frame.
+    X_WC1 = _move_camera(np.eye(4), v, 0.05)
+    e1 = pose_error_camera(np.linalg.inv(X_WC1) @ X_CO, X_CO_d)
+    assert np.linalg.norm(e1) < np.linalg.norm(e)
+    for _ in range(1000):
+        _, integral = law.step(e, integral)
+    assert np.all(np.abs(law.Ki * integral) <= 0.02 + 1e-12)
+
+
+def test_saturation_keeps_direction():
+    V = np.array([0.3, 0.4, 0.0, 0.0, 0.0, 2.0])
+    S = saturate_twist(V, v_max=0.25, w_max=1.0)
+    assert np.linalg.norm(S[:3]) <= 0.25 + 1e-12 and np.linalg.norm(S[3:]) <= 1.0 + 1e-12
+    np.testing.assert_allclose(S / np.linalg.norm(S), V / np.linalg.norm(V))
+
+
+def test_camera_to_tool_twist_matches_drake_shift():
+    from pydrake.multibody.math import SpatialVelocity
+
+    rng = np.random.default_rng(1)
+    R_WC = _exp(rng.normal(size=3))
+    v_C = rng.normal(size=6)
+    p_CG_W = rng.normal(size=3) * 0.1
+    V_WC_W = SpatialVelocity(w=R_WC @ v_C[3:], v=R_WC @ v_C[:3])
+    expected = V_WC_W.Shift(p_CG_W).get_coeffs()
+    np.testing.assert_allclose(camera_to_tool_twist(v_C, R_WC, p_CG_W), expected, atol=1e-12)
+
+
+def test_bad_inputs_are_named():
+    with pytest.raises(ServoError, match="Z"):
+        point_interaction_matrix(np.zeros((1, 2)), [-1.0])
+    with pytest.raises(ServoError, match="interaction"):
+        ibvs_twist(np.zeros((4, 2)), np.zeros((4, 2)), 1.0, 1.0, gain=1.0, interaction="best")
+    with pytest.raises(ServoError, match="gain"):
+        ibvs_twist(np.zeros((4, 2)), np.zeros((4, 2)), 1.0, 1.0, gain=0.0)

@@ -1,0 +1,149 @@
+"""Visual servoing laws: image-based (seed 000 eq 24-28) and position-based PI (seed 001 eq 11-12).
+
+The laws see only features, estimates and calibration, never images or robots (as in ViSP's vpServo). Camera
+twists here follow the visual-servoing literature: ``v_C`` = [v; w] (linear then angular, m/s and rad/s) of
+the camera frame C expressed in C. Drake orders spatial velocities [w; v]; :func:`vw_to_wv` and
+:func:`wv_to_vw` are the only conversions, and every 6-vector name says which order it is in.
+
+Image points are normalised, undistorted coordinates (x, y) = (X/Z, Y/Z) in the camera frame (+z forward, +x
+right, +y down).
+"""
+
+import numpy as np
+
+from eyehand.vision.resolved_rate import rotation_log
+
+INTERACTION_CHOICES = ("current", "desired", "mean")
+
+
+class ServoError(ValueError):
+    """Inputs a servo law cannot use (wrong shapes, non-positive depth, non-finite values)."""
+
+
+def vw_to_wv(V_vw: np.ndarray) -> np.ndarray:
+    """[v; w] (visual-servoing order) to [w; v] (Drake's order)."""
+    V_vw = np.asarray(V_vw, float)
+    if V_vw.shape != (6,):
+        raise ServoError(f"V_vw: expected a 6-vector (got shape {V_vw.shape})")
+    return np.concatenate([V_vw[3:], V_vw[:3]])
+
+
+def wv_to_vw(V_wv: np.ndarray) -> np.ndarray:
+    """[w; v] (Drake's order) to [v; w] (visual-servoing order)."""
+    V_wv = np.asarray(V_wv, float)
+    if V_wv.shape != (6,):
+        raise ServoError(f"V_wv: expected a 6-vector (got shape {V_wv.shape})")
+    return np.concatenate([V_wv[3:], V_wv[:3]])
+
+
+def point_interaction_matrix(xy: np.ndarray, Z: np.ndarray) -> np.ndarray:
+    """The 2N x 6 interaction matrix of N image points for the camera twist [v; w] in C.
+
+    For a static point at depth Z seen at (x, y): d(x, y)/dt = L v_C with
+    L = [[-1/Z, 0, x/Z, x y, -(1 + x^2), y], [0, -1/Z, y/Z, 1 + y^2, -x y, -x]].
+    """
+    xy = np.asarray(xy, float).reshape(-1, 2)
+    Z = np.broadcast_to(np.asarray(Z, float), (len(xy),))
+    if not (np.isfinite(xy).all() and np.isfinite(Z).all()):
+        raise ServoError("xy, Z: must be finite")
+    if (Z <= 0).any():
+        raise ServoError(f"Z: depths must be > 0 (got {Z[Z <= 0][:3].tolist()})")
+    x, y = xy[:, 0], xy[:, 1]
+    L = np.zeros((2 * len(xy), 6))
+    L[0::2] = np.column_stack([-1 / Z, 0 * x, x / Z, x * y, -(1 + x**2), y])
+    L[1::2] = np.column_stack([0 * x, -1 / Z, y / Z, 1 + y**2, -x * y, -x])
+    return L
+
+
+def ibvs_twist(xy: np.ndarray, xy_desired: np.ndarray, Z: np.ndarray, Z_desired: np.ndarray, *, gain: float,
+               interaction: str = "current") -> tuple[np.ndarray, np.ndarray]:
+    """Seed 000 eq 28, u = -k L+ e, for point features: the camera twist v_C = [v; w] and the error e.
+
+    Args:
+        xy, xy_desired: N x 2 current and desired normalised image points (N >= 3 for a full-rank L).
+        Z, Z_desired: current (estimated) and desired depths of the points (m).
+        gain: k (1/s).
+        interaction: "current" L(s, Z), "desired" L(s*, Z*), or "mean" of the two (Malis's choice).
+
+    Returns:
+        (v_C [v; w] in m/s and rad/s, e = s - s* flattened).
+    """
+    if interaction not in INTERACTION_CHOICES:
+        raise ServoError(f"interaction: must be one of {', '.join(INTERACTION_CHOICES)} (got {interaction!r})")
+    if not gain > 0:
+        raise ServoError(f"gain: must be > 0 (got {gain})")
+    xy = np.asarray(xy, float).reshape(-1, 2)
+    xy_desired = np.asarray(xy_desired, float).reshape(-1, 2)
+    if xy.shape != xy_desired.shape:
+        raise ServoError(f"xy_desired: shape {xy_desired.shape} differs from xy's {xy.shape}")
+    e = (xy - xy_desired).ravel()
+    if interaction == "current":
+        L = point_interaction_matrix(xy, Z)
+    elif interaction == "desired":
+        L = point_interaction_matrix(xy_desired, Z_desired)
+    else:
+        L = 0.5 * (point_interaction_matrix(xy, Z) + point_interaction_matrix(xy_desired, Z_desired))
+    return -gain * np.linalg.pinv(L) @ e, e
+
+
+def pose_error_camera(X_CO: np.ndarray, X_CO_desired: np.ndarray) -> np.ndarray:
+    """The PBVS error e_t (seed 001): [p_err; theta u] of the target pose in the camera frame (m, rad).
+
+    e = [p_CO - p_CO_desired; theta u] with theta u the rotation vector of R_CO R_CO_desired^T.
+    """
+    X_CO, X_CO_desired = np.asarray(X_CO, float), np.asarray(X_CO_desired, float)
+    return np.concatenate([X_CO[:3, 3] - X_CO_desired[:3, 3], rotation_log(X_CO[:3, :3] @ X_CO_desired[:3, :3].T)])
+
+
+class PiLaw:
+    """Seed 001 eq 11, U = Kp e + Ki sum(e), with integrator anti-windup, one call per control step.
+
+    ``e`` is the target's pose error in the camera frame (see :func:`pose_error_camera`), [p; theta u]. The
+    camera must move so that the target's position error shrinks: a target that appears too far along +x
+    needs the camera to move +x, so the commanded camera velocity is ``+(Kp e + Ki sum e)`` for the position
+    part; for the rotation, the camera turns by theta u as well (both signs are checked by a one-step test).
+    The sum is clamped so that |Ki sum(e)| stays below ``windup_limit`` per component, and it is frozen while
+    the output saturates (conditional integration).
+    """
+
+    def __init__(self, Kp, Ki, *, period: float, windup_limit, output_limit):
+        self.Kp = np.broadcast_to(np.asarray(Kp, float), (6,)).copy()
+        self.Ki = np.broadcast_to(np.asarray(Ki, float), (6,)).copy()
+        self.windup_limit = np.broadcast_to(np.asarray(windup_limit, float), (6,)).copy()
+        self.output_limit = np.broadcast_to(np.asarray(output_limit, float), (6,)).copy()
+        if not period > 0:
+            raise ServoError(f"period: must be > 0 (got {period})")
+        self.period = period
+
+    def step(self, e: np.ndarray, integral: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """One sample: returns (v_C = [v; w] in C, the new integral sum(e) T)."""
+        e = np.asarray(e, float)
+        if e.shape != (6,) or not np.isfinite(e).all():
+            raise ServoError(f"e: expected a finite 6-vector (got {e})")
+        candidate = integral + e * self.period
+        with np.errstate(divide="ignore", invalid="ignore"):
+            bound = np.where(self.Ki > 0, self.windup_limit / self.Ki, np.inf)
+        candidate = np.clip(candidate, -bound, bound)
+        U = self.Kp * e + self.Ki * candidate
+        saturated = np.abs(U) > self.output_limit
+        new_integral = np.where(saturated & (np.sign(e) == np.sign(U)), integral, candidate)
+        U = np.clip(self.Kp * e + self.Ki * new_integral, -self.output_limit, self.output_limit)
+        return U, new_integral
+
+
+def saturate_twist(V_vw: np.ndarray, v_max: float, w_max: float) -> np.ndarray:
+    """Scales the whole twist by one factor so that |v| <= v_max and |w| <= w_max: the direction is kept."""
+    V_vw = np.asarray(V_vw, float)
+    scale = max(1.0, np.linalg.norm(V_vw[:3]) / v_max, np.linalg.norm(V_vw[3:]) / w_max)
+    return V_vw / scale
+
+
+def camera_to_tool_twist(v_C_vw: np.ndarray, R_WC: np.ndarray, p_CG_W: np.ndarray) -> np.ndarray:
+    """Seed 001 eq 12: a camera twist [v; w] in C as the tool's twist V_WG = [w; v] in W (Drake order).
+
+    The camera and the tool are one rigid body: w_G = R_WC w_C, v_G = R_WC v_C + w_G x p_CG_W.
+    """
+    v_C_vw = np.asarray(v_C_vw, float)
+    w_W = R_WC @ v_C_vw[3:]
+    v_W = R_WC @ v_C_vw[:3] + np.cross(w_W, p_CG_W)
+    return np.concatenate([w_W, v_W])
