@@ -578,18 +578,22 @@ class CameraCalibration:
 
     @property
     def fx(self) -> float:
+        """Focal length along u (pixels)."""
         return float(self.K[0, 0])
 
     @property
     def fy(self) -> float:
+        """Focal length along v (pixels)."""
         return float(self.K[1, 1])
 
     @property
     def cx(self) -> float:
+        """Principal point u (pixels)."""
         return float(self.K[0, 2])
 
     @property
     def cy(self) -> float:
+        """Principal point v (pixels)."""
         return float(self.K[1, 2])
 
 
@@ -598,20 +602,19 @@ def _rms(residuals: np.ndarray) -> float:
     return float(np.sqrt(np.mean(np.einsum("ij,ij->i", r, r)))) if len(r) else 0.0
 
 
-def _refine_camera(intr0, poses0, objs, imgs, with_skew: bool):
-    """Levenberg-Marquardt on all parameters: [intrinsics, (rvec_i, t_i) per view], analytic Jacobian."""
-    ni = len(intr0)
+def _camera_problem(objs, imgs, with_skew: bool, ni: int):
+    """Residuals and analytic Jacobian of the reprojection error over x = [intrinsics, (rvec_i, t_i) per view].
+
+    The Jacobian is block-structured: a view's residuals depend on the intrinsics and on that view's 6 pose
+    parameters only (built dense here; at the tens of views of a calibration that is cheaper than sparse).
+    """
     counts = [len(o) for o in objs]
     offsets = np.concatenate(([0], np.cumsum(counts))) * 2
-    P3 = [np.column_stack((o, np.zeros(len(o)))) for o in objs]
+    P3 = [np.column_stack((o[:, :2], np.zeros(len(o)))) for o in objs]
     uv_obs = np.concatenate([m.ravel() for m in imgs])
-    x0 = np.concatenate([intr0, np.ravel(poses0)])
-
-    def split(x):
-        return x[:ni], x[ni:].reshape(-1, 6)
 
     def residuals(x):
-        intr, poses = split(x)
+        intr, poses = x[:ni], x[ni:].reshape(-1, 6)
         out = []
         for P, pose in zip(P3, poses, strict=True):
             R = cv2.Rodrigues(pose[:3].reshape(3, 1))[0]
@@ -619,7 +622,7 @@ def _refine_camera(intr0, poses0, objs, imgs, with_skew: bool):
         return np.concatenate(out) - uv_obs
 
     def jacobian(x):
-        intr, poses = split(x)
+        intr, poses = x[:ni], x[ni:].reshape(-1, 6)
         J = np.zeros((len(uv_obs), len(x)))
         for i, (P, pose) in enumerate(zip(P3, poses, strict=True)):
             _, RP, dRP = _rotate_with_jacobian(pose[:3], P)
@@ -631,10 +634,16 @@ def _refine_camera(intr0, poses0, objs, imgs, with_skew: bool):
             J[rows, c + 3:c + 6] = J_p.reshape(-1, 3)
         return J
 
-    sol = least_squares(residuals, x0, jac=jacobian, method="lm", x_scale="jac",
-                        xtol=_LSQ_TOL, ftol=_LSQ_TOL, gtol=_LSQ_TOL)
-    intr, poses = split(sol.x)
-    return intr, poses, sol.fun, sol.nfev
+    return residuals, jacobian
+
+
+def _refine_camera(intr0, poses0, objs, imgs, with_skew: bool):
+    """Levenberg-Marquardt on all parameters: [intrinsics, (rvec_i, t_i) per view], analytic Jacobian."""
+    ni = len(intr0)
+    residuals, jacobian = _camera_problem(objs, imgs, with_skew, ni)
+    sol = least_squares(residuals, np.concatenate([intr0, np.ravel(poses0)]), jac=jacobian, method="lm",
+                        x_scale="jac", xtol=_LSQ_TOL, ftol=_LSQ_TOL, gtol=_LSQ_TOL)
+    return sol.x[:ni], sol.x[ni:].reshape(-1, 6), sol.fun, sol.nfev
 
 
 def calibrate_camera(object_points, image_points, image_size, *, fix_skew: bool = True,
@@ -817,6 +826,58 @@ def stereo_extrinsics_closed_form(X_LK, X_RK) -> np.ndarray:
     return pose_matrix(mean_rotation(X[:, :3, :3]), X[:, :3, 3].mean(axis=0))
 
 
+def _stereo_problem(objs, imgs_l, imgs_r, intr_l0, intr_r0, fix_intrinsics: bool):
+    """Residuals (left image, then right) and analytic Jacobian of the stereo reprojection error over
+    x = [(intr_L, intr_R unless fixed), rvec_RL, t_RL, (rvec_LK_i, t_LK_i) per view]; and the unpacking."""
+    ni = 0 if fix_intrinsics else 6
+    P3 = [np.column_stack((o[:, :2], np.zeros(len(o)))) for o in objs]
+    counts = [len(o) for o in objs]
+    offs = np.concatenate(([0], np.cumsum(counts))) * 2
+    n_l = offs[-1]
+    obs = np.concatenate([np.concatenate([m.ravel() for m in imgs_l]), np.concatenate([m.ravel() for m in imgs_r])])
+    c_rel = 2 * ni
+
+    def unpack(x):
+        if fix_intrinsics:
+            il, ir = intr_l0, intr_r0
+        else:
+            il, ir = x[:6], x[6:12]
+        return il, ir, x[c_rel:c_rel + 3], x[c_rel + 3:c_rel + 6], x[c_rel + 6:].reshape(-1, 6)
+
+    def model(x, jac: bool):
+        il, ir, r_rl, t_rl, poses = unpack(x)
+        R_rl = cv2.Rodrigues(np.asarray(r_rl, float).reshape(3, 1))[0]
+        uv = np.empty(len(obs))
+        J = np.zeros((len(obs), len(x))) if jac else None
+        for i, (P, pose) in enumerate(zip(P3, poses, strict=True)):
+            _, RP, dRP = _rotate_with_jacobian(pose[:3], P)
+            p_L = RP + pose[3:]
+            _, p_R_rot, dR_rl = _rotate_with_jacobian(r_rl, p_L)
+            p_R = p_R_rot + t_rl
+            rl, rr = slice(offs[i], offs[i + 1]), slice(n_l + offs[i], n_l + offs[i + 1])
+            c = c_rel + 6 + 6 * i
+            if not jac:
+                uv[rl] = _project(il, p_L, False, jac=False).ravel()
+                uv[rr] = _project(ir, p_R, False, jac=False).ravel()
+                continue
+            uv_l, Jl_in, Jl_p = _project(il, p_L, False)
+            uv_r, Jr_in, Jr_p = _project(ir, p_R, False)
+            uv[rl], uv[rr] = uv_l.ravel(), uv_r.ravel()
+            if not fix_intrinsics:
+                J[rl, 0:6] = Jl_in.reshape(-1, 6)
+                J[rr, 6:12] = Jr_in.reshape(-1, 6)
+            J[rl, c:c + 3] = np.einsum("nij,njk->nik", Jl_p, dRP).reshape(-1, 3)
+            J[rl, c + 3:c + 6] = Jl_p.reshape(-1, 3)
+            Jr_pL = Jr_p @ R_rl  # d uv_R / d p_L
+            J[rr, c:c + 3] = np.einsum("nij,njk->nik", Jr_pL, dRP).reshape(-1, 3)
+            J[rr, c + 3:c + 6] = Jr_pL.reshape(-1, 3)
+            J[rr, c_rel:c_rel + 3] = np.einsum("nij,njk->nik", Jr_p, dR_rl).reshape(-1, 3)
+            J[rr, c_rel + 3:c_rel + 6] = Jr_p.reshape(-1, 3)
+        return uv, J
+
+    return (lambda x: model(x, False)[0] - obs), (lambda x: model(x, True)[1]), unpack
+
+
 def stereo_calibrate(object_points, image_points_left, image_points_right, image_size, *,
                      left: CameraCalibration | None = None, right: CameraCalibration | None = None,
                      fix_intrinsics: bool = True) -> StereoCalibration:
@@ -860,62 +921,18 @@ def stereo_calibrate(object_points, image_points_left, image_points_right, image
 
     intr_l0 = _intr_vector(left.K, left.dist, False)
     intr_r0 = _intr_vector(right.K, right.dist, False)
-    ni = 0 if fix_intrinsics else 6
-    P3 = [np.column_stack((o, np.zeros(len(o)))) for o in objs]
-    counts = [len(o) for o in objs]
-    offs = np.concatenate(([0], np.cumsum(counts))) * 2
-    n_l = offs[-1]
-    obs = np.concatenate([np.concatenate([m.ravel() for m in imgs_l]), np.concatenate([m.ravel() for m in imgs_r])])
+    residuals, jacobian, unpack = _stereo_problem(objs, imgs_l, imgs_r, intr_l0, intr_r0, fix_intrinsics)
     pose0 = np.array([np.concatenate((r, t)) for r, t in poses_l])
     x0 = np.concatenate(([] if fix_intrinsics else np.concatenate((intr_l0, intr_r0)),
                          cv2.Rodrigues(X_RL0[:3, :3])[0].ravel(), X_RL0[:3, 3], pose0.ravel()))
-    c_rel = 2 * ni
-
-    def unpack(x):
-        if fix_intrinsics:
-            il, ir = intr_l0, intr_r0
-        else:
-            il, ir = x[:6], x[6:12]
-        return il, ir, x[c_rel:c_rel + 3], x[c_rel + 3:c_rel + 6], x[c_rel + 6:].reshape(-1, 6)
-
-    def model(x, jac: bool):
-        il, ir, r_rl, t_rl, poses = unpack(x)
-        R_rl, _, _ = _rotate_with_jacobian(r_rl, np.zeros((0, 3)))
-        uv = np.empty(len(obs))
-        J = np.zeros((len(obs), len(x))) if jac else None
-        for i, (P, pose) in enumerate(zip(P3, poses, strict=True)):
-            _, RP, dRP = _rotate_with_jacobian(pose[:3], P)
-            p_L = RP + pose[3:]
-            _, p_R_rot, dR_rl = _rotate_with_jacobian(r_rl, p_L)
-            p_R = p_R_rot + t_rl
-            rl, rr = slice(offs[i], offs[i + 1]), slice(n_l + offs[i], n_l + offs[i + 1])
-            c = c_rel + 6 + 6 * i
-            if not jac:
-                uv[rl] = _project(il, p_L, False, jac=False).ravel()
-                uv[rr] = _project(ir, p_R, False, jac=False).ravel()
-                continue
-            uv_l, Jl_in, Jl_p = _project(il, p_L, False)
-            uv_r, Jr_in, Jr_p = _project(ir, p_R, False)
-            uv[rl], uv[rr] = uv_l.ravel(), uv_r.ravel()
-            if not fix_intrinsics:
-                J[rl, 0:6] = Jl_in.reshape(-1, 6)
-                J[rr, 6:12] = Jr_in.reshape(-1, 6)
-            J[rl, c:c + 3] = np.einsum("nij,njk->nik", Jl_p, dRP).reshape(-1, 3)
-            J[rl, c + 3:c + 6] = Jl_p.reshape(-1, 3)
-            Jr_pL = Jr_p @ R_rl  # d uv_R / d p_L
-            J[rr, c:c + 3] = np.einsum("nij,njk->nik", Jr_pL, dRP).reshape(-1, 3)
-            J[rr, c + 3:c + 6] = Jr_pL.reshape(-1, 3)
-            J[rr, c_rel:c_rel + 3] = np.einsum("nij,njk->nik", Jr_p, dR_rl).reshape(-1, 3)
-            J[rr, c_rel + 3:c_rel + 6] = Jr_p.reshape(-1, 3)
-        return uv, J
-
-    sol = least_squares(lambda x: model(x, False)[0] - obs, x0, jac=lambda x: model(x, True)[1], method="lm",
-                        x_scale="jac", xtol=_LSQ_TOL, ftol=_LSQ_TOL, gtol=_LSQ_TOL)
+    sol = least_squares(residuals, x0, jac=jacobian, method="lm", x_scale="jac", xtol=_LSQ_TOL, ftol=_LSQ_TOL,
+                        gtol=_LSQ_TOL)
     il, ir, r_rl, t_rl, poses = unpack(sol.x)
     K_l, d_l = _K_dist(il, False)
     K_r, d_r = _K_dist(ir, False)
     X_RL = pose_matrix(r_rl, t_rl)
     res = sol.fun
+    n_l = 2 * sum(len(o) for o in objs)
     return StereoCalibration(
         K_left=K_l, dist_left=d_l, K_right=K_r, dist_right=d_r, image_size=size, X_LR=invert_pose(X_RL),
         rms_px=_rms(res), rms_left_px=_rms(res[:n_l]), rms_right_px=_rms(res[n_l:]),
@@ -1037,8 +1054,9 @@ def save_calibration(path, result) -> Path:
 
 
 def load_calibration(path):
-    """Loads a file written by :func:`save_calibration` (or any FileStorage file with ``camera_matrix`` and
-    ``distortion_coefficients``, such as OpenCV's calibration sample output).
+    """Loads a file written by :func:`save_calibration` (or any FileStorage file with ``image_width``,
+    ``image_height``, ``camera_matrix`` and radial ``distortion_coefficients``, such as the output of OpenCV's
+    calibration sample; a missing ``rms`` loads as NaN).
 
     Returns:
         CameraCalibration, StereoCalibration or hand_eye.HandEyeCalibration, by ``calibration_type``
@@ -1064,7 +1082,9 @@ def load_calibration(path):
             for key in ("rvecs", "tvecs", "per_view_rms"):
                 n = fs.getNode(key)
                 views[key] = np.zeros((0, 3)) if n.empty() else np.asarray(n.mat(), float)
-            return CameraCalibration(K=K, dist=dist, image_size=size, rms_px=_node_real(fs, "rms", path),
+            rms = next((fs.getNode(k).real() for k in ("rms", "avg_reprojection_error") if not fs.getNode(k).empty()),
+                       float("nan"))  # OpenCV's calibration sample writes avg_reprojection_error
+            return CameraCalibration(K=K, dist=dist, image_size=size, rms_px=float(rms),
                                      rvecs=views["rvecs"].reshape(-1, 3), tvecs=views["tvecs"].reshape(-1, 3),
                                      per_view_rms_px=views["per_view_rms"].ravel())
         if kind == "stereo":

@@ -308,14 +308,45 @@ def _skew(v: np.ndarray) -> np.ndarray:
     return S
 
 
+_SYM_INDEX = {(0, 1): 0, (0, 2): 1, (1, 2): 2}  # position of R_ij + R_ji in _quaternions' `sym`
+
+
+def _quaternions(R: np.ndarray) -> np.ndarray:
+    """(n, 3, 3) rotations -> (n, 4) unit quaternions (w, x, y, z) with w >= 0, i.e. angles in [0, 180] deg.
+
+    Shepperd's method, vectorised: each rotation uses the largest of 1 + trace, 1 + 2 R_ii - trace, which
+    keeps the square root away from 0 (accurate near 180 deg, where the skew part of R vanishes).
+    """
+    R = np.asarray(R, float).reshape(-1, 3, 3)
+    tr = np.trace(R, axis1=1, axis2=2)
+    d = np.stack((tr, R[:, 0, 0], R[:, 1, 1], R[:, 2, 2]), axis=1)
+    k = np.argmax(np.column_stack((tr, 2 * d[:, 1:] - tr[:, None])), axis=1)
+    q = np.empty((len(R), 4))
+    skew = np.stack((R[:, 2, 1] - R[:, 1, 2], R[:, 0, 2] - R[:, 2, 0], R[:, 1, 0] - R[:, 0, 1]), axis=1)
+    sym = np.stack((R[:, 0, 1] + R[:, 1, 0], R[:, 0, 2] + R[:, 2, 0], R[:, 1, 2] + R[:, 2, 1]), axis=1)
+    for case in range(4):
+        m = k == case
+        if not m.any():
+            continue
+        if case == 0:
+            s = 2.0 * np.sqrt(1.0 + tr[m])  # 4 w
+            q[m] = np.column_stack((s / 4, skew[m] / s[:, None]))
+            continue
+        i = case - 1
+        s = 2.0 * np.sqrt(1.0 + 2 * d[m, case] - tr[m])  # 4 q_i
+        qi = np.empty((m.sum(), 4))
+        qi[:, 0] = skew[m, i] / s
+        qi[:, 1 + i] = s / 4
+        for j in {0, 1, 2} - {i}:
+            qi[:, 1 + j] = sym[m, _SYM_INDEX[min(i, j), max(i, j)]] / s  # (R_ij + R_ji) / (4 q_i) = q_j
+        q[m] = qi
+    q *= np.where(q[:, :1] < 0, -1.0, 1.0)
+    return q / np.linalg.norm(q, axis=1, keepdims=True)
+
+
 def _modified_rodrigues(R: np.ndarray) -> np.ndarray:
-    """(n, 3, 3) -> (n, 3) Tsai's ``P = 2 sin(theta / 2) n`` (twice the quaternion's vector part)."""
-    out = np.empty((len(R), 3))
-    for i, Ri in enumerate(R):
-        rvec = cv2.Rodrigues(Ri)[0].ravel()
-        theta = np.linalg.norm(rvec)
-        out[i] = 0.0 if theta == 0.0 else 2.0 * math.sin(theta / 2.0) * rvec / theta
-    return out
+    """(n, 3, 3) -> (n, 3) Tsai's ``P = 2 sin(theta / 2) n`` (twice the quaternion's vector part), theta <= pi."""
+    return 2.0 * _quaternions(R)[:, 1:]
 
 
 def motion_pairs(X_AE, X_CK, *, setup: str, pairs: str = "all") -> tuple[np.ndarray, np.ndarray]:
@@ -349,15 +380,15 @@ def motion_pairs(X_AE, X_CK, *, setup: str, pairs: str = "all") -> tuple[np.ndar
 
 
 def _check_motions(A: np.ndarray, min_rotation_deg: float, min_axis_spread_deg: float) -> None:
-    rvecs = np.array([cv2.Rodrigues(R)[0].ravel() for R in A[:, :3, :3]]).reshape(-1, 3)
-    angles = np.degrees(np.linalg.norm(rvecs, axis=1))
+    q = _quaternions(A[:, :3, :3])
+    angles = np.degrees(2.0 * np.arctan2(np.linalg.norm(q[:, 1:], axis=1), q[:, 0]))
     big = angles >= min_rotation_deg
     if big.sum() < 2:
         raise CalibrationError(
             f"motions are (nearly) pure translations: only {int(big.sum())} of {len(A)} robot motions rotate by "
             f">= {min_rotation_deg} deg (largest {angles.max(initial=0.0):.3g} deg); AX = XB needs two motions with "
             "rotations about non-parallel axes")
-    axes = rvecs[big] / np.linalg.norm(rvecs[big], axis=1, keepdims=True)
+    axes = q[big, 1:] / np.linalg.norm(q[big, 1:], axis=1, keepdims=True)
     # For axes n_k, the second eigenvalue of mean(n n^T) is sin^2(phi / 2) for two axes phi apart.
     lam = np.linalg.eigvalsh(axes.T @ axes / len(axes))[1]
     spread = math.degrees(2.0 * math.asin(math.sqrt(max(lam, 0.0))))

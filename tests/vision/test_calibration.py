@@ -300,6 +300,31 @@ def test_projection_jacobians_match_numerical(with_skew):
     np.testing.assert_allclose(dRP, num_r, atol=1e-8)
 
 
+@pytest.mark.parametrize("with_skew", [False, True])
+def test_camera_refinement_jacobian_matches_numerical(with_skew):
+    rng = np.random.default_rng(13)
+    objs, uvs, rvecs, tvecs = synthetic_views(rng, n=3, noise_px=0.5)
+    intr = np.array([800.0, 790.0, 330.0, 235.0] + ([0.7] if with_skew else []) + [-0.25, 0.12])
+    residuals, jacobian = cal._camera_problem(objs, uvs, with_skew, len(intr))
+    x = np.concatenate((intr, np.column_stack((rvecs, tvecs)).ravel())) + rng.normal(scale=1e-3, size=len(intr) + 18)
+    # Central differences (eps 1e-6) against the assembled block Jacobian: 1e-4 px per unit is far below the
+    # 1e2-1e3 px per unit entries.
+    np.testing.assert_allclose(jacobian(x), numerical_jacobian(residuals, x), atol=1e-4)
+
+
+@pytest.mark.parametrize("fix_intrinsics", [True, False])
+def test_stereo_refinement_jacobian_matches_numerical(fix_intrinsics):
+    rng = np.random.default_rng(14)
+    objs, uv_l, rvecs, tvecs = synthetic_views(rng, n=3, noise_px=0.5)
+    uv_r = [u + 5.0 for u in uv_l]  # any data: the Jacobian does not depend on it
+    intr = np.array([800.0, 790.0, 330.0, 235.0, -0.25, 0.12])
+    residuals, jacobian, unpack = cal._stereo_problem(objs, uv_l, uv_r, intr, intr * 1.01, fix_intrinsics)
+    head = [] if fix_intrinsics else np.r_[intr, intr * 1.01]
+    x = np.concatenate((head, [0.01, -0.03, 0.005, -0.12, 0.002, 0.004], np.column_stack((rvecs, tvecs)).ravel()))
+    np.testing.assert_allclose(jacobian(x), numerical_jacobian(residuals, x), atol=1e-4)  # as above
+    assert unpack(x)[4].shape == (3, 6)
+
+
 def test_homography_dlt_and_refinement_vs_opencv():
     rng = np.random.default_rng(11)
     H_true = np.array([[700.0, 40.0, 300.0], [-30.0, 650.0, 200.0], [0.2, 0.4, 1.0]])
