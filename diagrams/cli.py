@@ -33,7 +33,7 @@ def _cmd_describe(args) -> int:
     from eyehand.diagrams.cell import make_cell_diagram
     from eyehand.diagrams.describe import describe_diagram, write_diagram_picture
 
-    scenario = load_scenario(args.scenario)
+    scenario = load_scenario(args.scenario, args.set)
     out = _out_dir(args.out)
     diagram = make_cell_diagram(scenario)
     (out / "diagram.json").write_text(json.dumps(describe_diagram(diagram), indent=2) + "\n")
@@ -45,7 +45,7 @@ def _cmd_describe(args) -> int:
 def _cmd_snapshot(args) -> int:
     from eyehand.diagrams.snapshot import write_snapshot
 
-    scenario = load_scenario(args.scenario)
+    scenario = load_scenario(args.scenario, args.set)
     out = _out_dir(args.out)
     for path in write_snapshot(scenario, out):
         print(f"wrote {path}")
@@ -55,7 +55,7 @@ def _cmd_snapshot(args) -> int:
 def _cmd_run(args) -> int:
     from eyehand.diagrams.run import run_scenario
 
-    scenario = load_scenario(args.scenario)
+    scenario = load_scenario(args.scenario, args.set)
     out = _out_dir(args.out)
     meshcat = None
     if not args.no_replay and scenario.task != "calibrate":
@@ -96,6 +96,11 @@ def _out_dir(path: str) -> Path:
     return out
 
 
+def _add_set_option(parser) -> None:
+    parser.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
+                        help="override a scenario field, e.g. --set cameras.fps=10 (repeatable; VALUE is YAML)")
+
+
 def make_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="eyehand", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -107,11 +112,13 @@ def make_parser() -> argparse.ArgumentParser:
         p = sub.add_parser(name, help=help_text)
         p.add_argument("scenario", help="built-in scenario name or YAML file")
         p.add_argument("--out", required=True, help="output directory")
+        _add_set_option(p)
         p.set_defaults(func=func)
     run = sub.add_parser("run", help="simulate a scenario's task and write report.json, plots and a replay")
     run.add_argument("scenario", help="built-in scenario name or YAML file")
     run.add_argument("--out", required=True, help="output directory")
     run.add_argument("--no-replay", action="store_true", help="skip the Meshcat recording (replay.html)")
+    _add_set_option(run)
     run.set_defaults(func=_cmd_run)
     bench = sub.add_parser("bench", help="benchmarks that print figures")
     bench_sub = bench.add_subparsers(dest="bench", required=True)

@@ -208,12 +208,46 @@ def builtin_scenarios() -> dict[str, Path]:
     return {p.stem: p for p in sorted(SCENARIO_DIR.glob("*.yaml"))}
 
 
-def load_scenario(name_or_path: str | Path) -> Scenario:
+def load_scenario(name_or_path: str | Path, overrides: list[str] | tuple[str, ...] = ()) -> Scenario:
     """Loads a built-in scenario by name, or a scenario YAML file by path, and validates it.
+
+    Args:
+        name_or_path: a built-in scenario name or a YAML file.
+        overrides: ``"dotted.field=value"`` strings applied on top (the value is YAML, e.g.
+            ``cameras.fps=10`` or ``X_WS.translation=[0.4, 0.1, 0.003]``), as ``eyehand run --set`` does.
 
     Raises:
         ScenarioError: the name is unknown, the file is missing, or a field is malformed (named by its path).
     """
+    scenario = _load_scenario_file(name_or_path)
+    return apply_overrides(scenario, overrides) if overrides else scenario
+
+
+def apply_overrides(scenario: Scenario, overrides) -> Scenario:
+    """``scenario`` with ``"dotted.field=value"`` overrides applied, checked and validated."""
+    nested: dict = {}
+    for item in overrides:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise ScenarioError(f"--set {item!r}: expected FIELD=VALUE, e.g. cameras.fps=10")
+        try:
+            parsed = pyyaml.safe_load(value)
+        except pyyaml.YAMLError:
+            raise ScenarioError(f"{key}: {value!r} is not a YAML value") from None
+        node = nested
+        parts = key.strip().split(".")
+        for part in parts[:-1]:
+            node = node.setdefault(part, {})
+        node[parts[-1]] = parsed
+    _check_shape(nested, Scenario, "")
+    try:
+        merged = yaml_load_typed(schema=Scenario, data=pyyaml.safe_dump(nested), defaults=scenario)
+    except (RuntimeError, ValueError, TypeError) as e:
+        raise ScenarioError(f"--set: {e}") from None
+    return merged.validate()
+
+
+def _load_scenario_file(name_or_path: str | Path) -> Scenario:
     builtins = builtin_scenarios()
     path = builtins.get(str(name_or_path), Path(name_or_path))
     if not path.is_file():

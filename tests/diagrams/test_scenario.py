@@ -55,3 +55,23 @@ def test_cli_reports_bad_file_without_traceback(tmp_path):
     missing = subprocess.run([sys.executable, "-m", "eyehand.diagrams.cli", "describe", "nope", "--out", "x"],
                              capture_output=True, text=True)
     assert missing.returncode == 2 and "nope" in missing.stderr and "Traceback" not in missing.stderr
+
+
+def test_overrides_merge_and_name_bad_fields():
+    scenario = load_scenario("pick-place-truth", ["cameras.fps=10", "X_WS.translation=[0.4, 0.1, 0.003]"])
+    assert scenario.cameras.fps == 10 and scenario.cameras.fx == load_scenario("pick-place-truth").cameras.fx
+    assert list(scenario.X_WS.translation) == [0.4, 0.1, 0.003]
+    for bad, field in ((["cameras.fpz=1"], "cameras.fpz"), (["cameras.fps=-1"], "cameras.fps"), (["fps"], "--set")):
+        with pytest.raises(ScenarioError, match=field.replace(".", r"\.")):
+            load_scenario("pick-place-truth", bad)
+
+
+def test_cli_set_option(tmp_path):
+    result = subprocess.run(
+        [sys.executable, "-m", "eyehand.diagrams.cli", "snapshot", "arm6-eye-to-hand", "--out", str(tmp_path),
+         "--set", "cameras.width=320", "--set", "cameras.height=240", "--set", "cameras.cx=159.5",
+         "--set", "cameras.cy=119.5"], capture_output=True, text=True)
+    assert result.returncode == 0, result.stderr
+    import cv2
+
+    assert cv2.imread(str(tmp_path / "left.png")).shape == (240, 320, 3)
