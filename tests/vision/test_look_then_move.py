@@ -1,0 +1,48 @@
+"""Look-then-move commands: composition of frames, and seed 000's u = [x y z alpha beta gamma]."""
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from eyehand.vision.look_then_move import camera_in_base, grasp_command, place_command, pose_command
+from eyehand.vision.stereo import rotation_from_fixed_angles_xyz
+
+
+def _pose(rotvec, p):
+    X = np.eye(4)
+    X[:3, :3] = Rotation.from_rotvec(rotvec).as_matrix()
+    X[:3, 3] = p
+    return X
+
+
+def test_eye_in_hand_and_eye_to_hand_agree_when_consistent():
+    rng = np.random.default_rng(0)
+    X_AG = _pose(rng.normal(size=3) * 0.5, [0.4, 0.1, 0.3])
+    X_GL = _pose(rng.normal(size=3) * 0.2, [0.0, 0.08, -0.05])
+    X_AL = X_AG @ X_GL
+    np.testing.assert_allclose(camera_in_base(X_AG_capture=X_AG, X_GL=X_GL), X_AL, atol=1e-15)
+    np.testing.assert_allclose(camera_in_base(X_AL=X_AL), X_AL)
+    with pytest.raises(ValueError, match="X_GL"):
+        camera_in_base(X_AG_capture=X_AG)
+
+
+def test_commands_reach_the_true_grasp_and_seat():
+    # With exact estimates the grasp command puts G at X_AS X_SG and the place command seats the shell:
+    # X_AS(after) = X_AG_place X_SG^-1 = X_AP X_PS_seated, to rounding (1e-12).
+    rng = np.random.default_rng(1)
+    X_AL = _pose(rng.normal(size=3), [0.45, 0.0, 0.6])
+    X_AS = _pose([0, 0, 0.14], [0.45, 0.06, 0.003])
+    X_AP = _pose([0, 0, -0.09], [0.45, -0.07, 0.007])
+    X_SG = _pose([np.pi, 0, 0], [0, 0, 0])
+    X_PS = _pose([0, 0, 0], [0, 0, 0.003])
+    X_LA = np.linalg.inv(X_AL)
+    np.testing.assert_allclose(grasp_command(X_AL, X_LA @ X_AS, X_SG), X_AS @ X_SG, atol=1e-12)
+    X_AG = place_command(X_AL, X_LA @ X_AP, X_PS, X_SG)
+    np.testing.assert_allclose(X_AG @ np.linalg.inv(X_SG), X_AP @ X_PS, atol=1e-12)
+
+
+def test_pose_command_angles_round_trip():
+    X = _pose([0.3, -0.4, 1.2], [0.1, 0.2, 0.3])
+    u = pose_command(X)
+    np.testing.assert_allclose(u[:3], [0.1, 0.2, 0.3])
+    np.testing.assert_allclose(rotation_from_fixed_angles_xyz(*u[3:]), X[:3, :3], atol=1e-12)
