@@ -6,38 +6,53 @@ are those of :mod:`eyehand.vision.parts`: corners (+x, +y), (-x, +y), (-x, -y), 
 
 How a part is found (:func:`find_part_corners`)
     1. Coarse: the image is subsampled (to about 160 px wide) and classified by hue, saturation and value,
-       which do not depend on how brightly the headlight of the renderer lights a face: the shell's top face
-       is saturated blue, the phone body is dark and neutral with a saturated red marker. The blob of the
-       part (for the phone: the dark blob around a red marker) gives a region of interest.
-    2. Full resolution, inside the region: the blob's outline, its convex hull and a 4-vertex polygon.
-    3. Sub-pixel edges: profiles across each side (every pixel along the middle 80 %, 0.25 px steps across)
-       locate where the signal crosses half-way between its inside and outside levels. Rendering and optics
-       mix colours at an edge in proportion to coverage, so that crossing is the edge.
-    4. Lines are fitted to the undistorted edge points (distortion bends straight edges), with outliers
-       trimmed, and intersected; the corners are distorted back into the image.
+       which do not depend on how brightly the renderer's headlight lights a face: the shell's top face is
+       saturated blue with a black window, the phone body dark and neutral with a saturated red marker. The
+       part's blob (for the phone: the dark blob around a red blob) gives a region of interest, and the
+       window's or marker's centroid.
+    2. Full resolution, inside the region: the silhouette's mask (below), its outline and convex hull, a
+       4-vertex polygon of the hull, and each side refitted to the middle of the outline between its vertices.
+    3. Sub-pixel edges: profiles across each side (every 1.5 px along it, 0.25 px steps across, +-3 px) locate
+       where the silhouette signal crosses half-way between its inner and outer levels; the outer level must
+       be the table's. Mixed pixels at an edge read in proportion to coverage, so that crossing is the edge.
+    4. Lines are fitted to the undistorted edge points (distortion bends straight edges), with points further
+       than 0.8 px trimmed, and intersected.
     5. Order: the corners are put counter-clockwise as seen from the part's top side, then the cyclic shift
-       that maps the asymmetric feature (the shell's black camera window, the phone's red marker) where the
-       part's geometry puts it is chosen by a plane homography.
+       that puts the asymmetric feature where the part's geometry does is chosen (one plane homography
+       predicts the feature for all four shifts).
+    6. Side faces (below), a metric check, and per-corner visibility; the corners are distorted back.
 
 Side faces
-    Seen obliquely, a part's side faces show as a band outside some top-face edges; the task needs the top
-    face. The renderer's headlight lights a face by the cosine between its normal and the optical axis, so
-    side faces look dark. The shell's signal is the colour distance to its (measured) top colour: dark side
-    and grey table are about equally far from blue (about 199 and 198 grey levels in the built-in scenes), so
-    the half-way crossing is the top-face edge whatever the band's width. The phone's top face is itself dark
-    grey, nearly the colour of its sides (30 against 5 grey levels): between them a blurred narrow band
-    cannot be told from a mixture of top and table. So the phone is measured by its silhouette against the
-    table (high contrast), and the model fixes the rest: a monocular pose of the silhouette says which side
-    faces the camera sees; along those sides the silhouette is the bottom edge (z = -thickness), and its edge
-    points are carried onto the top face's plane by the plane-to-plane homography of that pose before the
-    lines are refitted (twice). An error in that rough pose moves the transferred points by only
+    Seen obliquely, a part's side faces show as a band outside the top-face edges that face the camera (up to
+    5 px for the 7 mm phone in the eye-in-hand scenes); the task needs the top face. The renderer's headlight
+    lights a face by the cosine between its normal and the optical axis, so side faces render as darker
+    shades of the top colour. Between the phone's dark grey top and its darker sides (30 against 5 grey
+    levels) a narrow band blurred by resampling cannot be told from a mixture of top and table, so the top
+    edge is not measured there. Instead both parts are measured by their silhouette against the table, with a
+    signal linear in the part's coverage whatever the band's shade: for the phone its grey level; for the
+    shell the projection of the colour onto the table's component orthogonal to the top colour, which is 0 on
+    the top and on every darker shade of it (the side faces) and full on the table. The model does the rest:
+    a monocular pose (the plane homography of the corners) says which side faces the camera sees; along those
+    sides the silhouette is the bottom edge (z = -thickness), whose edge points the pose's homography of the
+    bottom plane into the top plane carries onto the top edge (points near the corners, where the silhouette
+    turns along a vertical edge, are left out); the lines are refitted and the pass repeated until the corners
+    settle (at most 3 passes). An error in the rough pose moves the transferred points by only about
     thickness / depth times as much.
 
 Visibility
-    A part touching the image border, not four-sided, with poorly fitting sides, or without its asymmetric
-    feature is not visible (every flag false, coordinates zero). A corner whose neighbourhood inside the part
-    is not the part's colour (an occluder over it) is flagged not visible on its own; the other corners, fitted
-    on unoccluded edges, stay valid. Not-visible coordinates are always reported as 0, never as a guess.
+    A part touching the image border, not four-sided, with sides that are not straight or not against the
+    table, without its asymmetric feature, or whose quadrilateral is not the image of its rectangle (the
+    plane homography's first two columns must have equal lengths and be orthogonal; this catches a part cut by
+    an occluder or merged with a neighbour) is not visible: every flag false, coordinates zero. A corner whose
+    neighbourhood inside the part is not the part (an occluder over it) is flagged not visible on its own; the
+    other corners, fitted on the unoccluded parts of the sides, stay valid. Not-visible coordinates are always
+    reported as 0, never as a guess.
+
+Aliasing
+    The renderer samples each pixel at its centre (no anti-aliasing; the distortion's resampling then blurs by
+    about a pixel), so an edge that runs along the pixel grid is only known to +-0.5 px: a staircase with no
+    step carries no sub-pixel information. Slanted edges average their steps out (about 0.05 px); edges
+    within a pixel or two of the grid's direction over their length keep errors up to about 0.4 px.
 
 Dots (:func:`find_dots`)
     Seed 001's target: nine black dots on a white plate, of which eight are used. The dot at (+pitch,
@@ -50,6 +65,7 @@ Dots (:func:`find_dots`)
 from __future__ import annotations
 
 import dataclasses as dc
+import math
 
 import cv2
 import numpy as np
@@ -88,11 +104,13 @@ _COARSE_WIDTH = 160
 _BORDER_PX = 2
 # Smallest part blob accepted (full-resolution pixels^2); smaller counts as absent.
 _MIN_PART_AREA_PX = 150.0
-# Edge profiles: half-length across the edge (px), step (px), and the inner/outer stretches averaged for the
-# two levels (samples). The 4-vertex polygon is within about 1 px of the edges, so 3 px leave margin.
+# Edge profiles: half-length across the edge (px) and step (px); a profile's inner and outer levels are the means
+# of its 3 samples at each end. The refitted polygon is within about 1 px of the silhouette, so 3 px leave margin.
 _PROFILE_REACH_PX = 3.0
 _PROFILE_STEP_PX = 0.25
-_LEVEL_SAMPLES = 3
+# Profiles are this far apart along a side (px): not a whole number, so that they sample every phase of the
+# staircase that point-sampled rendering makes of a slanted edge.
+_PROFILE_SPACING_PX = 1.5
 # A profile needs this contrast (signal units, grey levels) between its two levels to locate an edge.
 _MIN_CONTRAST = 60.0
 # Line fits: points further than this from the line (px) are trimmed; a side needs this fraction of its
@@ -103,6 +121,19 @@ _MIN_INLIER_FRACTION = 0.6
 _MAX_LINE_RMS_PX = 0.6
 # Per-corner occlusion test: points this far (px) inside the corner along each of its sides must be the part.
 _CORNER_PROBE_PX = (2.0, 4.0, 6.0)
+# The bottom-to-top transfer of the silhouette is iterated until no corner moves by more than this (px), at most
+# _TRANSFER_MAX_ITER times: each pass shrinks the error of the monocular pose that drives it by a factor of about
+# 3 to 10, so two passes leave below 0.01 px in the built-in scenes and for a 7 mm phone seen at 30 deg (5-7 px
+# bands); a third changes nothing measurable.
+_TRANSFER_TOL_PX = 0.01
+_TRANSFER_MAX_ITER = 2
+# Edge points closer than this (px) beyond the image of a box's vertical edge to a corner are left out.
+_CORNER_CLEARANCE_PX = 2.0
+# Metric test of a part's quadrilateral (see _check_metric): the relative length difference and the cosine of
+# its homography's first two columns. Rendered parts give below 0.01 and 0.01; a 150 mm part shortened by 8 mm
+# gives 0.05.
+_METRIC_RATIO_TOL = 0.03
+_METRIC_COS_TOL = 0.03
 # The asymmetric feature must lie this close to where the chosen order predicts it, as a fraction of the
 # distance to the nearest prediction of another order.
 _FEATURE_MATCH_RATIO = 0.35
@@ -194,33 +225,51 @@ def _dark(hsv: np.ndarray) -> np.ndarray:
     return cv2.inRange(hsv, (0, 0, 0), (180, 255, 100))
 
 
-def _rgb(image: np.ndarray, name: str = "image") -> np.ndarray:
+def _checked_image(image: np.ndarray, name: str = "image") -> np.ndarray:
     image = np.asarray(image)
     if image.ndim != 3 or image.shape[2] not in (3, 4) or image.dtype != np.uint8:
         raise ValueError(f"{name}: expected an H x W x 3 or 4 uint8 image (got shape {image.shape}, "
                          f"dtype {image.dtype})")
     if image.shape[0] < 16 or image.shape[1] < 16:
         raise ValueError(f"{name}: image too small ({image.shape[1]} x {image.shape[0]} pixels)")
-    return image[..., :3]
+    return image
 
 
 class _Image:
     """One image and what every detector shares: the RGB view, the subsampled image and its HSV."""
 
     def __init__(self, image, K, dist):
-        self.rgb = _rgb(image)
-        self.h, self.w = self.rgb.shape[:2]
+        self.image = _checked_image(image)
+        self.h, self.w = self.image.shape[:2]
         self.K = np.asarray(K, float)
         if self.K.shape != (3, 3):
             raise ValueError(f"K: must be 3x3, got shape {self.K.shape}")
         self.dist = tuple(float(q) for q in dist)
+        self._fxy = (float(self.K[0, 0]), float(self.K[1, 1]), float(self.K[0, 2]), float(self.K[1, 2]))
         if len(self.dist) != 2:
             raise ValueError(f"dist: must be (q1, q2), got {dist!r}")
-        self.f = max(1, self.w // _COARSE_WIDTH)
-        o = self.f // 2
-        self.small = np.ascontiguousarray(self.rgb[o::self.f, o::self.f])
+        self.f = f = max(1, self.w // _COARSE_WIDTH)
+        # Nearest-pixel subsampling that keeps the centre pixel of each f x f block (offset f // 2).
+        # (Slicing whole rows and columns keeps every row contiguous, so OpenCV reads the image in place; an
+        # RGBA image loses its alpha only on the small copies.)
+        self.small = cv2.resize(self.image[: self.h // f * f, : self.w // f * f], (self.w // f, self.h // f),
+                                interpolation=cv2.INTER_NEAREST_EXACT)
+        if self.small.shape[2] == 4:
+            self.small = cv2.cvtColor(self.small, cv2.COLOR_RGBA2RGB)
         self.small_hsv = cv2.cvtColor(self.small, cv2.COLOR_RGB2HSV)
-        self._offset = o
+        self._offset = f // 2
+        self._masks = {}
+
+    def crop(self, x0: int, y0: int, x1: int, y1: int) -> np.ndarray:
+        """The RGB pixels of a box of the image (a contiguous copy)."""
+        box = self.image[y0:y1, x0:x1]
+        return cv2.cvtColor(box, cv2.COLOR_RGBA2RGB) if box.shape[2] == 4 else np.ascontiguousarray(box)
+
+    def mask(self, colour: str) -> np.ndarray:
+        """The coarse mask of a colour class ("blue", "red" or "dark"), computed once."""
+        if colour not in self._masks:
+            self._masks[colour] = {"blue": _blue, "red": _red, "dark": _dark}[colour](self.small_hsv)
+        return self._masks[colour]
 
     def to_full(self, xy_small: np.ndarray) -> np.ndarray:
         return xy_small * self.f + self._offset
@@ -235,11 +284,63 @@ class _Image:
         return x0, y0, x1, y1
 
     def normalized(self, uv: np.ndarray) -> np.ndarray:
-        return pixels_to_normalized(uv, self.K, self.dist)
+        """(N, 2) undistorted normalised coordinates of (N, 2) pixels (see :meth:`undistort`)."""
+        uv = np.asarray(uv, float)
+        x, y = self.undistort(uv[:, 0], uv[:, 1])
+        return np.column_stack((x, y))
+
+    def undistort(self, u: np.ndarray, v: np.ndarray):
+        """Undistorted normalised coordinates (x, y) of pixels (u, v), by vectorised Newton steps on the radius.
+
+        From r = r_d, Newton's method on r (1 + q1 r^2 + q2 r^4) = r_d reaches 1e-12 in 3 or 4 steps for the
+        lenses of the scenarios; anything not converged (strong distortion, points near the fold of the radial
+        map) goes to the safeguarded solver of the camera model.
+        """
+        K = self.K
+        x = (u - K[0, 2]) * (1.0 / K[0, 0])
+        y = (v - K[1, 2]) * (1.0 / K[1, 1])
+        q1, q2 = self.dist
+        if q1 == 0.0 and q2 == 0.0:
+            return x, y
+        r_d = np.sqrt(x * x + y * y)
+        r = r_d
+        for _ in range(4):
+            s = r * r
+            r = r - (r * (1.0 + s * (q1 + q2 * s)) - r_d) / (1.0 + s * (3.0 * q1 + 5.0 * q2 * s))
+        s = r * r
+        f = 1.0 + s * (q1 + q2 * s)
+        if not (np.abs(r * f - r_d).max(initial=0.0) <= 1e-12 and (1.0 + s * (3.0 * q1 + 5.0 * q2 * s)).min(
+                initial=1.0) > 0):
+            xy = pixels_to_normalized(np.column_stack((u, v)), K, self.dist)
+            return xy[:, 0], xy[:, 1]
+        return x / f, y / f
+
+    def normalized_point(self, u: float, v: float) -> np.ndarray:
+        """Undistorted normalised coordinates of one pixel (as :meth:`undistort`, in plain floats)."""
+        fx, fy, cx, cy = self._fxy
+        x, y = (u - cx) / fx, (v - cy) / fy
+        q1, q2 = self.dist
+        r_d = math.hypot(x, y)
+        r = r_d
+        for _ in range(8):
+            s = r * r
+            f = 1.0 + s * (q1 + q2 * s)
+            step = (r * f - r_d) / (1.0 + s * (3.0 * q1 + 5.0 * q2 * s))
+            r -= step
+            if abs(step) < 1e-15:
+                break
+        s = r * r
+        f = 1.0 + s * (q1 + q2 * s)
+        if not (abs(r * f - r_d) <= 1e-12 and f > 0):
+            return self.normalized(np.array([[u, v]]))[0]
+        return np.array([x / f, y / f])
 
     def pixels(self, xy: np.ndarray) -> np.ndarray:
-        xy_d = distort_normalized(xy, *self.dist)
-        return xy_d * [self.K[0, 0], self.K[1, 1]] + [self.K[0, 2], self.K[1, 2]]
+        """(N, 2) pixels of (N, 2) undistorted normalised coordinates (lens distortion applied)."""
+        x, y = xy[:, 0], xy[:, 1]
+        s = x * x + y * y
+        f = 1.0 + s * (self.dist[0] + self.dist[1] * s)
+        return np.column_stack((self.K[0, 0] * f * x + self.K[0, 2], self.K[1, 1] * f * y + self.K[1, 2]))
 
 
 def _contours(mask: np.ndarray):
@@ -260,33 +361,65 @@ def _fit_line(xy: np.ndarray) -> np.ndarray:
     return np.array([n[0], n[1], n @ mean])
 
 
-def _robust_line(xy: np.ndarray, scale: float):
-    """Line through ``xy`` (normalised coordinates) with points further than _TRIM_PX (via ``scale``, pixels
-    per normalised unit) trimmed twice; returns (line, inlier mask, RMS residual in pixels)."""
-    keep = np.ones(len(xy), bool)
-    line = _fit_line(xy)
-    for _ in range(2):
-        r = (xy @ line[:2] - line[2]) * scale
-        sigma = 1.4826 * np.median(np.abs(r[keep] - np.median(r[keep])))
-        keep = np.abs(r) <= max(_TRIM_PX, 3.0 * sigma)
-        if keep.sum() < 2:
-            break
-        line = _fit_line(xy[keep])
-    r = (xy[keep] @ line[:2] - line[2]) * scale
-    return line, keep, float(np.sqrt(np.mean(r * r))) if len(r) else np.inf
-
-
 def _intersect(l1: np.ndarray, l2: np.ndarray) -> np.ndarray:
     A = np.array([l1[:2], l2[:2]])
-    det = np.linalg.det(A)
-    if abs(det) < 1e-9:
+    if abs(np.linalg.det(A)) < 1e-9:
         raise FeatureError("image: two adjacent sides are parallel")
     return np.linalg.solve(A, [l1[2], l2[2]])
 
 
+class _Edges:
+    """Edge points of the 4 sides of a quadrilateral, stored side after side (``starts`` indexes the blocks),
+    with total least squares line fits of each side done in one pass over all of them."""
+
+    def __init__(self, x: np.ndarray, y: np.ndarray, counts: np.ndarray):
+        self.x, self.y, self.counts = x, y, counts
+        self.starts = np.concatenate(([0], np.cumsum(counts)[:-1]))
+        self.keep = np.ones(len(x))
+
+    def fit(self, x=None, y=None) -> np.ndarray:
+        """Lines (4, 3) = (nx, ny, c), |n| = 1, of the kept points of each block: the normal is the minor axis
+        of each block's 2x2 scatter matrix."""
+        x = self.x if x is None else x
+        y = self.y if y is None else y
+        w = self.keep
+        wx, wy = w * x, w * y
+        m = np.add.reduceat(np.stack((w, wx, wy, wx * x, wx * y, wy * y), axis=1), self.starts, axis=0)
+        n = np.maximum(m[:, 0], 1e-300)
+        mx, my = m[:, 1] / n, m[:, 2] / n
+        theta = 0.5 * np.arctan2(2.0 * (m[:, 4] / n - mx * my), (m[:, 3] / n - mx * mx) - (m[:, 5] / n - my * my))
+        nx, ny = -np.sin(theta), np.cos(theta)  # theta is the direction of the major axis
+        return np.stack((nx, ny, nx * mx + ny * my), axis=1)
+
+    def residuals(self, lines: np.ndarray, x=None, y=None) -> np.ndarray:
+        x = self.x if x is None else x
+        y = self.y if y is None else y
+        L = np.repeat(lines, self.counts, axis=0)
+        return x * L[:, 0] + y * L[:, 1] - L[:, 2]
+
+    def trim(self, lines: np.ndarray, limit: float, x=None, y=None) -> None:
+        self.keep = (np.abs(self.residuals(lines, x, y)) <= limit).astype(float)
+
+
+def _corners_from_lines(lines: np.ndarray) -> np.ndarray:
+    """Corner k is where side k-1 (ending at it) meets side k (starting at it), by Cramer's rule."""
+    L = lines.tolist()
+    out = []
+    for k in range(4):
+        (a0, a1, a2), (b0, b1, b2) = L[k - 1], L[k]
+        det = a0 * b1 - a1 * b0
+        if abs(det) < 1e-9:
+            raise FeatureError("image: two adjacent sides are parallel")
+        out.append(((a2 * b1 - a1 * b2) / det, (a0 * b2 - a2 * b0) / det))
+    return np.array(out)
+
+
+_NEXT = [1, 2, 3, 0]  # index of the next of 4 corners
+
+
 def _signed_area(q: np.ndarray) -> float:
     x, y = q[:, 0], q[:, 1]
-    return 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(np.roll(x, -1), y))
+    return 0.5 * float(np.dot(x, y[_NEXT]) - np.dot(x[_NEXT], y))
 
 
 def _homography(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
@@ -294,7 +427,7 @@ def _homography(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
 
     def normaliser(p):
         c = p.mean(axis=0)
-        s = np.sqrt(2.0) / max(np.mean(np.linalg.norm(p - c, axis=1)), 1e-300)
+        s = np.sqrt(2.0) / max(float(np.mean(np.linalg.norm(p - c, axis=1))), 1e-300)
         return np.array([[s, 0, -s * c[0]], [0, s, -s * c[1]], [0, 0, 1.0]])
 
     Ts, Td = normaliser(src), normaliser(dst)
@@ -311,79 +444,75 @@ def _homography(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
     return H / H[2, 2] if abs(H[2, 2]) > 1e-300 else H
 
 
+def _homography4(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
+    """The homography of exactly 4 point pairs, dst ~ H src (OpenCV's 8x8 solve; points in single precision,
+    which leaves 1e-7 of relative error: 1e-5 px on a corner)."""
+    return cv2.getPerspectiveTransform(src.astype(np.float32), dst.astype(np.float32))
+
+
 def _apply(H: np.ndarray, xy: np.ndarray) -> np.ndarray:
-    p = np.column_stack((xy, np.ones(len(xy)))) @ H.T
+    p = xy @ H[:, :2].T + H[:, 2]
     return p[:, :2] / p[:, 2:3]
 
 
-def _pose_from_homography(H: np.ndarray):
-    """(R, t) of a plane z = 0 from its homography to normalised image coordinates (in front of the camera)."""
-    h1, h2, h3 = H[:, 0], H[:, 1], H[:, 2]
-    lam = 2.0 / (np.linalg.norm(h1) + np.linalg.norm(h2))
-    if h3[2] * lam < 0:
-        lam = -lam
-    r1, r2, t = lam * h1, lam * h2, lam * h3
-    U, _, Vt = np.linalg.svd(np.column_stack((r1, r2, np.cross(r1, r2))))
-    R = U @ np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))]) @ Vt
-    return R, t
+def _camera_in_plane_frame(H: np.ndarray):
+    """For the homography H of a plane z = 0 to normalised image coordinates: (R, t) of the plane in the camera
+    (R by Gram-Schmidt, good enough for the side-face test and transfer) and the camera's position in it."""
+    h = H.tolist()
+    h1, h2, h3 = [h[0][0], h[1][0], h[2][0]], [h[0][1], h[1][1], h[2][1]], [h[0][2], h[1][2], h[2][2]]
+    n1, n2 = math.sqrt(sum(a * a for a in h1)), math.sqrt(sum(a * a for a in h2))
+    lam = 2.0 / (n1 + n2) * (1.0 if h3[2] > 0 else -1.0)
+    r1 = [a / n1 * (1.0 if lam > 0 else -1.0) for a in h1]
+    r2 = [lam * a for a in h2]
+    d = sum(a * b for a, b in zip(r1, r2, strict=True))
+    r2 = [b - d * a for a, b in zip(r1, r2, strict=True)]
+    n = math.sqrt(sum(a * a for a in r2))
+    r2 = [a / n for a in r2]
+    r3 = [r1[1] * r2[2] - r1[2] * r2[1], r1[2] * r2[0] - r1[0] * r2[2], r1[0] * r2[1] - r1[1] * r2[0]]
+    t = [lam * a for a in h3]
+    R = np.array([r1, r2, r3]).T
+    return R, np.array(t), -(R.T @ t)
 
 
 # --------------------------------------------------------------------------
 # Parts
 # --------------------------------------------------------------------------
 
-
-def _edge_profiles(img: _Image, roi_float: np.ndarray, origin: np.ndarray, a: np.ndarray, b: np.ndarray,
-                   centre: np.ndarray):
-    """Sample positions (n, 2, full-res pixels) along side a-b, its outward normal and the colour profiles
-    (n, m, 3) across it, sampled from the float ROI image."""
-    d = b - a
-    length = float(np.linalg.norm(d))
-    direction = d / length
-    normal = np.array([direction[1], -direction[0]])
-    if normal @ (0.5 * (a + b) - centre) < 0:
-        normal = -normal
-    margin = max(_PROFILE_REACH_PX + 2.0, 0.1 * length)
-    n = int(length - 2 * margin)
-    if n < 6:
-        raise FeatureError("image: a side of the part is too short to locate")
-    ts = margin + np.arange(n) + 0.5 * (length - 2 * margin - (n - 1))
-    offsets = np.arange(-_PROFILE_REACH_PX, _PROFILE_REACH_PX + 1e-9, _PROFILE_STEP_PX)
-    base = a + ts[:, None] * direction
-    samples = base[:, None, :] + offsets[None, :, None] * normal - origin
-    profile = cv2.remap(roi_float, samples[..., 0].astype(np.float32), samples[..., 1].astype(np.float32),
-                        cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-    return base, normal, offsets, profile
+# Side k of a part joins corner k to corner k + 1: the +y, -x, -y and +x faces, by their outward normals.
+_FACE_NORMALS = np.array([[0.0, 1.0], [-1.0, 0.0], [0.0, -1.0], [1.0, 0.0]])
+_PROBE_ST = np.array([(s, t) for s in _CORNER_PROBE_PX for t in _CORNER_PROBE_PX])
+_OFFSETS = np.arange(-_PROFILE_REACH_PX, _PROFILE_REACH_PX + 1e-9, _PROFILE_STEP_PX)
+_OFFSETS32 = _OFFSETS.astype(np.float32)
 
 
-def _crossings(signal: np.ndarray, offsets: np.ndarray):
-    """Per profile (rows of ``signal``, rising outwards), the offset where it first crosses half-way between
-    its inner and outer levels, and which profiles have an edge."""
-    k = _LEVEL_SAMPLES
-    inside = signal[:, :k].mean(axis=1)
-    outside = signal[:, -k:].mean(axis=1)
-    half = 0.5 * (inside + outside)
-    above = signal >= half[:, None]
-    j = np.argmax(above, axis=1)
-    ok = (outside - inside >= _MIN_CONTRAST) & (j > 0)
-    # The crossing must be a clean step: above the half level from there out to the end of the profile.
-    clean = np.cumsum(~above[:, ::-1], axis=1)[:, ::-1]  # not-above count from each sample outwards
-    rows = np.arange(len(signal))
-    ok &= clean[rows, j] == 0
-    j = np.maximum(j, 1)
-    f0, f1 = signal[rows, j - 1], signal[rows, j]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        frac = np.where(f1 > f0, (half - f0) / (f1 - f0), 0.5)
-    s = offsets[j - 1] + (offsets[1] - offsets[0]) * np.clip(frac, 0.0, 1.0)
-    return s, ok
+def _feature_candidates(model: PartModel) -> np.ndarray:
+    """Where the asymmetric feature would be in the model for each cyclic shift r of the corner labels.
+
+    With H_0 the homography that takes model corner k to image corner k, the shift r takes model corner k to
+    image corner k + r, i.e. H_r = H_0 P_r with P_r the affine map of the rectangle onto itself that moves
+    each corner r places on: P_1 (x, y) = (-y hx / hy, x hy / hx). So one homography predicts all four.
+    """
+    hx, hy = 0.5 * model.size[0], 0.5 * model.size[1]
+    p = np.asarray(model.feature_xy, float)
+    out = [p]
+    for _ in range(3):
+        p = np.array([-p[1] * hx / hy, p[0] * hy / hx])
+        out.append(p)
+    return np.array(out)
 
 
 def _quad_polygon(mask_roi: np.ndarray, origin: np.ndarray):
-    """The 4-vertex polygon (full-res pixels) and contour area of the largest blob in a ROI mask."""
-    contours = _contours(mask_roi)
+    """The 4-sided polygon (full-res pixels) of the largest blob in a mask, its bounding box (x0, y0, x1, y1)
+    and its area.
+
+    A 4-vertex approximation of the blob's convex hull picks the sides; each side is then the line fitted to
+    the outline points along its middle, so that a silhouette with short extra sides (a box's vertical edges
+    near its corners) still gives sides within about a pixel of the long edges.
+    """
+    contours, _ = cv2.findContours(mask_roi, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
     if not contours:
         raise FeatureError("image: the part's blob vanished at full resolution")
-    contour = contours[0]
+    contour = max(contours, key=cv2.contourArea)
     area = cv2.contourArea(contour)
     hull = cv2.convexHull(contour)
     perimeter = cv2.arcLength(hull, True)
@@ -393,123 +522,163 @@ def _quad_polygon(mask_roi: np.ndarray, origin: np.ndarray):
             break
     if len(approx) != 4:
         raise FeatureError(f"image: the part's outline has {len(approx)} sides, not 4 (occluded?)")
-    return approx.reshape(4, 2).astype(float) + origin, area, contour
+    # The 4 vertices are outline points: find them along the outline (which may run either way round), and fit
+    # each side to the middle 70 % of the outline between its two vertices.
+    px, py = contour[:, 0, 0], contour[:, 0, 1]
+    m = len(px)
+    match = (px[:, None] == approx[:, 0, 0]) & (py[:, None] == approx[:, 0, 1])
+    idx = np.argmax(match, axis=0)
+    if not match[idx, np.arange(4)].all():
+        raise FeatureError("image: the part's outline polygon does not lie on its outline")
+    if int(((idx[_NEXT] - idx) % m).sum()) != m:  # the vertices run against the outline: reverse them
+        idx = idx[::-1]
+    span = (idx[_NEXT] - idx) % m
+    first, last = idx + np.ceil(0.15 * span).astype(int), idx + np.floor(0.85 * span).astype(int)
+    counts = last - first + 1
+    if counts.min() < 4:
+        raise FeatureError("image: a side of the part's outline is too short")
+    ids = (np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts) + np.repeat(first, counts)) % m
+    side = _Edges(px[ids].astype(float), py[ids].astype(float), counts)
+    quad = _corners_from_lines(side.fit()) + origin
+    x, y, w, h = cv2.boundingRect(contour)
+    box = (x + origin[0], y + origin[1], x + w - 1 + origin[0], y + h - 1 + origin[1])
+    return quad, box, area
 
 
-def _side_lines(img: _Image, xy_sides, scale: float):
-    lines = []
-    for xy in xy_sides:
-        line, keep, rms = _robust_line(xy, scale)
-        if keep.mean() < _MIN_INLIER_FRACTION or rms > _MAX_LINE_RMS_PX:
-            raise FeatureError(f"image: a side is not straight (RMS {rms:.2f} px, {keep.mean():.0%} inliers)")
-        lines.append(line)
-    return lines
+def _profiles(signal_roi: np.ndarray, origin: np.ndarray, quad: np.ndarray):
+    """Profiles across the 4 sides of ``quad``, one per pixel along each side but its ends: sample bases (u, v
+    in full-res px), outward normals (nu, nv), counts per side, and the signal across each (N, M)."""
+    d = quad[_NEXT] - quad
+    length = np.hypot(d[:, 0], d[:, 1])
+    du, dv = d[:, 0] / length, d[:, 1] / length
+    nu, nv = dv.copy(), -du
+    mid = quad + 0.5 * d - quad.mean(axis=0)
+    flip = mid[:, 0] * nu + mid[:, 1] * nv < 0
+    nu[flip], nv[flip] = -nu[flip], -nv[flip]
+    margin = np.maximum(_PROFILE_REACH_PX + 3.0, 0.06 * length)
+    counts = ((length - 2 * margin) / _PROFILE_SPACING_PX).astype(int)
+    if (counts < 6).any():
+        raise FeatureError("image: a side of the part is too short to locate")
+    side = np.repeat(np.arange(4), counts)
+    t = (np.arange(len(side)) - np.repeat(np.cumsum(counts) - counts, counts)) * _PROFILE_SPACING_PX + np.repeat(
+        margin + 0.5 * (length - 2 * margin - (counts - 1) * _PROFILE_SPACING_PX), counts)
+    bu = quad[side, 0] + t * du[side]
+    bv = quad[side, 1] + t * dv[side]
+    nu, nv = nu[side], nv[side]
+    map_u = (bu - origin[0]).astype(np.float32)[:, None] + _OFFSETS32 * nu.astype(np.float32)[:, None]
+    map_v = (bv - origin[1]).astype(np.float32)[:, None] + _OFFSETS32 * nv.astype(np.float32)[:, None]
+    profile = cv2.remap(signal_roi, map_u, map_v, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    return bu, bv, nu, nv, counts, profile
 
 
-def _corners_from_lines(lines) -> np.ndarray:
-    """Corner k is where side k-1 (ending at it) meets side k (starting at it)."""
-    return np.array([_intersect(lines[k - 1], lines[k]) for k in range(4)])
+def _crossings(signal: np.ndarray, inner_px: float | None = None, table_level: float | None = None):
+    """Per profile (rows of ``signal``, rising outwards), the offset where it first crosses half-way between
+    its inner and outer levels, and which profiles show a clean edge.
+
+    With ``inner_px`` the inner level is then re-read that far inside the first crossing and the crossing found
+    again: the phone's silhouette has the dark side face (not the brighter top) just inside it. With
+    ``table_level`` the outer level must be within 20 % of it: the edge must be against the table (not against an
+    occluder or a neighbour, and not still short of the edge at the end of the profile).
+    """
+    m = signal.shape[1]
+    rows = np.arange(len(signal))
+    inside = (signal[:, 0] + signal[:, 1] + signal[:, 2]) * (1.0 / 3.0)
+    outside = (signal[:, m - 1] + signal[:, m - 2] + signal[:, m - 3]) * (1.0 / 3.0)
+    half = 0.5 * (inside + outside)
+    above = signal >= half[:, None]
+    j = np.argmax(above, axis=1)
+    if inner_px:
+        inside = np.minimum(inside, signal[rows, np.maximum(j - int(round(inner_px / _PROFILE_STEP_PX)), 0)])
+        half = 0.5 * (inside + outside)
+        above = signal >= half[:, None]
+        j = np.argmax(above, axis=1)
+    # A clean step: the crossing inside the profile, and the signal above half from there outwards.
+    ok = (outside - inside >= _MIN_CONTRAST) & (j > 0) & (np.count_nonzero(above, axis=1) == m - j)
+    if table_level is not None:
+        ok &= np.abs(outside - table_level) <= 0.2 * table_level
+    j = np.maximum(j, 1)
+    f0, f1 = signal[rows, j - 1], signal[rows, j]
+    frac = (half - f0) / np.where(f1 > f0, f1 - f0, 1.0)
+    return _OFFSETS[j - 1] + _PROFILE_STEP_PX * np.clip(frac, 0.0, 1.0), ok
 
 
-def _order_by_feature(img: _Image, corners_n: np.ndarray, feature_n: np.ndarray, model: PartModel):
-    """The cyclic shift r such that corners_n[(k + r) % 4] is model corner k (corners_n already in the model's
-    rotational sense), by where each shift's homography puts the asymmetric feature."""
-    model_xy = model.corners[:, :2]
-    predictions = []
-    for r in range(4):
-        H = _homography(model_xy, np.roll(corners_n, -r, axis=0))
-        predictions.append(_apply(H, np.asarray([model.feature_xy], float))[0])
-    predictions = np.array(predictions)
-    errors = np.linalg.norm(predictions - feature_n, axis=1)
-    best = int(np.argmin(errors))
-    others = np.linalg.norm(np.delete(predictions, best, axis=0) - predictions[best], axis=1).min()
-    if errors[best] > _FEATURE_MATCH_RATIO * others:
-        raise FeatureError(f"image: the {model.name}'s asymmetric feature is not where its geometry puts it")
-    return best
-
-
-def _feature_centroid(img: _Image, roi_rgb: np.ndarray, roi_hsv: np.ndarray, origin: np.ndarray,
-                      quad_px: np.ndarray, model: PartModel) -> np.ndarray:
-    """Centroid (full-res pixels) of the asymmetric feature inside the part's (slightly shrunk) quad."""
-    if model.feature_colour == "red":
-        mask = _red(roi_hsv)
-    else:
-        grey = cv2.cvtColor(roi_rgb, cv2.COLOR_RGB2GRAY)
-        mask = cv2.inRange(grey, 0, 60)  # the window renders at 5, the blue top at grey 90
-    centre = quad_px.mean(axis=0)
-    shrunk = centre + 0.85 * (quad_px - centre) - origin
-    inside = np.zeros_like(mask)
-    cv2.fillConvexPoly(inside, np.round(shrunk).astype(np.int32), 255)
-    mask &= inside
-    m = cv2.moments(mask, binaryImage=True)
-    if m["m00"] < 6:
-        raise FeatureError(f"image: the {model.name}'s asymmetric feature is not visible")
-    return np.array([m["m10"] / m["m00"], m["m01"] / m["m00"]]) + origin
+_DARK_LO, _DARK_HI = np.zeros(3, np.uint8), np.full(3, 70, np.uint8)
 
 
 def _corner_visibility(part_mask: np.ndarray, origin: np.ndarray, corners_px: np.ndarray, w: int,
                        h: int) -> np.ndarray:
     """Corner k is visible when it lies inside the image and probes just inside it, along both of its sides,
-    fall on the part's colour."""
-    visible = np.zeros(4, bool)
+    fall on the part."""
+    e1 = corners_px[[1, 2, 3, 0]] - corners_px
+    e2 = corners_px[[3, 0, 1, 2]] - corners_px
+    e1 /= np.hypot(e1[:, 0], e1[:, 1])[:, None]
+    e2 /= np.hypot(e2[:, 0], e2[:, 1])[:, None]
+    c = corners_px - origin
+    s, t = _PROBE_ST[:, 0], _PROBE_ST[:, 1]
+    i = np.rint(c[:, :1] + s * e1[:, :1] + t * e2[:, :1]).astype(int)
+    j = np.rint(c[:, 1:] + s * e1[:, 1:] + t * e2[:, 1:]).astype(int)
     mh, mw = part_mask.shape
-    for k in range(4):
-        c = corners_px[k]
-        if not (_BORDER_PX <= c[0] <= w - 1 - _BORDER_PX and _BORDER_PX <= c[1] <= h - 1 - _BORDER_PX):
-            continue
-        e1 = corners_px[(k + 1) % 4] - c
-        e2 = corners_px[(k - 1) % 4] - c
-        e1 /= np.linalg.norm(e1)
-        e2 /= np.linalg.norm(e2)
-        probes = np.array([c + s * e1 + t * e2 for s in _CORNER_PROBE_PX for t in _CORNER_PROBE_PX]) - origin
-        ij = np.round(probes).astype(int)
-        inside = (ij[:, 0] >= 0) & (ij[:, 0] < mw) & (ij[:, 1] >= 0) & (ij[:, 1] < mh)
-        if inside.all() and (part_mask[ij[:, 1], ij[:, 0]] > 0).all():
-            visible[k] = True
-    return visible
+    inside = (i >= 0) & (i < mw) & (j >= 0) & (j < mh)
+    on_part = (part_mask[np.clip(j, 0, mh - 1), np.clip(i, 0, mw - 1)] > 0) & inside
+    u, v = corners_px[:, 0], corners_px[:, 1]
+    in_image = (u >= _BORDER_PX) & (u <= w - 1 - _BORDER_PX) & (v >= _BORDER_PX) & (v <= h - 1 - _BORDER_PX)
+    return on_part.all(axis=1) & in_image
+
+
+def _centroid(mask: np.ndarray):
+    m = cv2.moments(mask, binaryImage=True)
+    return None if m["m00"] == 0 else np.array([m["m10"] / m["m00"], m["m01"] / m["m00"]])
 
 
 def _coarse_part_blob(img: _Image, model: PartModel):
-    """The part's contour in the subsampled image, or None."""
+    """The part's contour in the subsampled image and the full-resolution centroid of its asymmetric feature,
+    or None: the shell is the largest blue blob, its window the dark pixels inside it; the phone is the
+    largest dark blob around a red blob, its marker."""
     min_area = _MIN_PART_AREA_PX / img.f**2
     if model.colour == "blue":
-        contours = _contours(_blue(img.small_hsv))
-        return contours[0] if contours and cv2.contourArea(contours[0]) >= min_area else None
-    reds = [c for c in _contours(_red(img.small_hsv)) if cv2.contourArea(c) >= 1]
+        contours, _ = cv2.findContours(img.mask("blue"), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+        best = max(contours, key=cv2.contourArea, default=None)
+        if best is None or cv2.contourArea(best) < min_area:
+            return None
+        x, y, w, h = cv2.boundingRect(best)
+        inside = np.zeros((h, w), np.uint8)
+        cv2.drawContours(inside, [best - [x, y]], -1, 255, cv2.FILLED)
+        window = _centroid(inside & img.mask("dark")[y:y + h, x:x + w] & ~img.mask("blue")[y:y + h, x:x + w])
+        return None if window is None else (best, img.to_full(window + [x, y]))
+    reds, _ = cv2.findContours(img.mask("red"), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
     if not reds:
         return None
-    for contour in _contours(_dark(img.small_hsv)):
+    reds = sorted(reds, key=cv2.contourArea, reverse=True)[:4]
+    centres = [c.reshape(-1, 2).mean(axis=0) for c in reds]
+    darks, _ = cv2.findContours(img.mask("dark"), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    for contour in sorted(darks, key=cv2.contourArea, reverse=True):
         if cv2.contourArea(contour) < min_area:
             break
-        for red in reds:
-            m = cv2.moments(red)
-            if m["m00"] > 0:
-                p = (m["m10"] / m["m00"], m["m01"] / m["m00"])
-            else:
-                p = tuple(float(v) for v in red.reshape(-1, 2)[0])
-            if cv2.pointPolygonTest(contour, p, False) >= 0:
-                return contour
+        for red, centre in zip(reds, centres, strict=True):
+            # Inside the blob's convex hull: the marker lies 2.5 mm from the phone's edge, which the subsampled
+            # image may not resolve, opening the marker's hole into a notch.
+            if cv2.pointPolygonTest(cv2.convexHull(contour), (float(centre[0]), float(centre[1])), False) >= 0:
+                x, y, w, h = cv2.boundingRect(red)
+                marker = _centroid(img.mask("red")[y:y + h, x:x + w])
+                return contour, img.to_full(marker + [x, y])
     return None
 
 
-def _transfer_bottom_to_top(lines_xy, corners_n: np.ndarray, model: PartModel):
-    """For each side whose side face the camera sees, carry its silhouette points (the bottom edge) onto the
-    top face's plane; returns the new point lists and the monocular pose used."""
-    H = _homography(model.corners[:, :2], corners_n)
-    R, t = _pose_from_homography(H)
-    p_PC = -R.T @ t  # camera position in the part frame
-    hx, hy, thickness = 0.5 * model.size[0], 0.5 * model.size[1], model.size[2]
-    # Side k joins corner k to corner k+1: +y, -x, -y, +x faces; a point on each and its outward normal.
-    faces = [((0.0, hy), (0.0, 1.0)), ((-hx, 0.0), (-1.0, 0.0)), ((0.0, -hy), (0.0, -1.0)),
-             ((hx, 0.0), (1.0, 0.0))]
-    H_top = np.column_stack((R[:, 0], R[:, 1], t))
-    H_bottom = np.column_stack((R[:, 0], R[:, 1], t - thickness * R[:, 2]))
-    transfer = H_top @ np.linalg.inv(H_bottom)
-    out = []
-    for (point, normal), xy in zip(faces, lines_xy, strict=True):
-        sees_side = normal[0] * (p_PC[0] - point[0]) + normal[1] * (p_PC[1] - point[1]) > 0
-        out.append(_apply(transfer, xy) if sees_side else xy)
-    return out
+def _check_metric(H: np.ndarray, model: PartModel) -> None:
+    """Refuses a quadrilateral that is not the image of the part's rectangle.
+
+    The homography of the plane z = 0 into normalised image coordinates is lambda [r1 r2 t], so its first two
+    columns have equal lengths and are orthogonal for the true correspondence, however oblique the view. A
+    quadrilateral of another shape (the part cut by an occluder, merged with a neighbour, or the wrong corners)
+    breaks both.
+    """
+    h1, h2 = H[:, 0], H[:, 1]
+    n1, n2 = float(np.linalg.norm(h1)), float(np.linalg.norm(h2))
+    ratio, cosine = n1 / n2, float(h1 @ h2) / (n1 * n2)
+    if abs(ratio - 1.0) > _METRIC_RATIO_TOL or abs(cosine) > _METRIC_COS_TOL:
+        raise FeatureError(
+            f"image: the {model.name}'s outline is not the image of a {model.size[0] * 1e3:.0f} x "
+            f"{model.size[1] * 1e3:.0f} mm rectangle (column ratio {ratio:.3f}, cosine {cosine:.3f}): occluded?")
 
 
 def find_part_corners(image, model: PartModel | str, K, dist=(0.0, 0.0), *, _img: _Image | None = None
@@ -542,68 +711,119 @@ def find_part_corners(image, model: PartModel | str, K, dist=(0.0, 0.0), *, _img
         return PartFeatures.none(4)
 
 
+def _silhouette_signal(roi_rgb: np.ndarray, model: PartModel, coarse, img: _Image):
+    """The silhouette signal on the ROI (uint8: about 0 on the part, rising to the table), the part's mask and
+    the signal's level on the table."""
+    table = np.median(np.concatenate((roi_rgb[0, ::3], roi_rgb[-1, ::3], roi_rgb[::3, 0], roi_rgb[::3, -1])), axis=0)
+    if model.colour == "blue":
+        # A linear signal that is 0 on the top colour and on every darker shade of it (the side faces, lit by
+        # the headlight's cosine) and equal to its contrast on the table: mixtures at the silhouette read in
+        # proportion to the part's coverage, whatever the side faces' brightness.
+        x, y, w, h = cv2.boundingRect(coarse)
+        top = np.array(cv2.mean(img.small[y:y + h, x:x + w], img.mask("blue")[y:y + h, x:x + w])[:3])
+        if not top @ top > 0:
+            raise FeatureError("image: the shell's top colour is black")
+        perp = table - (table @ top) / (top @ top) * top
+        contrast = float(np.linalg.norm(perp))
+        if contrast < _MIN_CONTRAST:
+            raise FeatureError("image: the shell does not stand out from its surroundings")
+        signal = cv2.transform(roi_rgb, (perp / contrast).reshape(1, 3))
+        signal = signal.reshape(roi_rgb.shape[:2])
+        return signal, cv2.threshold(signal, 0.5 * contrast, 255, cv2.THRESH_BINARY_INV)[1], contrast
+    # The phone's top and sides are dark neutral (grey 30 and 5): its silhouette is the grey level. Its mask
+    # is dark in every channel (V < 120), which leaves out the saturated shell (V 214) and marker (V 200).
+    signal = cv2.cvtColor(roi_rgb, cv2.COLOR_RGB2GRAY)
+    level = min(0.5 * (float(table.max()) + 35.0), 120.0)
+    return signal, cv2.inRange(roi_rgb, _DARK_LO, np.full(3, level, np.uint8)), float(table @ [0.299, 0.587, 0.114])
+
+
 def _find_part(img: _Image, model: PartModel) -> PartFeatures:
-    coarse = _coarse_part_blob(img, model)
-    if coarse is None:
-        raise FeatureError(f"image: no {model.name} found")
+    found = _coarse_part_blob(img, model)
+    if found is None:
+        raise FeatureError(f"image: no {model.name} with its asymmetric feature found")
+    coarse, feature_px = found
     x0, y0, x1, y1 = img.roi(coarse, img.f + 6)
     origin = np.array([x0, y0], float)
-    roi = img.rgb[y0:y1, x0:x1]
-    roi_rgb = np.ascontiguousarray(roi)
-    roi_hsv = cv2.cvtColor(roi_rgb, cv2.COLOR_RGB2HSV)
-    roi_float = roi_rgb.astype(np.float32)
-
-    if model.colour == "blue":
-        # Top colour as rendered: the median of the coarse blob's saturated-blue pixels.
-        blue_small = _blue(img.small_hsv)
-        top = np.median(img.small[blue_small > 0], axis=0).astype(np.float32)
-        diff = np.abs(roi_float - top)
-        mask = ((diff.max(axis=2) < 50.0) * 255).astype(np.uint8)
-    else:
-        grey = cv2.cvtColor(roi_rgb, cv2.COLOR_RGB2GRAY)
-        mask = cv2.inRange(grey, 0, 110)  # the phone (top 30, sides 5) against the table at 205
-    quad, area, contour = _quad_polygon(mask, origin)
-    pts = contour.reshape(-1, 2) + origin
-    if (pts.min(axis=0) < _BORDER_PX).any() or (pts[:, 0] > img.w - 1 - _BORDER_PX).any() or (
-            pts[:, 1] > img.h - 1 - _BORDER_PX).any():
+    roi_rgb = img.crop(x0, y0, x1, y1)
+    signal, mask, table_level = _silhouette_signal(roi_rgb, model, coarse, img)
+    quad, (bx0, by0, bx1, by1), area = _quad_polygon(mask, origin)
+    if min(bx0, by0) < _BORDER_PX or bx1 > img.w - 1 - _BORDER_PX or by1 > img.h - 1 - _BORDER_PX:
         raise FeatureError(f"image: the {model.name} touches the image border (partly out of view)")
     if area < _MIN_PART_AREA_PX:
         raise FeatureError(f"image: the {model.name} is too small ({area:.0f} px^2)")
 
-    centre = quad.mean(axis=0)
-    scale = float(img.K[0, 0])
-    sides_xy = []
-    for k in range(4):
-        base, normal, offsets, profile = _edge_profiles(img, roi_float, origin, quad[k], quad[(k + 1) % 4], centre)
-        if model.colour == "blue":
-            signal = np.sqrt(((profile - top) ** 2).sum(axis=2))
-        else:
-            signal = profile.mean(axis=2)
-        s, ok = _crossings(signal, offsets)
-        if ok.sum() < 6 or ok.mean() < _MIN_INLIER_FRACTION:
-            raise FeatureError(f"image: a side of the {model.name} shows too little contrast")
-        edge = base[ok] + s[ok, None] * normal
-        sides_xy.append(img.normalized(edge))
-    lines = _side_lines(img, sides_xy, scale)
-    corners_n = _corners_from_lines(lines)
+    bu, bv, nu, nv, counts, profile = _profiles(signal, origin, quad)
+    s, ok = _crossings(profile.astype(np.float32), inner_px=None if model.colour == "blue" else 1.0,
+                       table_level=table_level)
+    counts = np.add.reduceat(ok, np.concatenate(([0], np.cumsum(counts)[:-1])))
+    if counts.min() < 6:
+        raise FeatureError(f"image: a side of the {model.name} shows too little contrast")
+    x, y = img.undistort((bu + s * nu)[ok], (bv + s * nv)[ok])
+    edges = _Edges(x, y, counts)
+    limit = _TRIM_PX / float(img.K[0, 0])
+    edges.trim(edges.fit(), limit)
+    corners_n = _corners_from_lines(edges.fit())
+    # perm[k] is the polygon side (edge block) that is model side k.
+    perm = np.arange(4)
     if _signed_area(corners_n) > 0:
         # Seen from the top side the model's corners run counter-clockwise, which image axes (v down) show
-        # with a negative signed area: reverse the order (corner 0 stays, sides re-paired).
-        corners_n = corners_n[[0, 3, 2, 1]]
-        sides_xy = [sides_xy[3], sides_xy[2], sides_xy[1], sides_xy[0]]
-    feature_px = _feature_centroid(img, roi_rgb, roi_hsv, origin, img.pixels(corners_n), model)
-    r = _order_by_feature(img, corners_n, img.normalized(feature_px[None])[0], model)
-    corners_n = np.roll(corners_n, -r, axis=0)
-    sides_xy = sides_xy[r:] + sides_xy[:r]
-
-    if model.edges == "silhouette":
-        for _ in range(2):
-            lines = _side_lines(img, _transfer_bottom_to_top(sides_xy, corners_n, model), scale)
-            corners_n = _corners_from_lines(lines)
+        # with a negative signed area: reverse (corner 0 stays; side k becomes side 3 - k).
+        corners_n, perm = corners_n[[0, 3, 2, 1]], perm[[3, 2, 1, 0]]
+    feature_n = img.normalized_point(float(feature_px[0]), float(feature_px[1]))
+    predictions = _apply(_homography4(model.corners[:, :2], corners_n), _feature_candidates(model))
+    errors = np.hypot(predictions[:, 0] - feature_n[0], predictions[:, 1] - feature_n[1])
+    r = int(np.argmin(errors))
+    others = np.delete(predictions, r, axis=0) - predictions[r]
+    if errors[r] > _FEATURE_MATCH_RATIO * np.hypot(others[:, 0], others[:, 1]).min():
+        raise FeatureError(f"image: the {model.name}'s asymmetric feature is not where its geometry puts it")
+    # Label shift r: the image corner found at k + r is model corner k (and likewise for sides).
+    shift = [(k + r) % 4 for k in range(4)]
+    corners_n, perm = corners_n[shift], perm[shift]
+    block_side = np.argsort(perm)  # the model side of each edge block
+    step_limit = _TRANSFER_TOL_PX / float(img.K[0, 0])
+    half = np.abs(_FACE_NORMALS) @ (0.5 * np.array(model.size[:2]))  # the faces' distances from the centre
+    first = True
+    for _ in range(_TRANSFER_MAX_ITER):
+        # The silhouette is the bottom edge (z = -thickness) along every side whose side face the camera sees
+        # (it is outside that face's plane); the homography of the bottom plane into the top plane of a
+        # monocular pose carries those points onto the top edge.
+        H = _homography4(model.corners[:, :2], corners_n)
+        R, t, p_PC = _camera_in_plane_frame(H)
+        sees = _FACE_NORMALS @ p_PC[:2] > half
+        ex, ey = tx, ty = edges.x, edges.y
+        if sees.any():
+            H_bottom = np.column_stack((R[:, 0], R[:, 1], t - model.size[2] * R[:, 2]))
+            T = (np.column_stack((R[:, 0], R[:, 1], t)) @ np.linalg.inv(H_bottom)).tolist()
+            pw = T[2][0] * ex + T[2][1] * ey + T[2][2]
+            moved = np.repeat(sees[block_side], edges.counts)
+            tx = np.where(moved, (T[0][0] * ex + T[0][1] * ey + T[0][2]) / pw, ex)
+            ty = np.where(moved, (T[1][0] * ex + T[1][1] * ey + T[1][2]) / pw, ey)
+        if sees.any() and first:
+            first = False
+            # Near a corner the silhouette may turn along the box's vertical edge, whose image is as long as
+            # the top and bottom corners are apart: leave out the points that close to the corners.
+            bottom = _apply(H_bottom, model.corners[:, :2])
+            rise = np.hypot(*(bottom - corners_n).T) + _CORNER_CLEARANCE_PX * limit / _TRIM_PX
+            side = np.repeat(block_side, edges.counts)
+            a, b = corners_n[side], corners_n[(side + 1) % 4]
+            d = b - a
+            length = np.hypot(d[:, 0], d[:, 1])
+            along = ((tx - a[:, 0]) * d[:, 0] + (ty - a[:, 1]) * d[:, 1]) / length
+            clear = (along > rise[side]) & (length - along > rise[(side + 1) % 4])
+            edges.keep = edges.keep * clear
+        lines = edges.fit(tx, ty)[perm]
+        corners_n, previous = _corners_from_lines(lines), corners_n
+        if not sees.any() or np.abs(corners_n - previous).max() < step_limit:
+            break
+    _check_metric(_homography4(model.corners[:, :2], corners_n), model)
+    residual = edges.residuals(lines[block_side], tx, ty) / limit * _TRIM_PX
+    kept = np.add.reduceat(edges.keep, edges.starts)
+    rms = np.sqrt(np.add.reduceat(edges.keep * residual * residual, edges.starts) / np.maximum(kept, 1.0))
+    if (kept < _MIN_INLIER_FRACTION * edges.counts).any() or (rms > _MAX_LINE_RMS_PX).any():
+        raise FeatureError(f"image: a side of the {model.name} is not straight (RMS {rms.max():.2f} px)")
     corners_px = img.pixels(corners_n)
     visible = _corner_visibility(mask, origin, corners_px, img.w, img.h)
-    uv = np.where(visible[:, None], corners_px, 0.0)
-    return PartFeatures(uv, visible)
+    return PartFeatures(np.where(visible[:, None], corners_px, 0.0), visible)
 
 
 # --------------------------------------------------------------------------
@@ -648,7 +868,7 @@ def _find_dots(img: _Image) -> PartFeatures:
         raise FeatureError("image: no white plate")
     x0, y0, x1, y1 = img.roi(contours[0], img.f + 4)
     origin = np.array([x0, y0], float)
-    roi = np.ascontiguousarray(img.rgb[y0:y1, x0:x1])
+    roi = img.crop(x0, y0, x1, y1)
     grey = cv2.cvtColor(roi, cv2.COLOR_RGB2GRAY).astype(np.float32)
     plate_mask = cv2.inRange(grey, 1.075 * table_v, 255)
     plate_contours = _contours(plate_mask)

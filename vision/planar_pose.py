@@ -55,6 +55,8 @@ __all__ = [
     "refine_planar_pose",
     "planar_pose",
     "reprojection_residuals",
+    "residuals_and_jacobian",
+    "exp_so3",
 ]
 
 # Model points are collinear when the second singular value of their centred coordinates is below this
@@ -274,6 +276,11 @@ def planar_pose_closed_form(p_OQ, uv, K, dist=(0.0, 0.0)) -> PlanarPose:
     _coincident(uv, "uv")
     p_QQi = _transform(_invert(X_OQ), p_OQ)
     xy = _normalized(uv, K, dist)
+    _, s, _ = np.linalg.svd(xy - xy.mean(axis=0))
+    if s[1] <= _COLLINEAR_RTOL * s[0]:
+        raise PlanarPoseError(
+            "uv: the image points are collinear (the target's plane seen edge-on): the linear system A M = B "
+            "of seed eq 6 is singular")
     X_CQ, Z1, Z2 = _closed_form_xy(p_QQi[:, :2], xy * [fx, fy], fx, fy)
     X_CO = X_CQ @ _invert(X_OQ)
     _check_in_front(X_CO, p_OQ)
@@ -294,9 +301,19 @@ def reprojection_residuals(X_CO, p_OQ, xy, fx, fy) -> np.ndarray:
     return ((proj - xy) * [fx, fy]).ravel()
 
 
-def _residuals_and_jacobian(R, t, p_OQ, xy, fx, fy):
-    """Residuals (2N,) and their Jacobian (2N x 6) with respect to [dw; dv], the perturbation
-    ``R <- exp([dw]x) R``, ``t <- t + dv`` (rotation vector dw in C, rad; dv in m)."""
+def residuals_and_jacobian(R, t, p_OQ, xy, fx, fy):
+    """Reprojection residuals and their Jacobian, for Gauss-Newton and Levenberg-Marquardt.
+
+    Args:
+        R, t: rotation (3x3) and translation (3,) of X_CO (m).
+        p_OQ: (N, 3) target points in O (m).
+        xy: (N, 2) measured undistorted normalised coordinates.
+        fx, fy: focal lengths (pixels) that scale the residuals into undistorted pixels.
+
+    Returns:
+        ``(r, J)``: residuals (2N,) ordered [du_0, dv_0, du_1, ...] (pixels) and their Jacobian (2N x 6) with
+        respect to [dw; dv], the perturbation ``R <- exp([dw]x) R``, ``t <- t + dv`` (dw in C, rad; dv in m).
+    """
     p = p_OQ @ R.T  # R p_OQ, in C
     p_CQ = p + t
     X, Y, Z = p_CQ[:, 0], p_CQ[:, 1], p_CQ[:, 2]
@@ -315,7 +332,8 @@ def _residuals_and_jacobian(R, t, p_OQ, xy, fx, fy):
     return r, J
 
 
-def _exp_so3(w: np.ndarray) -> np.ndarray:
+def exp_so3(w: np.ndarray) -> np.ndarray:
+    """The rotation matrix exp([w]x) of a rotation vector w (rad), by Rodrigues' formula."""
     theta = float(np.linalg.norm(w))
     W = np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
     if theta < 1e-12:
@@ -351,7 +369,7 @@ def refine_planar_pose(X_CO, p_OQ, uv, K, dist=(0.0, 0.0), *, max_iter: int = _L
         raise PlanarPoseError(f"X_CO: must be a finite 4x4 transform, got shape {X0.shape}")
     _check_in_front(X0, p_OQ)
     R, t = _orthonormalize(X0[:3, :3]), X0[:3, 3].copy()
-    r, J = _residuals_and_jacobian(R, t, p_OQ, xy, fx, fy)
+    r, J = residuals_and_jacobian(R, t, p_OQ, xy, fx, fy)
     cost = float(r @ r)
     lam = 1e-3
     depth = max(float(np.linalg.norm(t)), 1e-9)
@@ -366,10 +384,10 @@ def refine_planar_pose(X_CO, p_OQ, uv, K, dist=(0.0, 0.0), *, max_iter: int = _L
             except np.linalg.LinAlgError:
                 lam *= 10.0
                 continue
-            R_new, t_new = _exp_so3(step[:3]) @ R, t + step[3:]
+            R_new, t_new = exp_so3(step[:3]) @ R, t + step[3:]
             z = (p_OQ @ R_new.T + t_new)[:, 2]
             if (z > 0).all():
-                r_new, J_new = _residuals_and_jacobian(R_new, t_new, p_OQ, xy, fx, fy)
+                r_new, J_new = residuals_and_jacobian(R_new, t_new, p_OQ, xy, fx, fy)
                 cost_new = float(r_new @ r_new)
                 if cost_new <= cost:
                     accepted = True

@@ -20,6 +20,13 @@ The part's pose follows seed 000's look-then-move procedure:
 Lens distortion (q1, q2) is removed from the pixels before anything else: diagonals are straight lines only in
 the undistorted image.
 
+The seed method infers the part's tilt from depth differences, i.e. from disparities alone: with an 80 mm
+baseline at 0.38 m (the eye-in-hand scenes) 0.1 px of disparity error is 0.3 mm of depth, and over the
+shell's 35 mm half width already 0.5 deg. :func:`refine_stereo_pose` (used by :func:`stereo_part_pose` and the
+StereoPoseEstimator by default) starts from it and minimises the reprojection error of the part's known
+corners in both images, which also uses each image's perspective of the known rectangle: 4 to 5 times more
+accurate for the same corners (tests/vision/test_stereo.py).
+
 Calibration objects: any object with attributes ``K_left``, ``dist_left``, ``K_right``, ``dist_right`` and
 ``X_LR`` (4x4) works, e.g. :class:`StereoRig` here or ``eyehand.vision.calibration.StereoCalibration``.
 """
@@ -32,6 +39,7 @@ import math
 import numpy as np
 
 from eyehand.vision.camera_model import pixels_to_normalized
+from eyehand.vision.planar_pose import exp_so3, residuals_and_jacobian
 
 __all__ = [
     "StereoError",
@@ -41,6 +49,8 @@ __all__ = [
     "triangulate_normalized",
     "diagonal_intersection",
     "stereo_rectangle_pose",
+    "refine_stereo_pose",
+    "stereo_part_pose",
     "orthonormalize",
     "fixed_angles_xyz",
     "rotation_from_fixed_angles_xyz",
@@ -95,6 +105,10 @@ class StereoPose:
         p_LQ: (4, 3) triangulated corners in L, in the input order (m).
         p_LSo: (3,) triangulated centre r0 of the top face (m); equals ``X_LS[:3, 3]``.
         x_star, y_star, z_star: the unnormalised axes of steps 3-4, expressed in L (m, m, m^2).
+        refined: whether X_LS was refined by :func:`refine_stereo_pose` (then ``p_LQ``, ``p_LSo`` and the
+            starred axes are still those of the seed method, the starting point).
+        rms_px: RMS reprojection error of the part's corners in both images for X_LS (undistorted pixels);
+            NaN when the model was not given.
     """
 
     X_LS: np.ndarray
@@ -104,6 +118,8 @@ class StereoPose:
     x_star: np.ndarray
     y_star: np.ndarray
     z_star: np.ndarray
+    refined: bool = False
+    rms_px: float = float("nan")
 
 
 # --------------------------------------------------------------------------
@@ -155,10 +171,35 @@ def _calibration(calibration):
             "a single viewpoint cannot triangulate")
     d_L = tuple(float(q) for q in np.asarray(d_L, float).ravel()[:2])
     d_R = tuple(float(q) for q in np.asarray(d_R, float).ravel()[:2])
-    return np.asarray(K_L, float), d_L, np.asarray(K_R, float), d_R, X_LR
+    return _intrinsics(K_L, "calibration.K_left"), d_L, _intrinsics(K_R, "calibration.K_right"), d_R, X_LR
+
+
+def _intrinsics(K, name: str) -> np.ndarray:
+    K = _array(K, name)
+    if K.shape != (3, 3) or not np.isfinite(K).all() or not (K[0, 0] > 0 and K[1, 1] > 0) or K[0, 1] != 0 or (
+            K[1, 0] != 0) or not np.array_equal(K[2], [0.0, 0.0, 1.0]):
+        raise StereoError(f"{name}: must be a finite [[fx, 0, cx], [0, fy, cy], [0, 0, 1]] with fx, fy > 0")
+    return K
 
 
 def _normalized(uv: np.ndarray, K, dist, name: str) -> np.ndarray:
+    """Undistorted normalised coordinates of pixels: Newton's method on the radius (converged to 1e-15 within
+    a few steps for the usual lenses), else the camera model's safeguarded solver (which also reports pixels
+    where the distortion is not invertible)."""
+    x = (uv[:, 0] - K[0, 2]) / K[0, 0]
+    y = (uv[:, 1] - K[1, 2]) / K[1, 1]
+    q1, q2 = dist
+    if q1 == 0.0 and q2 == 0.0:
+        return np.column_stack((x, y))
+    r_d = np.sqrt(x * x + y * y)
+    r = r_d
+    for _ in range(6):
+        s = r * r
+        r = r - (r * (1.0 + s * (q1 + q2 * s)) - r_d) / (1.0 + s * (3.0 * q1 + 5.0 * q2 * s))
+    s = r * r
+    f = 1.0 + s * (q1 + q2 * s)
+    if (np.abs(r * f - r_d) <= 1e-13).all() and (1.0 + s * (3.0 * q1 + 5.0 * q2 * s) > 0).all():
+        return np.column_stack((x / f, y / f))
     try:
         return pixels_to_normalized(uv, K, dist)
     except ValueError as exc:
@@ -198,6 +239,11 @@ def triangulate_normalized(xy_L, xy_R, X_LR) -> np.ndarray:
     _rotation_checked(X_LR[:3, :3], "X_LR")
     if np.linalg.norm(X_LR[:3, 3]) < _MIN_BASELINE_M:
         raise StereoError("X_LR: zero baseline between the optical centres; a single viewpoint cannot triangulate")
+    return _dlt(xy_L, xy_R, X_LR)
+
+
+def _dlt(xy_L: np.ndarray, xy_R: np.ndarray, X_LR: np.ndarray) -> np.ndarray:
+    """The DLT of :func:`triangulate_normalized` on checked input."""
     R_RL = X_LR[:3, :3].T
     P_R = np.column_stack((R_RL, -R_RL @ X_LR[:3, 3]))
     P_L = np.eye(3, 4)
@@ -348,12 +394,15 @@ def stereo_rectangle_pose(uv_L, uv_R, calibration) -> StereoPose:
     K_L, d_L, K_R, d_R, X_LR = _calibration(calibration)
     uv_L = _pixels(uv_L, "uv_L", 4)
     uv_R = _pixels(uv_R, "uv_R", 4)
-    xy_L = _normalized(uv_L, K_L, d_L, "uv_L")
-    xy_R = _normalized(uv_R, K_R, d_R, "uv_R")
+    return _seed_pose(_normalized(uv_L, K_L, d_L, "uv_L"), _normalized(uv_R, K_R, d_R, "uv_R"), X_LR)
+
+
+def _seed_pose(xy_L: np.ndarray, xy_R: np.ndarray, X_LR: np.ndarray) -> StereoPose:
+    """Seed 000 steps 1-6 on undistorted normalised corners."""
     c_L = diagonal_intersection(xy_L, "uv_L")  # step 2, in each image
     c_R = diagonal_intersection(xy_R, "uv_R")
     try:
-        p = triangulate_normalized(np.vstack((xy_L, c_L)), np.vstack((xy_R, c_R)), X_LR)  # steps 1 and 2
+        p = _dlt(np.vstack((xy_L, c_L)), np.vstack((xy_R, c_R)), X_LR)  # steps 1 and 2
     except StereoError as exc:
         raise StereoError(str(exc).replace("xy_L, xy_R", "uv_L, uv_R")) from None
     p_LQ, r0 = p[:4], p[4]
@@ -368,3 +417,167 @@ def stereo_rectangle_pose(uv_L, uv_R, calibration) -> StereoPose:
     X_LS[:3, :3] = R_LS
     X_LS[:3, 3] = r0
     return StereoPose(X_LS, fixed_angles_xyz(R_LS), p_LQ, r0, x_star, y_star, z_star)
+
+
+def _stereo_residuals(R, t, p_SQ, xy_L, xy_R, f_L, f_R, X_RL):
+    """Residuals in both images and their Jacobian with respect to the perturbation of X_LS (see
+    planar_pose.residuals_and_jacobian): in R the same perturbation reads exp([R_RL dw]x), R_RL dv."""
+    r_L, J_L = residuals_and_jacobian(R, t, p_SQ, xy_L, *f_L)
+    R_RL = X_RL[:3, :3]
+    r_R, J_R = residuals_and_jacobian(R_RL @ R, R_RL @ t + X_RL[:3, 3], p_SQ, xy_R, *f_R)
+    J_R = np.hstack((J_R[:, :3] @ R_RL, J_R[:, 3:] @ R_RL))
+    return np.concatenate((r_L, r_R)), np.vstack((J_L, J_R))
+
+
+def _gauss_newton(R, t, p_SQ, xy_L, xy_R, f_L, f_R, X_RL, max_iter: int = 12):
+    """Gauss-Newton from a start near the optimum, both images stacked in one lean residual: (R, t, cost) once
+    the step is below 1e-9 (rad, m), or None if the cost rises or it does not settle (then LM takes over). With
+    residuals of a few tenths of a pixel it converges linearly, about 20 times per step.
+
+    For the perturbation R <- exp([w]x) R, t <- t + v of X_LS, a model point a = R p_SQ moves by w x a + v in
+    L and by R_RL (w x a + v) in R, so a residual row g . dp (g the projection's gradient in the camera's frame,
+    h = g M with M = I or R_RL) has the Jacobian [a x h, h].
+    """
+    n = len(p_SQ)
+    R_RL, t_RL = X_RL[:3, :3], X_RL[:3, 3]
+    fx = np.repeat([f_L[0], f_R[0]], n)
+    fy = np.repeat([f_L[1], f_R[1]], n)
+    mu, mv = np.concatenate((xy_L[:, 0], xy_R[:, 0])), np.concatenate((xy_L[:, 1], xy_R[:, 1]))
+    # M = I for the left rows, R_RL for the right ones: h = g M row by row.
+    M = np.concatenate((np.broadcast_to(np.eye(3), (n, 3, 3)), np.broadcast_to(R_RL, (n, 3, 3))))
+    J = np.empty((4 * n, 6))
+    cost0 = None
+    for _ in range(max_iter):
+        a = p_SQ @ R.T
+        p_L = a + t
+        p = np.concatenate((p_L, p_L @ R_RL.T + t_RL))
+        iz = 1.0 / p[:, 2]
+        u, v = p[:, 0] * iz, p[:, 1] * iz
+        r = np.concatenate((fx * (u - mu), fy * (v - mv)))
+        cost = float(r @ r)
+        if cost0 is None:
+            cost0 = cost
+        elif cost > cost0 * (1.0 + 1e-9) + 1e-24:
+            return None
+        # Rows g of the projection's gradient in each camera's frame, then h = g M.
+        fxz, fyz = fx * iz, fy * iz
+        h_u = fxz[:, None] * (M[:, 0, :] - u[:, None] * M[:, 2, :])
+        h_v = fyz[:, None] * (M[:, 1, :] - v[:, None] * M[:, 2, :])
+        a2 = np.concatenate((a, a))
+        for rows, h in ((slice(0, 2 * n), h_u), (slice(2 * n, 4 * n), h_v)):
+            J[rows, 0] = a2[:, 1] * h[:, 2] - a2[:, 2] * h[:, 1]
+            J[rows, 1] = a2[:, 2] * h[:, 0] - a2[:, 0] * h[:, 2]
+            J[rows, 2] = a2[:, 0] * h[:, 1] - a2[:, 1] * h[:, 0]
+            J[rows, 3:] = h
+        step = -np.linalg.solve(J.T @ J, J.T @ r)
+        R, t = exp_so3(step[:3]) @ R, t + step[3:]
+        if abs(step).max() < 1e-9:
+            p_L = p_SQ @ R.T + t
+            p = np.concatenate((p_L, p_L @ R_RL.T + t_RL))
+            r = np.concatenate((fx * (p[:, 0] / p[:, 2] - mu), fy * (p[:, 1] / p[:, 2] - mv)))
+            return R, t, float(r @ r)
+    return None
+
+
+def refine_stereo_pose(X_LS, p_SQ, uv_L, uv_R, calibration, *, max_iter: int = 30) -> tuple[np.ndarray, float]:
+    """Refines a part pose by Gauss-Newton on the reprojection error of its model points in both images
+    (Levenberg-Marquardt when Gauss-Newton does not settle).
+
+    The maximum-likelihood pose under Gaussian pixel noise, when the part's geometry ``p_SQ`` is known: unlike
+    the seed method (whose tilt rests on depth differences, i.e. on disparity alone) it also uses each image's
+    perspective of the known shape.
+
+    Args:
+        X_LS: 4x4 starting pose of S in L (m), e.g. from :func:`stereo_rectangle_pose`.
+        p_SQ: (N, 3) model points in S (m), N >= 3.
+        uv_L: (N, 2) their pixels in the left image.
+        uv_R: (N, 2) their pixels in the right image.
+        calibration: a stereo calibration (see the module docstring).
+        max_iter: iteration limit.
+
+    Returns:
+        ``(X_LS, rms_px)``: the refined pose and its RMS reprojection error (undistorted pixels).
+
+    Raises:
+        StereoError: malformed input, or the refined pose puts points behind a camera.
+    """
+    K_L, d_L, K_R, d_R, X_LR = _calibration(calibration)
+    p_SQ = _array(p_SQ, "p_SQ")
+    if p_SQ.ndim != 2 or p_SQ.shape[1] != 3 or len(p_SQ) < 3 or not np.isfinite(p_SQ).all():
+        raise StereoError(f"p_SQ: must be (N, 3) finite model points with N >= 3, got shape {p_SQ.shape}")
+    uv_L = _pixels(uv_L, "uv_L", len(p_SQ))
+    uv_R = _pixels(uv_R, "uv_R", len(p_SQ))
+    X0 = _array(X_LS, "X_LS")
+    if X0.shape != (4, 4) or not np.isfinite(X0).all():
+        raise StereoError(f"X_LS: must be a finite 4x4 transform, got shape {X0.shape}")
+    xy_L = _normalized(uv_L, K_L, d_L, "uv_L")
+    xy_R = _normalized(uv_R, K_R, d_R, "uv_R")
+    return _refine(X0, p_SQ, xy_L, xy_R, K_L, K_R, X_LR, max_iter)
+
+
+def _refine(X0, p_SQ, xy_L, xy_R, K_L, K_R, X_LR, max_iter: int = 30) -> tuple[np.ndarray, float]:
+    """:func:`refine_stereo_pose` on checked, undistorted input."""
+    X_RL = np.linalg.inv(X_LR)
+    f_L, f_R = (K_L[0, 0], K_L[1, 1]), (K_R[0, 0], K_R[1, 1])
+
+    def in_front(R, t):
+        p_L = p_SQ @ R.T + t
+        return (p_L[:, 2] > 0).all() and ((p_L @ X_RL[:3, :3].T + X_RL[:3, 3])[:, 2] > 0).all()
+
+    R, t = orthonormalize(X0[:3, :3]), X0[:3, 3].copy()
+    if not in_front(R, t):
+        raise StereoError("X_LS: the starting pose puts model points behind a camera")
+    fast = _gauss_newton(R, t, p_SQ, xy_L, xy_R, f_L, f_R, X_RL)
+    if fast is not None and in_front(*fast[:2]):
+        X = np.eye(4)
+        X[:3, :3], X[:3, 3] = fast[0], fast[1]
+        return X, float(math.sqrt(fast[2] / (2 * len(p_SQ))))
+    # Levenberg-Marquardt, for starts far from the optimum.
+    r, J = _stereo_residuals(R, t, p_SQ, xy_L, xy_R, f_L, f_R, X_RL)
+    cost, lam = float(r @ r), 1e-3
+    for _ in range(max_iter):
+        JtJ, Jtr = J.T @ J, J.T @ r
+        for _ in range(30):
+            step = -np.linalg.solve(JtJ + lam * np.diag(np.diag(JtJ) + 1e-12), Jtr)
+            R_new, t_new = exp_so3(step[:3]) @ R, t + step[3:]
+            if in_front(R_new, t_new):
+                r_new, J_new = _stereo_residuals(R_new, t_new, p_SQ, xy_L, xy_R, f_L, f_R, X_RL)
+                cost_new = float(r_new @ r_new)
+                if cost_new <= cost:
+                    break
+            lam *= 10.0
+        else:
+            break
+        done = cost - cost_new <= 1e-15 * max(cost, 1e-300) or np.linalg.norm(step) < 1e-13
+        R, t, r, J, cost, lam = R_new, t_new, r_new, J_new, cost_new, max(lam / 10.0, 1e-12)
+        if done:
+            break
+    X = np.eye(4)
+    X[:3, :3], X[:3, 3] = R, t
+    return X, float(math.sqrt(cost / (2 * len(p_SQ))))
+
+
+def stereo_part_pose(uv_L, uv_R, calibration, p_SQ=None, *, refine: bool = True) -> StereoPose:
+    """The seed method (:func:`stereo_rectangle_pose`), then, given the model corners ``p_SQ`` and ``refine``,
+    :func:`refine_stereo_pose` from it.
+
+    Args:
+        uv_L, uv_R: (4, 2) corner pixels in the left and right images, ordered as ``parts.outline_corners``.
+        calibration: a stereo calibration (see the module docstring).
+        p_SQ: (4, 3) the part's top-face corners in S (m), e.g. ``parts.shell_corners()``.
+        refine: refine when ``p_SQ`` is given.
+
+    Returns:
+        The :class:`StereoPose`.
+    """
+    K_L, d_L, K_R, d_R, X_LR = _calibration(calibration)
+    xy_L = _normalized(_pixels(uv_L, "uv_L", 4), K_L, d_L, "uv_L")
+    xy_R = _normalized(_pixels(uv_R, "uv_R", 4), K_R, d_R, "uv_R")
+    seed = _seed_pose(xy_L, xy_R, X_LR)
+    if p_SQ is None or not refine:
+        return seed
+    p_SQ = _array(p_SQ, "p_SQ")
+    if p_SQ.shape != (4, 3) or not np.isfinite(p_SQ).all():
+        raise StereoError(f"p_SQ: must be the (4, 3) finite corners of the part, got shape {p_SQ.shape}")
+    X_LS, rms = _refine(seed.X_LS, p_SQ, xy_L, xy_R, K_L, K_R, X_LR)
+    return dc.replace(seed, X_LS=X_LS, fixed_angles=fixed_angles_xyz(X_LS[:3, :3]), refined=True, rms_px=rms)

@@ -1,0 +1,140 @@
+"""FeatureExtractor: ordered image features of the parts one camera sees, sampled at the camera rate."""
+
+from __future__ import annotations
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import BasicVector, LeafSystem
+from pydrake.systems.sensors import ImageRgba8U
+
+from eyehand.vision.features import USED_DOTS, find_features
+
+# Features per target: 4 top-face corners for a part, the 8 used dots for the target.
+TARGET_SIZES = {"shell": 4, "phone": 4, "dots": len(USED_DOTS)}
+
+
+class FeatureExtractor(LeafSystem):
+    """Finds the shell's and the phone's ordered corners, or the nine-dot target's dots, in one camera's image.
+
+    .. pydrake_system::
+
+        name: FeatureExtractor
+        input_ports:
+        - image
+        output_ports:
+        - shell_uv_px
+        - shell_visible
+        - phone_uv_px
+        - phone_visible
+        - dots_uv_px
+        - dots_visible
+
+    Only the targets given to the constructor have ports, in the order given. One instance serves one camera;
+    a stereo pair uses two.
+
+    Ports: ``image`` (ImageRgba8U, the camera's lens-distorted image). ``<target>_uv_px``: the N features'
+    pixels as [u0, v0, u1, v1, ...] (pixels, OpenCV's convention: the centre of the top-left pixel is (0, 0);
+    distorted image coordinates, as seen); ``<target>_visible``: N flags, 1 where the feature was found and
+    checked, else 0, and then its pixels read 0. For "shell" and "phone" N = 4, the top-face corners in the
+    order of ``eyehand.vision.parts.outline_corners``; for "dots" N = 8, the used dots in the order of
+    ``eyehand.vision.features.dot_target_points`` (see ``eyehand.vision.features`` for the method).
+
+    Frames: none; pixels of the camera whose image comes in, with intrinsics K (pixels) and radial
+    distortion (q1, q2) given to the constructor (they straighten edges before lines are fitted).
+
+    Timing: a periodic discrete update every ``period_s`` s from ``offset_s`` (and one at initialisation)
+    reads the image and stores the features; the outputs come from that state only (zero-order hold, no
+    direct feedthrough). A discrete update at the time of a camera capture sees that capture (Drake applies
+    unrestricted updates, the camera's, before discrete ones). Before any image the outputs are all zero.
+    """
+
+    def __init__(self, *, K, dist=(0.0, 0.0), targets=("shell", "phone"), period_s: float, offset_s: float = 0.0):
+        super().__init__()
+        targets = tuple(targets)
+        unknown = [t for t in targets if t not in TARGET_SIZES]
+        if unknown or not targets or len(set(targets)) != len(targets):
+            raise ValueError(f"targets: must be distinct names among {', '.join(TARGET_SIZES)} (got {targets!r})")
+        if not period_s > 0:
+            raise ValueError(f"period_s: must be > 0 (got {period_s})")
+        if not offset_s >= 0:
+            raise ValueError(f"offset_s: must be >= 0 (got {offset_s})")
+        K = np.asarray(K, float)
+        if K.shape != (3, 3):
+            raise ValueError(f"K: must be 3x3 (got shape {K.shape})")
+        self._K = K
+        self._dist = (float(dist[0]), float(dist[1]))
+        self.targets = targets
+        self.period_s = float(period_s)
+        self.offset_s = float(offset_s)
+
+        self._image_port = self.DeclareAbstractInputPort("image", AbstractValue.Make(ImageRgba8U()))
+        # State: for each target in order, its 2N pixels then its N flags.
+        self._layout = {}
+        start = 0
+        for t in targets:
+            n = TARGET_SIZES[t]
+            self._layout[t] = (start, n)
+            start += 3 * n
+        self._state_index = self.DeclareDiscreteState(start)
+        self.DeclareInitializationDiscreteUpdateEvent(self._update)
+        self.DeclarePeriodicDiscreteUpdateEvent(self.period_s, self.offset_s, self._update)
+        ticket = {self.discrete_state_ticket(self._state_index)}
+        self._ports = {}
+        for t in targets:
+            start, n = self._layout[t]
+            self._ports[f"{t}_uv_px"] = self.DeclareVectorOutputPort(
+                f"{t}_uv_px", 2 * n, self._make_calc(start, 2 * n), prerequisites_of_calc=ticket)
+            self._ports[f"{t}_visible"] = self.DeclareVectorOutputPort(
+                f"{t}_visible", n, self._make_calc(start + 2 * n, n), prerequisites_of_calc=ticket)
+
+    # Port accessors (one spelling, never port numbers).
+    def image_input_port(self):
+        return self._image_port
+
+    def shell_uv_px_output_port(self):
+        return self._port("shell_uv_px")
+
+    def shell_visible_output_port(self):
+        return self._port("shell_visible")
+
+    def phone_uv_px_output_port(self):
+        return self._port("phone_uv_px")
+
+    def phone_visible_output_port(self):
+        return self._port("phone_visible")
+
+    def dots_uv_px_output_port(self):
+        return self._port("dots_uv_px")
+
+    def dots_visible_output_port(self):
+        return self._port("dots_visible")
+
+    def uv_px_output_port(self, target: str):
+        """The ``<target>_uv_px`` port."""
+        return self._port(f"{target}_uv_px")
+
+    def visible_output_port(self, target: str):
+        """The ``<target>_visible`` port."""
+        return self._port(f"{target}_visible")
+
+    # Implementation.
+    def _port(self, name: str):
+        if name not in self._ports:
+            raise ValueError(f"{name}: this FeatureExtractor was made for targets {self.targets!r}")
+        return self._ports[name]
+
+    def _make_calc(self, start: int, size: int):
+        def calc(context, output: BasicVector):
+            output.SetFromVector(context.get_discrete_state(self._state_index).value()[start:start + size])
+
+        return calc
+
+    def _update(self, context, discrete_state):
+        image = self._image_port.Eval(context)
+        values = np.zeros(discrete_state.get_vector(self._state_index).size())
+        if image.width() > 0 and image.height() > 0:
+            found = find_features(image.data, self._K, self._dist, self.targets)
+            for t, (start, n) in self._layout.items():
+                values[start:start + 2 * n] = found[t].uv_px.ravel()
+                values[start + 2 * n:start + 3 * n] = found[t].visible
+        discrete_state.get_mutable_vector(self._state_index).SetFromVector(values)

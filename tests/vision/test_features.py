@@ -1,0 +1,309 @@
+"""Features on synthetic images drawn like the renderer draws them: corners, order, visibility, dots.
+
+The images are drawn here without Drake: each face of the part (top, and the side faces the camera sees, as
+darker shades of the top colour like the renderer's headlight makes them) is filled at 4x resolution, area
+averaged down (anti-aliasing) and resampled through the lens distortion exactly as StereoCamera does. Ground
+truth is the projection of the model, so the tests measure the detector alone. Rendered scenes are tested in
+tests/diagrams/test_perception.py.
+"""
+
+import math
+
+import cv2
+import numpy as np
+import pytest
+
+from eyehand.vision import features, parts
+from eyehand.vision.camera_model import (
+    apply_distortion,
+    distortion_remap,
+    intrinsic_matrix,
+    project_points,
+    transform_points,
+)
+from eyehand.vision.features import PHONE, SHELL, dot_target_points, find_dots, find_features, find_part_corners
+from eyehand.vision.stereo import rotation_from_fixed_angles_xyz
+
+W, H = 640, 480
+K = intrinsic_matrix(600.0, 600.0, 319.5, 239.5)
+DIST = (-0.1, 0.03)
+TABLE = (206, 206, 201)
+SS = 4  # supersampling of the synthetic renderer
+COLOURS = {"shell": (38, 101, 214), "phone": (30, 30, 35)}
+FEATURE_COLOURS = {"shell": (5, 5, 5), "phone": (200, 25, 25)}
+
+
+def _pose(xyz, rpy_deg):
+    X = np.eye(4)
+    X[:3, :3] = rotation_from_fixed_angles_xyz(*np.radians(rpy_deg))
+    X[:3, 3] = xyz
+    return X
+
+
+def looking_at(eye, target=(0.0, 0.0, 0.0), roll_deg=0.0):
+    """X_CW of a camera at ``eye`` (W) aimed at ``target``, its x axis near +x_W, turned by ``roll_deg`` about
+    the optical axis."""
+    z = np.subtract(target, eye) / np.linalg.norm(np.subtract(target, eye))
+    x = np.array([1.0, 0.0, 0.0]) - z[0] * z
+    x /= np.linalg.norm(x)
+    R = np.column_stack((x, np.cross(z, x), z)) @ rotation_from_fixed_angles_xyz(0, 0, np.radians(roll_deg))
+    X_WC = np.eye(4)
+    X_WC[:3, :3], X_WC[:3, 3] = R, eye
+    return np.linalg.inv(X_WC)
+
+
+def looking_down(x, y, z):
+    """X_CW of a camera at (x, y, z) in W looking straight down (optical z = -z_W, x_C = x_W)."""
+    return np.linalg.inv(_pose((x, y, z), (180.0, 0.0, 0.0)))
+
+
+class Canvas:
+    """An ideal (padded) image drawn at SS x resolution, then anti-aliased and distorted like StereoCamera."""
+
+    def __init__(self, K=K, dist=DIST, w=W, h=H):
+        self.K, self.dist, self.w, self.h = K, dist, w, h
+        self.map_x, self.map_y, pad = distortion_remap(w, h, K, dist)
+        self.pad = pad
+        self.wi, self.hi = w + pad[0] + pad[2], h + pad[1] + pad[3]
+        self.img = np.zeros((self.hi * SS, self.wi * SS, 3), np.uint8)
+        self.img[:] = TABLE
+
+    def _px(self, p_CQ):
+        # Ideal (undistorted, padded) pixel coordinates at SS x, pixel centres at (i + 0.5) SS - 0.5.
+        uv = project_points(p_CQ, self.K, (0.0, 0.0)) + [self.pad[0], self.pad[1]]
+        return (uv + 0.5) * SS - 0.5
+
+    def polygon(self, p_CQ, colour):
+        """Fills the pixels whose centres lie inside the (convex) projected polygon: point sampling, like the
+        renderer, at SS x; area averaging then gives coverage. (cv2.fillPoly also fills pixels the outline
+        only touches, which would bias every edge by up to a sub-pixel.)"""
+        pts = self._px(p_CQ)
+        x0, y0 = np.maximum(np.floor(pts.min(axis=0)).astype(int), 0)
+        x1, y1 = np.minimum(np.ceil(pts.max(axis=0)).astype(int) + 1, [self.img.shape[1], self.img.shape[0]])
+        if x1 <= x0 or y1 <= y0:
+            return
+        xs, ys = np.meshgrid(np.arange(x0, x1, dtype=float), np.arange(y0, y1, dtype=float))
+        a, b = pts, np.roll(pts, -1, axis=0)
+        sign = np.sign(np.sum(a[:, 0] * b[:, 1] - b[:, 0] * a[:, 1]))
+        inside = np.ones(xs.shape, bool)
+        for (ax, ay), (bx, by) in zip(a, b, strict=True):
+            inside &= sign * ((bx - ax) * (ys - ay) - (by - ay) * (xs - ax)) > 0
+        self.img[y0:y1, x0:x1][inside] = np.asarray(colour, float).round().astype(np.uint8)
+
+    def image(self, noise_std=0.0, seed=0):
+        ideal = cv2.resize(self.img, (self.wi, self.hi), interpolation=cv2.INTER_AREA)
+        out = apply_distortion(ideal, self.map_x, self.map_y)
+        if noise_std > 0:
+            rng = np.random.default_rng(seed)
+            out = np.clip(np.rint(out + rng.normal(0.0, noise_std, out.shape)), 0, 255).astype(np.uint8)
+        return out
+
+
+def draw_box_part(canvas, X_CS, name):
+    """The part's visible side faces (headlight-shaded: cosine to the optical axis), then its top face and its
+    asymmetric feature."""
+    size = SHELL.size if name == "shell" else PHONE.size
+    top = parts.outline_corners(size)
+    bottom = top - [0.0, 0.0, size[2]]
+    colour = np.array(COLOURS[name], float)
+    R = X_CS[:3, :3]
+    p_SC = -R.T @ X_CS[:3, 3]
+    normals = [(0, 1), (-1, 0), (0, -1), (1, 0)]
+    half = np.array(size[:2]) / 2
+    for k, n in enumerate(normals):
+        if np.dot(n, p_SC[:2] - np.multiply(n, half)) > 0:
+            face = np.array([top[k], top[(k + 1) % 4], bottom[(k + 1) % 4], bottom[k]])
+            shade = abs(R[2, :2] @ n)
+            canvas.polygon(transform_points(X_CS, face), tuple(float(c) for c in colour * shade))
+    canvas.polygon(transform_points(X_CS, top), tuple(float(c) for c in colour * abs(R[2, 2])))
+    fx, fy = parts.SHELL_WINDOW_CENTER if name == "shell" else parts.PHONE_MARKER_CENTER
+    sx, sy = parts.SHELL_WINDOW_SIZE if name == "shell" else parts.PHONE_MARKER_SIZE
+    marker = np.array([[fx + sx / 2, fy + sy / 2, 1e-4], [fx - sx / 2, fy + sy / 2, 1e-4],
+                       [fx - sx / 2, fy - sy / 2, 1e-4], [fx + sx / 2, fy - sy / 2, 1e-4]])
+    canvas.polygon(transform_points(X_CS, marker), FEATURE_COLOURS[name])
+    return project_points(transform_points(X_CS, top), canvas.K, canvas.dist)
+
+
+def draw_dots(canvas, X_CO, skip=()):
+    plate = np.array([[0.06, 0.06, 0], [-0.06, 0.06, 0], [-0.06, -0.06, 0], [0.06, -0.06, 0]])
+    canvas.polygon(transform_points(X_CO, plate), (242, 242, 242))
+    a = np.linspace(0, 2 * np.pi, 72, endpoint=False)
+    for i, c in enumerate(parts.dot_centers()):
+        if i in skip:
+            continue
+        r = (parts.DOT_BIG_DIAMETER if i == 8 else parts.DOT_DIAMETER) / 2
+        ring = np.column_stack((c[0] + r * np.cos(a), c[1] + r * np.sin(a), np.full(len(a), features.DOT_TOP_Z)))
+        canvas.polygon(transform_points(X_CO, ring), (5, 5, 5))
+    return project_points(transform_points(X_CO, dot_target_points()), canvas.K, canvas.dist)
+
+
+def scene(shell_xy_yaw=(0.0, 0.09, 10.0), phone_xy_yaw=(0.0, -0.09, -7.0), eye=(0.0, 0.0, 0.50), roll_deg=0.0,
+          noise_std=0.0):
+    """Shell and phone lying on the table (z = 0 is the table, W), seen by a camera at ``eye`` aimed at the
+    origin."""
+    X_CW = looking_at(eye, roll_deg=roll_deg) if eye[:2] != (0.0, 0.0) else looking_down(*eye)
+    canvas = Canvas()
+    truth = {}
+    for name, (x, y, yaw), thick in (("shell", shell_xy_yaw, SHELL.size[2]), ("phone", phone_xy_yaw, PHONE.size[2])):
+        truth[name] = draw_box_part(canvas, X_CW @ _pose((x, y, thick), (0, 0, yaw)), name)
+    return canvas.image(noise_std), truth
+
+
+def _corner_errors(found, expected):
+    return np.linalg.norm(found.uv_px - expected, axis=1)
+
+
+# Tolerance of a corner on these anti-aliased images: 0.2 px. Drawn at 4x, an edge along the pixel grid is
+# known only to a quarter pixel (+-0.125 px), so a corner of two such edges to 0.18 px (measured 0.18 at yaw 0);
+# oblique edges average the quarter-pixel steps out and give 0.01-0.09 px, checked against 0.1 px.
+CORNER_TOL_PX = 0.2
+OBLIQUE_TOL_PX = 0.1
+
+
+@pytest.mark.parametrize("yaw", [0.0, 37.0, 90.0, 152.0, 180.0, 241.0, 270.0, 333.0])
+def test_corners_are_found_and_ordered_whatever_the_in_plane_rotation(yaw):
+    image, truth = scene(shell_xy_yaw=(0.01, 0.09, yaw), phone_xy_yaw=(-0.01, -0.09, yaw + 11.0))
+    found = find_features(image, K, DIST)
+    tol = CORNER_TOL_PX if yaw % 90 == 0 else OBLIQUE_TOL_PX
+    for name in ("shell", "phone"):
+        assert found[name].visible.all(), name
+        assert _corner_errors(found[name], truth[name]).max() < tol, (name, found[name].uv_px, truth[name])
+
+
+@pytest.mark.parametrize(("eye", "roll_deg"), [((0.15, 0.20, 0.42), 8.0), ((-0.20, -0.10, 0.45), -25.0)])
+def test_side_faces_do_not_move_the_top_face_corners(eye, roll_deg):
+    # Oblique views (25-30 deg) show side bands of 1-5 px outside some edges (the phone is 7 mm thick); the
+    # corners are those of the top face all the same.
+    image, truth = scene(eye=eye, roll_deg=roll_deg)
+    found = find_features(image, K, DIST)
+    for name in ("shell", "phone"):
+        assert found[name].visible.all(), name
+        assert _corner_errors(found[name], truth[name]).max() < CORNER_TOL_PX, name
+
+
+def test_noise_of_two_grey_levels():
+    # Tolerance 0.25 px: with 2 grey levels of noise an edge point moves by about 0.02 px, averaged over 40-160
+    # profiles per side; the bound leaves room for the synthetic image's own 0.18 px (an axis-aligned edge).
+    image, truth = scene(noise_std=2.0)
+    found = find_features(image, K, DIST)
+    for name in ("shell", "phone"):
+        assert found[name].visible.all(), name
+        assert _corner_errors(found[name], truth[name]).max() < 0.25, name
+
+
+def test_part_cut_by_the_image_border_is_not_visible():
+    # The shell half out of the top of the image: all four flags false and coordinates zero; the phone stays.
+    image, truth = scene(shell_xy_yaw=(0.0, 0.19, 3.0))
+    assert (truth["shell"][:, 1] < 0).any() and (truth["shell"][:, 1] > 0).any()
+    found = find_features(image, K, DIST)
+    assert not found["shell"].visible.any()
+    np.testing.assert_array_equal(found["shell"].uv_px, 0.0)
+    assert found["phone"].visible.all()
+
+
+def test_occluded_corner_is_flagged_alone():
+    # A grey disc (an occluder, like the arm's grey links) over one corner of the shell: that corner is not
+    # visible, the three others are, at their true positions (the sides are fitted on their visible parts).
+    image, truth = scene()
+    u, v = truth["shell"][1]
+    cv2.circle(image, (int(round(u)), int(round(v))), 9, (120, 120, 125), -1, lineType=cv2.LINE_AA)
+    found = find_part_corners(image, SHELL, K, DIST)
+    np.testing.assert_array_equal(found.visible, [True, False, True, True])
+    assert found.uv_px[1].tolist() == [0.0, 0.0]
+    assert _corner_errors(found, truth["shell"])[[0, 2, 3]].max() < CORNER_TOL_PX
+
+
+def test_part_cut_by_an_occluder_is_not_visible_rather_than_wrong():
+    # A grey band across the phone's -x end hides two corners and shortens the visible quadrilateral: it is not
+    # the image of a 150 x 70 mm rectangle, so nothing is reported (instead of wrong corners).
+    image, truth = scene()
+    c = truth["phone"]
+    x = int(round(0.75 * c[1, 0] + 0.25 * c[0, 0]))
+    image[:, : x] = np.where((np.arange(image.shape[0]) > c[:, 1].min() - 30)[:, None, None] & (
+        np.arange(image.shape[0]) < c[:, 1].max() + 30)[:, None, None], (150, 150, 150), image[:, : x])
+    found = find_part_corners(image, PHONE, K, DIST)
+    assert not found.visible.any()
+
+
+def test_missing_asymmetric_feature_means_not_visible():
+    # Without its window the shell's order is ambiguous (two-fold): not visible.
+    X_CW = looking_down(0.0, 0.0, 0.4)
+    canvas = Canvas()
+    X_CS = X_CW @ _pose((0.0, 0.0, SHELL.size[2]), (0, 0, 5))
+    canvas.polygon(transform_points(X_CS, SHELL.corners), COLOURS["shell"])
+    assert not find_part_corners(canvas.image(), SHELL, K, DIST).visible.any()
+
+
+def test_absent_parts_and_blank_images():
+    blank = np.full((H, W, 3), TABLE, np.uint8)
+    found = find_features(blank, K, DIST, targets=("shell", "phone", "dots"))
+    for name, n in (("shell", 4), ("phone", 4), ("dots", 8)):
+        assert found[name].uv_px.shape == (n, 2) and not found[name].visible.any()
+    black = np.zeros((H, W, 4), np.uint8)
+    assert not find_features(black, K, DIST)["phone"].visible.any()
+
+
+def test_bad_arguments_name_themselves():
+    with pytest.raises(ValueError, match="targets"):
+        find_features(np.zeros((H, W, 3), np.uint8), K, DIST, targets=("shell", "board"))
+    with pytest.raises(ValueError, match="image"):
+        find_features(np.zeros((H, W), np.uint8), K, DIST)
+    with pytest.raises(ValueError, match="model"):
+        find_part_corners(np.zeros((H, W, 3), np.uint8), "plate", K, DIST)
+    with pytest.raises(ValueError, match="dist"):
+        find_features(np.zeros((H, W, 3), np.uint8), K, (0.1, 0.0, 0.0))
+
+
+def _target_scene(X_CO, skip=(), noise_std=0.0):
+    canvas = Canvas()
+    truth = draw_dots(canvas, X_CO, skip)
+    return canvas.image(noise_std), truth
+
+
+@pytest.mark.parametrize("yaw", [0.0, 90.0, 200.0, 301.0])
+def test_dots_are_found_ordered_by_the_big_dot(yaw):
+    # Tolerance 0.1 px: a dot's weighted centroid moves with the perspective of its disc by about
+    # (r / Z)^2 f sin(tilt) ~ 0.01 px here, and the anti-aliased drawing adds about as much.
+    X_CO = np.linalg.inv(_pose((0.02, -0.01, 0.40), (180 + 12, -9, 0))) @ _pose((0, 0, 0), (0, 0, yaw))
+    image, truth = _target_scene(X_CO)
+    found = find_dots(image, K, DIST)
+    assert found.visible.all()
+    assert np.linalg.norm(found.uv_px - truth, axis=1).max() < 0.1
+
+
+def test_dots_with_noise_and_a_hidden_dot():
+    X_CO = np.linalg.inv(_pose((0.0, 0.0, 0.35), (180, 0, 0))) @ _pose((0, 0, 0), (0, 0, 20))
+    image, truth = _target_scene(X_CO, skip=(2,), noise_std=2.0)
+    found = find_dots(image, K, DIST)
+    # Dot 2 (index 2 of the used dots) is missing: not visible, coordinates zero; the rest are found.
+    np.testing.assert_array_equal(found.visible, [i != 2 for i in range(8)])
+    np.testing.assert_array_equal(found.uv_px[2], 0.0)
+    assert np.linalg.norm(found.uv_px[found.visible] - truth[found.visible], axis=1).max() < 0.15
+
+
+def test_dots_need_the_big_dot():
+    X_CO = np.linalg.inv(_pose((0.0, 0.0, 0.35), (180, 0, 0)))
+    image, _ = _target_scene(X_CO, skip=(8,))
+    assert not find_dots(image, K, DIST).visible.any()
+
+
+def test_used_dots_and_their_model_points():
+    # Eight of the nine dots, all but the big one at (+pitch, +pitch); their centroids are the dots' top faces.
+    assert features.USED_DOTS == tuple(range(8))
+    p = dot_target_points()
+    assert p.shape == (8, 3)
+    np.testing.assert_allclose(p[:, :2], parts.dot_centers()[:8, :2])
+    assert np.all(p[:, 2] == features.DOT_TOP_Z)
+    assert not np.any(np.all(np.isclose(p[:, :2], [parts.DOT_PITCH, parts.DOT_PITCH]), axis=1))
+
+
+def test_feature_candidates_rotate_the_rectangle_onto_itself():
+    # P_1 moves each corner of the rectangle one place on; the feature candidates are P_r of the feature.
+    hx, hy = SHELL.size[0] / 2, SHELL.size[1] / 2
+    corners = SHELL.corners[:, :2]
+    P1 = np.array([[0, -hx / hy], [hy / hx, 0]])
+    np.testing.assert_allclose(corners @ P1.T, np.roll(corners, -1, axis=0))
+    candidates = features._feature_candidates(SHELL)
+    for r in range(4):
+        np.testing.assert_allclose(candidates[r], np.linalg.matrix_power(P1, r) @ parts.SHELL_WINDOW_CENTER)
+    assert math.isclose(np.linalg.norm(candidates[2] + candidates[0]), 0.0, abs_tol=1e-15)
