@@ -165,9 +165,15 @@ def add_cell_models(plant: MultibodyPlant, scenario: Scenario) -> CellModels:
 
 
 def make_arm_control_plant(scenario: Scenario) -> MultibodyPlant:
-    """A finalised plant of the arm and cup alone (same joint order as the cell), for control and IK."""
+    """A finalised plant of the arm, cup and any payload fixed to the tool (the chessboard at X_GK), with the
+    cell's joint order, for control and IK: the controller knows what the arm carries."""
     plant = MultibodyPlant(0.0)
-    add_arm_and_tool(plant, scenario)
+    parser = make_parser(plant)
+    _, cup = add_arm_and_tool(plant, scenario, parser)
+    if scenario.X_GK is not None:
+        board = parser.AddModels(url="package://eyehand/chessboard.sdf")[0]
+        plant.WeldFrames(plant.GetFrameByName("G", cup), plant.GetFrameByName("chessboard", board),
+                         pose(scenario.X_GK))
     plant.Finalize()
     return plant
 

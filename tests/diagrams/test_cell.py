@@ -31,11 +31,13 @@ def test_builtin_scenario_builds_advances_and_sees_every_corner(name):
     scenario = load_scenario(name)
     diagram = make_cell_diagram(scenario)
     expected = list(EXPORTED_OUTPUTS)
-    if scenario.task != "hold":
+    if scenario.task == "pick_place_truth":
         expected.insert(-1, "supervisor.phase")
     assert [diagram.get_output_port(i).get_name() for i in range(diagram.num_output_ports())] == expected
     simulator = make_simulator(diagram)
     context = simulator.get_context()
+    if scenario.task == "calibrate":  # the calibration procedure drives the tool pose through this input
+        diagram.GetInputPort("arm.X_WG_command").FixValue(context, scenario.X_WG_start.GetDeterministicValue())
     plant = diagram.GetSubsystemByName("plant")
     q_arm0 = diagram.GetOutputPort("arm.state").Eval(context)[: plant.num_actuators()].copy()
     parts0 = part_poses(diagram, context)
@@ -53,14 +55,15 @@ def test_builtin_scenario_builds_advances_and_sees_every_corner(name):
     # The inner loop holds the arm within 1 mrad of its start (computed torque with gravity compensation on an
     # exact model: the residual is the integrator's error); the parts rest on the table within 0.1 mm
     # (hydroelastic contact, no sinking).
-    if scenario.task == "hold":
+    if scenario.task in ("hold", "calibrate"):
         np.testing.assert_allclose(q_arm, q_arm0, atol=1e-3)
     for key, X0 in parts0.items():
         X = part_poses(diagram, context)[key]
         assert np.linalg.norm(X[:3, 3] - X0[:3, 3]) < 1e-4, key
-    # Frames at 0 and 0.05 s; the one due at 0.1 s is taken at the start of the next step (Drake applies
-    # update events at the end time of AdvanceTo only when the simulation goes on).
-    assert diagram.GetOutputPort("camera.frame_stamp").Eval(context)[1] == 1
+    # Frames at k / fps < 0.1 s (at 20 Hz: 0 and 0.05 s); the one due at 0.1 s is taken at the start of the next
+    # step (Drake applies update events at the end time of AdvanceTo only when the simulation goes on).
+    last_index = np.ceil(0.1 * scenario.cameras.fps - 1e-9) - 1
+    assert diagram.GetOutputPort("camera.frame_stamp").Eval(context)[1] == last_index
 
 
 @pytest.mark.parametrize("principal_point", [(319.5, 239.5), (331.0, 228.0)])
