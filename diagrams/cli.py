@@ -7,6 +7,7 @@
     eyehand bench render                       render cost per frame and real-time factor
     eyehand bench physics                      real-time factor of pick-place-truth per suction mode and step
     eyehand bench calibration                  accuracy and time of our calibration against OpenCV's
+    eyehand bench vision --out DIR             detection rate, pose accuracy and time per stereo frame
     eyehand calibrate camera|stereo|hand-eye   calibrate from real images or pose files (see --help)
 
 SCENARIO is a built-in name or a path to a YAML file (see eyehand.diagrams.scenario).
@@ -83,6 +84,10 @@ def _cmd_bench(args) -> int:
                            renderers=args.renderers.split(",") if args.renderers else None)
     elif args.bench == "physics":
         bench.bench_physics()
+    elif args.bench == "vision":
+        from eyehand.diagrams.bench_vision import bench_vision
+
+        bench_vision(_out_dir(args.out), trials=args.trials)
     else:
         from eyehand.diagrams.bench_calibration import bench_calibration
 
@@ -131,6 +136,10 @@ def make_parser() -> argparse.ArgumentParser:
                          ).set_defaults(func=_cmd_bench)
     bench_sub.add_parser("calibration", help="accuracy and time of ours against OpenCV for each calibration method"
                          ).set_defaults(func=_cmd_bench)
+    vision = bench_sub.add_parser("vision", help="perception accuracy against ground truth and OpenCV, and speed")
+    vision.add_argument("--out", required=True, help="output directory for bench.json")
+    vision.add_argument("--trials", type=int, default=50, help="random rendered poses per configuration")
+    vision.set_defaults(func=_cmd_bench)
     add_calibrate_parser(sub)
     return parser
 
