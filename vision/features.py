@@ -383,13 +383,23 @@ class _Edges:
         x = self.x if x is None else x
         y = self.y if y is None else y
         w = self.keep
-        wx, wy = w * x, w * y
-        m = np.add.reduceat(np.stack((w, wx, wy, wx * x, wx * y, wy * y), axis=1), self.starts, axis=0)
-        n = np.maximum(m[:, 0], 1e-300)
-        mx, my = m[:, 1] / n, m[:, 2] / n
-        theta = 0.5 * np.arctan2(2.0 * (m[:, 4] / n - mx * my), (m[:, 3] / n - mx * mx) - (m[:, 5] / n - my * my))
-        nx, ny = -np.sin(theta), np.cos(theta)  # theta is the direction of the major axis
-        return np.stack((nx, ny, nx * mx + ny * my), axis=1)
+        s = np.empty((6, len(x)))
+        np.multiply(w, x, out=s[1])
+        np.multiply(w, y, out=s[2])
+        s[0] = w
+        np.multiply(s[1], x, out=s[3])
+        np.multiply(s[1], y, out=s[4])
+        np.multiply(s[2], y, out=s[5])
+        m = np.add.reduceat(s, self.starts, axis=1)
+        n = np.maximum(m[0], 1e-300)
+        m = m[1:] / n
+        mx, my = m[0], m[1]
+        theta = 0.5 * np.arctan2(2.0 * (m[3] - mx * my), (m[2] - mx * mx) - (m[4] - my * my))
+        out = np.empty((len(theta), 3))
+        out[:, 0] = nx = -np.sin(theta)  # theta is the direction of the major axis
+        out[:, 1] = ny = np.cos(theta)
+        out[:, 2] = nx * mx + ny * my
+        return out
 
     def residuals(self, lines: np.ndarray, x=None, y=None) -> np.ndarray:
         x = self.x if x is None else x

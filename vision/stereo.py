@@ -36,6 +36,7 @@ from __future__ import annotations
 import dataclasses as dc
 import math
 
+import cv2
 import numpy as np
 
 from eyehand.vision.camera_model import pixels_to_normalized
@@ -146,8 +147,9 @@ def _pixels(value, name: str, n: int | None = None) -> np.ndarray:
 
 
 def _rotation_checked(R: np.ndarray, name: str) -> None:
-    err = np.abs(R.T @ R - np.eye(3)).max()
-    if err > _ROTATION_ATOL or np.linalg.det(R) <= 0:
+    err = float(np.abs(R.T @ R - np.eye(3)).max())
+    (a, b, c), (d, e, f), (g, h, i) = R.tolist()
+    if not err <= _ROTATION_ATOL or a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g) <= 0:
         raise StereoError(f"{name}: the 3x3 block must be a rotation (max |R^T R - I| = {err:.3g})")
 
 
@@ -176,8 +178,11 @@ def _calibration(calibration):
 
 def _intrinsics(K, name: str) -> np.ndarray:
     K = _array(K, name)
-    if K.shape != (3, 3) or not np.isfinite(K).all() or not (K[0, 0] > 0 and K[1, 1] > 0) or K[0, 1] != 0 or (
-            K[1, 0] != 0) or not np.array_equal(K[2], [0.0, 0.0, 1.0]):
+    ok = K.shape == (3, 3) and bool(np.isfinite(K).all())
+    if ok:
+        (fx, s, _), (z, fy, _), last = K.tolist()
+        ok = fx > 0 and fy > 0 and s == 0 and z == 0 and last == [0.0, 0.0, 1.0]
+    if not ok:
         raise StereoError(f"{name}: must be a finite [[fx, 0, cx], [0, fy, cy], [0, 0, 1]] with fx, fy > 0")
     return K
 
@@ -193,13 +198,17 @@ def _normalized(uv: np.ndarray, K, dist, name: str) -> np.ndarray:
         return np.column_stack((x, y))
     r_d = np.sqrt(x * x + y * y)
     r = r_d
-    for _ in range(6):
+    # Three steps, checked; three more when that did not converge.
+    for steps in (3, 3):
+        for _ in range(steps):
+            s = r * r
+            r = r - (r * (1.0 + s * (q1 + q2 * s)) - r_d) / (1.0 + s * (3.0 * q1 + 5.0 * q2 * s))
         s = r * r
-        r = r - (r * (1.0 + s * (q1 + q2 * s)) - r_d) / (1.0 + s * (3.0 * q1 + 5.0 * q2 * s))
-    s = r * r
-    f = 1.0 + s * (q1 + q2 * s)
-    if (np.abs(r * f - r_d) <= 1e-13).all() and (1.0 + s * (3.0 * q1 + 5.0 * q2 * s) > 0).all():
-        return np.column_stack((x / f, y / f))
+        f = 1.0 + s * (q1 + q2 * s)
+        if (np.abs(r * f - r_d) <= 1e-13).all() and (1.0 + s * (3.0 * q1 + 5.0 * q2 * s) > 0).all():
+            out = np.empty((len(uv), 2))
+            out[:, 0], out[:, 1] = x / f, y / f
+            return out
     try:
         return pixels_to_normalized(uv, K, dist)
     except ValueError as exc:
@@ -330,6 +339,16 @@ def diagonal_intersection(xy, name: str = "xy") -> np.ndarray:
     return q[0] + s * d1
 
 
+def _polar(M: np.ndarray) -> np.ndarray:
+    """:func:`orthonormalize` of a float 3x3 array (the determinant's sign on plain floats)."""
+    U, _, Vt = np.linalg.svd(M)
+    R = U @ Vt
+    (a, b, c), (d, e, f), (g, h, i) = R.tolist()
+    if a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g) < 0:
+        R = R - 2.0 * np.outer(U[:, 2], Vt[2])
+    return R
+
+
 def orthonormalize(M) -> np.ndarray:
     """The rotation matrix nearest to M in the Frobenius norm (polar factor by SVD, determinant +1)."""
     U, _, Vt = np.linalg.svd(np.asarray(M, float))
@@ -397,10 +416,27 @@ def stereo_rectangle_pose(uv_L, uv_R, calibration) -> StereoPose:
     return _seed_pose(_normalized(uv_L, K_L, d_L, "uv_L"), _normalized(uv_R, K_R, d_R, "uv_R"), X_LR)
 
 
+def _diagonals(q: np.ndarray, name: str) -> np.ndarray:
+    """:func:`diagonal_intersection` of checked (4, 2) corners, on plain floats; anything close to degenerate
+    goes to the checked function (which raises)."""
+    (x0, y0), (x1, y1), (x2, y2), (x3, y3) = q.tolist()
+    ax, ay, bx, by = x2 - x0, y2 - y0, x3 - x1, y3 - y1
+    det = by * ax - bx * ay
+    size = max(max(x0, x1, x2, x3) - min(x0, x1, x2, x3), max(y0, y1, y2, y3) - min(y0, y1, y2, y3))
+    if size > 0.0 and abs(det) > 1e-6 * size * size:
+        cx, cy = x1 - x0, y1 - y0
+        s, t = (by * cx - bx * cy) / det, (ay * cx - ax * cy) / det
+        gap = min(math.hypot(x0 - x1, y0 - y1), math.hypot(x1 - x2, y1 - y2), math.hypot(x2 - x3, y2 - y3),
+                  math.hypot(x3 - x0, y3 - y0), math.hypot(ax, ay), math.hypot(bx, by))
+        if 1e-6 < s < 1.0 - 1e-6 and 1e-6 < t < 1.0 - 1e-6 and gap > 1e-6 * size:
+            return np.array([x0 + s * ax, y0 + s * ay])
+    return diagonal_intersection(q, name)
+
+
 def _seed_pose(xy_L: np.ndarray, xy_R: np.ndarray, X_LR: np.ndarray) -> StereoPose:
     """Seed 000 steps 1-6 on undistorted normalised corners."""
-    c_L = diagonal_intersection(xy_L, "uv_L")  # step 2, in each image
-    c_R = diagonal_intersection(xy_R, "uv_R")
+    c_L = _diagonals(xy_L, "uv_L")  # step 2, in each image
+    c_R = _diagonals(xy_R, "uv_R")
     try:
         p = _dlt(np.vstack((xy_L, c_L)), np.vstack((xy_R, c_R)), X_LR)  # steps 1 and 2
     except StereoError as exc:
@@ -408,11 +444,15 @@ def _seed_pose(xy_L: np.ndarray, xy_R: np.ndarray, X_LR: np.ndarray) -> StereoPo
     p_LQ, r0 = p[:4], p[4]
     x_star = 0.5 * (p_LQ[0] + p_LQ[3]) - r0  # step 3: to the midpoint of the shorter edge (+x end)
     y_star = 0.5 * (p_LQ[0] + p_LQ[1]) - r0  # ... and of the longer edge (+y side)
-    z_star = np.cross(x_star, y_star)  # step 4
-    nx, ny, nz = (float(np.linalg.norm(a)) for a in (x_star, y_star, z_star))
+    (x0, x1, x2), (y0, y1, y2) = x_star.tolist(), y_star.tolist()
+    z_star = np.array([x1 * y2 - x2 * y1, x2 * y0 - x0 * y2, x0 * y1 - x1 * y0])  # step 4
+    nx, ny = math.sqrt(x0 * x0 + x1 * x1 + x2 * x2), math.sqrt(y0 * y0 + y1 * y1 + y2 * y2)
+    nz = math.sqrt(float(z_star @ z_star))
     if min(nx, ny) == 0.0 or nz <= 1e-9 * nx * ny:
         raise StereoError("uv_L, uv_R: the triangulated corners do not span a rectangle (x* and y* are parallel)")
-    R_LS = orthonormalize(np.column_stack((x_star / nx, y_star / ny, z_star / nz)))  # step 5
+    M = np.empty((3, 3))
+    M[:, 0], M[:, 1], M[:, 2] = x_star / nx, y_star / ny, z_star / nz
+    R_LS = _polar(M)  # step 5
     X_LS = np.eye(4)
     X_LS[:3, :3] = R_LS
     X_LS[:3, 3] = r0
@@ -429,6 +469,24 @@ def _stereo_residuals(R, t, p_SQ, xy_L, xy_R, f_L, f_R, X_RL):
     return np.concatenate((r_L, r_R)), np.vstack((J_L, J_R))
 
 
+def _exp_so3(w0: float, w1: float, w2: float) -> np.ndarray:
+    """exp([w]x) by Rodrigues' formula, on plain floats (as planar_pose.exp_so3)."""
+    theta = math.sqrt(w0 * w0 + w1 * w1 + w2 * w2)
+    if theta < 1e-12:
+        a, b = 1.0, 0.0
+    else:
+        a, b = math.sin(theta) / theta, (1.0 - math.cos(theta)) / (theta * theta)
+    return np.array([
+        [1.0 - b * (w1 * w1 + w2 * w2), b * w0 * w1 - a * w2, b * w0 * w2 + a * w1],
+        [b * w0 * w1 + a * w2, 1.0 - b * (w0 * w0 + w2 * w2), b * w1 * w2 - a * w0],
+        [b * w0 * w2 - a * w1, b * w1 * w2 + a * w0, 1.0 - b * (w0 * w0 + w1 * w1)],
+    ])
+
+
+_CROSS_A = [1, 2, 0]
+_CROSS_B = [2, 0, 1]
+
+
 def _gauss_newton(R, t, p_SQ, xy_L, xy_R, f_L, f_R, X_RL, max_iter: int = 12):
     """Gauss-Newton from a start near the optimum, both images stacked in one lean residual: (R, t, cost) once
     the step is below 1e-9 (rad, m), or None if the cost rises or it does not settle (then LM takes over). With
@@ -440,41 +498,43 @@ def _gauss_newton(R, t, p_SQ, xy_L, xy_R, f_L, f_R, X_RL, max_iter: int = 12):
     """
     n = len(p_SQ)
     R_RL, t_RL = X_RL[:3, :3], X_RL[:3, 3]
-    fx = np.repeat([f_L[0], f_R[0]], n)
-    fy = np.repeat([f_L[1], f_R[1]], n)
-    mu, mv = np.concatenate((xy_L[:, 0], xy_R[:, 0])), np.concatenate((xy_L[:, 1], xy_R[:, 1]))
-    # M = I for the left rows, R_RL for the right ones: h = g M row by row.
-    M = np.concatenate((np.broadcast_to(np.eye(3), (n, 3, 3)), np.broadcast_to(R_RL, (n, 3, 3))))
+    # Rows: u of the left points, u of the right ones, v of the left, v of the right (4n).
+    f = np.repeat([f_L[0], f_R[0], f_L[1], f_R[1]], n)
+    m = np.concatenate((xy_L[:, 0], xy_R[:, 0], xy_L[:, 1], xy_R[:, 1]))
+    # h = g M row by row with M = I for the left rows and R_RL for the right ones: g = f / z (e_k - w e_2).
+    eye = np.eye(3)
+    M_k = np.concatenate((np.broadcast_to(eye[0], (n, 3)), np.broadcast_to(R_RL[0], (n, 3)),
+                          np.broadcast_to(eye[1], (n, 3)), np.broadcast_to(R_RL[1], (n, 3))))
+    M_2 = np.concatenate((np.broadcast_to(eye[2], (n, 3)), np.broadcast_to(R_RL[2], (n, 3))))
+    M_2 = np.concatenate((M_2, M_2))
     J = np.empty((4 * n, 6))
+    p = np.empty((2 * n, 3))
     cost0 = None
     for _ in range(max_iter):
         a = p_SQ @ R.T
-        p_L = a + t
-        p = np.concatenate((p_L, p_L @ R_RL.T + t_RL))
+        np.add(a, t, out=p[:n])
+        np.add(p[:n] @ R_RL.T, t_RL, out=p[n:])
         iz = 1.0 / p[:, 2]
-        u, v = p[:, 0] * iz, p[:, 1] * iz
-        r = np.concatenate((fx * (u - mu), fy * (v - mv)))
+        w = np.concatenate((p[:, 0] * iz, p[:, 1] * iz))
+        r = f * (w - m)
         cost = float(r @ r)
         if cost0 is None:
             cost0 = cost
         elif cost > cost0 * (1.0 + 1e-9) + 1e-24:
             return None
-        # Rows g of the projection's gradient in each camera's frame, then h = g M.
-        fxz, fyz = fx * iz, fy * iz
-        h_u = fxz[:, None] * (M[:, 0, :] - u[:, None] * M[:, 2, :])
-        h_v = fyz[:, None] * (M[:, 1, :] - v[:, None] * M[:, 2, :])
-        a2 = np.concatenate((a, a))
-        for rows, h in ((slice(0, 2 * n), h_u), (slice(2 * n, 4 * n), h_v)):
-            J[rows, 0] = a2[:, 1] * h[:, 2] - a2[:, 2] * h[:, 1]
-            J[rows, 1] = a2[:, 2] * h[:, 0] - a2[:, 0] * h[:, 2]
-            J[rows, 2] = a2[:, 0] * h[:, 1] - a2[:, 1] * h[:, 0]
-            J[rows, 3:] = h
-        step = -np.linalg.solve(J.T @ J, J.T @ r)
-        R, t = exp_so3(step[:3]) @ R, t + step[3:]
-        if abs(step).max() < 1e-9:
-            p_L = p_SQ @ R.T + t
-            p = np.concatenate((p_L, p_L @ R_RL.T + t_RL))
-            r = np.concatenate((fx * (p[:, 0] / p[:, 2] - mu), fy * (p[:, 1] / p[:, 2] - mv)))
+        h = J[:, 3:]
+        np.multiply((f * np.concatenate((iz, iz)))[:, None], M_k - w[:, None] * M_2, out=h)
+        a4 = np.concatenate((a, a, a, a))
+        np.subtract(a4[:, _CROSS_A] * h[:, _CROSS_B], a4[:, _CROSS_B] * h[:, _CROSS_A], out=J[:, :3])
+        ok, step = cv2.solve(J.T @ J, (J.T @ r)[:, None], flags=cv2.DECOMP_CHOLESKY)
+        if not ok or not np.isfinite(step).all():
+            return None
+        s0, s1, s2, s3, s4, s5 = (-step[:, 0]).tolist()
+        R, t = _exp_so3(s0, s1, s2) @ R, t + (s3, s4, s5)
+        if max(abs(s0), abs(s1), abs(s2), abs(s3), abs(s4), abs(s5)) < 1e-9:
+            np.add(p_SQ @ R.T, t, out=p[:n])
+            np.add(p[:n] @ R_RL.T, t_RL, out=p[n:])
+            r = f * (np.concatenate((p[:, 0] / p[:, 2], p[:, 1] / p[:, 2])) - m)
             return R, t, float(r @ r)
     return None
 
@@ -515,8 +575,10 @@ def refine_stereo_pose(X_LS, p_SQ, uv_L, uv_R, calibration, *, max_iter: int = 3
     return _refine(X0, p_SQ, xy_L, xy_R, K_L, K_R, X_LR, max_iter)
 
 
-def _refine(X0, p_SQ, xy_L, xy_R, K_L, K_R, X_LR, max_iter: int = 30) -> tuple[np.ndarray, float]:
-    """:func:`refine_stereo_pose` on checked, undistorted input."""
+def _refine(X0, p_SQ, xy_L, xy_R, K_L, K_R, X_LR, max_iter: int = 30, *, rotation: bool = False
+            ) -> tuple[np.ndarray, float]:
+    """:func:`refine_stereo_pose` on checked, undistorted input (``rotation``: X0's 3x3 block is already a
+    rotation, e.g. the seed pose's)."""
     X_RL = np.linalg.inv(X_LR)
     f_L, f_R = (K_L[0, 0], K_L[1, 1]), (K_R[0, 0], K_R[1, 1])
 
@@ -524,7 +586,7 @@ def _refine(X0, p_SQ, xy_L, xy_R, K_L, K_R, X_LR, max_iter: int = 30) -> tuple[n
         p_L = p_SQ @ R.T + t
         return (p_L[:, 2] > 0).all() and ((p_L @ X_RL[:3, :3].T + X_RL[:3, 3])[:, 2] > 0).all()
 
-    R, t = orthonormalize(X0[:3, :3]), X0[:3, 3].copy()
+    R, t = (X0[:3, :3].copy() if rotation else orthonormalize(X0[:3, :3])), X0[:3, 3].copy()
     if not in_front(R, t):
         raise StereoError("X_LS: the starting pose puts model points behind a camera")
     fast = _gauss_newton(R, t, p_SQ, xy_L, xy_R, f_L, f_R, X_RL)
@@ -579,5 +641,5 @@ def stereo_part_pose(uv_L, uv_R, calibration, p_SQ=None, *, refine: bool = True)
     p_SQ = _array(p_SQ, "p_SQ")
     if p_SQ.shape != (4, 3) or not np.isfinite(p_SQ).all():
         raise StereoError(f"p_SQ: must be the (4, 3) finite corners of the part, got shape {p_SQ.shape}")
-    X_LS, rms = _refine(seed.X_LS, p_SQ, xy_L, xy_R, K_L, K_R, X_LR)
+    X_LS, rms = _refine(seed.X_LS, p_SQ, xy_L, xy_R, K_L, K_R, X_LR, rotation=True)
     return dc.replace(seed, X_LS=X_LS, fixed_angles=fixed_angles_xyz(X_LS[:3, :3]), refined=True, rms_px=rms)
