@@ -25,7 +25,9 @@ Exported ports (stable names):
 =========================== ====================================================================
 
 The camera ports are absent when ``cameras.enabled`` is false. With task "calibrate" the Diagram has one
-input port, ``arm.X_WG_command`` (RigidTransform, the tool pose to go to), which the caller fixes. Simulate
+input port, ``arm.X_WG_command`` (RigidTransform, the tool pose to go to), which the caller fixes. With task
+"look_then_move" it has two, ``supervisor.X_WS`` and ``supervisor.X_WP`` (the believed poses of the shell and
+phone in W), which :func:`eyehand.diagrams.assembly.make_assembly_diagram` feeds from perception. Simulate
 with :func:`make_simulator`, which also switches the weld constraint in the "weld" suction mode.
 """
 
@@ -288,9 +290,12 @@ def make_cell_diagram(scenario: Scenario, *, meshcat: Meshcat | None = None) -> 
         for name, body, port in (("shell_pose", shell_body, supervisor.X_WS_input_port()),
                                  ("phone_pose", plant.GetBodyByName("phone_body", models.phone),
                                   supervisor.X_WP_input_port())):
-            truth = builder.AddNamedSystem(name, BodyPose(body.index()))
-            builder.Connect(plant.get_body_poses_output_port(), truth.body_poses_input_port())
-            builder.Connect(truth.X_WB_output_port(), port)
+            if scenario.task == "pick_place_truth":
+                truth = builder.AddNamedSystem(name, BodyPose(body.index()))
+                builder.Connect(plant.get_body_poses_output_port(), truth.body_poses_input_port())
+                builder.Connect(truth.X_WB_output_port(), port)
+            else:  # the estimates come from outside the cell (eyehand.diagrams.assembly)
+                builder.ExportInput(port, f"supervisor.{port.get_name()}")
         builder.Connect(inner_loop.X_WG_output_port(), supervisor.X_WG_input_port())
         builder.Connect(gripper.status_output_port(), supervisor.suction_status_input_port())
         builder.Connect(supervisor.X_WG_command_output_port(), inner_loop.X_WG_command_input_port())
@@ -339,7 +344,8 @@ def make_cell_diagram(scenario: Scenario, *, meshcat: Meshcat | None = None) -> 
 
 
 def make_simulator(diagram: Diagram, *, integrator_accuracy: float = 1e-4) -> Simulator:
-    """A Simulator for a cell Diagram, initialised, with the inner loop's reference at the arm's pose.
+    """A Simulator for a cell Diagram (or a Diagram holding one as "cell"), initialised, with the inner loop's
+    reference at the arm's pose.
 
     With a discrete plant the continuous states (the inner loop's reference) are integrated by explicit Euler
     at the plant's step; with a continuous plant by Drake's error-controlled RK3 at ``integrator_accuracy``.
@@ -349,9 +355,10 @@ def make_simulator(diagram: Diagram, *, integrator_accuracy: float = 1e-4) -> Si
     """
     simulator = Simulator(diagram)
     context = simulator.get_mutable_context()
-    plant = diagram.GetSubsystemByName("plant")
-    inner_loop = diagram.GetSubsystemByName("inner_loop")
-    models = cell_models(diagram)
+    cell = cell_of(diagram)
+    plant = cell.GetSubsystemByName("plant")
+    inner_loop = cell.GetSubsystemByName("inner_loop")
+    models = cell_models(cell)
     q0 = plant.GetPositions(plant.GetMyContextFromRoot(context), models.arm)
     inner_loop.set_reference(inner_loop.GetMyMutableContextFromRoot(context), q0)
     if plant.time_step() > 0:
@@ -363,7 +370,7 @@ def make_simulator(diagram: Diagram, *, integrator_accuracy: float = 1e-4) -> Si
     constraint_ids = plant.GetConstraintIds()
     if constraint_ids:
         weld = constraint_ids[0]
-        gripper = diagram.GetSubsystemByName("suction_gripper")
+        gripper = cell.GetSubsystemByName("suction_gripper")
         plant.SetConstraintActiveStatus(plant.GetMyMutableContextFromRoot(context), weld, False)
 
         def switch_weld(root_context):
@@ -382,9 +389,14 @@ def make_simulator(diagram: Diagram, *, integrator_accuracy: float = 1e-4) -> Si
     return simulator
 
 
+def cell_of(diagram: Diagram) -> Diagram:
+    """The cell Diagram itself, or the one a bigger Diagram holds as its subsystem "cell"."""
+    return diagram.GetSubsystemByName("cell") if diagram.HasSubsystemNamed("cell") else diagram
+
+
 def cell_models(diagram: Diagram) -> CellModels:
-    """Recovers the CellModels of a cell Diagram from its plant's model instance names."""
-    plant = diagram.GetSubsystemByName("plant")
+    """Recovers the CellModels of a cell Diagram (or of the cell inside a bigger one) from model names."""
+    plant = cell_of(diagram).GetSubsystemByName("plant")
 
     def instance(name):
         return plant.GetModelInstanceByName(name) if plant.HasModelInstanceNamed(name) else None

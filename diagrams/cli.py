@@ -31,12 +31,12 @@ def _cmd_scenarios(args) -> int:
 
 
 def _cmd_describe(args) -> int:
-    from eyehand.diagrams.cell import make_cell_diagram
+    from eyehand.diagrams.assembly import make_task_diagram
     from eyehand.diagrams.describe import describe_diagram, write_diagram_picture
 
     scenario = load_scenario(args.scenario, args.set)
     out = _out_dir(args.out)
-    diagram = make_cell_diagram(scenario)
+    diagram = make_task_diagram(scenario)
     (out / "diagram.json").write_text(json.dumps(describe_diagram(diagram), indent=2) + "\n")
     picture = write_diagram_picture(diagram, out)
     print(f"wrote {out / 'diagram.json'} and {picture}")

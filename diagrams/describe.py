@@ -28,8 +28,11 @@ def update_period(system: System) -> float | str:
     return "continuous"
 
 
-def describe_diagram(diagram: Diagram) -> dict:
-    """A JSON-ready description: for each subsystem its name, update period and exported ports."""
+def describe_diagram(diagram: Diagram, prefix: str = "") -> dict:
+    """A JSON-ready description: for each subsystem its name, update period and exported ports.
+
+    Subsystems of a nested Diagram are listed too, named by their path (``cell/plant``).
+    """
     exported: dict[str, dict[str, list]] = {}
     for i in range(diagram.num_input_ports()):
         for system, port_index in diagram.GetInputPortLocators(diagram.get_input_port(i).get_index()):
@@ -45,8 +48,11 @@ def describe_diagram(diagram: Diagram) -> dict:
     for system in diagram.GetSystems():
         name = system.get_name()
         ports = exported.get(name, {"inputs": [], "outputs": []})
+        if isinstance(system, Diagram):
+            subsystems.extend(describe_diagram(system, prefix=f"{prefix}{name}/")["subsystems"])
+            continue
         subsystems.append({
-            "name": name,
+            "name": prefix + name,
             "type": type(system).__name__,
             "update_period_s": update_period(system),
             "exported_inputs": ports["inputs"],

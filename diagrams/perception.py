@@ -81,7 +81,7 @@ def true_stereo_calibration(cell: Diagram, scenario: Scenario) -> StereoRig:
 
 
 def add_perception(builder: DiagramBuilder, cell: Diagram, scenario: Scenario, *, calibration=None,
-                   latency_s: float = DEFAULT_LATENCY_S, refine: bool = True) -> PerceptionSystems:
+                   latency_s: float = DEFAULT_LATENCY_S, refine: bool = True, X_WL_port=None) -> PerceptionSystems:
     """Adds the perception systems to ``builder`` and connects them to ``cell`` (already added to it).
 
     Args:
@@ -92,6 +92,8 @@ def add_perception(builder: DiagramBuilder, cell: Diagram, scenario: Scenario, *
             dist_right, X_LR, e.g. a StereoRig or a calibration result); default the exact one.
         latency_s: how long after the extractors the estimators sample (s), > 0.
         refine: refine the seed methods' closed forms by reprojection error (see the estimators).
+        X_WL_port: the output port giving the pose of L in W that the estimators believe (a calibration's, for
+            controllers); default the cell's true ``camera.X_WL``.
 
     Returns:
         The added systems.
@@ -104,6 +106,7 @@ def add_perception(builder: DiagramBuilder, cell: Diagram, scenario: Scenario, *
     if not latency_s < period:
         raise ValueError(f"latency_s: must be shorter than the camera period {period} s (got {latency_s})")
     rig = calibration if calibration is not None else true_stereo_calibration(cell, scenario)
+    X_WL_port = X_WL_port if X_WL_port is not None else cell.GetOutputPort("camera.X_WL")
     has_target = scenario.X_WO is not None
     left_targets = ("shell", "phone", "dots") if has_target else ("shell", "phone")
     left = builder.AddNamedSystem("left_features", FeatureExtractor(
@@ -123,7 +126,7 @@ def add_perception(builder: DiagramBuilder, cell: Diagram, scenario: Scenario, *
         builder.Connect(right.uv_px_output_port(part), est.right_uv_px_input_port())
         builder.Connect(right.visible_output_port(part), est.right_visible_input_port())
         builder.Connect(stereo_source.get_output_port(), est.calibration_input_port())
-        builder.Connect(cell.GetOutputPort("camera.X_WL"), est.X_WL_input_port())
+        builder.Connect(X_WL_port, est.X_WL_input_port())
         estimators[part] = est
 
     left_intrinsics = _LeftIntrinsics(np.asarray(rig.K_left, float), tuple(rig.dist_left))
@@ -135,7 +138,7 @@ def add_perception(builder: DiagramBuilder, cell: Diagram, scenario: Scenario, *
         builder.Connect(left.dots_uv_px_output_port(), target.uv_px_input_port())
         builder.Connect(left.dots_visible_output_port(), target.visible_input_port())
         builder.Connect(left_source.get_output_port(), target.calibration_input_port())
-        builder.Connect(cell.GetOutputPort("camera.X_WL"), target.X_WC_input_port())
+        builder.Connect(X_WL_port, target.X_WC_input_port())
     return PerceptionSystems(left, right, estimators["shell"], estimators["phone"], target, stereo_source,
                              left_source)
 

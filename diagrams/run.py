@@ -9,7 +9,8 @@ from pathlib import Path
 
 import numpy as np
 
-from eyehand.diagrams.cell import cell_models, choose_renderer, make_cell_diagram, make_simulator
+from eyehand.diagrams.assembly import make_task_diagram
+from eyehand.diagrams.cell import cell_models, cell_of, choose_renderer, make_simulator
 from eyehand.diagrams.scenario import Scenario
 from eyehand.systems.supervisor import LIFT, PHASES, PLACE
 from eyehand.vision.parts import X_PS_SEATED
@@ -54,19 +55,20 @@ def run_scenario(scenario: Scenario, *, name: str = "", out: Path | None = None,
         from eyehand.diagrams.calibration_run import run_calibration
 
         return run_calibration(scenario, name=name, out=out)
-    diagram = make_cell_diagram(scenario, meshcat=meshcat)
+    diagram = make_task_diagram(scenario, meshcat=meshcat)
     simulator = make_simulator(diagram)
     context = simulator.get_mutable_context()
-    plant = diagram.GetSubsystemByName("plant")
+    cell = cell_of(diagram)
+    plant = cell.GetSubsystemByName("plant")
     plant_context = plant.GetMyContextFromRoot(context)
     models = cell_models(diagram)
     shell = plant.GetBodyByName("back_shell", models.shell)
     phone = plant.GetBodyByName("phone_body", models.phone)
     cup_G = plant.GetFrameByName("G", models.cup)
-    supervisor = diagram.GetSubsystemByName("supervisor") if diagram.HasSubsystemNamed("supervisor") else None
+    supervisor = cell.GetSubsystemByName("supervisor") if cell.HasSubsystemNamed("supervisor") else None
     visualizer = None
     if meshcat is not None:
-        visualizer = diagram.GetSubsystemByName("meshcat_visualizer(visualizer)")
+        visualizer = cell.GetSubsystemByName("meshcat_visualizer(visualizer)")
         visualizer.StartRecording(False)
 
     rows, X_GS_sealed, max_slip = [], None, 0.0

@@ -28,7 +28,7 @@ from eyehand.systems.supervisor import SupervisorParams
 SCENARIO_DIR = Path(__file__).parent / "scenarios"
 
 ARMS = ("arm6", "pa10")
-TASKS = ("hold", "pick_place_truth", "calibrate")
+TASKS = ("hold", "pick_place_truth", "calibrate", "look_then_move")
 SUCTION_MODES = ("force", "weld")
 MOUNTINGS = ("eye_to_hand", "eye_in_hand")
 RENDERERS = ("auto", "vtk", "gl")
@@ -113,7 +113,7 @@ class Scenario:
     X_GK: Transform | None = None
     # What drives the arm: "hold" keeps the start pose; "pick_place_truth" runs the Supervisor on true poses;
     # "calibrate" leaves the tool pose command as the Diagram's input port arm.X_WG_command (the calibration
-    # procedures drive it).
+    # procedures drive it); "look_then_move" runs the Supervisor on the stereo estimates (seed 000's open loop).
     task: str = "hold"
     # "force": the cup pulls with vacuum pressure x area (SuctionGripper); "weld": a weld constraint holds
     # the shell from the moment the cup seals (faster; needs the discrete plant).
@@ -136,6 +136,8 @@ class Scenario:
         _check_choice("cameras.renderer", c.renderer, RENDERERS)
         _check_choice("task", self.task, TASKS)
         _check_choice("suction_mode", self.suction_mode, SUCTION_MODES)
+        if self.task == "look_then_move" and not c.enabled:
+            raise ScenarioError("cameras.enabled: look_then_move needs the cameras")
         if self.suction_mode == "weld" and self.plant_time_step == 0:
             raise ScenarioError("suction_mode: 'weld' needs a discrete plant (plant_time_step > 0)")
         for group in ("suction", "inner_loop", "supervisor"):

@@ -23,6 +23,7 @@ class SupervisorParams:
     """Heights (m), tolerances (m, deg), dwell times and timeouts (s) of the task phases."""
 
     period: float = 0.01  # update period (s)
+    look_time: float = 0.1  # the tool holds still this long at the start, while the first estimates arrive (s)
     approach_height: float = 0.05  # above the grasp, before descending
     press_depth: float = 0.001  # how far below the face the cup is commanded when picking (m)
     place_press_depth: float = 0.0005  # how far below the seat the shell is commanded when placing (m)
@@ -70,10 +71,14 @@ class Supervisor(LeafSystem):
     X_WP are the poses the supervisor believes (ground truth, or a vision estimate); the goal is the shell
     seated on the phone, X_PS = X_PS_seated.
 
-    The phase (abstract state) advances on periodic updates every ``params.period`` s: a motion phase ends
+    For the first ``look_time`` s the tool holds where it is while the first estimates arrive; then the
+    approach target follows the shell's believed pose, and every later phase keeps the target computed when it
+    began. The phase
+    (abstract state) advances on periodic updates every ``params.period`` s: a motion phase ends
     when the measured tool pose X_WG is within tolerance of its target; the seal phase when the cup has been
-    sealed for ``seal_dwell``; the place descent when the shell is believed seated (its height on the phone
-    within ``seat_tol`` of the seat); the release phase after ``release_dwell``. A phase lasting longer than
+    sealed for ``seal_dwell``; the place descent when the held shell (tool pose times the inverse of the grasp
+    measured at the lift) is within ``seat_tol`` of its seat height or below it (pressed); the release phase
+    after ``release_dwell``. A phase lasting longer than
     ``timeout`` moves to "failed", and the tool then holds still. The grasp X_SG actually obtained is measured
     at the end of the lift, and the place target is X_WG = X_WP X_PS_seated X_SG_held, so a grasp offset does
     not become a placement error. ``phase`` is the phase index into PHASES; ``phase_log(context)`` gives each
@@ -142,7 +147,8 @@ class Supervisor(LeafSystem):
         t = context.get_time()
         s = _State(phase=APPROACH, t_start=t, log=(("approach", t),))
         state.get_mutable_abstract_state(self._state_index).set_value(s)
-        state.get_mutable_abstract_state(self._X_WGd_index).set_value(self._target(context, s))
+        # Hold still until the first periodic update: the pose estimates may not be ready at initialisation.
+        state.get_mutable_abstract_state(self._X_WGd_index).set_value(RigidTransform(self._X_WG_port.Eval(context)))
 
     def _target(self, context, s: _State) -> RigidTransform:
         """The tool pose commanded in the phase of ``s``."""
@@ -171,7 +177,13 @@ class Supervisor(LeafSystem):
             return
         t = context.get_time()
         p = self.params
-        X_WGd = context.get_abstract_state(self._X_WGd_index).get_value()
+        if s.phase == APPROACH:
+            if t < p.look_time:
+                return  # look first: hold still until the estimates are in
+            # The approach follows the shell's estimate (the shell is on the table, in view); every later phase
+            # keeps the target it computed on entry.
+            state.get_mutable_abstract_state(self._X_WGd_index).set_value(self._target(context, s))
+        X_WGd = state.get_mutable_abstract_state(self._X_WGd_index).get_value()
         X_WG = self._X_WG_port.Eval(context)
         sealed = self._status_port.Eval(context)[0] > 0.5
         err_m = np.linalg.norm(X_WG.translation() - X_WGd.translation())
@@ -190,9 +202,12 @@ class Supervisor(LeafSystem):
                 new.t_sealed = t
             advance = new.t_sealed is not None and t - new.t_sealed >= p.seal_dwell
         elif s.phase == PLACE:
-            # Seated: the shell's believed pose on the phone is within seat_tol of X_PS_seated in height.
-            X_PS = self._X_WP_port.Eval(context).inverse() @ self._X_WS_port.Eval(context)
-            advance = abs(X_PS.translation()[2] - self._X_PS_seated.translation()[2]) < p.seat_tol
+            # Seated: the held shell, placed by the tool's kinematics and the grasp measured at the lift, is at
+            # (or, pressed, below) its seat height on the phone. Cameras may not see it there: on the phone its
+            # outline merges with the phone's.
+            X_WS_held = X_WG @ s.X_SG_held.inverse()
+            X_PS = self._X_WP_port.Eval(context).inverse() @ X_WS_held
+            advance = X_PS.translation()[2] - self._X_PS_seated.translation()[2] < p.seat_tol
         elif s.phase == RELEASE:
             advance = elapsed >= p.release_dwell
         else:

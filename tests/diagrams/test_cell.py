@@ -6,7 +6,8 @@ import json
 import numpy as np
 import pytest
 
-from eyehand.diagrams.cell import make_cell_diagram, make_simulator
+from eyehand.diagrams.assembly import make_task_diagram
+from eyehand.diagrams.cell import cell_of, make_cell_diagram, make_simulator
 from eyehand.diagrams.describe import describe_diagram
 from eyehand.diagrams.scenario import builtin_scenarios, load_scenario
 from eyehand.diagrams.snapshot import capture_initial, image_array
@@ -29,16 +30,18 @@ def test_there_are_the_three_required_scenarios():
 @pytest.mark.parametrize("name", sorted(builtin_scenarios()))
 def test_builtin_scenario_builds_advances_and_sees_every_corner(name):
     scenario = load_scenario(name)
-    diagram = make_cell_diagram(scenario)
+    diagram = make_task_diagram(scenario)
     expected = list(EXPORTED_OUTPUTS)
-    if scenario.task == "pick_place_truth":
+    if scenario.task in ("pick_place_truth", "look_then_move"):
         expected.insert(-1, "supervisor.phase")
+    if scenario.task == "look_then_move":
+        expected += ["perception.shell_valid", "perception.X_WS_hat", "perception.phone_valid", "perception.X_WP_hat"]
     assert [diagram.get_output_port(i).get_name() for i in range(diagram.num_output_ports())] == expected
     simulator = make_simulator(diagram)
     context = simulator.get_context()
     if scenario.task == "calibrate":  # the calibration procedure drives the tool pose through this input
         diagram.GetInputPort("arm.X_WG_command").FixValue(context, scenario.X_WG_start.GetDeterministicValue())
-    plant = diagram.GetSubsystemByName("plant")
+    plant = cell_of(diagram).GetSubsystemByName("plant")
     q_arm0 = diagram.GetOutputPort("arm.state").Eval(context)[: plant.num_actuators()].copy()
     parts0 = part_poses(diagram, context)
 
@@ -55,7 +58,7 @@ def test_builtin_scenario_builds_advances_and_sees_every_corner(name):
     # The inner loop holds the arm within 1 mrad of its start (computed torque with gravity compensation on an
     # exact model: the residual is the integrator's error); the parts rest on the table within 0.1 mm
     # (hydroelastic contact, no sinking).
-    if scenario.task in ("hold", "calibrate"):
+    if scenario.task in ("hold", "calibrate", "look_then_move"):  # look_then_move looks first, for 0.1 s
         np.testing.assert_allclose(q_arm, q_arm0, atol=1e-3)
     for key, X0 in parts0.items():
         X = part_poses(diagram, context)[key]

@@ -1,0 +1,55 @@
+"""The assembly Diagram: the cell, perception on its cameras, and the Supervisor fed by the estimates.
+
+Task "look_then_move" (seed 000's open loop, eq 23): the shell's and phone's stereo poses, taken to the world
+through the camera pose the controller believes, become the Supervisor's X_WS and X_WP. The approach follows
+the shell's estimate; every later target is computed once when its phase begins (look, then move). The grasp
+X_SG measured at the lift comes from the same estimates, so a calibration error moves the place target.
+
+Exported ports: all of the cell's outputs under their names, and ``perception.shell_valid``,
+``perception.phone_valid``, ``perception.X_WS_hat``, ``perception.X_WP_hat``.
+"""
+
+from __future__ import annotations
+
+from pydrake.geometry import Meshcat
+from pydrake.systems.framework import Diagram, DiagramBuilder
+
+from eyehand.diagrams.cell import make_cell_diagram
+from eyehand.diagrams.perception import add_perception
+from eyehand.diagrams.scenario import Scenario
+
+
+def make_assembly_diagram(scenario: Scenario, *, meshcat: Meshcat | None = None, calibration=None) -> Diagram:
+    """Builds the look-then-move assembly Diagram of ``scenario`` (task "look_then_move").
+
+    Args:
+        scenario: a validated Scenario with task "look_then_move" and the cameras enabled.
+        meshcat: passed to the cell.
+        calibration: the stereo calibration perception uses; default the exact one.
+
+    Returns:
+        A Diagram named "assembly" with subsystem "cell" and the perception systems.
+    """
+    if scenario.task != "look_then_move":
+        raise ValueError(f"task: make_assembly_diagram builds 'look_then_move' (got {scenario.task!r})")
+    builder = DiagramBuilder()
+    cell = builder.AddNamedSystem("cell", make_cell_diagram(scenario, meshcat=meshcat))
+    perception = add_perception(builder, cell, scenario, calibration=calibration)
+    builder.Connect(perception.shell_pose.world_pose_output_port(), cell.GetInputPort("supervisor.X_WS"))
+    builder.Connect(perception.phone_pose.world_pose_output_port(), cell.GetInputPort("supervisor.X_WP"))
+    for i in range(cell.num_output_ports()):
+        port = cell.get_output_port(i)
+        builder.ExportOutput(port, port.get_name())
+    for part, est, frame in (("shell", perception.shell_pose, "S"), ("phone", perception.phone_pose, "P")):
+        builder.ExportOutput(est.valid_output_port(), f"perception.{part}_valid")
+        builder.ExportOutput(est.world_pose_output_port(), f"perception.X_W{frame}_hat")
+    diagram = builder.Build()
+    diagram.set_name("assembly")
+    return diagram
+
+
+def make_task_diagram(scenario: Scenario, *, meshcat: Meshcat | None = None) -> Diagram:
+    """The Diagram that runs ``scenario``'s task: the assembly Diagram for vision tasks, else the cell."""
+    if scenario.task == "look_then_move":
+        return make_assembly_diagram(scenario, meshcat=meshcat)
+    return make_cell_diagram(scenario, meshcat=meshcat)
