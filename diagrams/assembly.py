@@ -3,7 +3,9 @@
 Task "look_then_move" (seed 000's open loop, eq 23): the shell's and phone's stereo poses, taken to the world
 through the camera pose the controller believes, become the Supervisor's X_WS and X_WP. The approach follows
 the shell's estimate; every later target is computed once when its phase begins (look, then move). The grasp
-X_SG measured at the lift comes from the same estimates, so a calibration error moves the place target.
+X_SG measured at the lift comes from the same estimates, so a calibration error moves the place target. The
+controllers believe the calibration of :func:`eyehand.diagrams.beliefs.believed_calibration` (the truth with
+``scenario.calibration_error``), while the simulator keeps the truth.
 
 Exported ports: all of the cell's outputs under their names, and ``perception.shell_valid``,
 ``perception.phone_valid``, ``perception.X_WS_hat``, ``perception.X_WP_hat``.
@@ -11,9 +13,12 @@ Exported ports: all of the cell's outputs under their names, and ``perception.sh
 
 from __future__ import annotations
 
+from pydrake.common.value import AbstractValue
 from pydrake.geometry import Meshcat
 from pydrake.systems.framework import Diagram, DiagramBuilder
+from pydrake.systems.primitives import ConstantValueSource
 
+from eyehand.diagrams.beliefs import believed_calibration
 from eyehand.diagrams.cell import make_cell_diagram
 from eyehand.diagrams.perception import add_perception
 from eyehand.diagrams.scenario import Scenario
@@ -25,7 +30,8 @@ def make_assembly_diagram(scenario: Scenario, *, meshcat: Meshcat | None = None,
     Args:
         scenario: a validated Scenario with task "look_then_move" and the cameras enabled.
         meshcat: passed to the cell.
-        calibration: the stereo calibration perception uses; default the exact one.
+        calibration: the stereo calibration perception uses; default the scenario's believed one (the exact
+            calibration perturbed by ``scenario.calibration_error``, see eyehand.diagrams.beliefs).
 
     Returns:
         A Diagram named "assembly" with subsystem "cell" and the perception systems.
@@ -34,7 +40,10 @@ def make_assembly_diagram(scenario: Scenario, *, meshcat: Meshcat | None = None,
         raise ValueError(f"task: make_assembly_diagram builds 'look_then_move' (got {scenario.task!r})")
     builder = DiagramBuilder()
     cell = builder.AddNamedSystem("cell", make_cell_diagram(scenario, meshcat=meshcat))
-    perception = add_perception(builder, cell, scenario, calibration=calibration)
+    rig, X_WL_believed, _ = believed_calibration(cell, scenario)
+    believed = builder.AddNamedSystem("believed_X_WL", ConstantValueSource(AbstractValue.Make(X_WL_believed)))
+    perception = add_perception(builder, cell, scenario, calibration=calibration or rig,
+                                X_WL_port=believed.get_output_port())
     builder.Connect(perception.shell_pose.world_pose_output_port(), cell.GetInputPort("supervisor.X_WS"))
     builder.Connect(perception.phone_pose.world_pose_output_port(), cell.GetInputPort("supervisor.X_WP"))
     for i in range(cell.num_output_ports()):

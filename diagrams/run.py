@@ -117,6 +117,10 @@ def run_scenario(scenario: Scenario, *, name: str = "", out: Path | None = None,
         "failure": supervisor.failure(supervisor.GetMyContextFromRoot(context)) if supervisor else "",
         "phases": [{"name": n, "start_s": s} for n, s in log],
     }
+    if scenario.task == "look_then_move":
+        from eyehand.diagrams.beliefs import believed_calibration
+
+        report["calibration_error"] = believed_calibration(cell, scenario)[2]
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
         (out / "report.json").write_text(json.dumps(report, indent=2) + "\n")

@@ -82,6 +82,21 @@ class StereoCameraConfig:
 
 
 @dc.dataclass
+class CalibrationError:
+    """What the controllers believe differs from the truth by this much; the simulator keeps the truth.
+
+    Directions (the axis of each rotation and translation, the sign of each intrinsic error) come from the
+    scenario's random_seed and are recorded in the run's report.
+    """
+
+    hand_eye_mm: float = 0.0  # translation error of the believed camera pose (m x 1e-3)
+    hand_eye_deg: float = 0.0  # rotation error of the believed camera pose (deg)
+    intrinsics_pct: float = 0.0  # relative error of fx, fy, cx, cy (percent)
+    stereo_mm: float = 0.0  # translation error of the believed X_LR (m x 1e-3)
+    stereo_deg: float = 0.0  # rotation error of the believed X_LR (deg)
+
+
+@dc.dataclass
 class Scenario:
     """One cell: arm, tool, table, phone body P, back shell S, optional dot target O and board K."""
 
@@ -121,6 +136,8 @@ class Scenario:
     suction: SuctionParams = dc.field(default_factory=SuctionParams)
     inner_loop: InnerLoopGains = dc.field(default_factory=InnerLoopGains)
     supervisor: SupervisorParams = dc.field(default_factory=SupervisorParams)
+    # Calibration error of what the controllers believe (vision tasks).
+    calibration_error: CalibrationError = dc.field(default_factory=CalibrationError)
     # Simulated time after which `eyehand run` stops if the task has not ended (s).
     t_max: float = 20.0
     # Plant time step (s); 0 makes the plant continuous (integrated with error control).
@@ -145,6 +162,13 @@ class Scenario:
                 value = getattr(getattr(self, group), f.name)
                 _check_positive(f"{group}.{f.name}", value)
         _check_positive("t_max", self.t_max)
+        for f in dc.fields(self.calibration_error):
+            value = getattr(self.calibration_error, f.name)
+            if not (math.isfinite(value) and value >= 0):
+                raise ScenarioError(f"calibration_error.{f.name}: must be >= 0 (got {value})")
+        if self.calibration_error.intrinsics_pct >= 50:
+            raise ScenarioError(
+                f"calibration_error.intrinsics_pct: must be < 50 (got {self.calibration_error.intrinsics_pct})")
         for name in ("fx", "fy", "fps", "baseline", "near"):
             _check_positive(f"cameras.{name}", getattr(c, name))
         for name in ("width", "height"):

@@ -1,0 +1,47 @@
+"""Calibration error: the believed calibration differs from the truth by exactly what the scenario says."""
+
+import numpy as np
+import pytest
+
+from eyehand.diagrams.beliefs import believed_calibration
+from eyehand.diagrams.cell import camera_mounting, cell_models, make_cell_diagram
+from eyehand.diagrams.scenario import ScenarioError, load_scenario
+from eyehand.vision.resolved_rate import rotation_log
+
+ERR = ["calibration_error.hand_eye_mm=10", "calibration_error.hand_eye_deg=3", "calibration_error.intrinsics_pct=3",
+       "calibration_error.stereo_mm=1", "calibration_error.stereo_deg=0.5"]
+
+
+def _true_X_WL(cell, scenario):
+    plant = cell.GetSubsystemByName("plant")
+    return camera_mounting(plant, cell.GetSubsystemByName("scene_graph"), cell_models(cell), scenario)[1]
+
+
+def test_believed_calibration_has_the_stated_errors_and_repeats():
+    scenario = load_scenario("assembly-look-then-move", ERR)
+    cell = make_cell_diagram(scenario)
+    rig, X_WL_believed, record = believed_calibration(cell, scenario)
+    X_LL = (_true_X_WL(cell, scenario).inverse() @ X_WL_believed).GetAsMatrix4()
+    # Exactly the stated magnitudes (to rounding, 1e-12) along the recorded directions.
+    assert np.linalg.norm(X_LL[:3, 3]) == pytest.approx(0.010, abs=1e-12)
+    assert np.degrees(np.linalg.norm(rotation_log(X_LL[:3, :3]))) == pytest.approx(3.0, abs=1e-9)
+    c = scenario.cameras
+    believed = np.array([rig.K_left[0, 0], rig.K_left[1, 1], rig.K_left[0, 2], rig.K_left[1, 2]])
+    np.testing.assert_allclose(np.abs(believed / [c.fx, c.fy, c.cx, c.cy] - 1), 0.03, atol=1e-12)
+    again = believed_calibration(make_cell_diagram(scenario), scenario)
+    np.testing.assert_array_equal(again[1].GetAsMatrix4(), X_WL_believed.GetAsMatrix4())
+    assert again[2] == record
+    other = load_scenario("assembly-look-then-move", [*ERR, "random_seed=5"])
+    assert believed_calibration(make_cell_diagram(other), other)[2] != record
+
+
+def test_no_error_is_the_truth():
+    scenario = load_scenario("assembly-look-then-move")
+    cell = make_cell_diagram(scenario)
+    _, X_WL_believed, _ = believed_calibration(cell, scenario)
+    np.testing.assert_allclose(X_WL_believed.GetAsMatrix4(), _true_X_WL(cell, scenario).GetAsMatrix4(), atol=1e-15)
+
+
+def test_negative_error_is_named():
+    with pytest.raises(ScenarioError, match="calibration_error.hand_eye_mm"):
+        load_scenario("assembly-look-then-move", ["calibration_error.hand_eye_mm=-1"])
