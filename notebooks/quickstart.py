@@ -45,7 +45,7 @@ context = simulator.get_context()
 plant = diagram.GetSubsystemByName("plant")
 shell = plant.GetBodyByName("back_shell")
 
-t_end = 3.2 if TEST_MODE else scenario.t_max
+t_end = 4.0 if TEST_MODE else scenario.t_max
 times, heights, pulls, phases = [], [], [], []
 while context.get_time() < t_end:
     simulator.AdvanceTo(context.get_time() + 0.02)
