@@ -222,9 +222,11 @@ class StereoCamera(LeafSystem):
         image = apply_distortion(ideal, self._map_x, self._map_y) if self._distorts else ideal
         if self._noise_std > 0:
             rng = np.random.default_rng([self._seed, index, camera])
-            noisy = image[..., :3] + rng.normal(0.0, self._noise_std, image[..., :3].shape)
+            noise = rng.standard_normal(image[..., :3].shape, dtype=np.float32)
+            noise *= self._noise_std
+            noise += image[..., :3]
             image = image.copy()
-            image[..., :3] = np.clip(np.rint(noisy), 0, 255).astype(np.uint8)
+            image[..., :3] = np.clip(np.rint(noise), 0, 255).astype(np.uint8)
         return image
 
     def _shown(self, context) -> _Frame:
