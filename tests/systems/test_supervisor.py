@@ -1,0 +1,80 @@
+"""Supervisor and BodyPose: port contracts, and the phase logic on fixed inputs (no simulation)."""
+
+import numpy as np
+import pytest
+from pydrake.math import RigidTransform
+from pydrake.multibody.tree import BodyIndex
+
+from eyehand.systems.body_pose import BodyPose
+from eyehand.systems.supervisor import PHASES, X_SG_GRASP, Supervisor, SupervisorParams
+
+X_PS = RigidTransform([0, 0, 0.003])
+X_WS = RigidTransform([0.45, 0.06, 0.003])
+X_WP = RigidTransform([0.45, -0.07, 0.007])
+
+
+def _fixture(status=(0, 0, 0, 0, -1)):
+    """A standalone Supervisor with fixed inputs, run by its own Simulator (its events as in a Diagram)."""
+    from pydrake.systems.analysis import Simulator
+
+    supervisor = Supervisor(X_PS_seated=X_PS, params=SupervisorParams())
+    simulator = Simulator(supervisor)
+    context = simulator.get_mutable_context()
+    X_WG0 = RigidTransform([0.3, 0.25, 0.25])
+    supervisor.X_WG_input_port().FixValue(context, X_WG0)
+    supervisor.X_WS_input_port().FixValue(context, X_WS)
+    supervisor.X_WP_input_port().FixValue(context, X_WP)
+    supervisor.suction_status_input_port().FixValue(context, np.array(status, float))
+    simulator.Initialize()
+    return supervisor, simulator, X_WG0
+
+
+def test_port_contracts():
+    supervisor, _, _ = _fixture()
+    assert [supervisor.get_input_port(i).get_name() for i in range(supervisor.num_input_ports())] == [
+        "X_WG", "X_WS", "X_WP", "suction_status"]
+    assert [supervisor.get_output_port(i).get_name() for i in range(supervisor.num_output_ports())] == [
+        "X_WG_command", "suction_command", "phase"]
+    assert not supervisor.HasAnyDirectFeedthrough()
+    pose = BodyPose(BodyIndex(2))
+    assert pose.body_poses_input_port().get_name() == "body_poses" and pose.X_WB_output_port().get_name() == "X_WB"
+    c = pose.CreateDefaultContext()
+    pose.body_poses_input_port().FixValue(c, [RigidTransform(), RigidTransform(), X_WS])
+    np.testing.assert_array_equal(pose.X_WB_output_port().Eval(c).GetAsMatrix4(), X_WS.GetAsMatrix4())
+
+
+def _apply(simulator, t):
+    simulator.AdvanceTo(t)
+
+
+def test_looks_first_then_approaches_above_the_grasp_and_descends_when_reached():
+    supervisor, simulator, X_WG0 = _fixture()
+    context = simulator.get_mutable_context()
+    assert supervisor.phase(context) == "approach"
+    assert supervisor.suction_command_output_port().Eval(context)[0] == 0.0
+    _apply(simulator, 0.055)  # still looking (updates at 0, 0.01, ... 0.05 s): holds the start pose
+    np.testing.assert_allclose(supervisor.X_WG_command_output_port().Eval(context).translation(),
+                               X_WG0.translation())
+    _apply(simulator, 0.205)
+    target = supervisor.X_WG_command_output_port().Eval(context)
+    expected = X_WS @ X_SG_GRASP
+    np.testing.assert_allclose(target.translation(), expected.translation() + [0, 0, 0.05], atol=1e-12)
+    np.testing.assert_allclose(target.rotation().matrix(), expected.rotation().matrix(), atol=1e-12)
+    supervisor.X_WG_input_port().FixValue(context, RigidTransform(target))  # the tool got there
+    _apply(simulator, 0.215)
+    assert supervisor.phase(context) == "descend"
+    assert supervisor.suction_command_output_port().Eval(context)[0] == 1.0
+    assert [name for name, _ in supervisor.phase_log(context)] == ["approach", "descend"]
+    assert supervisor.phase_log(context)[1][1] == pytest.approx(0.21)  # the first update after it got there
+
+
+def test_times_out_into_failure_and_holds():
+    supervisor, simulator, X_WG0 = _fixture()
+    context = simulator.get_mutable_context()
+    timeout = supervisor.params.timeout
+    _apply(simulator, timeout + 0.5)
+    assert supervisor.phase(context) == "failed"
+    assert "approach timed out" in supervisor.failure(context)
+    assert PHASES[int(supervisor.phase_output_port().Eval(context)[0])] == "failed"
+    np.testing.assert_allclose(supervisor.X_WG_command_output_port().Eval(context).translation(),
+                               X_WG0.translation())  # holds where the tool is
