@@ -19,9 +19,10 @@ from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.primitives import ConstantValueSource
 
 from eyehand.diagrams.beliefs import believed_calibration
-from eyehand.diagrams.cell import make_cell_diagram
-from eyehand.diagrams.perception import add_perception
-from eyehand.diagrams.scenario import Scenario
+from eyehand.diagrams.cell import camera_mounting, cell_models, make_cell_diagram
+from eyehand.diagrams.perception import DEFAULT_LATENCY_S, add_perception
+from eyehand.diagrams.scenario import Scenario, pose
+from eyehand.systems.pbvs_pi_controller import PbvsPiController
 
 
 def make_assembly_diagram(scenario: Scenario, *, meshcat: Meshcat | None = None, calibration=None) -> Diagram:
@@ -57,8 +58,50 @@ def make_assembly_diagram(scenario: Scenario, *, meshcat: Meshcat | None = None,
     return diagram
 
 
+def make_pbvs_diagram(scenario: Scenario, *, meshcat: Meshcat | None = None) -> Diagram:
+    """Seed 001's loop (task "pbvs_track"): the dot target's planar pose from the left camera, the PI law in
+    the camera frame, the tool twist to the continuous inner loop. The controller believes the exact X_GL.
+
+    Exported ports: the cell's outputs, and ``pbvs.error`` ([p; theta u] of the target in C, m and rad),
+    ``pbvs.holding`` (1 while the target is not seen), ``perception.X_LO_hat``, ``perception.target_valid``.
+    """
+    if scenario.task != "pbvs_track":
+        raise ValueError(f"task: make_pbvs_diagram builds 'pbvs_track' (got {scenario.task!r})")
+    builder = DiagramBuilder()
+    cell = builder.AddNamedSystem("cell", make_cell_diagram(scenario, meshcat=meshcat))
+    perception = add_perception(builder, cell, scenario)
+    plant = cell.GetSubsystemByName("plant")
+    models = cell_models(cell)
+    _, X_PL, _ = camera_mounting(plant, cell.GetSubsystemByName("scene_graph"), models, scenario)
+    flange = plant.GetFrameByName("flange", models.arm)
+    # The flange body B to the tool G (fixed: the cup is welded to the flange).
+    X_BG = plant.CalcRelativeTransform(plant.CreateDefaultContext(), flange.body().body_frame(),
+                                       plant.GetFrameByName("G", models.cup))
+    X_GL = X_BG.inverse() @ X_PL
+    period = 1.0 / scenario.cameras.fps
+    controller = builder.AddNamedSystem("pbvs", PbvsPiController(
+        X_CO_desired=pose(scenario.X_CO_desired), X_GC=X_GL, Kp=scenario.pbvs_kp, Ki=scenario.pbvs_ki,
+        period_s=period, offset_s=2 * DEFAULT_LATENCY_S))
+    builder.Connect(perception.target_pose.X_CO_hat_output_port(), controller.X_CO_hat_input_port())
+    builder.Connect(perception.target_pose.valid_output_port(), controller.valid_input_port())
+    builder.Connect(cell.GetOutputPort("arm.X_WG"), controller.X_WG_input_port())
+    builder.Connect(controller.V_WG_command_output_port(), cell.GetInputPort("arm.V_WG_command"))
+    for i in range(cell.num_output_ports()):
+        port = cell.get_output_port(i)
+        builder.ExportOutput(port, port.get_name())
+    builder.ExportOutput(controller.error_output_port(), "pbvs.error")
+    builder.ExportOutput(controller.holding_output_port(), "pbvs.holding")
+    builder.ExportOutput(perception.target_pose.X_CO_hat_output_port(), "perception.X_LO_hat")
+    builder.ExportOutput(perception.target_pose.valid_output_port(), "perception.target_valid")
+    diagram = builder.Build()
+    diagram.set_name("pbvs")
+    return diagram
+
+
 def make_task_diagram(scenario: Scenario, *, meshcat: Meshcat | None = None) -> Diagram:
-    """The Diagram that runs ``scenario``'s task: the assembly Diagram for vision tasks, else the cell."""
+    """The Diagram that runs ``scenario``'s task: the assembly or PBVS Diagram for vision tasks, else the cell."""
     if scenario.task == "look_then_move":
         return make_assembly_diagram(scenario, meshcat=meshcat)
+    if scenario.task == "pbvs_track":
+        return make_pbvs_diagram(scenario, meshcat=meshcat)
     return make_cell_diagram(scenario, meshcat=meshcat)

@@ -27,7 +27,8 @@ Exported ports (stable names):
 The camera ports are absent when ``cameras.enabled`` is false. With task "calibrate" the Diagram has one
 input port, ``arm.X_WG_command`` (RigidTransform, the tool pose to go to), which the caller fixes. With task
 "look_then_move" it has two, ``supervisor.X_WS`` and ``supervisor.X_WP`` (the believed poses of the shell and
-phone in W), which :func:`eyehand.diagrams.assembly.make_assembly_diagram` feeds from perception. Simulate
+phone in W), which :func:`eyehand.diagrams.assembly.make_assembly_diagram` feeds from perception. With task
+"pbvs_track" the inner loop takes a twist, ``arm.V_WG_command`` ([w; v] of G in W), fed by the PBVS controller. Simulate
 with :func:`make_simulator`, which also switches the weld constraint in the "weld" suction mode.
 """
 
@@ -260,8 +261,9 @@ def make_cell_diagram(scenario: Scenario, *, meshcat: Meshcat | None = None) -> 
     control_plant = make_arm_control_plant(scenario)
     q0 = solve_start_configuration(scenario, control_plant)
     plant.SetDefaultPositions(models.arm, q0)
+    command = "twist" if scenario.task == "pbvs_track" else "pose"
     inner_loop = builder.AddNamedSystem(
-        "inner_loop", InnerLoop(control_plant, q_nominal=q0, command="pose", gains=scenario.inner_loop))
+        "inner_loop", InnerLoop(control_plant, q_nominal=q0, command=command, gains=scenario.inner_loop))
     builder.Connect(plant.get_state_output_port(models.arm), inner_loop.arm_state_input_port())
     builder.Connect(inner_loop.arm_torque_output_port(), plant.get_actuation_input_port(models.arm))
 
@@ -275,10 +277,12 @@ def make_cell_diagram(scenario: Scenario, *, meshcat: Meshcat | None = None) -> 
     builder.Connect(gripper.spatial_forces_output_port(), plant.get_applied_spatial_force_input_port())
 
     supervisor = None
-    if scenario.task in ("hold", "calibrate"):
+    if scenario.task in ("hold", "calibrate", "pbvs_track"):
         off = builder.AddNamedSystem("suction_off", ConstantVectorSource([0.0]))
         builder.Connect(off.get_output_port(), gripper.suction_command_input_port())
-        if scenario.task == "hold":
+        if scenario.task == "pbvs_track":
+            builder.ExportInput(inner_loop.V_WG_command_input_port(), "arm.V_WG_command")
+        elif scenario.task == "hold":
             hold = builder.AddNamedSystem(
                 "hold_pose", ConstantValueSource(AbstractValue.Make(pose(scenario.X_WG_start))))
             builder.Connect(hold.get_output_port(), inner_loop.X_WG_command_input_port())

@@ -68,6 +68,10 @@ def _cmd_run(args) -> int:
         print(f"{args.scenario}: calibration {'succeeded' if report['success'] else 'did not succeed'}; "
               f"wrote {out / 'report.json'} and the calibration files")
         return 0
+    if scenario.task == "pbvs_track":
+        print(f"{args.scenario}: target held at {report['final_pose_error_mm']:.3f} mm, "
+              f"{report['final_pose_error_deg']:.3f} deg from its desired pose in the camera; wrote {out}")
+        return 0
     verdict = "succeeded" if report["success"] else f"did not succeed ({report['final_phase']} {report['failure']})"
     print(f"{args.scenario} {verdict}: placement error {report['placement_error_mm']:.3f} mm, "
           f"{report['placement_error_deg']:.3f} deg; slip {report['max_slip_mm']:.3f} mm; "

@@ -11,7 +11,7 @@ import numpy as np
 
 from eyehand.diagrams.assembly import make_task_diagram
 from eyehand.diagrams.cell import cell_models, cell_of, choose_renderer, make_simulator
-from eyehand.diagrams.scenario import Scenario
+from eyehand.diagrams.scenario import Scenario, pose
 from eyehand.systems.supervisor import LIFT, PHASES, PLACE
 from eyehand.vision.parts import X_PS_SEATED
 from eyehand.vision.resolved_rate import rotation_log
@@ -121,6 +121,16 @@ def run_scenario(scenario: Scenario, *, name: str = "", out: Path | None = None,
         from eyehand.diagrams.beliefs import believed_calibration
 
         report["calibration_error"] = believed_calibration(cell, scenario)[2]
+    if scenario.task == "pbvs_track":
+        # The target's true pose in the left camera against the desired one (the shell is not moved here).
+        X_WO = plant.EvalBodyPoseInWorld(plant_context, plant.GetBodyByName("dot_target", models.target))
+        X_LO = diagram.GetOutputPort("camera.X_WL").Eval(context).inverse() @ X_WO
+        E = pose(scenario.X_CO_desired).inverse() @ X_LO
+        report["final_pose_error_mm"] = 1e3 * float(np.linalg.norm(X_LO.translation()
+                                                                    - pose(scenario.X_CO_desired).translation()))
+        report["final_pose_error_deg"] = float(np.degrees(np.linalg.norm(rotation_log(E.rotation().matrix()))))
+        report["success"] = bool(report["final_pose_error_mm"] <= 1.0 and report["final_pose_error_deg"] <= 0.5)
+        report["success_criteria"] = {"final_pose_error_mm": 1.0, "final_pose_error_deg": 0.5}
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
         (out / "report.json").write_text(json.dumps(report, indent=2) + "\n")

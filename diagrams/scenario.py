@@ -28,7 +28,7 @@ from eyehand.systems.supervisor import SupervisorParams
 SCENARIO_DIR = Path(__file__).parent / "scenarios"
 
 ARMS = ("arm6", "pa10")
-TASKS = ("hold", "pick_place_truth", "calibrate", "look_then_move")
+TASKS = ("hold", "pick_place_truth", "calibrate", "look_then_move", "pbvs_track")
 SUCTION_MODES = ("force", "weld")
 MOUNTINGS = ("eye_to_hand", "eye_in_hand")
 RENDERERS = ("auto", "vtk", "gl")
@@ -128,7 +128,8 @@ class Scenario:
     X_GK: Transform | None = None
     # What drives the arm: "hold" keeps the start pose; "pick_place_truth" runs the Supervisor on true poses;
     # "calibrate" leaves the tool pose command as the Diagram's input port arm.X_WG_command (the calibration
-    # procedures drive it); "look_then_move" runs the Supervisor on the stereo estimates (seed 000's open loop).
+    # procedures drive it); "look_then_move" runs the Supervisor on the stereo estimates (seed 000's open loop);
+    # "pbvs_track" holds the dot target O at X_CO_desired from the left camera with seed 001's PI controller.
     task: str = "hold"
     # "force": the cup pulls with vacuum pressure x area (SuctionGripper); "weld": a weld constraint holds
     # the shell from the moment the cup seals (faster; needs the discrete plant).
@@ -136,6 +137,11 @@ class Scenario:
     suction: SuctionParams = dc.field(default_factory=SuctionParams)
     inner_loop: InnerLoopGains = dc.field(default_factory=InnerLoopGains)
     supervisor: SupervisorParams = dc.field(default_factory=SupervisorParams)
+    # Task pbvs_track: the target's desired pose in the left camera (m, rad), and the PI gains (1/s, 1/s^2).
+    X_CO_desired: Transform = dc.field(
+        default_factory=lambda: Transform(translation=[0.0, 0.0, 0.3], rotation=_rpy_deg([180, 0, 0])))
+    pbvs_kp: float = 1.5
+    pbvs_ki: float = 0.3
     # Calibration error of what the controllers believe (vision tasks).
     calibration_error: CalibrationError = dc.field(default_factory=CalibrationError)
     # Simulated time after which `eyehand run` stops if the task has not ended (s).
@@ -153,7 +159,9 @@ class Scenario:
         _check_choice("cameras.renderer", c.renderer, RENDERERS)
         _check_choice("task", self.task, TASKS)
         _check_choice("suction_mode", self.suction_mode, SUCTION_MODES)
-        if self.task == "look_then_move" and not c.enabled:
+        if self.task == "pbvs_track" and (self.X_WO is None or c.mounting != "eye_in_hand"):
+            raise ScenarioError("task: pbvs_track needs the dot target (X_WO) and eye_in_hand cameras")
+        if self.task in ("look_then_move", "pbvs_track") and not c.enabled:
             raise ScenarioError("cameras.enabled: look_then_move needs the cameras")
         if self.suction_mode == "weld" and self.plant_time_step == 0:
             raise ScenarioError("suction_mode: 'weld' needs a discrete plant (plant_time_step > 0)")
@@ -162,6 +170,9 @@ class Scenario:
                 value = getattr(getattr(self, group), f.name)
                 _check_positive(f"{group}.{f.name}", value)
         _check_positive("t_max", self.t_max)
+        _check_positive("pbvs_kp", self.pbvs_kp)
+        if not (math.isfinite(self.pbvs_ki) and self.pbvs_ki >= 0):
+            raise ScenarioError(f"pbvs_ki: must be >= 0 (got {self.pbvs_ki})")
         for f in dc.fields(self.calibration_error):
             value = getattr(self.calibration_error, f.name)
             if not (math.isfinite(value) and value >= 0):

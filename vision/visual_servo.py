@@ -102,15 +102,19 @@ class PiLaw:
     camera must move so that the target's position error shrinks: a target that appears too far along +x
     needs the camera to move +x, so the commanded camera velocity is ``+(Kp e + Ki sum e)`` for the position
     part; for the rotation, the camera turns by theta u as well (both signs are checked by a one-step test).
-    The sum is clamped so that |Ki sum(e)| stays below ``windup_limit`` per component, and it is frozen while
-    the output saturates (conditional integration).
+    Anti-windup: a component integrates only while its error is within ``integrate_band`` (the camera is an
+    integrator, so an integral filled during a large transient would take many time constants to bleed off),
+    the sum is clamped so that |Ki sum(e)| stays below ``windup_limit``, and it is frozen while the output
+    saturates.
     """
 
-    def __init__(self, Kp, Ki, *, period: float, windup_limit, output_limit):
+    def __init__(self, Kp, Ki, *, period: float, windup_limit, output_limit,
+                 integrate_band=(0.005,) * 3 + (0.0175,) * 3):  # 5 mm and 1 deg
         self.Kp = np.broadcast_to(np.asarray(Kp, float), (6,)).copy()
         self.Ki = np.broadcast_to(np.asarray(Ki, float), (6,)).copy()
         self.windup_limit = np.broadcast_to(np.asarray(windup_limit, float), (6,)).copy()
         self.output_limit = np.broadcast_to(np.asarray(output_limit, float), (6,)).copy()
+        self.integrate_band = np.broadcast_to(np.asarray(integrate_band, float), (6,)).copy()
         if not period > 0:
             raise ServoError(f"period: must be > 0 (got {period})")
         self.period = period
@@ -120,7 +124,7 @@ class PiLaw:
         e = np.asarray(e, float)
         if e.shape != (6,) or not np.isfinite(e).all():
             raise ServoError(f"e: expected a finite 6-vector (got {e})")
-        candidate = integral + e * self.period
+        candidate = integral + np.where(np.abs(e) <= self.integrate_band, e, 0.0) * self.period
         with np.errstate(divide="ignore", invalid="ignore"):
             bound = np.where(self.Ki > 0, self.windup_limit / self.Ki, np.inf)
         candidate = np.clip(candidate, -bound, bound)

@@ -1,0 +1,100 @@
+"""PbvsPiController: seed 001's PI position-based visual control in the camera frame (eq 11-12)."""
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.math import RigidTransform
+from pydrake.systems.framework import BasicVector, LeafSystem
+
+from eyehand.vision.visual_servo import PiLaw, camera_to_tool_twist, pose_error_camera, saturate_twist
+
+
+class PbvsPiController(LeafSystem):
+    """U = Kp e + Ki sum(e) on the target's pose error in the camera frame, mapped to the tool (eq 12).
+
+    .. pydrake_system::
+
+        name: PbvsPiController
+        input_ports:
+        - X_CO_hat
+        - valid
+        - X_WG
+        output_ports:
+        - V_WG_command
+        - error
+        - holding
+
+    Frames: C the camera (the left camera L of an eye-in-hand pair), O the target, G the tool, W the world.
+    ``X_CO_hat`` is the target's estimated pose in C and ``valid`` its validity flag (from a pose estimator);
+    ``X_WG`` the tool's measured pose. The controller believes the camera sits at ``X_GC`` on the tool (the
+    hand-eye calibration): the law runs in the camera frame, so an error in X_GC changes the path, not the
+    goal (seed 001's point).
+
+    Every ``period_s`` (at ``offset_s``) it computes e = [p_CO - p_COd; theta u] (m, rad), steps the PI law
+    (anti-windup: the integral's contribution is clamped at ``windup_limit`` and frozen while saturated), scales
+    the camera twist [v; w] to ``v_max``, ``w_max`` keeping its direction, and outputs it as the tool's twist
+    V_WG = [w; v] in W (Drake order) for an InnerLoop in twist mode. While the estimate is invalid it outputs
+    zero (the arm holds), freezes the integral and sets ``holding`` to 1; it resumes when the estimate
+    returns. Outputs are held between samples and are never NaN.
+    """
+
+    def __init__(self, *, X_CO_desired: RigidTransform, X_GC: RigidTransform, Kp, Ki, period_s: float,
+                 offset_s: float = 0.0, v_max: float = 0.2, w_max: float = 0.8, windup_limit=(0.05,) * 3 + (0.2,) * 3):
+        super().__init__()
+        self.period_s = period_s
+        self._X_COd = X_CO_desired.GetAsMatrix4()
+        self._X_GC = X_GC.GetAsMatrix4()
+        self._v_max, self._w_max = v_max, w_max
+        self.law = PiLaw(Kp, Ki, period=period_s, windup_limit=windup_limit,
+                         output_limit=[v_max] * 3 + [w_max] * 3)
+        self._X_CO_port = self.DeclareAbstractInputPort("X_CO_hat", AbstractValue.Make(RigidTransform()))
+        self._valid_port = self.DeclareVectorInputPort("valid", 1)
+        self._X_WG_port = self.DeclareAbstractInputPort("X_WG", AbstractValue.Make(RigidTransform()))
+        # State: [V_WG_command (6); error (6); integral (6); holding (1)].
+        self._state = self.DeclareDiscreteState(19)
+        self.DeclarePeriodicDiscreteUpdateEvent(period_s, offset_s, self._update)
+        self._command_port = self.DeclareVectorOutputPort(
+            "V_WG_command", 6, self._slice(0, 6), prerequisites_of_calc={self.discrete_state_ticket(self._state)})
+        self._error_port = self.DeclareVectorOutputPort(
+            "error", 6, self._slice(6, 6), prerequisites_of_calc={self.discrete_state_ticket(self._state)})
+        self._holding_port = self.DeclareVectorOutputPort(
+            "holding", 1, self._slice(18, 1), prerequisites_of_calc={self.discrete_state_ticket(self._state)})
+
+    def X_CO_hat_input_port(self):
+        return self._X_CO_port
+
+    def valid_input_port(self):
+        return self._valid_port
+
+    def X_WG_input_port(self):
+        return self._X_WG_port
+
+    def V_WG_command_output_port(self):
+        return self._command_port
+
+    def error_output_port(self):
+        return self._error_port
+
+    def holding_output_port(self):
+        return self._holding_port
+
+    def _slice(self, start, size):
+        def calc(context, output: BasicVector):
+            output.SetFromVector(context.get_discrete_state(self._state).get_value()[start:start + size])
+
+        return calc
+
+    def _update(self, context, discrete_state):
+        x = context.get_discrete_state(self._state).get_value().copy()
+        X_CO = self._X_CO_port.Eval(context).GetAsMatrix4()
+        if self._valid_port.Eval(context)[0] < 0.5 or not np.isfinite(X_CO).all():
+            x[:6], x[18] = 0.0, 1.0  # no estimate: hold still, keep the integral
+        else:
+            e = pose_error_camera(X_CO, self._X_COd)
+            v_C, integral = self.law.step(e, x[12:18])
+            v_C = saturate_twist(v_C, self._v_max, self._w_max)
+            X_WG = self._X_WG_port.Eval(context).GetAsMatrix4()
+            X_WC = X_WG @ self._X_GC
+            # The tool's twist from the camera's (seed 001 eq 12): same body, shifted from C to G.
+            x[:6] = camera_to_tool_twist(v_C, X_WC[:3, :3], X_WG[:3, 3] - X_WC[:3, 3])
+            x[6:12], x[12:18], x[18] = e, integral, 0.0
+        discrete_state.get_mutable_vector(self._state).SetFromVector(x)

@@ -1,0 +1,61 @@
+"""Seed 001's PI position-based visual control on rendered images, and the controller on fixed inputs."""
+
+import numpy as np
+import pytest
+from pydrake.math import RigidTransform, RotationMatrix
+from pydrake.systems.analysis import Simulator
+
+from eyehand.diagrams.run import run_scenario
+from eyehand.diagrams.scenario import load_scenario
+from eyehand.systems.pbvs_pi_controller import PbvsPiController
+
+
+def test_pbvs_pi_holds_the_target_at_its_desired_pose():
+    # From about 100 mm and 10 deg off, PBVS-PI with the dot target's planar pose (640x480, 20 Hz) brings the
+    # target within 1 mm and 0.5 deg of (0, 0, 300 mm) in the camera in 5 s (measured 0.2-0.5 mm, < 0.2 deg:
+    # the P part converges as exp(-1.5 t), the rest is the pose estimate's error).
+    r = run_scenario(load_scenario("seed001-pbvs"), name="seed001-pbvs")
+    assert r["success"], r
+    assert r["final_pose_error_mm"] <= 1.0 and r["final_pose_error_deg"] <= 0.5
+
+
+def _controller():
+    X_COd = RigidTransform(RotationMatrix.MakeXRotation(np.pi), [0, 0, 0.3])
+    controller = PbvsPiController(X_CO_desired=X_COd, X_GC=RigidTransform([0, 0.08, 0]), Kp=1.5, Ki=0.3,
+                                  period_s=0.05)
+    simulator = Simulator(controller)
+    context = simulator.get_mutable_context()
+    X_CO = RigidTransform(RotationMatrix.MakeXRotation(np.pi), [0.02, 0, 0.3])  # target 2 cm to the right
+    controller.X_CO_hat_input_port().FixValue(context, X_CO)
+    controller.X_WG_input_port().FixValue(context, RigidTransform())
+    controller.valid_input_port().FixValue(context, [1.0])
+    return controller, simulator
+
+
+def test_port_contract_and_sign():
+    controller, simulator = _controller()
+    assert [controller.get_input_port(i).get_name() for i in range(controller.num_input_ports())] == [
+        "X_CO_hat", "valid", "X_WG"]
+    assert [controller.get_output_port(i).get_name() for i in range(controller.num_output_ports())] == [
+        "V_WG_command", "error", "holding"]
+    simulator.AdvanceTo(0.01)  # the update at t = 0
+    context = simulator.get_context()
+    V = controller.V_WG_command_output_port().Eval(context)
+    # The target appears too far right: the camera (and the tool, same rotation here) moves right (+x).
+    assert V[3] > 0 and np.allclose(V[:3], 0) and np.allclose(V[4:], 0, atol=1e-12)
+    np.testing.assert_allclose(controller.error_output_port().Eval(context), [0.02, 0, 0, 0, 0, 0], atol=1e-12)
+
+
+def test_feature_loss_holds_the_arm_and_recovery_resumes():
+    controller, simulator = _controller()
+    context = simulator.get_mutable_context()
+    simulator.AdvanceTo(0.12)
+    assert controller.holding_output_port().Eval(context)[0] == 0.0
+    controller.valid_input_port().FixValue(context, [0.0])  # the target is lost
+    simulator.AdvanceTo(0.22)
+    np.testing.assert_array_equal(controller.V_WG_command_output_port().Eval(context), np.zeros(6))
+    assert controller.holding_output_port().Eval(context)[0] == 1.0
+    controller.valid_input_port().FixValue(context, [1.0])  # and found again
+    simulator.AdvanceTo(0.32)
+    assert controller.holding_output_port().Eval(context)[0] == 0.0
+    assert controller.V_WG_command_output_port().Eval(context)[3] == pytest.approx(1.5 * 0.02, rel=0.2)
