@@ -36,6 +36,8 @@ def test_builtin_scenario_builds_advances_and_sees_every_corner(name):
         expected.insert(-1, "supervisor.phase")
     if scenario.task == "look_then_move":
         expected += ["perception.shell_valid", "perception.X_WS_hat", "perception.phone_valid", "perception.X_WP_hat"]
+    if scenario.task == "pbvs_track":
+        expected += ["pbvs.error", "pbvs.holding", "perception.X_LO_hat", "perception.target_valid"]
     assert [diagram.get_output_port(i).get_name() for i in range(diagram.num_output_ports())] == expected
     simulator = make_simulator(diagram)
     context = simulator.get_context()
@@ -46,19 +48,23 @@ def test_builtin_scenario_builds_advances_and_sees_every_corner(name):
     parts0 = part_poses(diagram, context)
 
     # At the start both cameras see all four outline corners of the shell and of the phone, 10 px or more
-    # inside the image (margin for the detector's search window).
-    for side, entry in camera_truth(diagram, context).items():
+    # inside the image (margin for the detector's search window). The PBVS scenario looks at the dot target
+    # instead (checked below).
+    for side, entry in camera_truth(diagram, context).items() if scenario.task != "pbvs_track" else ():
         for key in ("shell_corners_px", "phone_corners_px"):
             uv = np.array(entry[key])
             assert (uv >= 10).all() and (uv[:, 0] <= entry["width"] - 11).all(), (side, key, uv)
             assert (uv[:, 1] <= entry["height"] - 11).all(), (side, key, uv)
 
     simulator.AdvanceTo(0.1)
+    if scenario.task == "pbvs_track":
+        assert diagram.GetOutputPort("perception.target_valid").Eval(context)[0] == 1.0
     q_arm = diagram.GetOutputPort("arm.state").Eval(context)[: plant.num_actuators()]
     # The inner loop holds the arm within 1 mrad of its start (computed torque with gravity compensation on an
     # exact model: the residual is the integrator's error); the parts rest on the table within 0.1 mm
     # (hydroelastic contact, no sinking).
     if scenario.task in ("hold", "calibrate", "look_then_move"):  # look_then_move looks first, for 0.1 s
+        # (pbvs_track moves at once)
         np.testing.assert_allclose(q_arm, q_arm0, atol=1e-3)
     for key, X0 in parts0.items():
         X = part_poses(diagram, context)[key]
