@@ -65,6 +65,7 @@ Dots (:func:`find_dots`)
 from __future__ import annotations
 
 import dataclasses as dc
+import functools
 import math
 
 import cv2
@@ -303,10 +304,24 @@ class _Image:
         if q1 == 0.0 and q2 == 0.0:
             return x, y
         r_d = np.sqrt(x * x + y * y)
-        r = r_d
+        r = r_d.copy()
+        s, a, b = np.empty_like(r), np.empty_like(r), np.empty_like(r)
+        c1, c2 = 3.0 * q1, 5.0 * q2
         for _ in range(4):
-            s = r * r
-            r = r - (r * (1.0 + s * (q1 + q2 * s)) - r_d) / (1.0 + s * (3.0 * q1 + 5.0 * q2 * s))
+            # r -= (r (1 + s (q1 + q2 s)) - r_d) / (1 + s (3 q1 + 5 q2 s)), s = r^2, in place
+            np.multiply(r, r, out=s)
+            np.multiply(s, q2, out=a)
+            a += q1
+            a *= s
+            a += 1.0
+            a *= r
+            a -= r_d
+            np.multiply(s, c2, out=b)
+            b += c1
+            b *= s
+            b += 1.0
+            a /= b
+            r -= a
         s = r * r
         f = 1.0 + s * (q1 + q2 * s)
         if not (np.abs(r * f - r_d).max(initial=0.0) <= 1e-12 and (1.0 + s * (3.0 * q1 + 5.0 * q2 * s)).min(
@@ -390,16 +405,14 @@ class _Edges:
         np.multiply(s[1], x, out=s[3])
         np.multiply(s[1], y, out=s[4])
         np.multiply(s[2], y, out=s[5])
-        m = np.add.reduceat(s, self.starts, axis=1)
-        n = np.maximum(m[0], 1e-300)
-        m = m[1:] / n
-        mx, my = m[0], m[1]
-        theta = 0.5 * np.arctan2(2.0 * (m[3] - mx * my), (m[2] - mx * mx) - (m[4] - my * my))
-        out = np.empty((len(theta), 3))
-        out[:, 0] = nx = -np.sin(theta)  # theta is the direction of the major axis
-        out[:, 1] = ny = np.cos(theta)
-        out[:, 2] = nx * mx + ny * my
-        return out
+        out = []
+        for w0, sx, sy, sxx, sxy, syy in np.add.reduceat(s, self.starts, axis=1).T.tolist():
+            n = max(w0, 1e-300)
+            mx, my = sx / n, sy / n
+            theta = 0.5 * math.atan2(2.0 * (sxy / n - mx * my), (sxx / n - mx * mx) - (syy / n - my * my))
+            nx, ny = -math.sin(theta), math.cos(theta)  # theta is the direction of the major axis
+            out.append((nx, ny, nx * mx + ny * my))
+        return np.array(out)
 
     def residuals(self, lines: np.ndarray, x=None, y=None) -> np.ndarray:
         x = self.x if x is None else x
@@ -454,20 +467,15 @@ def _homography(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
     return H / H[2, 2] if abs(H[2, 2]) > 1e-300 else H
 
 
-def _homography4(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
-    """The homography of exactly 4 point pairs, dst ~ H src (OpenCV's 8x8 solve; points in single precision,
-    which leaves 1e-7 of relative error: 1e-5 px on a corner)."""
-    return cv2.getPerspectiveTransform(src.astype(np.float32), dst.astype(np.float32))
-
-
 def _apply(H: np.ndarray, xy: np.ndarray) -> np.ndarray:
     p = xy @ H[:, :2].T + H[:, 2]
     return p[:, :2] / p[:, 2:3]
 
 
-def _camera_in_plane_frame(H: np.ndarray):
-    """For the homography H of a plane z = 0 to normalised image coordinates: (R, t) of the plane in the camera
-    (R by Gram-Schmidt, good enough for the side-face test and transfer) and the camera's position in it."""
+def _plane_pose(H: np.ndarray):
+    """For the homography H of a plane z = 0 to normalised image coordinates: the columns r1, r2, r3 of the
+    plane's rotation in the camera (by Gram-Schmidt, good enough for the side-face test and transfer) and its
+    translation t, as lists of plain floats."""
     h = H.tolist()
     h1, h2, h3 = [h[0][0], h[1][0], h[2][0]], [h[0][1], h[1][1], h[2][1]], [h[0][2], h[1][2], h[2][2]]
     n1, n2 = math.sqrt(sum(a * a for a in h1)), math.sqrt(sum(a * a for a in h2))
@@ -479,9 +487,7 @@ def _camera_in_plane_frame(H: np.ndarray):
     n = math.sqrt(sum(a * a for a in r2))
     r2 = [a / n for a in r2]
     r3 = [r1[1] * r2[2] - r1[2] * r2[1], r1[2] * r2[0] - r1[0] * r2[2], r1[0] * r2[1] - r1[1] * r2[0]]
-    t = [lam * a for a in h3]
-    R = np.array([r1, r2, r3]).T
-    return R, np.array(t), -(R.T @ t)
+    return r1, r2, r3, [lam * a for a in h3]
 
 
 # --------------------------------------------------------------------------
@@ -491,6 +497,7 @@ def _camera_in_plane_frame(H: np.ndarray):
 # Side k of a part joins corner k to corner k + 1: the +y, -x, -y and +x faces, by their outward normals.
 _FACE_NORMALS = np.array([[0.0, 1.0], [-1.0, 0.0], [0.0, -1.0], [1.0, 0.0]])
 _PROBE_ST = np.array([(s, t) for s in _CORNER_PROBE_PX for t in _CORNER_PROBE_PX])
+_PROBE_ST_LIST = _PROBE_ST.tolist()
 _OFFSETS = np.arange(-_PROFILE_REACH_PX, _PROFILE_REACH_PX + 1e-9, _PROFILE_STEP_PX)
 _OFFSETS32 = _OFFSETS.astype(np.float32)
 
@@ -509,6 +516,19 @@ def _feature_candidates(model: PartModel) -> np.ndarray:
         p = np.array([-p[1] * hx / hy, p[0] * hy / hx])
         out.append(p)
     return np.array(out)
+
+
+@functools.cache
+def _model_constants(model: PartModel):
+    """What the detector uses of a model on every call, computed once: the top corners (x, y) in single
+    precision (as the 4-point homography takes them), the feature's four candidate positions, the faces'
+    distances from the centre, and the corners (x, y) in double precision."""
+    corners_xy = np.ascontiguousarray(model.corners[:, :2])
+    half = np.abs(_FACE_NORMALS) @ (0.5 * np.array(model.size[:2]))
+    out = (corners_xy.astype(np.float32), _feature_candidates(model), half, corners_xy)
+    for a in out:
+        a.setflags(write=False)  # shared by every call
+    return out
 
 
 def _quad_polygon(mask_roi: np.ndarray, origin: np.ndarray):
@@ -536,7 +556,9 @@ def _quad_polygon(mask_roi: np.ndarray, origin: np.ndarray):
     # each side to the middle 70 % of the outline between its two vertices.
     px, py = contour[:, 0, 0], contour[:, 0, 1]
     m = len(px)
-    match = (px[:, None] == approx[:, 0, 0]) & (py[:, None] == approx[:, 0, 1])
+    # Each (x, y) pair of int32 read as one int64 key: one comparison per point and vertex.
+    keys = np.ascontiguousarray(contour, np.int32).reshape(-1, 2).view(np.int64)
+    match = keys == np.ascontiguousarray(approx, np.int32).reshape(-1, 2).view(np.int64).T
     idx = np.argmax(match, axis=0)
     if not match[idx, np.arange(4)].all():
         raise FeatureError("image: the part's outline polygon does not lie on its outline")
@@ -558,20 +580,28 @@ def _quad_polygon(mask_roi: np.ndarray, origin: np.ndarray):
 def _profiles(signal_roi: np.ndarray, origin: np.ndarray, quad: np.ndarray):
     """Profiles across the 4 sides of ``quad``, one per pixel along each side but its ends: sample bases (u, v
     in full-res px), outward normals (nu, nv), counts per side, and the signal across each (N, M)."""
-    d = quad[_NEXT] - quad
-    length = np.hypot(d[:, 0], d[:, 1])
-    du, dv = d[:, 0] / length, d[:, 1] / length
-    nu, nv = dv.copy(), -du
-    mid = quad + 0.5 * d - quad.mean(axis=0)
-    flip = mid[:, 0] * nu + mid[:, 1] * nv < 0
-    nu[flip], nv[flip] = -nu[flip], -nv[flip]
-    margin = np.maximum(_PROFILE_REACH_PX + 3.0, 0.06 * length)
-    counts = ((length - 2 * margin) / _PROFILE_SPACING_PX).astype(int)
-    if (counts < 6).any():
-        raise FeatureError("image: a side of the part is too short to locate")
+    # The 4 sides' constants on plain floats: direction, outward normal, margin and number of profiles.
+    q = quad.tolist()
+    cu, cv = quad.mean(axis=0).tolist()
+    du, dv, nu, nv, counts, start = [], [], [], [], [], []
+    for k in range(4):
+        (au, av), (bu_, bv_) = q[k], q[_NEXT[k]]
+        eu, ev = bu_ - au, bv_ - av
+        length = math.hypot(eu, ev)
+        ku, kv = eu / length, ev / length
+        mu, mv = au + 0.5 * eu - cu, av + 0.5 * ev - cv
+        ou, ov = (kv, -ku) if mu * kv + mv * -ku >= 0 else (-kv, ku)
+        margin = max(_PROFILE_REACH_PX + 3.0, 0.06 * length)
+        count = int((length - 2 * margin) / _PROFILE_SPACING_PX)
+        if count < 6:
+            raise FeatureError("image: a side of the part is too short to locate")
+        du.append(ku), dv.append(kv), nu.append(ou), nv.append(ov), counts.append(count)
+        start.append(margin + 0.5 * (length - 2 * margin - (count - 1) * _PROFILE_SPACING_PX))
+    du, dv, nu, nv = np.array(du), np.array(dv), np.array(nu), np.array(nv)
+    counts = np.array(counts)
     side = np.repeat(np.arange(4), counts)
     t = (np.arange(len(side)) - np.repeat(np.cumsum(counts) - counts, counts)) * _PROFILE_SPACING_PX + np.repeat(
-        margin + 0.5 * (length - 2 * margin - (counts - 1) * _PROFILE_SPACING_PX), counts)
+        start, counts)
     bu = quad[side, 0] + t * du[side]
     bv = quad[side, 1] + t * dv[side]
     nu, nv = nu[side], nv[side]
@@ -618,21 +648,30 @@ _DARK_LO, _DARK_HI = np.zeros(3, np.uint8), np.full(3, 70, np.uint8)
 def _corner_visibility(part_mask: np.ndarray, origin: np.ndarray, corners_px: np.ndarray, w: int,
                        h: int) -> np.ndarray:
     """Corner k is visible when it lies inside the image and probes just inside it, along both of its sides,
-    fall on the part."""
-    e1 = corners_px[[1, 2, 3, 0]] - corners_px
-    e2 = corners_px[[3, 0, 1, 2]] - corners_px
-    e1 /= np.hypot(e1[:, 0], e1[:, 1])[:, None]
-    e2 /= np.hypot(e2[:, 0], e2[:, 1])[:, None]
-    c = corners_px - origin
-    s, t = _PROBE_ST[:, 0], _PROBE_ST[:, 1]
-    i = np.rint(c[:, :1] + s * e1[:, :1] + t * e2[:, :1]).astype(int)
-    j = np.rint(c[:, 1:] + s * e1[:, 1:] + t * e2[:, 1:]).astype(int)
+    fall on the part (on plain floats: 4 corners of 9 probes each)."""
+    q = corners_px.tolist()
+    ox, oy = origin.tolist()
     mh, mw = part_mask.shape
-    inside = (i >= 0) & (i < mw) & (j >= 0) & (j < mh)
-    on_part = (part_mask[np.clip(j, 0, mh - 1), np.clip(i, 0, mw - 1)] > 0) & inside
-    u, v = corners_px[:, 0], corners_px[:, 1]
-    in_image = (u >= _BORDER_PX) & (u <= w - 1 - _BORDER_PX) & (v >= _BORDER_PX) & (v <= h - 1 - _BORDER_PX)
-    return on_part.all(axis=1) & in_image
+    out = []
+    for k in range(4):
+        u, v = q[k]
+        (au, av), (bu, bv) = q[_NEXT[k]], q[k - 1]
+        e1u, e1v = au - u, av - v
+        n1 = math.hypot(e1u, e1v)
+        e1u, e1v = e1u / n1, e1v / n1
+        e2u, e2v = bu - u, bv - v
+        n2 = math.hypot(e2u, e2v)
+        e2u, e2v = e2u / n2, e2v / n2
+        ok = _BORDER_PX <= u <= w - 1 - _BORDER_PX and _BORDER_PX <= v <= h - 1 - _BORDER_PX
+        cu, cv = u - ox, v - oy
+        for s, t in _PROBE_ST_LIST:
+            if not ok:
+                break
+            i = round(cu + s * e1u + t * e2u)  # half to even, as np.rint
+            j = round(cv + s * e1v + t * e2v)
+            ok = 0 <= i < mw and 0 <= j < mh and bool(part_mask[j, i])
+        out.append(ok)
+    return np.array(out)
 
 
 def _centroid(mask: np.ndarray):
@@ -682,9 +721,9 @@ def _check_metric(H: np.ndarray, model: PartModel) -> None:
     quadrilateral of another shape (the part cut by an occluder, merged with a neighbour, or the wrong corners)
     breaks both.
     """
-    h1, h2 = H[:, 0], H[:, 1]
-    n1, n2 = float(np.linalg.norm(h1)), float(np.linalg.norm(h2))
-    ratio, cosine = n1 / n2, float(h1 @ h2) / (n1 * n2)
+    (a0, b0, _), (a1, b1, _), (a2, b2, _) = H.tolist()
+    n1, n2 = math.sqrt(a0 * a0 + a1 * a1 + a2 * a2), math.sqrt(b0 * b0 + b1 * b1 + b2 * b2)
+    ratio, cosine = n1 / n2, (a0 * b0 + a1 * b1 + a2 * b2) / (n1 * n2)
     if abs(ratio - 1.0) > _METRIC_RATIO_TOL or abs(cosine) > _METRIC_COS_TOL:
         raise FeatureError(
             f"image: the {model.name}'s outline is not the image of a {model.size[0] * 1e3:.0f} x "
@@ -779,40 +818,55 @@ def _find_part(img: _Image, model: PartModel) -> PartFeatures:
         # Seen from the top side the model's corners run counter-clockwise, which image axes (v down) show
         # with a negative signed area: reverse (corner 0 stays; side k becomes side 3 - k).
         corners_n, perm = corners_n[[0, 3, 2, 1]], perm[[3, 2, 1, 0]]
-    feature_n = img.normalized_point(float(feature_px[0]), float(feature_px[1]))
-    predictions = _apply(_homography4(model.corners[:, :2], corners_n), _feature_candidates(model))
-    errors = np.hypot(predictions[:, 0] - feature_n[0], predictions[:, 1] - feature_n[1])
-    r = int(np.argmin(errors))
-    others = np.delete(predictions, r, axis=0) - predictions[r]
-    if errors[r] > _FEATURE_MATCH_RATIO * np.hypot(others[:, 0], others[:, 1]).min():
+    model_xy32, candidates, half, model_xy = _model_constants(model)
+    fu, fv = img.normalized_point(float(feature_px[0]), float(feature_px[1])).tolist()
+    predictions = _apply(cv2.getPerspectiveTransform(model_xy32, corners_n.astype(np.float32)), candidates).tolist()
+    errors = [math.hypot(pu - fu, pv - fv) for pu, pv in predictions]
+    r = errors.index(min(errors))
+    ru, rv = predictions[r]
+    nearest = min(math.hypot(pu - ru, pv - rv) for i, (pu, pv) in enumerate(predictions) if i != r)
+    if errors[r] > _FEATURE_MATCH_RATIO * nearest:
         raise FeatureError(f"image: the {model.name}'s asymmetric feature is not where its geometry puts it")
     # Label shift r: the image corner found at k + r is model corner k (and likewise for sides).
     shift = [(k + r) % 4 for k in range(4)]
     corners_n, perm = corners_n[shift], perm[shift]
     block_side = np.argsort(perm)  # the model side of each edge block
     step_limit = _TRANSFER_TOL_PX / float(img.K[0, 0])
-    half = np.abs(_FACE_NORMALS) @ (0.5 * np.array(model.size[:2]))  # the faces' distances from the centre
     first = True
     for _ in range(_TRANSFER_MAX_ITER):
         # The silhouette is the bottom edge (z = -thickness) along every side whose side face the camera sees
         # (it is outside that face's plane); the homography of the bottom plane into the top plane of a
         # monocular pose carries those points onto the top edge.
-        H = _homography4(model.corners[:, :2], corners_n)
-        R, t, p_PC = _camera_in_plane_frame(H)
-        sees = _FACE_NORMALS @ p_PC[:2] > half
+        H = cv2.getPerspectiveTransform(model_xy32, corners_n.astype(np.float32))
+        r1, r2, r3, t = _plane_pose(H)
+        # The camera's position in the part's plane frame is -R^T t: which side faces does it see?
+        px = -(r1[0] * t[0] + r1[1] * t[1] + r1[2] * t[2])
+        py = -(r2[0] * t[0] + r2[1] * t[1] + r2[2] * t[2])
+        sees = [py > half[0], -px > half[1], -py > half[2], px > half[3]]
+        any_seen = any(sees)
         ex, ey = tx, ty = edges.x, edges.y
-        if sees.any():
-            H_bottom = np.column_stack((R[:, 0], R[:, 1], t - model.size[2] * R[:, 2]))
-            T = (np.column_stack((R[:, 0], R[:, 1], t)) @ np.linalg.inv(H_bottom)).tolist()
-            pw = T[2][0] * ex + T[2][1] * ey + T[2][2]
-            moved = np.repeat(sees[block_side], edges.counts)
-            tx = np.where(moved, (T[0][0] * ex + T[0][1] * ey + T[0][2]) / pw, ex)
-            ty = np.where(moved, (T[1][0] * ex + T[1][1] * ey + T[1][2]) / pw, ey)
-        if sees.any() and first:
+        if any_seen:
+            thick = model.size[2]
+            P = np.array([[r1[0], r2[0], t[0]], [r1[1], r2[1], t[1]], [r1[2], r2[2], t[2]]])
+            H_bottom = P.copy()
+            H_bottom[:, 2] -= [thick * r3[0], thick * r3[1], thick * r3[2]]
+            T = (P @ np.linalg.inv(H_bottom)).tolist()
+            if all(sees):
+                pw = T[2][0] * ex + T[2][1] * ey + T[2][2]
+                tx = (T[0][0] * ex + T[0][1] * ey + T[0][2]) / pw
+                ty = (T[1][0] * ex + T[1][1] * ey + T[1][2]) / pw
+            else:
+                moved = np.repeat(np.array(sees)[block_side], edges.counts)
+                tx, ty = ex.copy(), ey.copy()
+                mx, my = ex[moved], ey[moved]
+                pw = T[2][0] * mx + T[2][1] * my + T[2][2]
+                tx[moved] = (T[0][0] * mx + T[0][1] * my + T[0][2]) / pw
+                ty[moved] = (T[1][0] * mx + T[1][1] * my + T[1][2]) / pw
+        if any_seen and first:
             first = False
             # Near a corner the silhouette may turn along the box's vertical edge, whose image is as long as
             # the top and bottom corners are apart: leave out the points that close to the corners.
-            bottom = _apply(H_bottom, model.corners[:, :2])
+            bottom = _apply(H_bottom, model_xy)
             rise = np.hypot(*(bottom - corners_n).T) + _CORNER_CLEARANCE_PX * limit / _TRIM_PX
             side = np.repeat(block_side, edges.counts)
             a, b = corners_n[side], corners_n[(side + 1) % 4]
@@ -823,9 +877,9 @@ def _find_part(img: _Image, model: PartModel) -> PartFeatures:
             edges.keep = edges.keep * clear
         lines = edges.fit(tx, ty)[perm]
         corners_n, previous = _corners_from_lines(lines), corners_n
-        if not sees.any() or np.abs(corners_n - previous).max() < step_limit:
+        if not any_seen or np.abs(corners_n - previous).max() < step_limit:
             break
-    _check_metric(_homography4(model.corners[:, :2], corners_n), model)
+    _check_metric(cv2.getPerspectiveTransform(model_xy32, corners_n.astype(np.float32)), model)
     residual = edges.residuals(lines[block_side], tx, ty) / limit * _TRIM_PX
     kept = np.add.reduceat(edges.keep, edges.starts)
     rms = np.sqrt(np.add.reduceat(edges.keep * residual * residual, edges.starts) / np.maximum(kept, 1.0))

@@ -187,10 +187,42 @@ def _intrinsics(K, name: str) -> np.ndarray:
     return K
 
 
+def _normalized_few(uv: np.ndarray, K, dist):
+    """:func:`_normalized` of a few points on plain floats (the same steps and checks), or None where the
+    vectorised path or the camera model's solver must decide."""
+    (fx, _, cx), (_, fy, cy), _ = K.tolist()
+    q1, q2 = dist
+    pts = [((u - cx) / fx, (v - cy) / fy) for u, v in uv.tolist()]
+    if q1 == 0.0 and q2 == 0.0:
+        return np.array(pts)
+    r_d = [math.sqrt(x * x + y * y) for x, y in pts]
+    r = list(r_d)
+    for steps in (3, 3):
+        for i, rd in enumerate(r_d):
+            ri = r[i]
+            for _ in range(steps):
+                s = ri * ri
+                ri = ri - (ri * (1.0 + s * (q1 + q2 * s)) - rd) / (1.0 + s * (3.0 * q1 + 5.0 * q2 * s))
+            r[i] = ri
+        out, ok = [], True
+        for (x, y), ri, rd in zip(pts, r, r_d, strict=True):
+            s = ri * ri
+            f = 1.0 + s * (q1 + q2 * s)
+            ok = ok and abs(ri * f - rd) <= 1e-13 and 1.0 + s * (3.0 * q1 + 5.0 * q2 * s) > 0
+            out.append((x / f, y / f))
+        if ok:
+            return np.array(out)
+    return None
+
+
 def _normalized(uv: np.ndarray, K, dist, name: str) -> np.ndarray:
     """Undistorted normalised coordinates of pixels: Newton's method on the radius (converged to 1e-15 within
     a few steps for the usual lenses), else the camera model's safeguarded solver (which also reports pixels
     where the distortion is not invertible)."""
+    if len(uv) <= 8:
+        out = _normalized_few(uv, K, dist)
+        if out is not None:
+            return out
     x = (uv[:, 0] - K[0, 2]) / K[0, 0]
     y = (uv[:, 1] - K[1, 2]) / K[1, 1]
     q1, q2 = dist
@@ -483,8 +515,7 @@ def _exp_so3(w0: float, w1: float, w2: float) -> np.ndarray:
     ])
 
 
-_CROSS_A = [1, 2, 0]
-_CROSS_B = [2, 0, 1]
+_CROSS = [1, 2, 0, 1]
 
 
 def _gauss_newton(R, t, p_SQ, xy_L, xy_R, f_L, f_R, X_RL, max_iter: int = 12):
@@ -507,7 +538,9 @@ def _gauss_newton(R, t, p_SQ, xy_L, xy_R, f_L, f_R, X_RL, max_iter: int = 12):
                           np.broadcast_to(eye[1], (n, 3)), np.broadcast_to(R_RL[1], (n, 3))))
     M_2 = np.concatenate((np.broadcast_to(eye[2], (n, 3)), np.broadcast_to(R_RL[2], (n, 3))))
     M_2 = np.concatenate((M_2, M_2))
+    f2 = f.reshape(2, 2 * n)  # the u rows' and the v rows' focal lengths, each over the 2n points
     J = np.empty((4 * n, 6))
+    J_w = J[:, :3].reshape(4, n, 3)  # a view: the rotation columns, block by block (uL, uR, vL, vR)
     p = np.empty((2 * n, 3))
     cost0 = None
     for _ in range(max_iter):
@@ -515,7 +548,7 @@ def _gauss_newton(R, t, p_SQ, xy_L, xy_R, f_L, f_R, X_RL, max_iter: int = 12):
         np.add(a, t, out=p[:n])
         np.add(p[:n] @ R_RL.T, t_RL, out=p[n:])
         iz = 1.0 / p[:, 2]
-        w = np.concatenate((p[:, 0] * iz, p[:, 1] * iz))
+        w = (p[:, :2] * iz[:, None]).T.ravel()
         r = f * (w - m)
         cost = float(r @ r)
         if cost0 is None:
@@ -523,13 +556,18 @@ def _gauss_newton(R, t, p_SQ, xy_L, xy_R, f_L, f_R, X_RL, max_iter: int = 12):
         elif cost > cost0 * (1.0 + 1e-9) + 1e-24:
             return None
         h = J[:, 3:]
-        np.multiply((f * np.concatenate((iz, iz)))[:, None], M_k - w[:, None] * M_2, out=h)
-        a4 = np.concatenate((a, a, a, a))
-        np.subtract(a4[:, _CROSS_A] * h[:, _CROSS_B], a4[:, _CROSS_B] * h[:, _CROSS_A], out=J[:, :3])
+        np.multiply((f2 * iz).reshape(-1, 1), M_k - w[:, None] * M_2, out=h)
+        # a x h row by row, from the columns (1, 2, 0, 1) of each: a1 h2 - a2 h1, a2 h0 - a0 h2, a0 h1 - a1 h0
+        # (every block of n rows has the same model points a).
+        ae = a[:, _CROSS]
+        he = h[:, _CROSS].reshape(4, n, 4)
+        np.subtract(ae[:, :3] * he[..., 1:], ae[:, 1:] * he[..., :3], out=J_w)
         ok, step = cv2.solve(J.T @ J, (J.T @ r)[:, None], flags=cv2.DECOMP_CHOLESKY)
-        if not ok or not np.isfinite(step).all():
+        if not ok:
             return None
         s0, s1, s2, s3, s4, s5 = (-step[:, 0]).tolist()
+        if not all(map(math.isfinite, (s0, s1, s2, s3, s4, s5))):
+            return None
         R, t = _exp_so3(s0, s1, s2) @ R, t + (s3, s4, s5)
         if max(abs(s0), abs(s1), abs(s2), abs(s3), abs(s4), abs(s5)) < 1e-9:
             np.add(p_SQ @ R.T, t, out=p[:n])

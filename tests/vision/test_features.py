@@ -307,3 +307,41 @@ def test_feature_candidates_rotate_the_rectangle_onto_itself():
     for r in range(4):
         np.testing.assert_allclose(candidates[r], np.linalg.matrix_power(P1, r) @ parts.SHELL_WINDOW_CENTER)
     assert math.isclose(np.linalg.norm(candidates[2] + candidates[0]), 0.0, abs_tol=1e-15)
+
+
+def test_block_line_fits_match_total_least_squares_per_side():
+    # The one-pass fit of the 4 edge blocks (plain-float moments) is the SVD line fit of each block's kept points.
+    rng = np.random.default_rng(7)
+    counts = np.array([40, 25, 37, 19])
+    angles = [0.3, 1.9, 3.4, 4.9]
+    xs, ys = [], []
+    for n, a in zip(counts, angles, strict=True):
+        t = rng.uniform(-50, 50, n)
+        xs.append(100 + t * math.cos(a) + rng.normal(0, 0.3, n))
+        ys.append(80 + t * math.sin(a) + rng.normal(0, 0.3, n))
+    edges = features._Edges(np.concatenate(xs), np.concatenate(ys), counts)
+    edges.keep = (rng.random(counts.sum()) > 0.2).astype(float)
+    lines = edges.fit()
+    start = 0
+    for k, n in enumerate(counts):
+        kept = edges.keep[start:start + n] > 0
+        ref = features._fit_line(np.column_stack((xs[k][kept], ys[k][kept])))
+        sign = 1.0 if ref[:2] @ lines[k, :2] > 0 else -1.0
+        np.testing.assert_allclose(lines[k], sign * ref, atol=1e-9)
+        start += n
+
+
+def test_corner_visibility_matches_the_probe_rule():
+    # Corner k is visible when it is inside the image and the 9 probes (2, 4, 6 px along each side, rounded half
+    # to even) fall on the part's mask; an occluder over one corner hides that corner alone.
+    mask = np.zeros((120, 200), np.uint8)
+    cv2.fillConvexPoly(mask, np.array([[20, 15], [180, 25], [170, 105], [25, 95]], np.int32), 255)
+    origin = np.array([100.0, 50.0])
+    corners = np.array([[20.0, 15.0], [180.0, 25.0], [170.0, 105.0], [25.0, 95.0]]) + 0.3 + origin
+    assert features._corner_visibility(mask, origin, corners, W, H).tolist() == [True] * 4
+    hidden = mask.copy()
+    hidden[85:, 150:] = 0
+    assert features._corner_visibility(hidden, origin, corners, W, H).tolist() == [True, True, False, True]
+    # Out of the image (the border margin) or off the mask's box: not visible.
+    assert not features._corner_visibility(mask, origin, corners, 120, H)[1]
+    assert not features._corner_visibility(mask, origin - 300.0, corners - 300.0, W, H).any()
