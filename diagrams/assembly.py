@@ -19,7 +19,7 @@ from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.primitives import ConstantValueSource
 
 from eyehand.diagrams.beliefs import believed_calibration
-from eyehand.diagrams.cell import camera_mounting, cell_models, make_cell_diagram
+from eyehand.diagrams.cell import camera_mounting, cell_models, export_outputs_of, make_cell_diagram
 from eyehand.diagrams.perception import DEFAULT_LATENCY_S, add_perception
 from eyehand.diagrams.scenario import Scenario, pose
 from eyehand.systems.pbvs_pi_controller import PbvsPiController
@@ -47,9 +47,7 @@ def make_assembly_diagram(scenario: Scenario, *, meshcat: Meshcat | None = None,
                                 X_WL_port=believed.get_output_port())
     builder.Connect(perception.shell_pose.world_pose_output_port(), cell.GetInputPort("supervisor.X_WS"))
     builder.Connect(perception.phone_pose.world_pose_output_port(), cell.GetInputPort("supervisor.X_WP"))
-    for i in range(cell.num_output_ports()):
-        port = cell.get_output_port(i)
-        builder.ExportOutput(port, port.get_name())
+    export_outputs_of(builder, cell)
     for part, est, frame in (("shell", perception.shell_pose, "S"), ("phone", perception.phone_pose, "P")):
         builder.ExportOutput(est.valid_output_port(), f"perception.{part}_valid")
         builder.ExportOutput(est.world_pose_output_port(), f"perception.X_W{frame}_hat")
@@ -86,9 +84,7 @@ def make_pbvs_diagram(scenario: Scenario, *, meshcat: Meshcat | None = None) -> 
     builder.Connect(perception.target_pose.valid_output_port(), controller.valid_input_port())
     builder.Connect(cell.GetOutputPort("arm.X_WG"), controller.X_WG_input_port())
     builder.Connect(controller.V_WG_command_output_port(), cell.GetInputPort("arm.V_WG_command"))
-    for i in range(cell.num_output_ports()):
-        port = cell.get_output_port(i)
-        builder.ExportOutput(port, port.get_name())
+    export_outputs_of(builder, cell)
     builder.ExportOutput(controller.error_output_port(), "pbvs.error")
     builder.ExportOutput(controller.holding_output_port(), "pbvs.holding")
     builder.ExportOutput(perception.target_pose.X_CO_hat_output_port(), "perception.X_LO_hat")

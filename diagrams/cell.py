@@ -393,6 +393,13 @@ def make_simulator(diagram: Diagram, *, integrator_accuracy: float = 1e-4) -> Si
     return simulator
 
 
+def export_outputs_of(builder: DiagramBuilder, system) -> None:
+    """Exports every output port of ``system`` (a cell inside a bigger Diagram) under its own name."""
+    for i in range(system.num_output_ports()):
+        port = system.get_output_port(i)
+        builder.ExportOutput(port, port.get_name())
+
+
 def cell_of(diagram: Diagram) -> Diagram:
     """The cell Diagram itself, or the one a bigger Diagram holds as its subsystem "cell"."""
     return diagram.GetSubsystemByName("cell") if diagram.HasSubsystemNamed("cell") else diagram

@@ -45,7 +45,7 @@ from pydrake.geometry import Meshcat
 from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.primitives import ConstantValueSource
 
-from eyehand.diagrams.cell import camera_intrinsics, camera_mounting, cell_models, make_cell_diagram
+from eyehand.diagrams.cell import camera_intrinsics, camera_mounting, cell_models, export_outputs_of, make_cell_diagram
 from eyehand.diagrams.scenario import Scenario
 from eyehand.systems.feature_extractor import FeatureExtractor
 from eyehand.systems.planar_pose_estimator import PlanarPoseEstimator
@@ -186,9 +186,7 @@ def make_perception_diagram(scenario: Scenario, *, calibration=None, latency_s: 
     for i in range(cell.num_input_ports()):
         port = cell.get_input_port(i)
         builder.ExportInput(port, port.get_name())
-    for i in range(cell.num_output_ports()):
-        port = cell.get_output_port(i)
-        builder.ExportOutput(port, port.get_name())
+    export_outputs_of(builder, cell)
     for part, est, frame in (("shell", systems.shell_pose, "S"), ("phone", systems.phone_pose, "P")):
         builder.ExportOutput(est.pose_output_port(), f"perception.X_L{frame}_hat")
         builder.ExportOutput(est.world_pose_output_port(), f"perception.X_W{frame}_hat")
