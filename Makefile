@@ -27,9 +27,11 @@ $(STAMP): pyproject.toml
 	@touch $(STAMP)
 
 demo: system-deps $(STAMP)
-	$(VENV)/bin/eyehand snapshot arm6-eye-to-hand --out $(OUT)
-	$(VENV)/bin/eyehand describe arm6-eye-to-hand --out $(OUT)
-	@echo "demo outputs are in $(OUT)/ (left.png, right.png, truth.json, diagram.json, diagram.png)"
+	$(VENV)/bin/eyehand snapshot pick-place-truth --out $(OUT)
+	$(VENV)/bin/eyehand describe pick-place-truth --out $(OUT)
+	$(VENV)/bin/eyehand run pick-place-truth --out $(OUT)
+	@echo "demo outputs are in $(OUT)/: left.png, right.png, cell.png, truth.json (what the cameras see at t = 0),"
+	@echo "  diagram.json, diagram.png (the Diagram), report.json, plots.png, replay.html (the pick and place)"
 
 test: system-deps $(STAMP)
 	$(VENV)/bin/ruff check .
