@@ -33,3 +33,15 @@ def scenario_from(text: str, **camera_overrides):
 
     scenario = load_scenario_text(text)
     return dc.replace(scenario, cameras=dc.replace(scenario.cameras, **camera_overrides)).validate()
+
+
+def pose_xyz_rpy(xyz, rpy):
+    """A 4x4 pose from a position (m) and X-Y-Z fixed angles (rad), for tests of the vision layer."""
+    import numpy as np
+
+    from eyehand.vision.stereo import rotation_from_fixed_angles_xyz
+
+    X = np.eye(4)
+    X[:3, :3] = rotation_from_fixed_angles_xyz(*rpy)
+    X[:3, 3] = xyz
+    return X

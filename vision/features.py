@@ -72,6 +72,7 @@ import cv2
 import numpy as np
 
 from eyehand.vision import parts
+from eyehand.vision.calibration import CalibrationError, estimate_homography
 from eyehand.vision.camera_model import distort_normalized, pixels_to_normalized
 
 __all__ = [
@@ -443,28 +444,6 @@ _NEXT = [1, 2, 3, 0]  # index of the next of 4 corners
 def _signed_area(q: np.ndarray) -> float:
     x, y = q[:, 0], q[:, 1]
     return 0.5 * float(np.dot(x, y[_NEXT]) - np.dot(x[_NEXT], y))
-
-
-def _homography(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
-    """3x3 H with dst ~ H src, from N >= 4 point pairs (DLT on Hartley-normalised points)."""
-
-    def normaliser(p):
-        c = p.mean(axis=0)
-        s = np.sqrt(2.0) / max(float(np.mean(np.linalg.norm(p - c, axis=1))), 1e-300)
-        return np.array([[s, 0, -s * c[0]], [0, s, -s * c[1]], [0, 0, 1.0]])
-
-    Ts, Td = normaliser(src), normaliser(dst)
-    s = src @ Ts[:2, :2].T + Ts[:2, 2]
-    d = dst @ Td[:2, :2].T + Td[:2, 2]
-    n = len(s)
-    A = np.zeros((2 * n, 9))
-    A[0::2, 0:2], A[0::2, 2] = s, 1.0
-    A[0::2, 6:8], A[0::2, 8] = -d[:, :1] * s, -d[:, 0]
-    A[1::2, 3:5], A[1::2, 5] = s, 1.0
-    A[1::2, 6:8], A[1::2, 8] = -d[:, 1:] * s, -d[:, 1]
-    _, _, vt = np.linalg.svd(A)
-    H = np.linalg.inv(Td) @ vt[-1].reshape(3, 3) @ Ts
-    return H / H[2, 2] if abs(H[2, 2]) > 1e-300 else H
 
 
 def _apply(H: np.ndarray, xy: np.ndarray) -> np.ndarray:
@@ -1005,7 +984,10 @@ def _identify_dots(img: _Image, uv: np.ndarray, size: np.ndarray) -> PartFeature
         found = match >= 0
         if found.sum() < 4:
             raise FeatureError("image: fewer than 4 dots of the target's grid")
-        H = _homography(model_xy[found], xy[match[found]])
+        try:  # the DLT of calibration (Zhang's first step), without its refinement
+            H = estimate_homography(model_xy[found], xy[match[found]], refine=False, name="dots")
+        except CalibrationError as e:
+            raise FeatureError(f"image: the dots do not form the target's grid ({e})") from None
         predicted = _apply(H, model_xy)
     residual = np.linalg.norm(predicted - np.where(match[:, None] >= 0, xy[np.maximum(match, 0)], predicted), axis=1)
     scale = float(img.K[0, 0])

@@ -12,8 +12,9 @@ from eyehand.systems.pbvs_pi_controller import PbvsPiController
 
 def test_pbvs_pi_holds_the_target_at_its_desired_pose():
     # From about 100 mm and 10 deg off, PBVS-PI with the dot target's planar pose (640x480, 20 Hz) brings the
-    # target within 1 mm and 0.5 deg of (0, 0, 300 mm) in the camera in 5 s (measured 0.2-0.5 mm, < 0.2 deg:
-    # the P part converges as exp(-1.5 t), the rest is the pose estimate's error).
+    # target within 1 mm and 0.5 deg of (0, 0, 300 mm) in the camera in 5 s (measured with `eyehand run
+    # seed001-pbvs`: 0.89 mm, 0.15 deg; 0.53 mm at 4 s: the loop settles slowly under the integrator and the
+    # pose estimate's error, so the 1 mm bound has little margin; the run is deterministic).
     r = run_scenario(load_scenario("seed001-pbvs"), name="seed001-pbvs")
     assert r["success"], r
     assert r["final_pose_error_mm"] <= 1.0 and r["final_pose_error_deg"] <= 0.5

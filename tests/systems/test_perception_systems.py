@@ -16,6 +16,7 @@ from eyehand.vision import parts
 from eyehand.vision.camera_model import intrinsic_matrix, project_points, transform_points
 from eyehand.vision.features import dot_target_points, find_features
 from eyehand.vision.stereo import StereoRig, rotation_from_fixed_angles_xyz
+from tests.conftest import pose_xyz_rpy
 from tests.vision.test_features import DIST, K, scene
 
 PERIOD = 0.05
@@ -42,11 +43,7 @@ def _rgba(rgb):
     return image
 
 
-def _pose(xyz, rpy):
-    X = np.eye(4)
-    X[:3, :3] = rotation_from_fixed_angles_xyz(*rpy)
-    X[:3, 3] = xyz
-    return X
+_pose = pose_xyz_rpy
 
 
 def _rigid(X):

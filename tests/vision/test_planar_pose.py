@@ -18,6 +18,7 @@ from eyehand.vision.planar_pose import (
     residuals_and_jacobian,
 )
 from eyehand.vision.stereo import rotation_from_fixed_angles_xyz
+from tests.conftest import pose_xyz_rpy
 
 K = intrinsic_matrix(600.0, 620.0, 321.0, 238.5)
 DIST = (-0.12, 0.05)
@@ -26,11 +27,7 @@ DIST = (-0.12, 0.05)
 EXACT = 1e-9
 
 
-def _pose(xyz, rpy):
-    X = np.eye(4)
-    X[:3, :3] = rotation_from_fixed_angles_xyz(*rpy)
-    X[:3, 3] = xyz
-    return X
+_pose = pose_xyz_rpy
 
 
 def _random_pose(rng):

@@ -23,6 +23,7 @@ from eyehand.vision.stereo import (
     triangulate,
     triangulate_normalized,
 )
+from tests.conftest import pose_xyz_rpy
 
 K = intrinsic_matrix(600.0, 600.0, 319.5, 239.5)
 K_R = intrinsic_matrix(610.0, 605.0, 322.0, 236.0)
@@ -31,11 +32,7 @@ K_R = intrinsic_matrix(610.0, 605.0, 322.0, 236.0)
 EXACT = 1e-9
 
 
-def _pose(xyz, rpy):
-    X = np.eye(4)
-    X[:3, :3] = rotation_from_fixed_angles_xyz(*rpy)
-    X[:3, 3] = xyz
-    return X
+_pose = pose_xyz_rpy
 
 
 def _rig(rng, dist=(-0.1, 0.03)):
