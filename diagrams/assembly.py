@@ -22,6 +22,7 @@ from eyehand.diagrams.beliefs import believed_calibration
 from eyehand.diagrams.cell import camera_mounting, cell_models, export_outputs_of, make_cell_diagram
 from eyehand.diagrams.perception import DEFAULT_LATENCY_S, add_perception
 from eyehand.diagrams.scenario import Scenario, pose
+from eyehand.systems.ibvs_controller import IbvsController
 from eyehand.systems.pbvs_pi_controller import PbvsPiController
 
 
@@ -37,16 +38,37 @@ def make_assembly_diagram(scenario: Scenario, *, meshcat: Meshcat | None = None,
     Returns:
         A Diagram named "assembly" with subsystem "cell" and the perception systems.
     """
-    if scenario.task != "look_then_move":
-        raise ValueError(f"task: make_assembly_diagram builds 'look_then_move' (got {scenario.task!r})")
+    if scenario.task not in ("look_then_move", "look_and_move"):
+        raise ValueError(f"task: make_assembly_diagram builds 'look_then_move' or 'look_and_move' "
+                         f"(got {scenario.task!r})")
     builder = DiagramBuilder()
     cell = builder.AddNamedSystem("cell", make_cell_diagram(scenario, meshcat=meshcat))
     rig, X_WL_believed, _ = believed_calibration(cell, scenario)
+    rig = calibration or rig
     believed = builder.AddNamedSystem("believed_X_WL", ConstantValueSource(AbstractValue.Make(X_WL_believed)))
-    perception = add_perception(builder, cell, scenario, calibration=calibration or rig,
-                                X_WL_port=believed.get_output_port())
+    closed_loop = scenario.task == "look_and_move"
+    perception = add_perception(builder, cell, scenario, calibration=rig, X_WL_port=believed.get_output_port(),
+                                marks=closed_loop)
     builder.Connect(perception.shell_pose.world_pose_output_port(), cell.GetInputPort("supervisor.X_WS"))
     builder.Connect(perception.phone_pose.world_pose_output_port(), cell.GetInputPort("supervisor.X_WP"))
+    if closed_loop:
+        o = scenario.ibvs
+        period = 1.0 / scenario.cameras.fps
+        servo = builder.AddNamedSystem("ibvs", IbvsController(
+            rig=rig, X_WL=X_WL_believed, period_s=period, offset_s=2 * DEFAULT_LATENCY_S, gain=o.gain,
+            interaction=o.interaction, scheme=o.scheme, hover_m=o.hover_m, tol_px=o.tol_px, stage_px=o.stage_px,
+            v_max=o.v_max, w_max=o.w_max, latch_until_s=scenario.supervisor.look_time))
+        for side, extractor in (("left", perception.left_features), ("right", perception.right_features)):
+            builder.Connect(extractor.uv_px_output_port("marks"), servo.marks_uv_px_input_port(side))
+            builder.Connect(extractor.visible_output_port("marks"), servo.marks_visible_input_port(side))
+        builder.Connect(perception.phone_pose.X_LP_hat_output_port(), servo.X_LP_hat_input_port())
+        builder.Connect(perception.phone_pose.valid_output_port(), servo.phone_valid_input_port())
+        builder.Connect(cell.GetOutputPort("arm.X_WG"), servo.X_WG_input_port())
+        builder.Connect(cell.GetOutputPort("supervisor.servo_enable"), servo.enable_input_port())
+        builder.Connect(servo.V_WG_command_output_port(), cell.GetInputPort("arm.V_WG_command"))
+        builder.Connect(servo.converged_output_port(), cell.GetInputPort("supervisor.servo_converged"))
+        for name in ("error_px", "converged", "holding", "stage"):
+            builder.ExportOutput(servo.GetOutputPort(name), f"ibvs.{name}")
     export_outputs_of(builder, cell)
     for part, est, frame in (("shell", perception.shell_pose, "S"), ("phone", perception.phone_pose, "P")):
         builder.ExportOutput(est.valid_output_port(), f"perception.{part}_valid")
@@ -96,7 +118,7 @@ def make_pbvs_diagram(scenario: Scenario, *, meshcat: Meshcat | None = None) -> 
 
 def make_task_diagram(scenario: Scenario, *, meshcat: Meshcat | None = None) -> Diagram:
     """The Diagram that runs ``scenario``'s task: the assembly or PBVS Diagram for vision tasks, else the cell."""
-    if scenario.task == "look_then_move":
+    if scenario.task in ("look_then_move", "look_and_move"):
         return make_assembly_diagram(scenario, meshcat=meshcat)
     if scenario.task == "pbvs_track":
         return make_pbvs_diagram(scenario, meshcat=meshcat)

@@ -20,7 +20,7 @@ Exported ports (stable names):
 ``arm.state``               arm joint state [q (rad); v (rad/s)]
 ``arm.X_WG``                RigidTransform, measured tool pose (m)
 ``suction.status``          [sealed, gap (m), pull (N), tilt (rad), part index or -1]
-``supervisor.phase``        phase index into eyehand.systems.supervisor.PHASES ("pick_place_truth" only)
+``supervisor.phase``        phase index into eyehand.systems.supervisor.PHASES (tasks with a supervisor)
 ``scene_graph.query_object`` QueryObject, for users adding their own sensors
 =========================== ====================================================================
 
@@ -28,7 +28,9 @@ The camera ports are absent when ``cameras.enabled`` is false. With task "calibr
 input port, ``arm.X_WG_command`` (RigidTransform, the tool pose to go to), which the caller fixes. With task
 "look_then_move" it has two, ``supervisor.X_WS`` and ``supervisor.X_WP`` (the believed poses of the shell and
 phone in W), which :func:`eyehand.diagrams.assembly.make_assembly_diagram` feeds from perception. With task
-"pbvs_track" the inner loop takes a twist, ``arm.V_WG_command`` ([w; v] of G in W), fed by the PBVS controller. Simulate
+"pbvs_track" the inner loop takes a twist, ``arm.V_WG_command`` ([w; v] of G in W), fed by the PBVS controller.
+Task "look_and_move" has the look_then_move inputs plus ``arm.V_WG_command`` (the place servo's twist, used
+while the supervisor's ``supervisor.servo_enable`` output is 1) and ``supervisor.servo_converged``. Simulate
 with :func:`make_simulator`, which also switches the weld constraint in the "weld" suction mode.
 """
 
@@ -261,7 +263,7 @@ def make_cell_diagram(scenario: Scenario, *, meshcat: Meshcat | None = None) -> 
     control_plant = make_arm_control_plant(scenario)
     q0 = solve_start_configuration(scenario, control_plant)
     plant.SetDefaultPositions(models.arm, q0)
-    command = "twist" if scenario.task == "pbvs_track" else "pose"
+    command = {"pbvs_track": "twist", "look_and_move": "switched"}.get(scenario.task, "pose")
     inner_loop = builder.AddNamedSystem(
         "inner_loop", InnerLoop(control_plant, q_nominal=q0, command=command, gains=scenario.inner_loop))
     builder.Connect(plant.get_state_output_port(models.arm), inner_loop.arm_state_input_port())
@@ -289,8 +291,11 @@ def make_cell_diagram(scenario: Scenario, *, meshcat: Meshcat | None = None) -> 
         else:
             builder.ExportInput(inner_loop.X_WG_command_input_port(), "arm.X_WG_command")
     else:
+        params = scenario.supervisor
+        if scenario.task == "look_and_move":  # the align phase is the place servo, hovering ibvs.hover_m up
+            params = dc.replace(params, servo_place=True, align_height=scenario.ibvs.hover_m)
         supervisor = builder.AddNamedSystem("supervisor", Supervisor(
-            X_PS_seated=RigidTransform(X_PS_SEATED), params=scenario.supervisor))
+            X_PS_seated=RigidTransform(X_PS_SEATED), params=params))
         for name, body, port in (("shell_pose", shell_body, supervisor.X_WS_input_port()),
                                  ("phone_pose", plant.GetBodyByName("phone_body", models.phone),
                                   supervisor.X_WP_input_port())):
@@ -304,6 +309,11 @@ def make_cell_diagram(scenario: Scenario, *, meshcat: Meshcat | None = None) -> 
         builder.Connect(gripper.status_output_port(), supervisor.suction_status_input_port())
         builder.Connect(supervisor.X_WG_command_output_port(), inner_loop.X_WG_command_input_port())
         builder.Connect(supervisor.suction_command_output_port(), gripper.suction_command_input_port())
+        if scenario.task == "look_and_move":  # the place servo (eyehand.diagrams.assembly) drives the align phase
+            builder.Connect(supervisor.servo_enable_output_port(), inner_loop.twist_active_input_port())
+            builder.ExportInput(inner_loop.V_WG_command_input_port(), "arm.V_WG_command")
+            builder.ExportInput(supervisor.servo_converged_input_port(), "supervisor.servo_converged")
+            builder.ExportOutput(supervisor.servo_enable_output_port(), "supervisor.servo_enable")
 
     if scenario.cameras.enabled:
         add_renderer(scene_graph, choose_renderer(scenario.cameras.renderer))

@@ -81,7 +81,8 @@ def true_stereo_calibration(cell: Diagram, scenario: Scenario) -> StereoRig:
 
 
 def add_perception(builder: DiagramBuilder, cell: Diagram, scenario: Scenario, *, calibration=None,
-                   latency_s: float = DEFAULT_LATENCY_S, refine: bool = True, X_WL_port=None) -> PerceptionSystems:
+                   latency_s: float = DEFAULT_LATENCY_S, refine: bool = True, X_WL_port=None,
+                   marks: bool = False) -> PerceptionSystems:
     """Adds the perception systems to ``builder`` and connects them to ``cell`` (already added to it).
 
     Args:
@@ -94,6 +95,7 @@ def add_perception(builder: DiagramBuilder, cell: Diagram, scenario: Scenario, *
         refine: refine the seed methods' closed forms by reprojection error (see the estimators).
         X_WL_port: the output port giving the pose of L in W that the estimators believe (a calibration's, for
             controllers); default the cell's true ``camera.X_WL``.
+        marks: the extractors also find the shell's servo marks (target "marks", for the closed-loop place).
 
     Returns:
         The added systems.
@@ -108,11 +110,12 @@ def add_perception(builder: DiagramBuilder, cell: Diagram, scenario: Scenario, *
     rig = calibration if calibration is not None else true_stereo_calibration(cell, scenario)
     X_WL_port = X_WL_port if X_WL_port is not None else cell.GetOutputPort("camera.X_WL")
     has_target = scenario.X_WO is not None
+    extra = ("marks",) if marks else ()
     left_targets = ("shell", "phone", "dots") if has_target else ("shell", "phone")
     left = builder.AddNamedSystem("left_features", FeatureExtractor(
-        K=rig.K_left, dist=rig.dist_left, targets=left_targets, period_s=period))
+        K=rig.K_left, dist=rig.dist_left, targets=left_targets + extra, period_s=period))
     right = builder.AddNamedSystem("right_features", FeatureExtractor(
-        K=rig.K_right, dist=rig.dist_right, targets=("shell", "phone"), period_s=period))
+        K=rig.K_right, dist=rig.dist_right, targets=("shell", "phone") + extra, period_s=period))
     builder.Connect(cell.GetOutputPort("camera.left_image"), left.image_input_port())
     builder.Connect(cell.GetOutputPort("camera.right_image"), right.image_input_port())
     stereo_source = builder.AddNamedSystem("stereo_calibration", ConstantValueSource(AbstractValue.Make(rig)))

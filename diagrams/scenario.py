@@ -28,7 +28,7 @@ from eyehand.systems.supervisor import SupervisorParams
 SCENARIO_DIR = Path(__file__).parent / "scenarios"
 
 ARMS = ("arm6", "pa10")
-TASKS = ("hold", "pick_place_truth", "calibrate", "look_then_move", "pbvs_track")
+TASKS = ("hold", "pick_place_truth", "calibrate", "look_then_move", "look_and_move", "pbvs_track")
 SUCTION_MODES = ("force", "weld")
 MOUNTINGS = ("eye_to_hand", "eye_in_hand")
 RENDERERS = ("auto", "vtk", "gl")
@@ -97,6 +97,20 @@ class CalibrationError:
 
 
 @dc.dataclass
+class IbvsOptions:
+    """Task look_and_move: seed 000's binocular look-and-move place (eyehand.systems.ibvs_controller)."""
+
+    gain: float = 2.0  # k of u = -k L+ e (1/s)
+    interaction: str = "desired"  # the interaction matrix at the "current", "desired" or "mean" features
+    scheme: str = "staged"  # "staged" (left side with the left camera, then the right side) or "stacked"
+    hover_m: float = 0.002  # the servo's goal: the shell this far above its seat (m); then straight down
+    tol_px: float = 0.3  # converged when every task's RMS mark error is below this (pixels)
+    stage_px: float = 1.0  # the staged scheme moves to its second stage below this left-side error (pixels)
+    v_max: float = 0.05  # twist saturation, direction kept (m/s)
+    w_max: float = 0.3  # (rad/s)
+
+
+@dc.dataclass
 class Scenario:
     """One cell: arm, tool, table, phone body P, back shell S, optional dot target O and board K."""
 
@@ -129,7 +143,9 @@ class Scenario:
     # What drives the arm: "hold" keeps the start pose; "pick_place_truth" runs the Supervisor on true poses;
     # "calibrate" leaves the tool pose command as the Diagram's input port arm.X_WG_command (the calibration
     # procedures drive it); "look_then_move" runs the Supervisor on the stereo estimates (seed 000's open loop);
-    # "pbvs_track" holds the dot target O at X_CO_desired from the left camera with seed 001's PI controller.
+    # "look_and_move" is look_then_move with a visual servo for the place (seed 000's closed loop, options in
+    # ibvs); "pbvs_track" holds the dot target O at X_CO_desired from the left camera with seed 001's PI
+    # controller.
     task: str = "hold"
     # "force": the cup pulls with vacuum pressure x area (SuctionGripper); "weld": a weld constraint holds
     # the shell from the moment the cup seals (faster; needs the discrete plant).
@@ -142,6 +158,7 @@ class Scenario:
         default_factory=lambda: Transform(translation=[0.0, 0.0, 0.3], rotation=_rpy_deg([180, 0, 0])))
     pbvs_kp: float = 1.5
     pbvs_ki: float = 0.3
+    ibvs: IbvsOptions = dc.field(default_factory=IbvsOptions)
     # Calibration error of what the controllers believe (vision tasks).
     calibration_error: CalibrationError = dc.field(default_factory=CalibrationError)
     # Simulated time after which `eyehand run` stops if the task has not ended (s).
@@ -161,14 +178,21 @@ class Scenario:
         _check_choice("suction_mode", self.suction_mode, SUCTION_MODES)
         if self.task == "pbvs_track" and (self.X_WO is None or c.mounting != "eye_in_hand"):
             raise ScenarioError("task: pbvs_track needs the dot target (X_WO) and eye_in_hand cameras")
-        if self.task in ("look_then_move", "pbvs_track") and not c.enabled:
-            raise ScenarioError("cameras.enabled: look_then_move needs the cameras")
+        if self.task in ("look_then_move", "look_and_move", "pbvs_track") and not c.enabled:
+            raise ScenarioError(f"cameras.enabled: {self.task} needs the cameras")
+        if self.task == "look_and_move" and c.mounting != "eye_to_hand":
+            raise ScenarioError("task: look_and_move servos the carried shell in static cameras (eye_to_hand)")
+        _check_choice("ibvs.interaction", self.ibvs.interaction, ("current", "desired", "mean"))
+        _check_choice("ibvs.scheme", self.ibvs.scheme, ("staged", "stacked"))
+        for name in ("gain", "hover_m", "tol_px", "stage_px", "v_max", "w_max"):
+            _check_positive(f"ibvs.{name}", getattr(self.ibvs, name))
         if self.suction_mode == "weld" and self.plant_time_step == 0:
             raise ScenarioError("suction_mode: 'weld' needs a discrete plant (plant_time_step > 0)")
         for group in ("suction", "inner_loop", "supervisor"):
             for f in dc.fields(getattr(self, group)):
                 value = getattr(getattr(self, group), f.name)
-                _check_positive(f"{group}.{f.name}", value)
+                if not isinstance(value, bool):
+                    _check_positive(f"{group}.{f.name}", value)
         _check_positive("t_max", self.t_max)
         _check_positive("pbvs_kp", self.pbvs_kp)
         if not (math.isfinite(self.pbvs_ki) and self.pbvs_ki >= 0):

@@ -26,7 +26,8 @@ def part_poses(diagram: Diagram, context: Context) -> dict[str, np.ndarray]:
 
 
 def camera_truth(diagram: Diagram, context: Context) -> dict[str, dict]:
-    """For "left" and "right": K, dist [q1, q2], X_WC (4x4) of the images shown, and projected outlines.
+    """For "left" and "right": K, dist [q1, q2], X_WC (4x4) of the images shown, projected outlines and the shell's
+    servo marks (``shell_marks_px``).
 
     The corner pixels (4 x 2, OpenCV convention, lens distortion included) are those of the parts at the
     capture time of the images shown, in the order of :func:`eyehand.vision.parts.outline_corners`. They are
@@ -47,5 +48,7 @@ def camera_truth(diagram: Diagram, context: Context) -> dict[str, dict]:
                                    ("phone", "X_WP", parts.phone_corners())):
             p_CQ = transform_points(X_CW @ poses[key], corners)
             entry[f"{name}_corners_px"] = project_points(p_CQ, i.K, i.dist).tolist()
+        p_CM = transform_points(X_CW @ poses["X_WS"], parts.shell_marks())
+        entry["shell_marks_px"] = project_points(p_CM, i.K, i.dist).tolist()
         truth[side] = entry
     return truth

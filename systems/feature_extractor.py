@@ -8,9 +8,10 @@ from pydrake.systems.framework import BasicVector, LeafSystem
 from pydrake.systems.sensors import ImageRgba8U
 
 from eyehand.vision.features import USED_DOTS, find_features
+from eyehand.vision.marks import find_shell_marks
 
-# Features per target: 4 top-face corners for a part, the 8 used dots for the target.
-TARGET_SIZES = {"shell": 4, "phone": 4, "dots": len(USED_DOTS)}
+# Features per target: 4 top-face corners for a part, the 8 used dots for the target, the shell's 4 servo marks.
+TARGET_SIZES = {"shell": 4, "phone": 4, "dots": len(USED_DOTS), "marks": 4}
 
 
 class FeatureExtractor(LeafSystem):
@@ -37,7 +38,9 @@ class FeatureExtractor(LeafSystem):
     distorted image coordinates, as seen); ``<target>_visible``: N flags, 1 where the feature was found and
     checked, else 0, and then its pixels read 0. For "shell" and "phone" N = 4, the top-face corners in the
     order of ``eyehand.vision.parts.outline_corners``; for "dots" N = 8, the used dots in the order of
-    ``eyehand.vision.features.dot_target_points`` (see ``eyehand.vision.features`` for the method).
+    ``eyehand.vision.features.dot_target_points`` (see ``eyehand.vision.features`` for the method); for
+    "marks" N = 4, the shell's servo marks in the order of ``eyehand.vision.parts.shell_marks`` (see
+    ``eyehand.vision.marks``).
 
     Frames: none; pixels of the camera whose image comes in, with intrinsics K (pixels) and radial
     distortion (q1, q2) given to the constructor (they straighten edges before lines are fitted).
@@ -133,7 +136,10 @@ class FeatureExtractor(LeafSystem):
         image = self._image_port.Eval(context)
         values = np.zeros(discrete_state.get_vector(self._state_index).size())
         if image.width() > 0 and image.height() > 0:
-            found = find_features(image.data, self._K, self._dist, self.targets)
+            parts = tuple(t for t in self.targets if t != "marks")
+            found = find_features(image.data, self._K, self._dist, parts) if parts else {}
+            if "marks" in self.targets:
+                found["marks"] = find_shell_marks(image.data)
             for t, (start, n) in self._layout.items():
                 values[start:start + 2 * n] = found[t].uv_px.ravel()
                 values[start + 2 * n:start + 3 * n] = found[t].visible

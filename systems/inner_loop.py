@@ -36,7 +36,9 @@ class InnerLoop(LeafSystem):
         name: InnerLoop
         input_ports:
         - arm_state
-        - X_WG_command (command="pose") or V_WG_command (command="twist")
+        - X_WG_command (command "pose" or "switched")
+        - V_WG_command (command "twist" or "switched")
+        - twist_active (command "switched")
         output_ports:
         - arm_torque
         - X_WG
@@ -45,7 +47,9 @@ class InnerLoop(LeafSystem):
     Frames: W world (the arm base A is welded in it); G the tool frame (cup face).
 
     The commanded tool twist V_WG_command = [w; v] (rad/s, m/s, Drake order, expressed in W), or in "pose"
-    mode the twist that drives G towards X_WG_command (saturated proportional law), is turned into joint rates
+    mode the twist that drives G towards X_WG_command (saturated proportional law), or in "switched" mode the
+    twist while ``twist_active`` is 1 and the pose law otherwise (a visual servo taking over from a
+    supervisor's pose commands), is turned into joint rates
     qdot_ref = J_G^+ V (damped least squares near singularities; for a redundant arm plus a null-space pull
     towards ``q_nominal``), limited at joint position limits and scaled to respect the velocity limits. The
     joint reference q_ref integrates qdot_ref: it is this system's continuous state, and the system has no
@@ -59,8 +63,8 @@ class InnerLoop(LeafSystem):
     def __init__(self, control_plant: MultibodyPlant, *, q_nominal, command: str = "pose",
                  tool_frame: str = "G", gains: InnerLoopGains | None = None):
         super().__init__()
-        if command not in ("pose", "twist"):
-            raise ValueError(f"command: must be 'pose' or 'twist' (got {command!r})")
+        if command not in ("pose", "twist", "switched"):
+            raise ValueError(f"command: must be 'pose', 'twist' or 'switched' (got {command!r})")
         self._plant = control_plant
         self._plant_context = control_plant.CreateDefaultContext()
         self._G = control_plant.GetFrameByName(tool_frame)
@@ -79,15 +83,20 @@ class InnerLoop(LeafSystem):
         self._forces = MultibodyForces(control_plant)
 
         self._arm_state_port = self.DeclareVectorInputPort("arm_state", 2 * n)
-        if command == "pose":
-            self._command_port = self.DeclareAbstractInputPort("X_WG_command", AbstractValue.Make(RigidTransform()))
-        else:
-            self._command_port = self.DeclareVectorInputPort("V_WG_command", 6)
+        self._pose_port = self._twist_port = self._active_port = None
+        if command in ("pose", "switched"):
+            self._pose_port = self.DeclareAbstractInputPort("X_WG_command", AbstractValue.Make(RigidTransform()))
+        if command in ("twist", "switched"):
+            self._twist_port = self.DeclareVectorInputPort("V_WG_command", 6)
+        if command == "switched":
+            self._active_port = self.DeclareVectorInputPort("twist_active", 1)
+        command_tickets = {self.input_port_ticket(port.get_index())
+                           for port in (self._pose_port, self._twist_port, self._active_port) if port is not None}
         self.DeclareContinuousState(BasicVector(self._q_nominal))  # q_ref starts at q_nominal
         # [qdot_ref; V] computed once per (q_ref, command) and shared by the derivatives and the torque.
         self._rates_cache = self.DeclareCacheEntry(
             "reference rates", ValueProducer(lambda: AbstractValue.Make(np.zeros(n + 6)), self._calc_rates),
-            {self.xc_ticket(), self.input_port_ticket(self._command_port.get_index())})
+            {self.xc_ticket()} | command_tickets)
         self._arm_torque_port = self.DeclareVectorOutputPort("arm_torque", n, self._calc_torque)
         self._X_WG_port = self.DeclareAbstractOutputPort(
             "X_WG", lambda: AbstractValue.Make(RigidTransform()), self._calc_X_WG,
@@ -98,14 +107,19 @@ class InnerLoop(LeafSystem):
         return self._arm_state_port
 
     def X_WG_command_input_port(self):
-        if self.command != "pose":
+        if self._pose_port is None:
             raise RuntimeError("X_WG_command: this InnerLoop takes a twist command (command='twist')")
-        return self._command_port
+        return self._pose_port
 
     def V_WG_command_input_port(self):
-        if self.command != "twist":
+        if self._twist_port is None:
             raise RuntimeError("V_WG_command: this InnerLoop takes a pose command (command='pose')")
-        return self._command_port
+        return self._twist_port
+
+    def twist_active_input_port(self):
+        if self._active_port is None:
+            raise RuntimeError(f"twist_active: only a 'switched' InnerLoop has it (command={self.command!r})")
+        return self._active_port
 
     def arm_torque_output_port(self):
         return self._arm_torque_port
@@ -133,11 +147,12 @@ class InnerLoop(LeafSystem):
         q_ref = self._reference(context)
         self._set_plant(q_ref)
         g = self.gains
-        if self.command == "twist":
-            V = self._command_port.Eval(context)
+        twist = self.command == "twist" or (self.command == "switched" and self._active_port.Eval(context)[0] > 0.5)
+        if twist:
+            V = self._twist_port.Eval(context)
         else:
             X_WG = self._G.CalcPoseInWorld(self._plant_context).GetAsMatrix4()
-            X_WGd = self._command_port.Eval(context).GetAsMatrix4()
+            X_WGd = self._pose_port.Eval(context).GetAsMatrix4()
             V = pose_error_twist(X_WG, X_WGd, k_angular=g.k_angular, k_linear=g.k_linear,
                                  w_max=g.w_max, v_max=g.v_max)
         J = self._plant.CalcJacobianSpatialVelocity(

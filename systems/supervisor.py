@@ -39,6 +39,10 @@ class SupervisorParams:
     seal_dwell: float = 0.2  # sealed this long before lifting (s)
     release_dwell: float = 0.4  # suction off this long before retreating (s)
     timeout: float = 6.0  # any phase longer than this fails the task (s)
+    # Closed-loop place: the align phase is a visual servo (an IbvsController enabled by servo_enable, done when
+    # its servo_converged input is 1), and the place descent, release and retreat move relative to where the
+    # servo left the tool; align_height is then the servo's hover above the seat.
+    servo_place: bool = False
 
 
 @dc.dataclass
@@ -47,6 +51,7 @@ class _State:
     t_start: float = 0.0
     log: tuple = ()  # ((phase name, start time (s)), ...)
     X_SG_held: RigidTransform | None = None  # grasp measured at the end of the lift
+    X_WG_servoed: RigidTransform | None = None  # the tool where the place servo left it (servo_place)
     t_sealed: float | None = None
     failure: str = ""
 
@@ -62,10 +67,12 @@ class Supervisor(LeafSystem):
         - X_WS
         - X_WP
         - suction_status
+        - servo_converged (servo_place only)
         output_ports:
         - X_WG_command
         - suction_command
         - phase
+        - servo_enable
 
     Frames: W world; G tool (cup face); S back shell (top-face centre); P phone body (top-face centre). X_WS and
     X_WP are the poses the supervisor believes (ground truth, or a vision estimate); the goal is the shell
@@ -83,6 +90,12 @@ class Supervisor(LeafSystem):
     at the end of the lift, and the place target is X_WG = X_WP X_PS_seated X_SG_held, so a grasp offset does
     not become a placement error. ``phase`` is the phase index into PHASES; ``phase_log(context)`` gives each
     phase with its start time (s).
+
+    With ``params.servo_place`` the align phase hands the tool to a visual servo: ``servo_enable`` is 1 during
+    it, and it ends when ``servo_converged`` is 1 (the shell ``align_height`` above its seat as the cameras see
+    it). The place descent then moves the tool straight down by align_height (and the press depth) from where
+    the servo left it, and the seat check is the tool reaching within ``seat_tol`` of that descent: the believed
+    phone pose, wrong by the calibration error, no longer enters.
     """
 
     def __init__(self, *, X_PS_seated: RigidTransform, params: SupervisorParams | None = None):
@@ -95,6 +108,8 @@ class Supervisor(LeafSystem):
         self._X_WS_port = self.DeclareAbstractInputPort("X_WS", pose)
         self._X_WP_port = self.DeclareAbstractInputPort("X_WP", pose)
         self._status_port = self.DeclareVectorInputPort("suction_status", 5)
+        self._converged_port = (self.DeclareVectorInputPort("servo_converged", 1) if self.params.servo_place
+                                else None)
         self._state_index = self.DeclareAbstractState(AbstractValue.Make(_State()))
         self.DeclareInitializationUnrestrictedUpdateEvent(self._initialize)
         self.DeclarePeriodicUnrestrictedUpdateEvent(self.period_s, 0.0, self._update)
@@ -106,6 +121,8 @@ class Supervisor(LeafSystem):
         self._suction_port = self.DeclareVectorOutputPort("suction_command", 1, self._calc_suction,
                                                           prerequisites_of_calc=ticket)
         self._phase_port = self.DeclareVectorOutputPort("phase", 1, self._calc_phase, prerequisites_of_calc=ticket)
+        self._servo_port = self.DeclareVectorOutputPort("servo_enable", 1, self._calc_servo,
+                                                        prerequisites_of_calc=ticket)
 
     def X_WG_input_port(self):
         return self._X_WG_port
@@ -127,6 +144,14 @@ class Supervisor(LeafSystem):
 
     def phase_output_port(self):
         return self._phase_port
+
+    def servo_enable_output_port(self):
+        return self._servo_port
+
+    def servo_converged_input_port(self):
+        if self._converged_port is None:
+            raise RuntimeError("servo_converged: this Supervisor was made without servo_place")
+        return self._converged_port
 
     def phase_log(self, context) -> list[tuple[str, float]]:
         """Each phase entered, with its start time (s)."""
@@ -164,6 +189,11 @@ class Supervisor(LeafSystem):
             height = {APPROACH: p.approach_height, DESCEND: -p.press_depth, SEAL: -p.press_depth,
                       LIFT: p.lift_height}[s.phase]
             return up(X_WG_grasp, height)
+        if p.servo_place and s.phase in (PLACE, RELEASE, RETREAT):
+            # Relative to where the servo left the tool (s.X_WG_servoed): straight down onto the seat, then up.
+            height = {PLACE: -(p.align_height + p.place_press_depth), RELEASE: -(p.align_height + p.place_press_depth),
+                      RETREAT: p.retreat_height}[s.phase]
+            return up(s.X_WG_servoed, height)
         if s.phase in (TRANSFER, ALIGN, PLACE, RELEASE, RETREAT):
             X_WG_place = X_WP @ self._X_PS_seated @ (s.X_SG_held or X_SG_GRASP)
             height = {TRANSFER: p.transfer_height, ALIGN: p.align_height, PLACE: -p.place_press_depth,
@@ -201,6 +231,11 @@ class Supervisor(LeafSystem):
             elif new.t_sealed is None:
                 new.t_sealed = t
             advance = new.t_sealed is not None and t - new.t_sealed >= p.seal_dwell
+        elif s.phase == ALIGN and p.servo_place:
+            advance = self._converged_port.Eval(context)[0] > 0.5
+        elif s.phase == PLACE and p.servo_place:
+            # Seated: the tool came down the servo's hover (it stops on contact, press_depth short of the target).
+            advance = X_WG.translation()[2] - X_WGd.translation()[2] < p.place_press_depth + p.seat_tol
         elif s.phase == PLACE:
             # Seated: the held shell, placed by the tool's kinematics and the grasp measured at the lift, is at
             # (or, pressed, below) its seat height on the phone. Cameras may not see it there: on the phone its
@@ -217,6 +252,8 @@ class Supervisor(LeafSystem):
         elif advance:
             if s.phase == LIFT:
                 new.X_SG_held = self._X_WS_port.Eval(context).inverse() @ X_WG
+            if s.phase == ALIGN:
+                new.X_WG_servoed = RigidTransform(X_WG)
             new.phase = s.phase + 1
         elif elapsed > p.timeout:
             new.phase, new.failure = FAILED, f"{PHASES[s.phase]} timed out after {p.timeout} s"
@@ -232,6 +269,9 @@ class Supervisor(LeafSystem):
     def _calc_suction(self, context, output: BasicVector):
         phase = self._state(context).phase
         output.SetFromVector([1.0 if DESCEND <= phase <= PLACE else 0.0])
+
+    def _calc_servo(self, context, output: BasicVector):
+        output.SetFromVector([1.0 if self.params.servo_place and self._state(context).phase == ALIGN else 0.0])
 
     def _calc_phase(self, context, output: BasicVector):
         output.SetFromVector([self._state(context).phase])

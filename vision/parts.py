@@ -17,6 +17,11 @@ SHELL_WINDOW_SIZE = (0.018, 0.018)
 PHONE_MARKER_CENTER = (0.055, 0.020)
 PHONE_MARKER_SIZE = (0.012, 0.025)
 
+# Four servo marks on the shell's top face (dark-blue discs near the corners, clear of the cup and the window),
+# in the outline-corner order; the closed-loop place servos on their image centroids.
+SHELL_MARK_CENTERS = ((0.069, 0.024), (-0.069, 0.024), (-0.069, -0.024), (0.069, -0.024))
+SHELL_MARK_DIAMETER = 0.005
+
 # The shell seated on the phone: shell bottom on phone top, outlines aligned.
 X_PS_SEATED = np.array([[1.0, 0, 0, 0], [0, 1.0, 0, 0], [0, 0, 1.0, SHELL_SIZE[2]], [0, 0, 0, 1.0]])
 
@@ -46,6 +51,11 @@ def shell_corners() -> np.ndarray:
 def phone_corners() -> np.ndarray:
     """Outline corners of the phone body in P (4 x 3, m); see :func:`outline_corners` for the order."""
     return outline_corners(PHONE_SIZE)
+
+
+def shell_marks() -> np.ndarray:
+    """Centres of the shell's four servo marks in S (4 x 3, m), in the order of :func:`outline_corners`."""
+    return np.array([[x, y, 0.0] for x, y in SHELL_MARK_CENTERS])
 
 
 def dot_centers() -> np.ndarray:

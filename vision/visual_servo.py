@@ -14,6 +14,7 @@ import numpy as np
 from eyehand.vision.resolved_rate import rotation_log
 
 INTERACTION_CHOICES = ("current", "desired", "mean")
+_NULL_SPACE_DAMPING = 0.1  # of the largest singular value, for the second task of a staged scheme
 
 
 class ServoError(ValueError):
@@ -151,3 +152,78 @@ def camera_to_tool_twist(v_C_vw: np.ndarray, R_WC: np.ndarray, p_CG_W: np.ndarra
     w_W = R_WC @ v_C_vw[3:]
     v_W = R_WC @ v_C_vw[:3] + np.cross(w_W, p_CG_W)
     return np.concatenate([w_W, v_W])
+
+
+def twist_transform(X_BA: np.ndarray) -> np.ndarray:
+    """6 x 6 map of a rigid body's twist [v; w] about A's origin, expressed in A, to the same twist about B's
+    origin, expressed in B (the adjoint of X_BA in [v; w] order)."""
+    X_BA = np.asarray(X_BA, float)
+    R, p = X_BA[:3, :3], X_BA[:3, 3]
+    p_hat = np.array([[0, -p[2], p[1]], [p[2], 0, -p[0]], [-p[1], p[0], 0]])
+    T = np.zeros((6, 6))
+    T[:3, :3], T[:3, 3:], T[3:, 3:] = R, p_hat @ R, R
+    return T
+
+
+def _stage_jacobian(xy, Z, X_CL) -> np.ndarray:
+    """d(s)/dt of points on a body seen by a static camera C, for the body's twist [v; w] about L in L.
+
+    A body point moving with twist V_C (about C's origin, in C) is seen as if the camera moved by -V_C, so
+    ds/dt = -L(s, Z) V_C, and V_C = T(X_CL) V_L.
+    """
+    return -point_interaction_matrix(xy, Z) @ twist_transform(X_CL)
+
+
+def binocular_ibvs_twist(tasks, *, gain: float, interaction: str = "current") -> tuple[np.ndarray, list]:
+    """Seed 000 eq 24-28 for a part carried in front of static cameras: the part's twist from point features.
+
+    Each task is a list of camera blocks; a block is a dict with ``xy``, ``xy_desired`` (N x 2 normalised
+    points in its camera C), ``Z``, ``Z_desired`` (N depths, m) and ``X_CL`` (4 x 4, the reference camera L in
+    C; identity for L itself). A task's rows stack its blocks' J = -L T(X_CL) (see :func:`_stage_jacobian`) and
+    errors e = s - s*. One task: V = -k J+ e. Two tasks: the second runs in the first's null space (task
+    priority, Siciliano & Slotine), V = J1+ (-k e1) + (J2 P1)# (-k e2 - J2 J1+ (-k e1)), P1 = I - J1+ J1, with
+    the damped pseudo-inverse (damping 0.1 of the largest singular value):
+    seed 000's staged scheme keeps the left side on target while the right side is servoed. ``interaction``
+    picks L at the current features, the desired ones or their mean.
+
+    Returns:
+        (V_L = [v; w] of the part about L's origin, in L (m/s, rad/s); [e_1, e_2] the tasks' errors).
+    """
+    if interaction not in INTERACTION_CHOICES:
+        raise ServoError(f"interaction: must be one of {', '.join(INTERACTION_CHOICES)} (got {interaction!r})")
+    if not gain > 0:
+        raise ServoError(f"gain: must be > 0 (got {gain})")
+    if not 1 <= len(tasks) <= 2:
+        raise ServoError(f"tasks: expected one or two (got {len(tasks)})")
+    Js, es = [], []
+    for i, task in enumerate(tasks):
+        J_rows, e_rows = [], []
+        for j, block in enumerate(task):
+            xy = np.asarray(block["xy"], float).reshape(-1, 2)
+            xy_d = np.asarray(block["xy_desired"], float).reshape(-1, 2)
+            if xy.shape != xy_d.shape or len(xy) == 0:
+                raise ServoError(f"tasks[{i}][{j}].xy_desired: shape {xy_d.shape} differs from xy's {xy.shape}")
+            X_CL = np.asarray(block["X_CL"], float)
+            if interaction == "current":
+                J = _stage_jacobian(xy, block["Z"], X_CL)
+            elif interaction == "desired":
+                J = _stage_jacobian(xy_d, block["Z_desired"], X_CL)
+            else:
+                J = 0.5 * (_stage_jacobian(xy, block["Z"], X_CL) + _stage_jacobian(xy_d, block["Z_desired"], X_CL))
+            J_rows.append(J)
+            e_rows.append((xy - xy_d).ravel())
+        Js.append(np.vstack(J_rows))
+        es.append(np.concatenate(e_rows))
+    J1_pinv = np.linalg.pinv(Js[0])
+    V = J1_pinv @ (-gain * es[0])
+    if len(tasks) == 2:
+        P1 = np.eye(6) - J1_pinv @ Js[0]
+        A = Js[1] @ P1
+        # Damped least squares: near the first task's goal some null-space directions barely move the second
+        # task's features, and a plain pseudo-inverse would command large motions along them.
+        damping = _NULL_SPACE_DAMPING * np.linalg.norm(A, 2)
+        A_pinv = A.T @ np.linalg.inv(A @ A.T + damping**2 * np.eye(len(A)))
+        V = V + A_pinv @ (-gain * es[1] - Js[1] @ V)
+    if not np.isfinite(V).all():
+        raise ServoError("the interaction matrix is singular for these features")
+    return V, es

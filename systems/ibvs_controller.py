@@ -1,0 +1,207 @@
+"""IbvsController: seed 000's binocular look-and-move (eq 24-28) placing the carried shell on the phone."""
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.math import RigidTransform
+from pydrake.systems.framework import BasicVector, LeafSystem
+
+from eyehand.vision import parts
+from eyehand.vision.camera_model import pixels_to_normalized, project_points, transform_points
+from eyehand.vision.visual_servo import INTERACTION_CHOICES, binocular_ibvs_twist, camera_to_tool_twist, saturate_twist
+
+SCHEMES = ("staged", "stacked")
+# Seed 000's staged scheme: the left camera servos the shell's left side (its -x marks, nearer the left camera
+# of a rig whose baseline runs along the shell), then the right camera the right side (+x marks).
+LEFT_SIDE, RIGHT_SIDE = (1, 2), (0, 3)
+_STATE = {"V": slice(0, 6), "error_px": slice(6, 8), "converged": 8, "holding": 9, "stage": 10, "latched": 11,
+          "X_LP": slice(12, 28)}
+
+
+class IbvsController(LeafSystem):
+    """u = -k L+ e on the shell's servo marks in both cameras, with desired marks taken from the phone.
+
+    .. pydrake_system::
+
+        name: IbvsController
+        input_ports:
+        - left_marks_uv_px
+        - left_marks_visible
+        - right_marks_uv_px
+        - right_marks_visible
+        - X_LP_hat
+        - phone_valid
+        - X_WG
+        - enable
+        output_ports:
+        - V_WG_command
+        - error_px
+        - converged
+        - holding
+        - stage
+
+    Frames: L, R the left and right cameras (static: eye-to-hand); P the phone; S the shell; G the tool; W the
+    world. Endpoint-closed: the error is between the carried shell's marks as seen and where the phone, as seen
+    by the same cameras, says they must be, so the goal does not depend on the hand-eye calibration (the
+    believed X_WL only maps the twist to the arm, which changes the path, not the goal).
+
+    The phone's pose in L (``X_LP_hat``, from the stereo estimator) is latched while ``phone_valid`` and
+    t <= ``latch_until_s``: the phone is fixed and the cameras are static, and later the carried shell covers
+    it. The desired marks are the shell's marks seated on the phone and ``hover_m`` above it,
+    X_LS* = X_LP X_PS_seated Z(hover), projected into both cameras through the believed calibration ``rig``.
+
+    While ``enable`` is 1, every ``period_s`` (at ``offset_s``) the marks (pixels, undistorted to normalised
+    points by the believed intrinsics) give e = s - s* and the shell's twist about L from
+    :func:`eyehand.vision.visual_servo.binocular_ibvs_twist`, with depths from the desired pose (``Z``) and
+    the interaction matrix chosen by ``interaction``. Scheme "staged" (seed 000): stage 1 servos the left side
+    with the left camera; once its RMS error is below ``stage_px``, stage 2 servos the right side with the right
+    camera in the null space of stage 1. Scheme "stacked": all marks of both cameras in one task. The twist is
+    saturated (direction kept) and moved to the tool (the shell is rigid with it): V_WG = [w; v] in W through
+    the believed ``X_WL``. ``converged`` is 1 once every task's RMS error is below ``tol_px`` (pixels).
+
+    Feature loss: when a task lacks the marks it needs (at least 2 per camera used), the output is zero (the arm
+    holds), ``holding`` is 1, and servoing resumes when they return. While ``enable`` is 0 the output is zero.
+    Outputs are held between samples and never NaN. ``error_px`` is the RMS error of [left task, right task]
+    (pixels; 0 for a task not running), ``stage`` is 0 (off), 1 or 2.
+    """
+
+    def __init__(self, *, rig, X_WL: RigidTransform, period_s: float, offset_s: float = 0.0, gain: float = 2.0,
+                 interaction: str = "desired", scheme: str = "staged", hover_m: float = 0.002,
+                 latch_until_s: float = 0.2, tol_px: float = 0.3, stage_px: float = 1.0, v_max: float = 0.05,
+                 w_max: float = 0.3):
+        super().__init__()
+        if interaction not in INTERACTION_CHOICES:
+            raise ValueError(f"interaction: must be one of {', '.join(INTERACTION_CHOICES)} (got {interaction!r})")
+        if scheme not in SCHEMES:
+            raise ValueError(f"scheme: must be one of {', '.join(SCHEMES)} (got {scheme!r})")
+        for name, value in (("period_s", period_s), ("gain", gain), ("tol_px", tol_px), ("stage_px", stage_px),
+                            ("v_max", v_max), ("w_max", w_max)):
+            if not value > 0:
+                raise ValueError(f"{name}: must be > 0 (got {value})")
+        self.period_s, self.gain, self.interaction, self.scheme = period_s, gain, interaction, scheme
+        self._rig = rig
+        self._X_RL = np.linalg.inv(np.asarray(rig.X_LR, float))
+        self._X_WL = X_WL.GetAsMatrix4()
+        self._X_SZ = np.eye(4)
+        self._X_SZ[2, 3] = hover_m
+        self._latch_until, self._tol, self._stage_px = latch_until_s, tol_px, stage_px
+        self._v_max, self._w_max = v_max, w_max
+        self._ports = {}
+        for side in ("left", "right"):
+            self._ports[f"{side}_uv"] = self.DeclareVectorInputPort(f"{side}_marks_uv_px", 8)
+            self._ports[f"{side}_visible"] = self.DeclareVectorInputPort(f"{side}_marks_visible", 4)
+        self._X_LP_port = self.DeclareAbstractInputPort("X_LP_hat", AbstractValue.Make(RigidTransform()))
+        self._phone_valid_port = self.DeclareVectorInputPort("phone_valid", 1)
+        self._X_WG_port = self.DeclareAbstractInputPort("X_WG", AbstractValue.Make(RigidTransform()))
+        self._enable_port = self.DeclareVectorInputPort("enable", 1)
+        self._state = self.DeclareDiscreteState(28)
+        self.DeclarePeriodicDiscreteUpdateEvent(period_s, offset_s, self._update)
+        ticket = {self.discrete_state_ticket(self._state)}
+        for name, key, size in (("V_WG_command", "V", 6), ("error_px", "error_px", 2), ("converged", "converged", 1),
+                                ("holding", "holding", 1), ("stage", "stage", 1)):
+            self._ports[name] = self.DeclareVectorOutputPort(name, size, self._slice(_STATE[key]),
+                                                             prerequisites_of_calc=ticket)
+
+    def marks_uv_px_input_port(self, side: str):
+        return self._ports[f"{side}_uv"]
+
+    def marks_visible_input_port(self, side: str):
+        return self._ports[f"{side}_visible"]
+
+    def X_LP_hat_input_port(self):
+        return self._X_LP_port
+
+    def phone_valid_input_port(self):
+        return self._phone_valid_port
+
+    def X_WG_input_port(self):
+        return self._X_WG_port
+
+    def enable_input_port(self):
+        return self._enable_port
+
+    def V_WG_command_output_port(self):
+        return self._ports["V_WG_command"]
+
+    def error_px_output_port(self):
+        return self._ports["error_px"]
+
+    def converged_output_port(self):
+        return self._ports["converged"]
+
+    def holding_output_port(self):
+        return self._ports["holding"]
+
+    def stage_output_port(self):
+        return self._ports["stage"]
+
+    def desired_marks_px(self, X_LP: np.ndarray) -> dict[str, np.ndarray]:
+        """Where the marks must be seen (4 x 2 pixels per camera) with the phone at X_LP (4 x 4, in L)."""
+        p_LM = transform_points(X_LP @ parts.X_PS_SEATED @ self._X_SZ, parts.shell_marks())
+        return {"left": project_points(p_LM, self._rig.K_left, self._rig.dist_left),
+                "right": project_points(transform_points(self._X_RL, p_LM), self._rig.K_right, self._rig.dist_right)}
+
+    # Implementation.
+    def _slice(self, index):
+        def calc(context, output: BasicVector):
+            output.SetFromVector(np.atleast_1d(context.get_discrete_state(self._state).get_value()[index]))
+
+        return calc
+
+    def _update(self, context, discrete_state):
+        x = context.get_discrete_state(self._state).get_value().copy()
+        t = context.get_time()
+        if t <= self._latch_until and self._phone_valid_port.Eval(context)[0] > 0.5:
+            X_LP = self._X_LP_port.Eval(context).GetAsMatrix4()
+            if np.isfinite(X_LP).all():
+                x[_STATE["X_LP"]], x[_STATE["latched"]] = X_LP.ravel(), 1.0
+        x[_STATE["V"]], x[_STATE["holding"]] = 0.0, 0.0
+        if self._enable_port.Eval(context)[0] < 0.5:
+            x[_STATE["stage"]], x[_STATE["converged"]], x[_STATE["error_px"]] = 0.0, 0.0, 0.0
+        elif x[_STATE["latched"]] < 0.5:
+            x[_STATE["holding"]] = 1.0  # the phone was never seen: nothing to servo to
+        else:
+            self._servo(context, x)
+        discrete_state.get_mutable_vector(self._state).SetFromVector(x)
+
+    def _servo(self, context, x):
+        stage = max(1, int(x[_STATE["stage"]])) if self.scheme == "staged" else 1
+        X_LP = x[_STATE["X_LP"]].reshape(4, 4)
+        desired_px = self.desired_marks_px(X_LP)
+        X_LSd = X_LP @ parts.X_PS_SEATED @ self._X_SZ
+        p_LM = transform_points(X_LSd, parts.shell_marks())
+        Z_desired = {"left": p_LM[:, 2], "right": transform_points(self._X_RL, p_LM)[:, 2]}
+        K = {"left": (self._rig.K_left, self._rig.dist_left), "right": (self._rig.K_right, self._rig.dist_right)}
+        X_CL = {"left": np.eye(4), "right": self._X_RL}
+        if self.scheme == "staged":
+            plan = [("left", LEFT_SIDE)] + ([("right", RIGHT_SIDE)] if stage == 2 else [])
+        else:
+            plan = [("left", (0, 1, 2, 3)), ("right", (0, 1, 2, 3))]
+        used = []
+        for side, slots in plan:
+            uv = self._ports[f"{side}_uv"].Eval(context).reshape(4, 2)
+            seen = [k for k in slots if self._ports[f"{side}_visible"].Eval(context)[k] > 0.5]
+            if len(seen) < 2:
+                x[_STATE["holding"]] = 1.0  # marks lost: hold still until they return
+                return
+            used.append((side, seen, uv))
+        # The stacked scheme is one task of both cameras: merge its two camera blocks.
+        blocks = []
+        for side, seen, uv in used:
+            Kc, dist = K[side]
+            blocks.append({"xy": pixels_to_normalized(uv[seen], Kc, dist),
+                           "xy_desired": pixels_to_normalized(desired_px[side][seen], Kc, dist),
+                           "Z": Z_desired[side][seen], "Z_desired": Z_desired[side][seen], "X_CL": X_CL[side],
+                           "rms_px": float(np.sqrt(np.mean(np.sum((uv[seen] - desired_px[side][seen]) ** 2, 1))))})
+        tasks = [[b] for b in blocks] if self.scheme == "staged" else [blocks]
+        V_L, _ = binocular_ibvs_twist(tasks, gain=self.gain, interaction=self.interaction)
+        V_L = saturate_twist(V_L, self._v_max, self._w_max)
+        rms = [b["rms_px"] for b in blocks] + [0.0] * (2 - len(blocks))
+        x[_STATE["error_px"]] = rms
+        if self.scheme == "staged" and stage == 1 and rms[0] < self._stage_px:
+            stage = 2
+        x[_STATE["stage"]] = stage
+        x[_STATE["converged"]] = float(len(blocks) == 2 and max(rms) < self._tol)
+        X_WG = self._X_WG_port.Eval(context).GetAsMatrix4()
+        # The shell, the tool and their twist: one rigid body; move the twist from L's origin to G.
+        x[_STATE["V"]] = camera_to_tool_twist(V_L, self._X_WL[:3, :3], X_WG[:3, 3] - self._X_WL[:3, 3])
+

@@ -1,0 +1,146 @@
+"""The back shell's servo marks: four dark-blue discs near its corners, found and ordered in one image.
+
+Pure numpy/OpenCV; no Drake. The closed-loop place (seed 000's look-and-move) servos on these marks because
+they stay in view while the shell is carried: the cup covers the shell's centre, the arm often hides the middle
+of an edge, and on the phone the shell's outline merges with the phone's, but the marks near the corners show.
+
+How (:func:`find_shell_marks`)
+    1. The shell's top face: pixels of saturated blue hue whose brightness is at least 0.6 of the brightest
+       blue (the renderer's headlight shades a flat face uniformly; side faces and the marks are darker). The
+       largest such region, filled, is the top face as seen, occlusions included.
+    2. Holes in it: each connected hole of the right size whose pixels are blue is a mark candidate; the
+       largest dark neutral hole is the camera window (the asymmetric feature).
+    3. Sub-pixel centre: the centroid of the hole weighted by its darkness against the top face, over a window
+       a few pixels wider than the hole (mixed pixels at the rim count in proportion).
+    4. Order: each assignment of 3 or 4 candidates to the model's marks gives an affine map from the shell's
+       top face to the image (least squares); the assignment that predicts the window where it is, with a small
+       fit residual, wins. Marks without a candidate are reported not visible. Fewer than three marks, or no
+       window, means no marks at all (all not visible): an order that cannot be checked is not reported.
+"""
+
+import itertools
+
+import cv2
+import numpy as np
+
+from eyehand.vision import parts
+from eyehand.vision.features import FeatureError, PartFeatures
+
+_TOP_BRIGHTNESS = 0.6  # of the brightest blue: brighter is the top face; darker are side faces and marks
+_MIN_SATURATION = 110  # OpenCV's 0..255 saturation for "saturated blue"
+_HUE_RANGE = (95, 130)  # OpenCV's 0..180 hue for blue
+_MIN_TOP_AREA_PX = 400
+_MARK_AREA_RANGE = (0.35, 3.0)  # of the area the disc would have at the shell's apparent scale
+_WINDOW_TOL = 0.35  # predicted window position: error allowed, as a fraction of the mark spacing (short side)
+_MAX_FIT_RESIDUAL = 0.08  # affine fit residual allowed, as a fraction of the short mark spacing
+
+
+def find_shell_marks(image: np.ndarray) -> PartFeatures:
+    """The shell's four servo marks in an RGB image, ordered as :func:`eyehand.vision.parts.shell_marks`.
+
+    Args:
+        image: H x W x 3 (or 4) uint8 RGB, as the cameras render it (pixel coordinates are those of this
+            image: lens distortion is not removed here).
+
+    Returns:
+        PartFeatures with 4 rows of (u, v) pixels (OpenCV's convention: the centre of the top-left pixel is
+        (0, 0)) and their visibility.
+
+    Raises:
+        FeatureError: the image is not an H x W x 3/4 uint8 array.
+    """
+    image = np.asarray(image)
+    if image.ndim != 3 or image.shape[2] not in (3, 4) or image.dtype != np.uint8:
+        raise FeatureError(f"image: expected an H x W x 3 (or 4) uint8 RGB array (got {image.dtype} {image.shape})")
+    rgb = np.ascontiguousarray(image[..., :3])
+    hsv = cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV)
+    h, s, v = hsv[..., 0], hsv[..., 1], hsv[..., 2]
+    blue = (h >= _HUE_RANGE[0]) & (h <= _HUE_RANGE[1]) & (s >= _MIN_SATURATION)
+    if not blue.any():
+        return PartFeatures.none(4)
+    v_top = float(np.percentile(v[blue], 95))
+    top = (blue & (v >= _TOP_BRIGHTNESS * v_top)).astype(np.uint8)
+    count, labels, stats, _ = cv2.connectedComponentsWithStats(top, connectivity=8)
+    if count < 2:
+        return PartFeatures.none(4)
+    k = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+    if stats[k, cv2.CC_STAT_AREA] < _MIN_TOP_AREA_PX:
+        return PartFeatures.none(4)
+    face = (labels == k).astype(np.uint8)
+    contours, _ = cv2.findContours(face, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    filled = np.zeros_like(face)
+    cv2.drawContours(filled, contours, -1, 1, thickness=cv2.FILLED)
+    holes = (filled & (1 - face)).astype(np.uint8)
+    n, hole_labels, hole_stats, _ = cv2.connectedComponentsWithStats(holes, connectivity=8)
+    # The disc's expected area at the shell's apparent scale: the face's area in px per m^2 of top face.
+    px_per_m2 = stats[k, cv2.CC_STAT_AREA] / (parts.SHELL_SIZE[0] * parts.SHELL_SIZE[1])
+    disc_px = px_per_m2 * np.pi * (parts.SHELL_MARK_DIAMETER / 2) ** 2
+    marks, window, window_area = [], None, 0
+    for i in range(1, n):
+        x0, y0, w, hh, area = hole_stats[i]
+        member = hole_labels[y0:y0 + hh, x0:x0 + w] == i
+        is_blue = np.mean(blue[y0:y0 + hh, x0:x0 + w][member]) > 0.5
+        if is_blue and _MARK_AREA_RANGE[0] * disc_px <= area <= _MARK_AREA_RANGE[1] * disc_px:
+            marks.append(_weighted_centre(v, face, x0, y0, w, hh, v_top))
+        elif not is_blue and area > window_area:
+            window, window_area = _weighted_centre(v, face, x0, y0, w, hh, v_top), area
+    if window is None or len(marks) < 3:
+        return PartFeatures.none(4)
+    return _order(np.array(marks), window)
+
+
+def _weighted_centre(v: np.ndarray, face: np.ndarray, x0: int, y0: int, w: int, h: int, v_top: float) -> np.ndarray:
+    """Darkness-weighted centroid of a hole, over its box grown by 2 px (rim pixels count by coverage)."""
+    H, W = v.shape
+    xa, ya, xb, yb = max(0, x0 - 2), max(0, y0 - 2), min(W, x0 + w + 2), min(H, y0 + h + 2)
+    patch = v[ya:yb, xa:xb].astype(float)
+    inside = cv2.dilate(1 - face[ya:yb, xa:xb], np.ones((3, 3), np.uint8)) > 0
+    # Pixels of the face around the hole (the top's own level) get weight 0; the hole's darkest level 1.
+    level = patch[inside].min() if inside.any() else 0.0
+    weight = np.clip((v_top - patch) / max(v_top - level, 1.0), 0.0, 1.0) * inside
+    ys, xs = np.mgrid[ya:yb, xa:xb]
+    total = weight.sum()
+    return np.array([(weight * xs).sum() / total, (weight * ys).sum() / total])
+
+
+def _order(candidates: np.ndarray, window: np.ndarray) -> PartFeatures:
+    """Assigns candidates to the model's marks by the window's predicted position (see the module doc)."""
+    model = parts.shell_marks()[:, :2]
+    window_model = np.array(parts.SHELL_WINDOW_CENTER)
+    spacing_m = 2 * abs(parts.SHELL_MARK_CENTERS[0][1])
+    best = None
+    k = min(4, len(candidates))
+    for chosen in itertools.combinations(range(len(candidates)), k):
+        for slots in itertools.permutations(range(4), k):
+            A, residual = _affine(model[list(slots)], candidates[list(chosen)])
+            if A is None:
+                continue
+            scale = np.sqrt(abs(np.linalg.det(A[:, :2])))  # px per m
+            predicted = A[:, :2] @ window_model + A[:, 2]
+            window_err = np.linalg.norm(predicted - window) / (scale * spacing_m)
+            fit = residual / (scale * spacing_m)
+            if window_err < _WINDOW_TOL and fit < _MAX_FIT_RESIDUAL:
+                score = window_err + fit
+                if best is None or score < best[0]:
+                    best = (score, chosen, slots)
+    if best is None:
+        return PartFeatures.none(4)
+    uv, visible = np.zeros((4, 2)), np.zeros(4, bool)
+    for c, slot in zip(best[1], best[2], strict=True):
+        uv[slot], visible[slot] = candidates[c], True
+    return PartFeatures(uv, visible)
+
+
+def _affine(src: np.ndarray, dst: np.ndarray):
+    """Least-squares affine map src -> dst (2 x 3) and its RMS residual (px); None for a degenerate set."""
+    M = np.column_stack([src, np.ones(len(src))])
+    if np.linalg.matrix_rank(M, tol=1e-9) < 3:
+        return None, np.inf
+    sol, *_ = np.linalg.lstsq(M, dst, rcond=None)
+    if abs(np.linalg.det(sol[:2].T)) < 1e-12:
+        return None, np.inf
+    residual = np.sqrt(np.mean(np.sum((M @ sol - dst) ** 2, axis=1)))
+    return sol.T, residual
+
+
+__all__ = ["find_shell_marks", "FeatureError"]
