@@ -72,6 +72,10 @@ def run_scenario(scenario: Scenario, *, name: str = "", out: Path | None = None,
         visualizer.StartRecording(False)
 
     rows, X_GS_sealed, max_slip = [], None, 0.0
+    within_since = None
+    servo_port = diagram.GetOutputPort("ibvs.error_px") if diagram.HasOutputPort("ibvs.error_px") else None
+    servo_error = []  # since when the shell has stayed within the placement tolerance (s)
+    tol_mm, tol_deg, tol_slip = 0.5, 0.5, 1.0
     bar = _Progress(scenario.t_max, progress)
     wall_start = time.perf_counter()
     while True:
@@ -87,6 +91,12 @@ def run_scenario(scenario: Scenario, *, name: str = "", out: Path | None = None,
                 X_GS_sealed = X_GS
             max_slip = max(max_slip, 1e3 * float(np.linalg.norm(X_GS[:3, 3] - X_GS_sealed[:3, 3])))
         rows.append([t, X_WS[2, 3], status[2], status[0], status[1], *X_WG[:3, 3]])
+        if servo_port is not None and phase == "align":
+            servo_error.append(float(max(servo_port.Eval(context))))
+        if supervisor is not None:
+            e_mm, e_deg = placement_error(plant.EvalBodyPoseInWorld(plant_context, phone).GetAsMatrix4(), X_WS)
+            within = e_mm <= tol_mm and e_deg <= tol_deg
+            within_since = (within_since if within_since is not None else t) if within else None
         bar.update(t, phase)
         if phase in ("done", "failed") or t >= scenario.t_max - 1e-9:
             break
@@ -98,7 +108,6 @@ def run_scenario(scenario: Scenario, *, name: str = "", out: Path | None = None,
     err_mm, err_deg = placement_error(X_WP, X_WS)
     sim_time = context.get_time()
     log = supervisor.phase_log(supervisor.GetMyContextFromRoot(context)) if supervisor else [("hold", 0.0)]
-    tol_mm, tol_deg, tol_slip = 0.5, 0.5, 1.0
     report = {
         "scenario": name,
         "seed": scenario.random_seed,
@@ -117,10 +126,18 @@ def run_scenario(scenario: Scenario, *, name: str = "", out: Path | None = None,
         "failure": supervisor.failure(supervisor.GetMyContextFromRoot(context)) if supervisor else "",
         "phases": [{"name": n, "start_s": s} for n, s in log],
     }
-    if scenario.task == "look_then_move":
+    if supervisor is not None:
+        # The time from the start until the shell came within the placement tolerance for good (s).
+        report["convergence_time_s"] = within_since
+        if scenario.cameras.enabled:
+            report["final_feature_error_px"] = seated_feature_error_px(diagram, context)
+    if scenario.task in ("look_then_move", "look_and_move"):
         from eyehand.diagrams.beliefs import believed_calibration
 
         report["calibration_error"] = believed_calibration(cell, scenario)[2]
+    if scenario.task == "look_and_move":
+        report["servo_final_error_px"] = servo_error[-1] if servo_error else None
+        report["servo_time_s"] = next((b - a for (n, a), (_, b) in zip(log, log[1:]) if n == "align"), None)
     if scenario.task == "pbvs_track":
         # The target's true pose in the left camera against the desired one (the shell is not moved here).
         X_WO = plant.EvalBodyPoseInWorld(plant_context, plant.GetBodyByName("dot_target", models.target))
@@ -140,6 +157,27 @@ def run_scenario(scenario: Scenario, *, name: str = "", out: Path | None = None,
             visualizer.PublishRecording()
             (out / "replay.html").write_text(meshcat.StaticHtml())
     return report
+
+
+def seated_feature_error_px(diagram, context) -> float:
+    """RMS distance (pixels, both cameras) between the shell's corners as they are and as they would be seated.
+
+    From the true poses and cameras: the image error that a perfect closed loop would drive to zero.
+    """
+    from eyehand.diagrams.truth import camera_truth, part_poses
+    from eyehand.vision import parts
+    from eyehand.vision.camera_model import project_points, transform_points
+
+    truth, poses = camera_truth(diagram, context), part_poses(diagram, context)
+    X_WS_seated = poses["X_WP"] @ X_PS_SEATED
+    squared = []
+    for side in ("left", "right"):
+        t = truth[side]
+        X_CW = np.linalg.inv(np.array(t["X_WC"]))
+        seated = project_points(transform_points(X_CW @ X_WS_seated, parts.shell_corners()), np.array(t["K"]),
+                                t["dist"])
+        squared.extend(np.sum((np.array(t["shell_corners_px"]) - seated) ** 2, axis=1))
+    return float(np.sqrt(np.mean(squared)))
 
 
 def _plot(rows: np.ndarray, log, path: Path) -> None:

@@ -1,0 +1,81 @@
+"""IbvsController on fixed inputs: feature loss holds the arm and servoing resumes; never NaN."""
+
+import numpy as np
+import pytest
+from pydrake.math import RigidTransform, RotationMatrix
+from pydrake.systems.analysis import Simulator
+
+from eyehand.systems.ibvs_controller import IbvsController
+from eyehand.vision.stereo import StereoRig
+
+K = np.array([[1000.0, 0, 320.0], [0, 1000.0, 240.0], [0, 0, 1]])
+X_LR = np.eye(4)
+X_LR[0, 3] = 0.2
+RIG = StereoRig(K, (0.0, 0.0), K, (0.0, 0.0), X_LR)
+X_LP = RigidTransform(RotationMatrix.MakeXRotation(np.pi), [0.1, 0.0, 0.6])
+
+
+_simulators = {}
+
+
+def _context(controller, *, enable=1.0, phone_valid=1.0):
+    simulator = Simulator(controller)
+    context = simulator.get_mutable_context()
+    _simulators[id(context)] = simulator
+    controller.X_LP_hat_input_port().FixValue(context, X_LP)
+    controller.phone_valid_input_port().FixValue(context, [phone_valid])
+    controller.X_WG_input_port().FixValue(context, RigidTransform([0.45, 0.0, 0.1]))
+    controller.enable_input_port().FixValue(context, [enable])
+    return context
+
+
+def _set_marks(controller, context, offset_px, visible):
+    desired = controller.desired_marks_px(X_LP.GetAsMatrix4())
+    for side in ("left", "right"):
+        controller.marks_uv_px_input_port(side).FixValue(context, (desired[side] + offset_px).ravel())
+        controller.marks_visible_input_port(side).FixValue(context, np.asarray(visible, float))
+
+
+def _step(controller, context):
+    """Runs the controller's next periodic update (the simulator owns ``context``)."""
+    simulator = _simulators[id(context)]
+    simulator.AdvanceTo(context.get_time() + controller.period_s)
+    return (controller.V_WG_command_output_port().Eval(context), controller.holding_output_port().Eval(context)[0],
+            controller.error_px_output_port().Eval(context))
+
+
+@pytest.mark.parametrize("scheme", ["staged", "stacked"])
+def test_feature_loss_holds_and_servoing_resumes(scheme):
+    c = IbvsController(rig=RIG, X_WL=RigidTransform(), period_s=0.05, scheme=scheme, latch_until_s=1.0)
+    context = _context(c)
+    _set_marks(c, context, [5.0, -3.0], [1, 1, 1, 1])
+    V, holding, error = _step(c, context)
+    assert holding == 0 and np.linalg.norm(V) > 0 and np.isfinite(V).all()
+    assert error[0] == pytest.approx(np.hypot(5, 3), rel=1e-9)
+    _set_marks(c, context, [5.0, -3.0], [1, 0, 0, 0])  # three marks are lost in both images
+    V, holding, _ = _step(c, context)
+    assert holding == 1 and not V.any()
+    _set_marks(c, context, [5.0, -3.0], [1, 1, 1, 1])  # they return
+    V, holding, _ = _step(c, context)
+    assert holding == 0 and np.linalg.norm(V) > 0
+
+
+def test_disabled_or_without_the_phone_it_outputs_zero():
+    c = IbvsController(rig=RIG, X_WL=RigidTransform(), period_s=0.05)
+    context = _context(c, enable=0.0)
+    _set_marks(c, context, [5.0, -3.0], [1, 1, 1, 1])
+    V, holding, _ = _step(c, context)
+    assert not V.any() and holding == 0
+    context = _context(c, phone_valid=0.0)  # never saw the phone: nothing to servo to, so hold
+    _set_marks(c, context, [5.0, -3.0], [1, 1, 1, 1])
+    V, holding, _ = _step(c, context)
+    assert not V.any() and holding == 1
+
+
+def test_bad_options_are_named():
+    with pytest.raises(ValueError, match="scheme"):
+        IbvsController(rig=RIG, X_WL=RigidTransform(), period_s=0.05, scheme="zigzag")
+    with pytest.raises(ValueError, match="interaction"):
+        IbvsController(rig=RIG, X_WL=RigidTransform(), period_s=0.05, interaction="best")
+    with pytest.raises(ValueError, match="gain"):
+        IbvsController(rig=RIG, X_WL=RigidTransform(), period_s=0.05, gain=-1.0)

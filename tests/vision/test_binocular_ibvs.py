@@ -1,0 +1,114 @@
+"""Seed 000's binocular IBVS for a part carried in front of static cameras: Jacobian, sign and convergence."""
+
+import numpy as np
+import pytest
+
+from eyehand.vision.resolved_rate import rotation_log
+from eyehand.vision.visual_servo import ServoError, _stage_jacobian, binocular_ibvs_twist, twist_transform
+
+
+def _exp(w):
+    from scipy.spatial.transform import Rotation
+
+    return Rotation.from_rotvec(w).as_matrix()
+
+
+# Two cameras 0.2 m apart looking down at a part 0.6 m away: L at the origin, R at +x, X_RL maps L to R.
+X_LR = np.eye(4)
+X_LR[:3, :3] = _exp([0, np.radians(-9.5), 0])
+X_LR[:3, 3] = [0.2, 0.0, 0.0]
+X_RL = np.linalg.inv(X_LR)
+MARKS_S = np.array([[0.069, 0.024, 0.0], [-0.069, 0.024, 0.0], [-0.069, -0.024, 0.0], [0.069, -0.024, 0.0]])
+
+
+def _points_in(X_CL, X_LS):
+    p = (X_CL @ X_LS @ np.column_stack([MARKS_S, np.ones(4)]).T).T[:, :3]
+    return p[:, :2] / p[:, 2:], p[:, 2]
+
+
+def _move_part(X_LS, V_L, dt):
+    """The part after moving with twist [v; w] about L's origin, expressed in L, for dt (first order)."""
+    X = X_LS.copy()
+    R = _exp(V_L[3:] * dt)
+    X[:3, :3] = R @ X_LS[:3, :3]
+    X[:3, 3] = R @ X_LS[:3, 3] + V_L[:3] * dt
+    return X
+
+
+def _tasks(X_LS, X_LSd, scheme, stage=2):
+    blocks = {}
+    for side, X_CL, slots in (("left", np.eye(4), [1, 2]), ("right", X_RL, [0, 3])):
+        xy, Z = _points_in(X_CL, X_LS)
+        xy_d, Z_d = _points_in(X_CL, X_LSd)
+        take = slots if scheme == "staged" else [0, 1, 2, 3]
+        blocks[side] = {"xy": xy[take], "xy_desired": xy_d[take], "Z": Z[take], "Z_desired": Z_d[take], "X_CL": X_CL}
+    if scheme == "staged":
+        return [[blocks["left"]]] + ([[blocks["right"]]] if stage == 2 else [])
+    return [[blocks["left"], blocks["right"]]]
+
+
+def _goal():
+    X = np.eye(4)
+    X[:3, :3] = _exp([np.pi, 0, 0])
+    X[:3, 3] = [0.1, 0.0, 0.6]
+    return X
+
+
+def test_jacobian_matches_finite_differences_in_both_cameras():
+    # A part twist about L predicts the image motion in L and in R to first order (1e-9 over 1e-6 s).
+    X_LS = _goal()
+    V = np.array([0.02, -0.01, 0.03, 0.1, -0.2, 0.3])
+    dt = 1e-6
+    for X_CL in (np.eye(4), X_RL):
+        xy0, Z0 = _points_in(X_CL, X_LS)
+        xy1, _ = _points_in(X_CL, _move_part(X_LS, V, dt))
+        np.testing.assert_allclose((xy1 - xy0).ravel() / dt, _stage_jacobian(xy0, Z0, X_CL) @ V, atol=1e-5)
+
+
+def test_twist_transform_is_the_adjoint():
+    # Moving a twist to another frame and back is the identity; a pure rotation about L's origin seen from R.
+    T = twist_transform(X_RL)
+    np.testing.assert_allclose(twist_transform(X_LR) @ T, np.eye(6), atol=1e-12)
+
+
+@pytest.mark.parametrize("scheme", ["staged", "stacked"])
+@pytest.mark.parametrize("interaction", ["current", "desired", "mean"])
+def test_binocular_ibvs_reduces_the_error_and_converges(scheme, interaction):
+    # The part 20 mm, 15 mm, 30 mm and 5 deg off its goal, k = 2 at 20 Hz (kT = 0.1): one step reduces the
+    # error (the sign test), and after 10 s (e^-20 of the start) the part is within 0.01 mm and 0.01 deg.
+    X_goal = _goal()
+    X = X_goal.copy()
+    X[:3, :3] = _exp([0.0, 0.0, np.radians(5)]) @ X_goal[:3, :3]
+    X[:3, 3] += [0.02, 0.015, -0.03]
+    first = None
+    stage = 1
+    for k in range(200):
+        tasks = _tasks(X, X_goal, scheme, stage)
+        V, es = binocular_ibvs_twist(tasks, gain=2.0, interaction=interaction)
+        norm = np.linalg.norm(np.concatenate(es))
+        if k == 0:
+            first = norm
+        if k == 1:
+            assert norm < first
+        if scheme == "staged" and np.sqrt(np.mean(es[0] ** 2)) < 1e-3:
+            stage = 2
+        X = _move_part(X, V, 0.05)
+    assert stage == 2 or scheme == "stacked"
+    assert np.linalg.norm(X[:3, 3] - X_goal[:3, 3]) < 1e-5
+    assert np.degrees(np.linalg.norm(rotation_log(X[:3, :3] @ X_goal[:3, :3].T))) < 0.01
+
+
+def test_bad_tasks_are_named():
+    X = _goal()
+    tasks = _tasks(X, X, "stacked")
+    with pytest.raises(ServoError, match="gain"):
+        binocular_ibvs_twist(tasks, gain=0.0)
+    with pytest.raises(ServoError, match="interaction"):
+        binocular_ibvs_twist(tasks, gain=1.0, interaction="best")
+    with pytest.raises(ServoError, match="tasks"):
+        binocular_ibvs_twist([], gain=1.0)
+    bad = [[dict(tasks[0][0], xy_desired=np.zeros((3, 2)))]]
+    with pytest.raises(ServoError, match=r"tasks\[0\]\[0\].xy_desired"):
+        binocular_ibvs_twist(bad, gain=1.0)
+    with pytest.raises(ServoError, match="Z"):
+        binocular_ibvs_twist([[dict(tasks[0][0], Z=-np.ones(4))]], gain=1.0)
