@@ -57,10 +57,15 @@ def make_assembly_diagram(scenario: Scenario, *, meshcat: Meshcat | None = None,
         servo = builder.AddNamedSystem("ibvs", IbvsController(
             rig=rig, X_WL=X_WL_believed, period_s=period, offset_s=2 * DEFAULT_LATENCY_S, gain=o.gain,
             interaction=o.interaction, scheme=o.scheme, hover_m=o.hover_m, tol_px=o.tol_px, stage_px=o.stage_px,
-            v_max=o.v_max, w_max=o.w_max, latch_until_s=scenario.supervisor.look_time))
+            v_max=o.v_max, w_max=o.w_max, latch_until_s=scenario.supervisor.look_time,
+            approach_m=scenario.supervisor.approach_height))
         for side, extractor in (("left", perception.left_features), ("right", perception.right_features)):
             builder.Connect(extractor.uv_px_output_port("marks"), servo.marks_uv_px_input_port(side))
             builder.Connect(extractor.visible_output_port("marks"), servo.marks_visible_input_port(side))
+            builder.Connect(extractor.uv_px_output_port("cup"), servo.cup_uv_px_input_port(side))
+            builder.Connect(extractor.visible_output_port("cup"), servo.cup_visible_input_port(side))
+        builder.Connect(perception.shell_pose.X_LS_hat_output_port(), servo.X_LS_hat_input_port())
+        builder.Connect(perception.shell_pose.valid_output_port(), servo.shell_valid_input_port())
         builder.Connect(perception.phone_pose.X_LP_hat_output_port(), servo.X_LP_hat_input_port())
         builder.Connect(perception.phone_pose.valid_output_port(), servo.phone_valid_input_port())
         builder.Connect(cell.GetOutputPort("arm.X_WG"), servo.X_WG_input_port())

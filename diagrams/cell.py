@@ -293,7 +293,7 @@ def make_cell_diagram(scenario: Scenario, *, meshcat: Meshcat | None = None) -> 
     else:
         params = scenario.supervisor
         if scenario.task == "look_and_move":  # the align phase is the place servo, hovering ibvs.hover_m up
-            params = dc.replace(params, servo_place=True, align_height=scenario.ibvs.hover_m)
+            params = dc.replace(params, servo_place=True, servo_pick=True, align_height=scenario.ibvs.hover_m)
         supervisor = builder.AddNamedSystem("supervisor", Supervisor(
             X_PS_seated=RigidTransform(X_PS_SEATED), params=params))
         for name, body, port in (("shell_pose", shell_body, supervisor.X_WS_input_port()),

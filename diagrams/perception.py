@@ -95,7 +95,8 @@ def add_perception(builder: DiagramBuilder, cell: Diagram, scenario: Scenario, *
         refine: refine the seed methods' closed forms by reprojection error (see the estimators).
         X_WL_port: the output port giving the pose of L in W that the estimators believe (a calibration's, for
             controllers); default the cell's true ``camera.X_WL``.
-        marks: the extractors also find the shell's servo marks (target "marks", for the closed-loop place).
+        marks: the extractors also find the shell's servo marks and the cup (targets "marks" and "cup", for the
+            closed-loop pick and place).
 
     Returns:
         The added systems.
@@ -110,7 +111,7 @@ def add_perception(builder: DiagramBuilder, cell: Diagram, scenario: Scenario, *
     rig = calibration if calibration is not None else true_stereo_calibration(cell, scenario)
     X_WL_port = X_WL_port if X_WL_port is not None else cell.GetOutputPort("camera.X_WL")
     has_target = scenario.X_WO is not None
-    extra = ("marks",) if marks else ()
+    extra = ("marks", "cup") if marks else ()
     left_targets = ("shell", "phone", "dots") if has_target else ("shell", "phone")
     left = builder.AddNamedSystem("left_features", FeatureExtractor(
         K=rig.K_left, dist=rig.dist_left, targets=left_targets + extra, period_s=period))

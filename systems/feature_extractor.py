@@ -7,11 +7,11 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, LeafSystem
 from pydrake.systems.sensors import ImageRgba8U
 
-from eyehand.vision.features import USED_DOTS, find_features
-from eyehand.vision.marks import find_shell_marks
+from eyehand.vision.features import USED_DOTS, PartFeatures, find_features
+from eyehand.vision.marks import find_cup, find_shell_marks
 
 # Features per target: 4 top-face corners for a part, the 8 used dots for the target, the shell's 4 servo marks.
-TARGET_SIZES = {"shell": 4, "phone": 4, "dots": len(USED_DOTS), "marks": 4}
+TARGET_SIZES = {"shell": 4, "phone": 4, "dots": len(USED_DOTS), "marks": 4, "cup": 1}
 
 
 class FeatureExtractor(LeafSystem):
@@ -40,7 +40,7 @@ class FeatureExtractor(LeafSystem):
     order of ``eyehand.vision.parts.outline_corners``; for "dots" N = 8, the used dots in the order of
     ``eyehand.vision.features.dot_target_points`` (see ``eyehand.vision.features`` for the method); for
     "marks" N = 4, the shell's servo marks in the order of ``eyehand.vision.parts.shell_marks`` (see
-    ``eyehand.vision.marks``).
+    ``eyehand.vision.marks``); for "cup" N = 1, the suction cup's green bellows.
 
     Frames: none; pixels of the camera whose image comes in, with intrinsics K (pixels) and radial
     distortion (q1, q2) given to the constructor (they straighten edges before lines are fitted).
@@ -136,10 +136,13 @@ class FeatureExtractor(LeafSystem):
         image = self._image_port.Eval(context)
         values = np.zeros(discrete_state.get_vector(self._state_index).size())
         if image.width() > 0 and image.height() > 0:
-            parts = tuple(t for t in self.targets if t != "marks")
+            parts = tuple(t for t in self.targets if t not in ("marks", "cup"))
             found = find_features(image.data, self._K, self._dist, parts) if parts else {}
             if "marks" in self.targets:
                 found["marks"] = find_shell_marks(image.data)
+            if "cup" in self.targets:
+                uv = find_cup(image.data)
+                found["cup"] = PartFeatures.none(1) if uv is None else PartFeatures(uv[None], np.ones(1, bool))
             for t, (start, n) in self._layout.items():
                 values[start:start + 2 * n] = found[t].uv_px.ravel()
                 values[start + 2 * n:start + 3 * n] = found[t].visible

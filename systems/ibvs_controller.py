@@ -5,8 +5,12 @@ from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform
 from pydrake.systems.framework import BasicVector, LeafSystem
 
+from eyehand.systems.supervisor import X_SG_GRASP
 from eyehand.vision import parts
 from eyehand.vision.camera_model import pixels_to_normalized, project_points, transform_points
+from eyehand.vision.marks import CUP_MARK_Z_G
+from eyehand.vision.resolved_rate import rotation_log
+from eyehand.vision.stereo import triangulate_normalized
 from eyehand.vision.visual_servo import INTERACTION_CHOICES, binocular_ibvs_twist, camera_to_tool_twist, saturate_twist
 
 SCHEMES = ("staged", "stacked")
@@ -14,7 +18,8 @@ SCHEMES = ("staged", "stacked")
 # of a rig whose baseline runs along the shell), then the right camera the right side (+x marks).
 LEFT_SIDE, RIGHT_SIDE = (1, 2), (0, 3)
 _STATE = {"V": slice(0, 6), "error_px": slice(6, 8), "converged": 8, "holding": 9, "stage": 10, "latched": 11,
-          "X_LP": slice(12, 28)}
+          "X_LP": slice(12, 28), "shell_latched": 28, "X_LS": slice(29, 45)}
+PLACE_MODE, PICK_MODE = 1, 2  # values of the enable input
 
 
 class IbvsController(LeafSystem):
@@ -30,6 +35,12 @@ class IbvsController(LeafSystem):
         - right_marks_visible
         - X_LP_hat
         - phone_valid
+        - left_cup_uv_px
+        - left_cup_visible
+        - right_cup_uv_px
+        - right_cup_visible
+        - X_LS_hat
+        - shell_valid
         - X_WG
         - enable
         output_ports:
@@ -58,6 +69,13 @@ class IbvsController(LeafSystem):
     saturated (direction kept) and moved to the tool (the shell is rigid with it): V_WG = [w; v] in W through
     the believed ``X_WL``. ``converged`` is 1 once every task's RMS error is below ``tol_px`` (pixels).
 
+    Pick (``enable`` = 2): the cup's green bellows, triangulated from both images, is servoed in L to the
+    approach point ``approach_m`` above the shell's centre, as the shell latched in the look (X_LS_hat, like the
+    phone) gives it: v_L = k (p* - p) (m/s), mapped to W through the believed X_WL, while the tool turns
+    towards the grasp orientation the estimate implies; ``converged`` once within ``pick_tol_m``. Both points
+    are seen by the same cameras, so the hand-eye error moves neither; ``error_px`` then holds the position
+    error in mm.
+
     Feature loss: when a task lacks the marks it needs (at least 2 per camera used), the output is zero (the arm
     holds), ``holding`` is 1, and servoing resumes when they return. While ``enable`` is 0 the output is zero.
     Outputs are held between samples and never NaN. ``error_px`` is the RMS error of [left task, right task]
@@ -67,7 +85,7 @@ class IbvsController(LeafSystem):
     def __init__(self, *, rig, X_WL: RigidTransform, period_s: float, offset_s: float = 0.0, gain: float = 2.0,
                  interaction: str = "desired", scheme: str = "staged", hover_m: float = 0.002,
                  latch_until_s: float = 0.2, tol_px: float = 0.3, stage_px: float = 1.0, v_max: float = 0.05,
-                 w_max: float = 0.3):
+                 w_max: float = 0.3, approach_m: float = 0.05, pick_tol_m: float = 0.001):
         super().__init__()
         if interaction not in INTERACTION_CHOICES:
             raise ValueError(f"interaction: must be one of {', '.join(INTERACTION_CHOICES)} (got {interaction!r})")
@@ -85,15 +103,21 @@ class IbvsController(LeafSystem):
         self._X_SZ[2, 3] = hover_m
         self._latch_until, self._tol, self._stage_px = latch_until_s, tol_px, stage_px
         self._v_max, self._w_max = v_max, w_max
+        self._approach, self._pick_tol = approach_m, pick_tol_m
         self._ports = {}
         for side in ("left", "right"):
             self._ports[f"{side}_uv"] = self.DeclareVectorInputPort(f"{side}_marks_uv_px", 8)
             self._ports[f"{side}_visible"] = self.DeclareVectorInputPort(f"{side}_marks_visible", 4)
         self._X_LP_port = self.DeclareAbstractInputPort("X_LP_hat", AbstractValue.Make(RigidTransform()))
         self._phone_valid_port = self.DeclareVectorInputPort("phone_valid", 1)
+        for side in ("left", "right"):
+            self._ports[f"{side}_cup_uv"] = self.DeclareVectorInputPort(f"{side}_cup_uv_px", 2)
+            self._ports[f"{side}_cup_visible"] = self.DeclareVectorInputPort(f"{side}_cup_visible", 1)
+        self._X_LS_port = self.DeclareAbstractInputPort("X_LS_hat", AbstractValue.Make(RigidTransform()))
+        self._shell_valid_port = self.DeclareVectorInputPort("shell_valid", 1)
         self._X_WG_port = self.DeclareAbstractInputPort("X_WG", AbstractValue.Make(RigidTransform()))
         self._enable_port = self.DeclareVectorInputPort("enable", 1)
-        self._state = self.DeclareDiscreteState(28)
+        self._state = self.DeclareDiscreteState(45)
         self.DeclarePeriodicDiscreteUpdateEvent(period_s, offset_s, self._update)
         ticket = {self.discrete_state_ticket(self._state)}
         for name, key, size in (("V_WG_command", "V", 6), ("error_px", "error_px", 2), ("converged", "converged", 1),
@@ -112,6 +136,18 @@ class IbvsController(LeafSystem):
 
     def phone_valid_input_port(self):
         return self._phone_valid_port
+
+    def cup_uv_px_input_port(self, side: str):
+        return self._ports[f"{side}_cup_uv"]
+
+    def cup_visible_input_port(self, side: str):
+        return self._ports[f"{side}_cup_visible"]
+
+    def X_LS_hat_input_port(self):
+        return self._X_LS_port
+
+    def shell_valid_input_port(self):
+        return self._shell_valid_port
 
     def X_WG_input_port(self):
         return self._X_WG_port
@@ -150,18 +186,48 @@ class IbvsController(LeafSystem):
     def _update(self, context, discrete_state):
         x = context.get_discrete_state(self._state).get_value().copy()
         t = context.get_time()
-        if t <= self._latch_until and self._phone_valid_port.Eval(context)[0] > 0.5:
-            X_LP = self._X_LP_port.Eval(context).GetAsMatrix4()
-            if np.isfinite(X_LP).all():
-                x[_STATE["X_LP"]], x[_STATE["latched"]] = X_LP.ravel(), 1.0
+        for pose_port, valid_port, key, flag in ((self._X_LP_port, self._phone_valid_port, "X_LP", "latched"),
+                                                 (self._X_LS_port, self._shell_valid_port, "X_LS", "shell_latched")):
+            if t <= self._latch_until and valid_port.Eval(context)[0] > 0.5:
+                X = pose_port.Eval(context).GetAsMatrix4()
+                if np.isfinite(X).all():
+                    x[_STATE[key]], x[_STATE[flag]] = X.ravel(), 1.0
         x[_STATE["V"]], x[_STATE["holding"]] = 0.0, 0.0
-        if self._enable_port.Eval(context)[0] < 0.5:
+        mode = int(round(self._enable_port.Eval(context)[0]))
+        if mode not in (PLACE_MODE, PICK_MODE):
             x[_STATE["stage"]], x[_STATE["converged"]], x[_STATE["error_px"]] = 0.0, 0.0, 0.0
-        elif x[_STATE["latched"]] < 0.5:
-            x[_STATE["holding"]] = 1.0  # the phone was never seen: nothing to servo to
-        else:
+        elif x[_STATE["latched" if mode == PLACE_MODE else "shell_latched"]] < 0.5:
+            x[_STATE["holding"]] = 1.0  # the part was never seen: nothing to servo to
+        elif mode == PLACE_MODE:
             self._servo(context, x)
+        else:
+            self._pick(context, x)
         discrete_state.get_mutable_vector(self._state).SetFromVector(x)
+
+    def _pick(self, context, x):
+        uv, seen = {}, True
+        for side in ("left", "right"):
+            seen &= bool(self._ports[f"{side}_cup_visible"].Eval(context)[0] > 0.5)
+            uv[side] = self._ports[f"{side}_cup_uv"].Eval(context)
+        if not seen:
+            x[_STATE["holding"]] = 1.0  # the cup is not in both images: hold still
+            return
+        r = self._rig
+        xy_L = pixels_to_normalized(uv["left"][None], r.K_left, r.dist_left)
+        xy_R = pixels_to_normalized(uv["right"][None], r.K_right, r.dist_right)
+        p_L = triangulate_normalized(xy_L, xy_R, np.asarray(r.X_LR, float))[0]
+        X_LS = x[_STATE["X_LS"]].reshape(4, 4)
+        p_Ld = transform_points(X_LS, np.array([[0.0, 0.0, self._approach - CUP_MARK_Z_G]]))[0]
+        e_L = p_Ld - p_L
+        X_WG = self._X_WG_port.Eval(context).GetAsMatrix4()
+        R_WGd = self._X_WL[:3, :3] @ X_LS[:3, :3] @ X_SG_GRASP.rotation().matrix()
+        w_W = self.gain * rotation_log(R_WGd @ X_WG[:3, :3].T)
+        v_W = self._X_WL[:3, :3] @ (self.gain * e_L)
+        V_vw = saturate_twist(np.concatenate([v_W, w_W]), self._v_max, self._w_max)
+        x[_STATE["V"]] = np.concatenate([V_vw[3:], V_vw[:3]])
+        x[_STATE["error_px"]] = [1e3 * np.linalg.norm(e_L), 0.0]
+        x[_STATE["stage"]] = 0.0
+        x[_STATE["converged"]] = float(np.linalg.norm(e_L) < self._pick_tol)
 
     def _servo(self, context, x):
         stage = max(1, int(x[_STATE["stage"]])) if self.scheme == "staged" else 1

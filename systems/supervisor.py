@@ -43,6 +43,9 @@ class SupervisorParams:
     # its servo_converged input is 1), and the place descent, release and retreat move relative to where the
     # servo left the tool; align_height is then the servo's hover above the seat.
     servo_place: bool = False
+    # Closed-loop pick: the approach phase is a visual servo too (servo_enable 2), and the descent, seal and lift
+    # move relative to where it left the tool.
+    servo_pick: bool = False
 
 
 @dc.dataclass
@@ -52,6 +55,8 @@ class _State:
     log: tuple = ()  # ((phase name, start time (s)), ...)
     X_SG_held: RigidTransform | None = None  # grasp measured at the end of the lift
     X_WG_servoed: RigidTransform | None = None  # the tool where the place servo left it (servo_place)
+    X_WG_approached: RigidTransform | None = None  # the tool where the approach servo left it (servo_pick)
+    refining: bool = False  # servo_pick: the open-loop approach is done and the servo refines it
     t_sealed: float | None = None
     failure: str = ""
 
@@ -93,7 +98,8 @@ class Supervisor(LeafSystem):
 
     With ``params.servo_place`` the align phase hands the tool to a visual servo: ``servo_enable`` is 1 during
     it, and it ends when ``servo_converged`` is 1 (the shell ``align_height`` above its seat as the cameras see
-    it). The place descent then moves the tool straight down by align_height (and the press depth) from where
+    it). With ``params.servo_pick`` the approach, once the open-loop approach has reached the believed pose
+    (the cup is then in view), is refined by a servo (``servo_enable`` 2), and the descent, seal and lift move relative to where it left the tool. The place descent then moves the tool straight down by align_height (and the press depth) from where
     the servo left it, and the seat check is the tool reaching within ``seat_tol`` of that descent: the believed
     phone pose, wrong by the calibration error, no longer enters.
     """
@@ -108,8 +114,8 @@ class Supervisor(LeafSystem):
         self._X_WS_port = self.DeclareAbstractInputPort("X_WS", pose)
         self._X_WP_port = self.DeclareAbstractInputPort("X_WP", pose)
         self._status_port = self.DeclareVectorInputPort("suction_status", 5)
-        self._converged_port = (self.DeclareVectorInputPort("servo_converged", 1) if self.params.servo_place
-                                else None)
+        servo = self.params.servo_place or self.params.servo_pick
+        self._converged_port = self.DeclareVectorInputPort("servo_converged", 1) if servo else None
         self._state_index = self.DeclareAbstractState(AbstractValue.Make(_State()))
         self.DeclareInitializationUnrestrictedUpdateEvent(self._initialize)
         self.DeclarePeriodicUnrestrictedUpdateEvent(self.period_s, 0.0, self._update)
@@ -150,7 +156,7 @@ class Supervisor(LeafSystem):
 
     def servo_converged_input_port(self):
         if self._converged_port is None:
-            raise RuntimeError("servo_converged: this Supervisor was made without servo_place")
+            raise RuntimeError("servo_converged: this Supervisor was made without servo_place or servo_pick")
         return self._converged_port
 
     def phase_log(self, context) -> list[tuple[str, float]]:
@@ -189,6 +195,11 @@ class Supervisor(LeafSystem):
             height = {APPROACH: p.approach_height, DESCEND: -p.press_depth, SEAL: -p.press_depth,
                       LIFT: p.lift_height}[s.phase]
             return up(X_WG_grasp, height)
+        if p.servo_pick and s.phase in (DESCEND, SEAL, LIFT):
+            # Relative to where the approach servo left the tool (s.X_WG_approached), which sees cup and shell.
+            height = {DESCEND: -(p.approach_height + p.press_depth), SEAL: -(p.approach_height + p.press_depth),
+                      LIFT: p.lift_height - p.approach_height}[s.phase]
+            return up(s.X_WG_approached, height)
         if p.servo_place and s.phase in (PLACE, RELEASE, RETREAT):
             # Relative to where the servo left the tool (s.X_WG_servoed): straight down onto the seat, then up.
             height = {PLACE: -(p.align_height + p.place_press_depth), RELEASE: -(p.align_height + p.place_press_depth),
@@ -212,7 +223,8 @@ class Supervisor(LeafSystem):
                 return  # look first: hold still until the estimates are in
             # The approach follows the shell's estimate (the shell is on the table, in view); every later phase
             # keeps the target it computed on entry.
-            state.get_mutable_abstract_state(self._X_WGd_index).set_value(self._target(context, s))
+            if not s.refining:
+                state.get_mutable_abstract_state(self._X_WGd_index).set_value(self._target(context, s))
         X_WGd = state.get_mutable_abstract_state(self._X_WGd_index).get_value()
         X_WG = self._X_WG_port.Eval(context)
         sealed = self._status_port.Eval(context)[0] > 0.5
@@ -231,6 +243,10 @@ class Supervisor(LeafSystem):
             elif new.t_sealed is None:
                 new.t_sealed = t
             advance = new.t_sealed is not None and t - new.t_sealed >= p.seal_dwell
+        elif s.phase == APPROACH and p.servo_pick:
+            # First open loop to the believed approach pose (the cup comes into view), then the servo.
+            new.refining = s.refining or reached
+            advance = s.refining and self._converged_port.Eval(context)[0] > 0.5
         elif s.phase == ALIGN and p.servo_place:
             advance = self._converged_port.Eval(context)[0] > 0.5
         elif s.phase == PLACE and p.servo_place:
@@ -254,6 +270,8 @@ class Supervisor(LeafSystem):
                 new.X_SG_held = self._X_WS_port.Eval(context).inverse() @ X_WG
             if s.phase == ALIGN:
                 new.X_WG_servoed = RigidTransform(X_WG)
+            if s.phase == APPROACH:
+                new.X_WG_approached = RigidTransform(X_WG)
             new.phase = s.phase + 1
         elif elapsed > p.timeout:
             new.phase, new.failure = FAILED, f"{PHASES[s.phase]} timed out after {p.timeout} s"
@@ -271,7 +289,13 @@ class Supervisor(LeafSystem):
         output.SetFromVector([1.0 if DESCEND <= phase <= PLACE else 0.0])
 
     def _calc_servo(self, context, output: BasicVector):
-        output.SetFromVector([1.0 if self.params.servo_place and self._state(context).phase == ALIGN else 0.0])
+        p, phase = self.params, self._state(context).phase
+        if p.servo_place and phase == ALIGN:
+            output.SetFromVector([1.0])
+        elif p.servo_pick and phase == APPROACH and self._state(context).refining:
+            output.SetFromVector([2.0])
+        else:
+            output.SetFromVector([0.0])
 
     def _calc_phase(self, context, output: BasicVector):
         output.SetFromVector([self._state(context).phase])

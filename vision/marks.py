@@ -9,7 +9,7 @@ How (:func:`find_shell_marks`)
        blue (the renderer's headlight shades a flat face uniformly; side faces and the marks are darker). The
        largest such region, filled, is the top face as seen, occlusions included.
     2. Holes in it: each connected hole of the right size whose pixels are blue is a mark candidate; the
-       largest dark neutral hole is the camera window (the asymmetric feature).
+       largest dark hole is the camera window (the asymmetric feature).
     3. Sub-pixel centre: the centroid of the hole weighted by its darkness against the top face, over a window
        a few pixels wider than the hole (mixed pixels at the rim count in proportion).
     4. Order: each assignment of 3 or 4 candidates to the model's marks gives an affine map from the shell's
@@ -82,7 +82,7 @@ def find_shell_marks(image: np.ndarray) -> PartFeatures:
         is_blue = np.mean(blue[y0:y0 + hh, x0:x0 + w][member]) > 0.5
         if is_blue and _MARK_AREA_RANGE[0] * disc_px <= area <= _MARK_AREA_RANGE[1] * disc_px:
             marks.append(_weighted_centre(v, face, x0, y0, w, hh, v_top))
-        elif not is_blue and area > window_area:
+        elif not is_blue and area > window_area and np.median(v[y0:y0 + hh, x0:x0 + w][member]) < 0.4 * v_top:
             window, window_area = _weighted_centre(v, face, x0, y0, w, hh, v_top), area
     if window is None or len(marks) < 3:
         return PartFeatures.none(4)
@@ -143,4 +143,28 @@ def _affine(src: np.ndarray, dst: np.ndarray):
     return sol.T, residual
 
 
-__all__ = ["find_shell_marks", "FeatureError"]
+def find_cup(image: np.ndarray) -> np.ndarray | None:
+    """The centroid (u, v) (pixels) of the suction cup's green bellows in an RGB image, or None if not seen.
+
+    The bellows is the only saturated green in the cell; its silhouette's centroid is within a fraction of a
+    millimetre of the projection of its axis point 5 mm above the cup face G (``CUP_MARK_Z_G``).
+    """
+    image = np.asarray(image)
+    if image.ndim != 3 or image.shape[2] not in (3, 4) or image.dtype != np.uint8:
+        raise FeatureError(f"image: expected an H x W x 3 (or 4) uint8 RGB array (got {image.dtype} {image.shape})")
+    hsv = cv2.cvtColor(np.ascontiguousarray(image[..., :3]), cv2.COLOR_RGB2HSV)
+    green = ((hsv[..., 0] >= 45) & (hsv[..., 0] <= 80) & (hsv[..., 1] >= 120) & (hsv[..., 2] >= 40)).astype(np.uint8)
+    count, labels, stats, centroids = cv2.connectedComponentsWithStats(green, connectivity=8)
+    if count < 2:
+        return None
+    k = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+    if stats[k, cv2.CC_STAT_AREA] < _MIN_CUP_AREA_PX:
+        return None
+    return np.array(centroids[k], float)
+
+
+CUP_MARK_Z_G = -0.005  # the bellows' centre on the cup axis, in the tool frame G (m; G's +z points out of the cup)
+_MIN_CUP_AREA_PX = 20
+
+
+__all__ = ["find_shell_marks", "find_cup", "FeatureError"]
