@@ -15,6 +15,7 @@ from __future__ import annotations
 
 from pydrake.common.value import AbstractValue
 from pydrake.geometry import Meshcat
+from pydrake.math import RigidTransform
 from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.primitives import ConstantValueSource
 
@@ -23,7 +24,9 @@ from eyehand.diagrams.cell import camera_mounting, cell_models, export_outputs_o
 from eyehand.diagrams.perception import DEFAULT_LATENCY_S, add_perception
 from eyehand.diagrams.scenario import Scenario, pose
 from eyehand.systems.ibvs_controller import IbvsController
+from eyehand.systems.look_then_move_planner import LookThenMovePlanner
 from eyehand.systems.pbvs_pi_controller import PbvsPiController
+from eyehand.systems.supervisor import X_SG_GRASP
 
 
 def make_assembly_diagram(scenario: Scenario, *, meshcat: Meshcat | None = None, calibration=None) -> Diagram:
@@ -43,17 +46,30 @@ def make_assembly_diagram(scenario: Scenario, *, meshcat: Meshcat | None = None,
                          f"(got {scenario.task!r})")
     builder = DiagramBuilder()
     cell = builder.AddNamedSystem("cell", make_cell_diagram(scenario, meshcat=meshcat))
-    rig, X_WL_believed, _ = believed_calibration(cell, scenario)
+    rig, X_PL_believed, _ = believed_calibration(cell, scenario)
     rig = calibration or rig
-    believed = builder.AddNamedSystem("believed_X_WL", ConstantValueSource(AbstractValue.Make(X_WL_believed)))
     closed_loop = scenario.task == "look_and_move"
-    perception = add_perception(builder, cell, scenario, calibration=rig, X_WL_port=believed.get_output_port(),
-                                marks=closed_loop)
-    builder.Connect(perception.shell_pose.world_pose_output_port(), cell.GetInputPort("supervisor.X_WS"))
-    builder.Connect(perception.phone_pose.world_pose_output_port(), cell.GetInputPort("supervisor.X_WP"))
+    period = 1.0 / scenario.cameras.fps
+    if scenario.cameras.mounting == "eye_to_hand":
+        X_WL_believed, hand_eye = X_PL_believed, {"X_WL": X_PL_believed}
+        believed = builder.AddNamedSystem("believed_X_WL", ConstantValueSource(AbstractValue.Make(X_WL_believed)))
+        X_WL_port = believed.get_output_port()
+    else:
+        hand_eye = {"X_GL": tool_to_camera(cell, X_PL_believed)}
+        X_WL_port = None  # the estimators' own world outputs then use the camera's pose; the planner's do not
+    perception = add_perception(builder, cell, scenario, calibration=rig, X_WL_port=X_WL_port, marks=closed_loop)
+    planner = builder.AddNamedSystem("look_then_move", LookThenMovePlanner(
+        mounting=scenario.cameras.mounting, X_SG_grasp=X_SG_GRASP, period_s=period, offset_s=2 * DEFAULT_LATENCY_S,
+        look_until_s=scenario.supervisor.look_time, **hand_eye))
+    builder.Connect(perception.shell_pose.X_LS_hat_output_port(), planner.X_LS_hat_input_port())
+    builder.Connect(perception.shell_pose.valid_output_port(), planner.shell_valid_input_port())
+    builder.Connect(perception.phone_pose.X_LP_hat_output_port(), planner.X_LP_hat_input_port())
+    builder.Connect(perception.phone_pose.valid_output_port(), planner.phone_valid_input_port())
+    builder.Connect(cell.GetOutputPort("arm.X_WG"), planner.X_WG_input_port())
+    builder.Connect(planner.X_WS_hat_output_port(), cell.GetInputPort("supervisor.X_WS"))
+    builder.Connect(planner.X_WP_hat_output_port(), cell.GetInputPort("supervisor.X_WP"))
     if closed_loop:
         o = scenario.ibvs
-        period = 1.0 / scenario.cameras.fps
         servo = builder.AddNamedSystem("ibvs", IbvsController(
             rig=rig, X_WL=X_WL_believed, period_s=period, offset_s=2 * DEFAULT_LATENCY_S, gain=o.gain,
             interaction=o.interaction, scheme=o.scheme, hover_m=o.hover_m, tol_px=o.tol_px, stage_px=o.stage_px,
@@ -63,6 +79,7 @@ def make_assembly_diagram(scenario: Scenario, *, meshcat: Meshcat | None = None,
             builder.Connect(extractor.uv_px_output_port("marks"), servo.marks_uv_px_input_port(side))
             builder.Connect(extractor.visible_output_port("marks"), servo.marks_visible_input_port(side))
             builder.Connect(extractor.uv_px_output_port("cup"), servo.cup_uv_px_input_port(side))
+            builder.Connect(extractor.uv_px_output_port("phone"), servo.phone_uv_px_input_port(side))
             builder.Connect(extractor.visible_output_port("cup"), servo.cup_visible_input_port(side))
         builder.Connect(perception.shell_pose.X_LS_hat_output_port(), servo.X_LS_hat_input_port())
         builder.Connect(perception.shell_pose.valid_output_port(), servo.shell_valid_input_port())
@@ -77,7 +94,9 @@ def make_assembly_diagram(scenario: Scenario, *, meshcat: Meshcat | None = None,
     export_outputs_of(builder, cell)
     for part, est, frame in (("shell", perception.shell_pose, "S"), ("phone", perception.phone_pose, "P")):
         builder.ExportOutput(est.valid_output_port(), f"perception.{part}_valid")
-        builder.ExportOutput(est.world_pose_output_port(), f"perception.X_W{frame}_hat")
+        builder.ExportOutput(getattr(planner, f"X_W{frame}_hat_output_port")(), f"perception.X_W{frame}_hat")
+    builder.ExportOutput(planner.u_grasp_output_port(), "look_then_move.u_grasp")
+    builder.ExportOutput(planner.u_place_output_port(), "look_then_move.u_place")
     diagram = builder.Build()
     diagram.set_name("assembly")
     return diagram
@@ -96,13 +115,8 @@ def make_pbvs_diagram(scenario: Scenario, *, meshcat: Meshcat | None = None) -> 
     cell = builder.AddNamedSystem("cell", make_cell_diagram(scenario, meshcat=meshcat))
     perception = add_perception(builder, cell, scenario)
     plant = cell.GetSubsystemByName("plant")
-    models = cell_models(cell)
-    _, X_PL, _ = camera_mounting(plant, cell.GetSubsystemByName("scene_graph"), models, scenario)
-    flange = plant.GetFrameByName("flange", models.arm)
-    # The flange body B to the tool G (fixed: the cup is welded to the flange).
-    X_BG = plant.CalcRelativeTransform(plant.CreateDefaultContext(), flange.body().body_frame(),
-                                       plant.GetFrameByName("G", models.cup))
-    X_GL = X_BG.inverse() @ X_PL
+    _, X_PL, _ = camera_mounting(plant, cell.GetSubsystemByName("scene_graph"), cell_models(cell), scenario)
+    X_GL = tool_to_camera(cell, X_PL)
     period = 1.0 / scenario.cameras.fps
     controller = builder.AddNamedSystem("pbvs", PbvsPiController(
         X_CO_desired=pose(scenario.X_CO_desired), X_GC=X_GL, Kp=scenario.pbvs_kp, Ki=scenario.pbvs_ki,
@@ -119,6 +133,16 @@ def make_pbvs_diagram(scenario: Scenario, *, meshcat: Meshcat | None = None) -> 
     diagram = builder.Build()
     diagram.set_name("pbvs")
     return diagram
+
+
+def tool_to_camera(cell: Diagram, X_BL: RigidTransform) -> RigidTransform:
+    """X_GL of an eye-in-hand camera mounted at X_BL on the flange body B (the cup is welded to the flange)."""
+    plant = cell.GetSubsystemByName("plant")
+    models = cell_models(cell)
+    flange = plant.GetFrameByName("flange", models.arm)
+    X_BG = plant.CalcRelativeTransform(plant.CreateDefaultContext(), flange.body().body_frame(),
+                                       plant.GetFrameByName("G", models.cup))
+    return X_BG.inverse() @ X_BL
 
 
 def make_task_diagram(scenario: Scenario, *, meshcat: Meshcat | None = None) -> Diagram:

@@ -24,27 +24,27 @@ def _perturbation(rng, mm: float, deg: float) -> tuple[RigidTransform, dict]:
 
 
 def believed_calibration(cell: Diagram, scenario: Scenario):
-    """(stereo rig, X_WL believed, record): the calibration the controllers use, and how it was perturbed.
+    """(stereo rig, X_PL believed, record): the calibration the controllers use, and how it was perturbed.
 
-    The hand-eye error moves the believed left-camera pose: X_WL_believed = X_WL X_LL' with X_LL' a rotation of
-    ``hand_eye_deg`` about a seeded axis and a translation of ``hand_eye_mm`` along a seeded direction. The
-    intrinsic error scales fx, fy, cx, cy of both cameras by 1 +- intrinsics_pct / 100 (seeded signs); the
-    stereo error perturbs X_LR likewise. Eye-to-hand only: an eye-in-hand belief moves with the arm.
+    P is the cameras' mounting parent: the world W for eye-to-hand (X_PL is the hand-eye relation X_WL) and the
+    arm's flange body for eye-in-hand (X_PL is the camera on the flange; the tool's G follows by the cup's fixed
+    geometry). The hand-eye error moves the believed left-camera pose: X_PL_believed = X_PL X_LL' with X_LL' a
+    rotation of ``hand_eye_deg`` about a seeded axis and a translation of ``hand_eye_mm`` along a seeded
+    direction. The intrinsic error scales fx, fy, cx, cy of both cameras by 1 +- intrinsics_pct / 100 (seeded
+    signs); the stereo error perturbs X_LR likewise.
     """
-    if scenario.cameras.mounting != "eye_to_hand":
-        raise NotImplementedError("calibration_error: believed calibrations exist for eye_to_hand cameras only")
     e = scenario.calibration_error
     rng = np.random.default_rng([scenario.random_seed, 7])
     plant = cell.GetSubsystemByName("plant")
-    _, X_WL, X_WR = camera_mounting(plant, cell.GetSubsystemByName("scene_graph"), cell_models(cell), scenario)
+    _, X_PL, X_PR = camera_mounting(plant, cell.GetSubsystemByName("scene_graph"), cell_models(cell), scenario)
     X_LL, hand_eye = _perturbation(rng, e.hand_eye_mm, e.hand_eye_deg)
     X_RR, stereo = _perturbation(rng, e.stereo_mm, e.stereo_deg)
     signs = rng.choice([-1.0, 1.0], size=4)
     i = camera_intrinsics(scenario)
     scale = 1.0 + signs * e.intrinsics_pct / 100.0
     K = np.array([[i.fx * scale[0], 0, i.cx * scale[2]], [0, i.fy * scale[1], i.cy * scale[3]], [0, 0, 1.0]])
-    X_LR = X_WL.inverse() @ X_WR @ X_RR
+    X_LR = X_PL.inverse() @ X_PR @ X_RR
     rig = StereoRig(K, i.dist, K, i.dist, X_LR.GetAsMatrix4())
     record = {"hand_eye": hand_eye, "stereo": stereo, "intrinsics_pct": e.intrinsics_pct,
               "intrinsics_signs_fx_fy_cx_cy": signs.tolist()}
-    return rig, X_WL @ X_LL, record
+    return rig, X_PL @ X_LL, record

@@ -8,6 +8,7 @@
     eyehand bench physics                      real-time factor of pick-place-truth per suction mode and step
     eyehand bench calibration                  accuracy and time of our calibration against OpenCV's
     eyehand bench vision --out DIR             detection rate, pose accuracy and time per stereo frame
+    eyehand bench assembly                     wall time, real-time factor and its breakdown per assembly scenario
     eyehand calibrate camera|stereo|hand-eye   calibrate from real images or pose files (see --help)
 
 SCENARIO is a built-in name or a path to a YAML file (see eyehand.diagrams.scenario).
@@ -88,6 +89,11 @@ def _cmd_bench(args) -> int:
                            renderers=args.renderers.split(",") if args.renderers else None)
     elif args.bench == "physics":
         bench.bench_physics()
+    elif args.bench == "assembly":
+        from eyehand.diagrams.bench_assembly import DEFAULT_SCENARIOS, bench_assembly
+
+        names = args.scenarios.split(",") if args.scenarios else DEFAULT_SCENARIOS
+        bench_assembly(names, out=_out_dir(args.out) if args.out else None)
     elif args.bench == "vision":
         from eyehand.diagrams.bench_vision import bench_vision
 
@@ -144,6 +150,11 @@ def make_parser() -> argparse.ArgumentParser:
     vision.add_argument("--out", required=True, help="output directory for bench.json")
     vision.add_argument("--trials", type=int, default=50, help="random rendered poses per configuration")
     vision.set_defaults(func=_cmd_bench)
+    assembly = bench_sub.add_parser("assembly", help="wall time, real-time factor and its breakdown per assembly "
+                                    "scenario")
+    assembly.add_argument("--scenarios", help="comma-separated scenarios (default: the assembly scenarios)")
+    assembly.add_argument("--out", help="also write bench.json here")
+    assembly.set_defaults(func=_cmd_bench)
     add_calibrate_parser(sub)
     return parser
 

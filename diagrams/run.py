@@ -137,7 +137,8 @@ def run_scenario(scenario: Scenario, *, name: str = "", out: Path | None = None,
         report["calibration_error"] = believed_calibration(cell, scenario)[2]
     if scenario.task == "look_and_move":
         report["servo_final_error_px"] = servo_error[-1] if servo_error else None
-        report["servo_time_s"] = next((b - a for (n, a), (_, b) in zip(log, log[1:]) if n == "align"), None)
+        spans = zip(log[:-1], log[1:], strict=True)
+        report["servo_time_s"] = next((b - a for (n, a), (_, b) in spans if n == "align"), None)
     if scenario.task == "pbvs_track":
         # The target's true pose in the left camera against the desired one (the shell is not moved here).
         X_WO = plant.EvalBodyPoseInWorld(plant_context, plant.GetBodyByName("dot_target", models.target))

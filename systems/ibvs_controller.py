@@ -7,7 +7,8 @@ from pydrake.systems.framework import BasicVector, LeafSystem
 
 from eyehand.systems.supervisor import X_SG_GRASP
 from eyehand.vision import parts
-from eyehand.vision.camera_model import pixels_to_normalized, project_points, transform_points
+from eyehand.vision.calibration import estimate_homography
+from eyehand.vision.camera_model import pixels_to_normalized, transform_points
 from eyehand.vision.marks import CUP_MARK_Z_G
 from eyehand.vision.resolved_rate import rotation_log
 from eyehand.vision.stereo import triangulate_normalized
@@ -18,7 +19,7 @@ SCHEMES = ("staged", "stacked")
 # of a rig whose baseline runs along the shell), then the right camera the right side (+x marks).
 LEFT_SIDE, RIGHT_SIDE = (1, 2), (0, 3)
 _STATE = {"V": slice(0, 6), "error_px": slice(6, 8), "converged": 8, "holding": 9, "stage": 10, "latched": 11,
-          "X_LP": slice(12, 28), "shell_latched": 28, "X_LS": slice(29, 45)}
+          "X_LP": slice(12, 28), "shell_latched": 28, "X_LS": slice(29, 45), "phone_uv": slice(45, 61)}
 PLACE_MODE, PICK_MODE = 1, 2  # values of the enable input
 
 
@@ -35,6 +36,8 @@ class IbvsController(LeafSystem):
         - right_marks_visible
         - X_LP_hat
         - phone_valid
+        - left_phone_uv_px
+        - right_phone_uv_px
         - left_cup_uv_px
         - left_cup_visible
         - right_cup_uv_px
@@ -57,17 +60,21 @@ class IbvsController(LeafSystem):
 
     The phone's pose in L (``X_LP_hat``, from the stereo estimator) is latched while ``phone_valid`` and
     t <= ``latch_until_s``: the phone is fixed and the cameras are static, and later the carried shell covers
-    it. The desired marks are the shell's marks seated on the phone and ``hover_m`` above it,
-    X_LS* = X_LP X_PS_seated Z(hover), projected into both cameras through the believed calibration ``rig``.
+    it, with the phone's corners as each camera saw them then (``<side>_phone_uv_px``). The desired marks are
+    the shell's marks seated on the phone and ``hover_m`` above it, carried into each image by that camera's
+    own view of the phone (see :meth:`desired_marks`): the stereo estimate enters only through the small
+    parallax of the marks' height, so an error in the believed intrinsics or X_LR barely moves the goal.
 
     While ``enable`` is 1, every ``period_s`` (at ``offset_s``) the marks (pixels, undistorted to normalised
     points by the believed intrinsics) give e = s - s* and the shell's twist about L from
     :func:`eyehand.vision.visual_servo.binocular_ibvs_twist`, with depths from the desired pose (``Z``) and
     the interaction matrix chosen by ``interaction``. Scheme "staged" (seed 000): stage 1 servos the left side
     with the left camera; once its RMS error is below ``stage_px``, stage 2 servos the right side with the right
-    camera in the null space of stage 1. Scheme "stacked": all marks of both cameras in one task. The twist is
-    saturated (direction kept) and moved to the tool (the shell is rigid with it): V_WG = [w; v] in W through
-    the believed ``X_WL``. ``converged`` is 1 once every task's RMS error is below ``tol_px`` (pixels).
+    camera in the null space of stage 1 (its task also holds every mark in both images: two marks in one camera
+    each leave the depth free, and the pair together fixes it). Scheme "stacked": all marks of both cameras
+    in one task. The twist is saturated (direction kept) and moved to the tool (the shell is rigid with it):
+    V_WG = [w; v] in W through the believed ``X_WL``. ``converged`` is 1 once every task's RMS error is below
+    ``tol_px`` (pixels).
 
     Pick (``enable`` = 2): the cup's green bellows, triangulated from both images, is servoed in L to the
     approach point ``approach_m`` above the shell's centre, as the shell latched in the look (X_LS_hat, like the
@@ -111,13 +118,14 @@ class IbvsController(LeafSystem):
         self._X_LP_port = self.DeclareAbstractInputPort("X_LP_hat", AbstractValue.Make(RigidTransform()))
         self._phone_valid_port = self.DeclareVectorInputPort("phone_valid", 1)
         for side in ("left", "right"):
+            self._ports[f"{side}_phone_uv"] = self.DeclareVectorInputPort(f"{side}_phone_uv_px", 8)
             self._ports[f"{side}_cup_uv"] = self.DeclareVectorInputPort(f"{side}_cup_uv_px", 2)
             self._ports[f"{side}_cup_visible"] = self.DeclareVectorInputPort(f"{side}_cup_visible", 1)
         self._X_LS_port = self.DeclareAbstractInputPort("X_LS_hat", AbstractValue.Make(RigidTransform()))
         self._shell_valid_port = self.DeclareVectorInputPort("shell_valid", 1)
         self._X_WG_port = self.DeclareAbstractInputPort("X_WG", AbstractValue.Make(RigidTransform()))
         self._enable_port = self.DeclareVectorInputPort("enable", 1)
-        self._state = self.DeclareDiscreteState(45)
+        self._state = self.DeclareDiscreteState(61)
         self.DeclarePeriodicDiscreteUpdateEvent(period_s, offset_s, self._update)
         ticket = {self.discrete_state_ticket(self._state)}
         for name, key, size in (("V_WG_command", "V", 6), ("error_px", "error_px", 2), ("converged", "converged", 1),
@@ -136,6 +144,9 @@ class IbvsController(LeafSystem):
 
     def phone_valid_input_port(self):
         return self._phone_valid_port
+
+    def phone_uv_px_input_port(self, side: str):
+        return self._ports[f"{side}_phone_uv"]
 
     def cup_uv_px_input_port(self, side: str):
         return self._ports[f"{side}_cup_uv"]
@@ -170,11 +181,33 @@ class IbvsController(LeafSystem):
     def stage_output_port(self):
         return self._ports["stage"]
 
-    def desired_marks_px(self, X_LP: np.ndarray) -> dict[str, np.ndarray]:
-        """Where the marks must be seen (4 x 2 pixels per camera) with the phone at X_LP (4 x 4, in L)."""
-        p_LM = transform_points(X_LP @ parts.X_PS_SEATED @ self._X_SZ, parts.shell_marks())
-        return {"left": project_points(p_LM, self._rig.K_left, self._rig.dist_left),
-                "right": project_points(transform_points(self._X_RL, p_LM), self._rig.K_right, self._rig.dist_right)}
+    def desired_marks(self, X_LP: np.ndarray, phone_uv: dict) -> dict[str, np.ndarray]:
+        """Where the marks must be seen (4 x 2 normalised, undistorted points per camera) for the phone seen at
+        ``phone_uv`` ({"left", "right"}: its 4 corners' pixels) and estimated at X_LP (4 x 4, in L).
+
+        Per camera, the homography of the phone's top plane to the image, fitted to the phone's corners as that
+        camera sees them, carries the marks' (x, y) on the seat into the image; the stereo estimate X_LP adds
+        only the small parallax of the marks' height above that plane (the shell's thickness and the hover).
+        The goal is so tied to each camera's own image of the phone, not to the believed calibration.
+        """
+        X_CL = {"left": np.eye(4), "right": self._X_RL}
+        marks = parts.shell_marks()
+        raised = transform_points(parts.X_PS_SEATED @ self._X_SZ, marks)
+        out = {}
+        for side in ("left", "right"):
+            K, dist = self._intrinsics(side)
+            H = estimate_homography(parts.phone_corners()[:, :2], pixels_to_normalized(phone_uv[side], K, dist),
+                                    refine=False, name=f"{side} phone corners")
+            on_plane = np.column_stack([marks[:, :2], np.ones(4)]) @ H.T
+            X_CP = X_CL[side] @ X_LP
+            p_flat, p_up = transform_points(X_CP, marks), transform_points(X_CP, raised)
+            parallax = p_up[:, :2] / p_up[:, 2:] - p_flat[:, :2] / p_flat[:, 2:]
+            out[side] = on_plane[:, :2] / on_plane[:, 2:] + parallax
+        return out
+
+    def _intrinsics(self, side: str):
+        r = self._rig
+        return (r.K_left, r.dist_left) if side == "left" else (r.K_right, r.dist_right)
 
     # Implementation.
     def _slice(self, index):
@@ -192,6 +225,9 @@ class IbvsController(LeafSystem):
                 X = pose_port.Eval(context).GetAsMatrix4()
                 if np.isfinite(X).all():
                     x[_STATE[key]], x[_STATE[flag]] = X.ravel(), 1.0
+                    if key == "X_LP":  # the phone's corners as each camera saw them (the estimate used them all)
+                        x[_STATE["phone_uv"]] = np.concatenate([self._ports[f"{side}_phone_uv"].Eval(context)
+                                                                for side in ("left", "right")])
         x[_STATE["V"]], x[_STATE["holding"]] = 0.0, 0.0
         mode = int(round(self._enable_port.Eval(context)[0]))
         if mode not in (PLACE_MODE, PICK_MODE):
@@ -232,41 +268,46 @@ class IbvsController(LeafSystem):
     def _servo(self, context, x):
         stage = max(1, int(x[_STATE["stage"]])) if self.scheme == "staged" else 1
         X_LP = x[_STATE["X_LP"]].reshape(4, 4)
-        desired_px = self.desired_marks_px(X_LP)
+        phone_uv = x[_STATE["phone_uv"]].reshape(2, 4, 2)
+        desired = self.desired_marks(X_LP, {"left": phone_uv[0], "right": phone_uv[1]})
         X_LSd = X_LP @ parts.X_PS_SEATED @ self._X_SZ
         p_LM = transform_points(X_LSd, parts.shell_marks())
         Z_desired = {"left": p_LM[:, 2], "right": transform_points(self._X_RL, p_LM)[:, 2]}
-        K = {"left": (self._rig.K_left, self._rig.dist_left), "right": (self._rig.K_right, self._rig.dist_right)}
         X_CL = {"left": np.eye(4), "right": self._X_RL}
+        ALL = (0, 1, 2, 3)
         if self.scheme == "staged":
-            plan = [("left", LEFT_SIDE)] + ([("right", RIGHT_SIDE)] if stage == 2 else [])
+            # Stage 2's task is the right side seen by the right camera and, for depth, every mark seen by both.
+            plan = [[("left", LEFT_SIDE)]] + ([[("right", RIGHT_SIDE), ("left", ALL), ("right", ALL)]]
+                                              if stage == 2 else [])
         else:
-            plan = [("left", (0, 1, 2, 3)), ("right", (0, 1, 2, 3))]
-        used = []
-        for side, slots in plan:
-            uv = self._ports[f"{side}_uv"].Eval(context).reshape(4, 2)
-            seen = [k for k in slots if self._ports[f"{side}_visible"].Eval(context)[k] > 0.5]
-            if len(seen) < 2:
-                x[_STATE["holding"]] = 1.0  # marks lost: hold still until they return
-                return
-            used.append((side, seen, uv))
-        # The stacked scheme is one task of both cameras: merge its two camera blocks.
-        blocks = []
-        for side, seen, uv in used:
-            Kc, dist = K[side]
-            blocks.append({"xy": pixels_to_normalized(uv[seen], Kc, dist),
-                           "xy_desired": pixels_to_normalized(desired_px[side][seen], Kc, dist),
-                           "Z": Z_desired[side][seen], "Z_desired": Z_desired[side][seen], "X_CL": X_CL[side],
-                           "rms_px": float(np.sqrt(np.mean(np.sum((uv[seen] - desired_px[side][seen]) ** 2, 1))))})
-        tasks = [[b] for b in blocks] if self.scheme == "staged" else [blocks]
+            plan = [[("left", ALL), ("right", ALL)]]
+        tasks, rms = [], []
+        for task_plan in plan:
+            blocks, squared = [], []
+            for side, slots in task_plan:
+                uv = self._ports[f"{side}_uv"].Eval(context).reshape(4, 2)
+                seen = [k for k in slots if self._ports[f"{side}_visible"].Eval(context)[k] > 0.5]
+                if len(seen) < 2:
+                    x[_STATE["holding"]] = 1.0  # marks lost: hold still until they return
+                    return
+                Kc, dist = self._intrinsics(side)
+                xy = pixels_to_normalized(uv[seen], Kc, dist)
+                blocks.append({"xy": xy, "xy_desired": desired[side][seen], "Z": Z_desired[side][seen],
+                               "Z_desired": Z_desired[side][seen], "X_CL": X_CL[side]})
+                # The error in pixels, to first order (the focal lengths scale normalised coordinates).
+                squared.extend(np.sum(((xy - desired[side][seen]) * np.diag(Kc)[:2]) ** 2, axis=1))
+            tasks.append(blocks)
+            rms.append(float(np.sqrt(np.mean(squared))))
         V_L, _ = binocular_ibvs_twist(tasks, gain=self.gain, interaction=self.interaction)
         V_L = saturate_twist(V_L, self._v_max, self._w_max)
-        rms = [b["rms_px"] for b in blocks] + [0.0] * (2 - len(blocks))
+        if self.scheme == "stacked":
+            rms = [rms[0], rms[0]]
+        rms = rms + [0.0] * (2 - len(rms))
         x[_STATE["error_px"]] = rms
         if self.scheme == "staged" and stage == 1 and rms[0] < self._stage_px:
             stage = 2
         x[_STATE["stage"]] = stage
-        x[_STATE["converged"]] = float(len(blocks) == 2 and max(rms) < self._tol)
+        x[_STATE["converged"]] = float((self.scheme == "stacked" or len(tasks) == 2) and max(rms) < self._tol)
         X_WG = self._X_WG_port.Eval(context).GetAsMatrix4()
         # The shell, the tool and their twist: one rigid body; move the twist from L's origin to G.
         x[_STATE["V"]] = camera_to_tool_twist(V_L, self._X_WL[:3, :3], X_WG[:3, 3] - self._X_WL[:3, 3])

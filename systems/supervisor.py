@@ -46,6 +46,8 @@ class SupervisorParams:
     # Closed-loop pick: the approach phase is a visual servo too (servo_enable 2), and the descent, seal and lift
     # move relative to where it left the tool.
     servo_pick: bool = False
+    servo_overtravel: float = 0.01  # after a servo, descend up to this far past the expected contact (m)
+    stall_speed: float = 0.005  # a descent slower than this has stopped on contact (m/s)
 
 
 @dc.dataclass
@@ -53,10 +55,12 @@ class _State:
     phase: int = APPROACH
     t_start: float = 0.0
     log: tuple = ()  # ((phase name, start time (s)), ...)
-    X_SG_held: RigidTransform | None = None  # grasp measured at the end of the lift
+    X_SG_held: RigidTransform | None = None  # grasp measured at the end of the seal
     X_WG_servoed: RigidTransform | None = None  # the tool where the place servo left it (servo_place)
     X_WG_approached: RigidTransform | None = None  # the tool where the approach servo left it (servo_pick)
     refining: bool = False  # servo_pick: the open-loop approach is done and the servo refines it
+    X_WG_contact: RigidTransform | None = None  # the tool when the cup sealed or the shell stopped on its seat
+    z_previous: float | None = None  # the tool's height at the previous update (place descent, servo_place)
     t_sealed: float | None = None
     failure: str = ""
 
@@ -89,19 +93,21 @@ class Supervisor(LeafSystem):
     (abstract state) advances on periodic updates every ``params.period`` s: a motion phase ends
     when the measured tool pose X_WG is within tolerance of its target; the seal phase when the cup has been
     sealed for ``seal_dwell``; the place descent when the held shell (tool pose times the inverse of the grasp
-    measured at the lift) is within ``seat_tol`` of its seat height or below it (pressed); the release phase
+    measured at the seal) is within ``seat_tol`` of its seat height or below it (pressed); the release phase
     after ``release_dwell``. A phase lasting longer than
     ``timeout`` moves to "failed", and the tool then holds still. The grasp X_SG actually obtained is measured
-    at the end of the lift, and the place target is X_WG = X_WP X_PS_seated X_SG_held, so a grasp offset does
-    not become a placement error. ``phase`` is the phase index into PHASES; ``phase_log(context)`` gives each
-    phase with its start time (s).
+    at the end of the seal (before the lift, the shell still where it was seen), and the place target is
+    X_WG = X_WP X_PS_seated X_SG_held, so a grasp offset does not become a placement error. ``phase`` is the
+    phase index into PHASES; ``phase_log(context)`` gives each phase with its start time (s).
 
     With ``params.servo_place`` the align phase hands the tool to a visual servo: ``servo_enable`` is 1 during
     it, and it ends when ``servo_converged`` is 1 (the shell ``align_height`` above its seat as the cameras see
-    it). With ``params.servo_pick`` the approach, once the open-loop approach has reached the believed pose
-    (the cup is then in view), is refined by a servo (``servo_enable`` 2), and the descent, seal and lift move relative to where it left the tool. The place descent then moves the tool straight down by align_height (and the press depth) from where
-    the servo left it, and the seat check is the tool reaching within ``seat_tol`` of that descent: the believed
-    phone pose, wrong by the calibration error, no longer enters.
+    it). The place descent then moves the tool straight down from where the servo left it until the descent
+    stalls on the seat (slower than ``stall_speed`` after at least half the hover); release and retreat start
+    from that contact pose. With ``params.servo_pick`` the approach, once the open-loop approach has reached
+    the believed pose (the cup is then in view), is refined by a servo (``servo_enable`` 2); the descent then
+    runs straight down until the cup seals, and the seal and lift start from that contact pose. The believed
+    poses, wrong by the calibration error, then enter only the coarse moves.
     """
 
     def __init__(self, *, X_PS_seated: RigidTransform, params: SupervisorParams | None = None):
@@ -190,21 +196,22 @@ class Supervisor(LeafSystem):
         def up(X, h):
             return RigidTransform(X.rotation(), X.translation() + [0.0, 0.0, h])
 
+        if p.servo_pick and s.phase == DESCEND:
+            # Straight down from where the approach servo left the tool until the cup seals (the servo's depth
+            # comes through the believed calibration, so the descent goes up to servo_overtravel further).
+            return up(s.X_WG_approached, -(p.approach_height + p.servo_overtravel))
+        if p.servo_pick and s.phase in (SEAL, LIFT):
+            return up(s.X_WG_contact, -p.press_depth if s.phase == SEAL else p.lift_height)
         if s.phase in (APPROACH, DESCEND, SEAL, LIFT):
             X_WG_grasp = X_WS @ X_SG_GRASP
             height = {APPROACH: p.approach_height, DESCEND: -p.press_depth, SEAL: -p.press_depth,
                       LIFT: p.lift_height}[s.phase]
             return up(X_WG_grasp, height)
-        if p.servo_pick and s.phase in (DESCEND, SEAL, LIFT):
-            # Relative to where the approach servo left the tool (s.X_WG_approached), which sees cup and shell.
-            height = {DESCEND: -(p.approach_height + p.press_depth), SEAL: -(p.approach_height + p.press_depth),
-                      LIFT: p.lift_height - p.approach_height}[s.phase]
-            return up(s.X_WG_approached, height)
-        if p.servo_place and s.phase in (PLACE, RELEASE, RETREAT):
-            # Relative to where the servo left the tool (s.X_WG_servoed): straight down onto the seat, then up.
-            height = {PLACE: -(p.align_height + p.place_press_depth), RELEASE: -(p.align_height + p.place_press_depth),
-                      RETREAT: p.retreat_height}[s.phase]
-            return up(s.X_WG_servoed, height)
+        if p.servo_place and s.phase == PLACE:
+            # Straight down from where the servo left the tool until the shell stops on its seat.
+            return up(s.X_WG_servoed, -(p.align_height + p.servo_overtravel))
+        if p.servo_place and s.phase in (RELEASE, RETREAT):
+            return up(s.X_WG_contact, -p.place_press_depth if s.phase == RELEASE else p.retreat_height)
         if s.phase in (TRANSFER, ALIGN, PLACE, RELEASE, RETREAT):
             X_WG_place = X_WP @ self._X_PS_seated @ (s.X_SG_held or X_SG_GRASP)
             height = {TRANSFER: p.transfer_height, ALIGN: p.align_height, PLACE: -p.place_press_depth,
@@ -250,10 +257,14 @@ class Supervisor(LeafSystem):
         elif s.phase == ALIGN and p.servo_place:
             advance = self._converged_port.Eval(context)[0] > 0.5
         elif s.phase == PLACE and p.servo_place:
-            # Seated: the tool came down the servo's hover (it stops on contact, press_depth short of the target).
-            advance = X_WG.translation()[2] - X_WGd.translation()[2] < p.place_press_depth + p.seat_tol
+            # Seated: the descent has stalled on contact, below the servo's hover.
+            z = X_WG.translation()[2]
+            descended = s.X_WG_servoed.translation()[2] - z > 0.5 * p.align_height
+            advance = (descended and s.z_previous is not None
+                       and s.z_previous - z < p.stall_speed * p.period)
+            new.z_previous = z
         elif s.phase == PLACE:
-            # Seated: the held shell, placed by the tool's kinematics and the grasp measured at the lift, is at
+            # Seated: the held shell, placed by the tool's kinematics and the grasp measured at the seal, is at
             # (or, pressed, below) its seat height on the phone. Cameras may not see it there: on the phone its
             # outline merges with the phone's.
             X_WS_held = X_WG @ s.X_SG_held.inverse()
@@ -266,12 +277,14 @@ class Supervisor(LeafSystem):
         if s.phase in (LIFT, TRANSFER, ALIGN, PLACE) and not sealed:
             new.phase, new.failure = FAILED, f"the shell was dropped during {PHASES[s.phase]} at t = {t:.3f} s"
         elif advance:
-            if s.phase == LIFT:
+            if s.phase == SEAL:  # sealed, still on the table where the shell was seen: the grasp obtained
                 new.X_SG_held = self._X_WS_port.Eval(context).inverse() @ X_WG
             if s.phase == ALIGN:
                 new.X_WG_servoed = RigidTransform(X_WG)
             if s.phase == APPROACH:
                 new.X_WG_approached = RigidTransform(X_WG)
+            if s.phase in (DESCEND, PLACE):
+                new.X_WG_contact = RigidTransform(X_WG)
             new.phase = s.phase + 1
         elif elapsed > p.timeout:
             new.phase, new.failure = FAILED, f"{PHASES[s.phase]} timed out after {p.timeout} s"

@@ -399,7 +399,10 @@ def estimate_homography(p_KQ, uv, *, refine: bool = True, name: str = "uv") -> n
     A[1::2, 3:5], A[1::2, 5] = a, 1.0
     A[0::2, 6:9] = -b[:, :1] * np.column_stack((a, np.ones(n)))
     A[1::2, 6:9] = -b[:, 1:2] * np.column_stack((a, np.ones(n)))
-    _, s, Vt = np.linalg.svd(A, full_matrices=False)
+    # Full V: with exactly 4 points A is 8 x 9 and the solution is the 9th right singular vector, which the
+    # reduced SVD leaves out; the 9th singular value is then 0.
+    _, s, Vt = np.linalg.svd(A, full_matrices=True)
+    s = np.concatenate([s, np.zeros(9 - len(s))])
     if s[-2] < _COLLINEAR_RATIO * s[0]:
         raise CalibrationError(f"{name}: the points are collinear (or fewer than 4 distinct): no homography")
     Hn = Vt[-1].reshape(3, 3)

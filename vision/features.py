@@ -132,10 +132,12 @@ _TRANSFER_MAX_ITER = 2
 # Edge points closer than this (px) beyond the image of a box's vertical edge to a corner are left out.
 _CORNER_CLEARANCE_PX = 2.0
 # Metric test of a part's quadrilateral (see _check_metric): the relative length difference and the cosine of
-# its homography's first two columns. Rendered parts give below 0.01 and 0.01; a 150 mm part shortened by 8 mm
-# gives 0.05.
-_METRIC_RATIO_TOL = 0.03
-_METRIC_COS_TOL = 0.03
+# its homography's first two columns. Rendered parts give below 0.01 and 0.01 with the exact intrinsics, and up
+# to about 0.06 when the believed fx, fy, cx, cy are 3 % off (the calibration-error scenarios), which the
+# tolerance admits; a 150 mm part shortened by 8 mm gives 0.05, so smaller occlusions than about 12 mm are left
+# to the per-corner visibility test.
+_METRIC_RATIO_TOL = 0.08
+_METRIC_COS_TOL = 0.08
 # The asymmetric feature must lie this close to where the chosen order predicts it, as a fraction of the
 # distance to the nearest prediction of another order.
 _FEATURE_MATCH_RATIO = 0.35
@@ -458,12 +460,16 @@ def _plane_pose(H: np.ndarray):
     h = H.tolist()
     h1, h2, h3 = [h[0][0], h[1][0], h[2][0]], [h[0][1], h[1][1], h[2][1]], [h[0][2], h[1][2], h[2][2]]
     n1, n2 = math.sqrt(sum(a * a for a in h1)), math.sqrt(sum(a * a for a in h2))
+    if not (n1 > 1e-12 and n2 > 1e-12 and math.isfinite(n1 + n2) and h3[2] != 0.0):
+        raise FeatureError("image: the outline's corners are degenerate (coincident, collinear or at infinity)")
     lam = 2.0 / (n1 + n2) * (1.0 if h3[2] > 0 else -1.0)
     r1 = [a / n1 * (1.0 if lam > 0 else -1.0) for a in h1]
     r2 = [lam * a for a in h2]
     d = sum(a * b for a, b in zip(r1, r2, strict=True))
     r2 = [b - d * a for a, b in zip(r1, r2, strict=True)]
     n = math.sqrt(sum(a * a for a in r2))
+    if not n > 1e-12:
+        raise FeatureError("image: the outline's corners are degenerate (coincident, collinear or at infinity)")
     r2 = [a / n for a in r2]
     r3 = [r1[1] * r2[2] - r1[2] * r2[1], r1[2] * r2[0] - r1[0] * r2[2], r1[0] * r2[1] - r1[1] * r2[0]]
     return r1, r2, r3, [lam * a for a in h3]
@@ -856,6 +862,8 @@ def _find_part(img: _Image, model: PartModel) -> PartFeatures:
             edges.keep = edges.keep * clear
         lines = edges.fit(tx, ty)[perm]
         corners_n, previous = _corners_from_lines(lines), corners_n
+        if not np.isfinite(corners_n).all():
+            raise FeatureError(f"image: the {model.name}'s sides do not meet in four corners")
         if not any_seen or np.abs(corners_n - previous).max() < step_limit:
             break
     _check_metric(cv2.getPerspectiveTransform(model_xy32, corners_n.astype(np.float32)), model)

@@ -24,3 +24,8 @@ X_WS:
 X_WP:
   translation: [0.45, -0.07, 0.007]
   rotation: !Rpy { deg: [0, 0, -5] }
+supervisor:
+  # The servoed phases (approach refinement, align) converge exponentially; give them time under error.
+  timeout: 10.0
+ibvs:
+  gain: 3.0

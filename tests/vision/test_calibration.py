@@ -495,3 +495,16 @@ def test_parse_pattern_size():
     assert parse_pattern_size("9x6") == (9, 6)
     with pytest.raises(ValueError, match="COLSxROWS"):
         parse_pattern_size("9by6")
+
+
+def test_homography_from_exactly_four_points_is_exact():
+    # Four points fix a homography: the DLT's 8 x 9 system has its solution in the 9th right singular vector
+    # (a reduced SVD leaves it out; that bug put the mapped corners 30 px off). Round trip to 1e-9 of the span.
+    xy = np.array([[0.075, 0.035], [-0.075, 0.035], [-0.075, -0.035], [0.075, -0.035]])
+    H_true = np.array([[800.0, 30.0, 300.0], [10.0, 900.0, 200.0], [0.1, 0.2, 1.0]])
+    q = np.column_stack([xy, np.ones(4)]) @ H_true.T
+    uv = q[:, :2] / q[:, 2:]
+    for refine in (False, True):
+        H = cal.estimate_homography(xy, uv, refine=refine)
+        r = np.column_stack([xy, np.ones(4)]) @ H.T
+        np.testing.assert_allclose(r[:, :2] / r[:, 2:], uv, atol=1e-9 * np.ptp(uv))

@@ -1,0 +1,28 @@
+# Seed 000 look-then-move with the stereo pair on the tool: one look from above, then the pick and place.
+description: "6-DOF arm, eye-in-hand stereo pair: look-then-move (seed 000 eq 23) from rendered images"
+arm: arm6
+task: look_then_move
+suction_mode: force
+plant_time_step: 0.001
+# The look: the tool 0.30 m above the parts, both in view of the pair.
+X_WG_start:
+  translation: [0.45, 0.0, 0.30]
+  rotation: !Rpy { deg: [180, 0, 180] }
+cameras:
+  mounting: eye_in_hand
+  # Rig on the flange E, 80 mm off the cup axis along E +y, pitched 10 deg so it looks under the cup.
+  X_parent_rig:
+    translation: [0.0, 0.08, 0.0]
+    rotation: !Rpy { deg: [10, 0, 0] }
+  baseline: 0.08
+  vergence_deg: 4.0
+  fx: 600.0
+  fy: 600.0
+  q1: -0.10
+  q2: 0.03
+X_WS:
+  translation: [0.45, 0.06, 0.003]
+  rotation: !Rpy { deg: [0, 0, 8] }
+X_WP:
+  translation: [0.45, -0.06, 0.007]
+  rotation: !Rpy { deg: [0, 0, -5] }

@@ -1,0 +1,52 @@
+"""The shell's servo marks and the cup's bellows, found in rendered images and checked against ground truth."""
+
+import numpy as np
+import pytest
+
+from eyehand.diagrams.scenario import load_scenario
+from eyehand.diagrams.snapshot import capture_initial, image_array
+from eyehand.diagrams.truth import camera_truth
+from eyehand.vision.features import FeatureError
+from eyehand.vision.marks import find_cup, find_shell_marks
+
+
+@pytest.fixture(scope="module")
+def rendered():
+    diagram, _, context = capture_initial(load_scenario("assembly-ibvs-eye-to-hand"))
+    truth = camera_truth(diagram, context)
+    return {side: (image_array(diagram, context, side), truth[side]) for side in ("left", "right")}
+
+
+def test_marks_are_found_ordered_and_within_half_a_pixel(rendered):
+    # 640x480 at about 0.7 m: the marks are 7 px discs. The darkness-weighted centroid measured 0.04-0.34 px
+    # from the projected centres over the scenes tried (the disc's rim pixels are shaded by the renderer's
+    # resampling); 0.5 px bounds that with margin, about 0.35 mm at this distance.
+    for side, (image, truth) in rendered.items():
+        marks = find_shell_marks(image)
+        assert marks.visible.all(), side
+        error = np.linalg.norm(marks.uv_px - np.array(truth["shell_marks_px"]), axis=1)
+        assert error.max() < 0.5, (side, error)
+
+
+def test_hidden_marks_are_reported_not_visible(rendered):
+    # Paint over one mark with the top face's colour: that mark is not visible, the other three still are,
+    # in their own slots (the window keeps the order).
+    image, truth = rendered["left"]
+    painted = image.copy()
+    u, v = np.round(truth["shell_marks_px"][1]).astype(int)
+    top = image[v, u + 12]  # top face beside the mark
+    painted[v - 6:v + 7, u - 6:u + 7] = top
+    marks = find_shell_marks(painted)
+    assert marks.visible.tolist() == [True, False, True, True]
+    error = np.linalg.norm(marks.uv_px[[0, 2, 3]] - np.array(truth["shell_marks_px"])[[0, 2, 3]], axis=1)
+    assert error.max() < 0.5
+
+
+def test_no_shell_means_no_marks_and_bad_images_are_named():
+    blank = np.full((480, 640, 3), 200, np.uint8)
+    assert not find_shell_marks(blank).visible.any()
+    assert find_cup(blank) is None
+    with pytest.raises(FeatureError, match="image"):
+        find_shell_marks(np.zeros((10, 10), np.uint8))
+    with pytest.raises(FeatureError, match="image"):
+        find_cup(np.zeros((10, 10, 3), np.float32))
