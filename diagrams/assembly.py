@@ -74,7 +74,7 @@ def make_assembly_diagram(scenario: Scenario, *, meshcat: Meshcat | None = None,
             rig=rig, X_WL=X_WL_believed, period_s=period, offset_s=2 * DEFAULT_LATENCY_S, gain=o.gain,
             interaction=o.interaction, scheme=o.scheme, hover_m=o.hover_m, tol_px=o.tol_px, stage_px=o.stage_px,
             v_max=o.v_max, w_max=o.w_max, latch_until_s=scenario.supervisor.look_time,
-            approach_m=scenario.supervisor.approach_height))
+            approach_m=scenario.supervisor.approach_height, probe_m=o.probe_m))
         for side, extractor in (("left", perception.left_features), ("right", perception.right_features)):
             builder.Connect(extractor.uv_px_output_port("marks"), servo.marks_uv_px_input_port(side))
             builder.Connect(extractor.visible_output_port("marks"), servo.marks_visible_input_port(side))

@@ -293,7 +293,8 @@ def make_cell_diagram(scenario: Scenario, *, meshcat: Meshcat | None = None) -> 
     else:
         params = scenario.supervisor
         if scenario.task == "look_and_move":  # the align phase is the place servo, hovering ibvs.hover_m up
-            params = dc.replace(params, servo_place=True, servo_pick=True, align_height=scenario.ibvs.hover_m)
+            params = dc.replace(params, servo_place=True, servo_pick=True, align_height=scenario.ibvs.hover_m,
+                                probe_height=scenario.ibvs.probe_m)
         supervisor = builder.AddNamedSystem("supervisor", Supervisor(
             X_PS_seated=RigidTransform(X_PS_SEATED), params=params))
         for name, body, port in (("shell_pose", shell_body, supervisor.X_WS_input_port()),
@@ -310,7 +311,7 @@ def make_cell_diagram(scenario: Scenario, *, meshcat: Meshcat | None = None) -> 
         builder.Connect(supervisor.X_WG_command_output_port(), inner_loop.X_WG_command_input_port())
         builder.Connect(supervisor.suction_command_output_port(), gripper.suction_command_input_port())
         if scenario.task == "look_and_move":  # the place servo (eyehand.diagrams.assembly) drives the align phase
-            builder.Connect(supervisor.servo_enable_output_port(), inner_loop.twist_active_input_port())
+            builder.Connect(supervisor.twist_active_output_port(), inner_loop.twist_active_input_port())
             builder.ExportInput(inner_loop.V_WG_command_input_port(), "arm.V_WG_command")
             builder.ExportInput(supervisor.servo_converged_input_port(), "supervisor.servo_converged")
             builder.ExportOutput(supervisor.servo_enable_output_port(), "supervisor.servo_enable")

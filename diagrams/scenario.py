@@ -104,7 +104,9 @@ class IbvsOptions:
     interaction: str = "desired"  # the interaction matrix at the "current", "desired" or "mean" features
     scheme: str = "staged"  # "staged" (left side with the left camera, then the right side) or "stacked"
     hover_m: float = 0.002  # the servo's goal: the shell this far above its seat (m); then straight down
-    tol_px: float = 0.3  # converged when every task's RMS mark error is below this (pixels)
+    probe_m: float = 0.008  # the first servo aims this much higher, then a probe down measures the parallax (m)
+    tol_px: float = 0.5  # converged once every task's RMS mark error stays below this (pixels) and the
+    # correction still to make (twist / gain, a running mean) is below 0.1 mm and 0.11 deg
     stage_px: float = 1.0  # the staged scheme moves to its second stage below this left-side error (pixels)
     v_max: float = 0.05  # twist saturation, direction kept (m/s)
     w_max: float = 0.3  # (rad/s)
@@ -184,7 +186,7 @@ class Scenario:
             raise ScenarioError("task: look_and_move servos the carried shell in static cameras (eye_to_hand)")
         _check_choice("ibvs.interaction", self.ibvs.interaction, ("current", "desired", "mean"))
         _check_choice("ibvs.scheme", self.ibvs.scheme, ("staged", "stacked"))
-        for name in ("gain", "hover_m", "tol_px", "stage_px", "v_max", "w_max"):
+        for name in ("gain", "hover_m", "probe_m", "tol_px", "stage_px", "v_max", "w_max"):
             _check_positive(f"ibvs.{name}", getattr(self.ibvs, name))
         if self.suction_mode == "weld" and self.plant_time_step == 0:
             raise ScenarioError("suction_mode: 'weld' needs a discrete plant (plant_time_step > 0)")

@@ -7,20 +7,31 @@ from pydrake.systems.framework import BasicVector, LeafSystem
 
 from eyehand.systems.supervisor import X_SG_GRASP
 from eyehand.vision import parts
-from eyehand.vision.calibration import estimate_homography
+from eyehand.vision.calibration import CalibrationError, estimate_homography
 from eyehand.vision.camera_model import pixels_to_normalized, transform_points
 from eyehand.vision.marks import CUP_MARK_Z_G
+from eyehand.vision.planar_pose import PlanarPoseError, planar_pose
 from eyehand.vision.resolved_rate import rotation_log
-from eyehand.vision.stereo import triangulate_normalized
-from eyehand.vision.visual_servo import INTERACTION_CHOICES, binocular_ibvs_twist, camera_to_tool_twist, saturate_twist
+from eyehand.vision.stereo import StereoError, triangulate_normalized
+from eyehand.vision.visual_servo import (
+    INTERACTION_CHOICES,
+    ServoError,
+    binocular_ibvs_twist,
+    camera_to_tool_twist,
+    saturate_twist,
+)
 
 SCHEMES = ("staged", "stacked")
 # Seed 000's staged scheme: the left camera servos the shell's left side (its -x marks, nearer the left camera
 # of a rig whose baseline runs along the shell), then the right camera the right side (+x marks).
 LEFT_SIDE, RIGHT_SIDE = (1, 2), (0, 3)
 _STATE = {"V": slice(0, 6), "error_px": slice(6, 8), "converged": 8, "holding": 9, "stage": 10, "latched": 11,
-          "X_LP": slice(12, 28), "shell_latched": 28, "X_LS": slice(29, 45), "phone_uv": slice(45, 61)}
-PLACE_MODE, PICK_MODE = 1, 2  # values of the enable input
+          "X_LP": slice(12, 28), "shell_latched": 28, "X_LS": slice(29, 45), "phone_uv": slice(45, 61), "settled": 61,
+          "remaining": slice(62, 68), "probed": 68, "probe_z0": 69, "probe_xy0": slice(70, 86),
+          "probe_seen0": slice(86, 94), "slope": slice(94, 110), "slope_ok": slice(110, 118)}
+SETTLE_SAMPLES = 3
+_SMOOTHING = 0.2  # weight of the newest sample in the running mean of the correction still to make
+PLACE_MODE, PICK_MODE, PROBE_MODE = 1, 2, 3  # values of the enable input
 
 
 class IbvsController(LeafSystem):
@@ -62,8 +73,8 @@ class IbvsController(LeafSystem):
     t <= ``latch_until_s``: the phone is fixed and the cameras are static, and later the carried shell covers
     it, with the phone's corners as each camera saw them then (``<side>_phone_uv_px``). The desired marks are
     the shell's marks seated on the phone and ``hover_m`` above it, carried into each image by that camera's
-    own view of the phone (see :meth:`desired_marks`): the stereo estimate enters only through the small
-    parallax of the marks' height, so an error in the believed intrinsics or X_LR barely moves the goal.
+    own view of the phone (see :meth:`desired_marks`), so errors in the believed hand-eye relation and X_LR do
+    not move the goal, and the intrinsics only through the small parallax of the marks' height.
 
     While ``enable`` is 1, every ``period_s`` (at ``offset_s``) the marks (pixels, undistorted to normalised
     points by the believed intrinsics) give e = s - s* and the shell's twist about L from
@@ -73,8 +84,18 @@ class IbvsController(LeafSystem):
     camera in the null space of stage 1 (its task also holds every mark in both images: two marks in one camera
     each leave the depth free, and the pair together fixes it). Scheme "stacked": all marks of both cameras
     in one task. The twist is saturated (direction kept) and moved to the tool (the shell is rigid with it):
-    V_WG = [w; v] in W through the believed ``X_WL``. ``converged`` is 1 once every task's RMS error is below
-    ``tol_px`` (pixels).
+    V_WG = [w; v] in W through the believed ``X_WL``. ``converged`` is 1 once, for SETTLE_SAMPLES samples in a
+    row, every task's RMS error is below ``tol_px`` (pixels) and the correction still to make at the shell
+    (twist / k moved to the desired shell centre, as a running mean over about 0.25 s, since the sub-pixel
+    centroids flicker as the marks move over the pixel grid) is below ``settle_m`` and ``settle_rad``: the
+    marks never agree to the last tenth of a pixel in both cameras, and that residual, which no motion
+    removes, is not a reason to wait.
+
+    Probe (``enable`` = 3, between two place servos): the Supervisor moves the tool straight down by
+    ``probe_m``; the marks' image motion per metre of descent, measured here, is the parallax of their height
+    above the phone (the phone lies on the table, so its normal is the arm's vertical), and replaces the
+    modelled one. Before the probe the place servo aims ``probe_m`` above the hover, after it at the hover, so
+    the goal owes nothing to the believed intrinsics either.
 
     Pick (``enable`` = 2): the cup's green bellows, triangulated from both images, is servoed in L to the
     approach point ``approach_m`` above the shell's centre, as the shell latched in the look (X_LS_hat, like the
@@ -91,8 +112,9 @@ class IbvsController(LeafSystem):
 
     def __init__(self, *, rig, X_WL: RigidTransform, period_s: float, offset_s: float = 0.0, gain: float = 2.0,
                  interaction: str = "desired", scheme: str = "staged", hover_m: float = 0.002,
-                 latch_until_s: float = 0.2, tol_px: float = 0.3, stage_px: float = 1.0, v_max: float = 0.05,
-                 w_max: float = 0.3, approach_m: float = 0.05, pick_tol_m: float = 0.001):
+                 latch_until_s: float = 0.2, tol_px: float = 0.5, stage_px: float = 1.0, v_max: float = 0.05,
+                 w_max: float = 0.3, approach_m: float = 0.05, pick_tol_m: float = 0.001, settle_m: float = 1e-4,
+                 settle_rad: float = 2e-3, probe_m: float = 0.008):
         super().__init__()
         if interaction not in INTERACTION_CHOICES:
             raise ValueError(f"interaction: must be one of {', '.join(INTERACTION_CHOICES)} (got {interaction!r})")
@@ -106,11 +128,11 @@ class IbvsController(LeafSystem):
         self._rig = rig
         self._X_RL = np.linalg.inv(np.asarray(rig.X_LR, float))
         self._X_WL = X_WL.GetAsMatrix4()
-        self._X_SZ = np.eye(4)
-        self._X_SZ[2, 3] = hover_m
+        self._hover, self._probe_m = hover_m, probe_m
         self._latch_until, self._tol, self._stage_px = latch_until_s, tol_px, stage_px
         self._v_max, self._w_max = v_max, w_max
         self._approach, self._pick_tol = approach_m, pick_tol_m
+        self._settle_m, self._settle_rad = settle_m, settle_rad
         self._ports = {}
         for side in ("left", "right"):
             self._ports[f"{side}_uv"] = self.DeclareVectorInputPort(f"{side}_marks_uv_px", 8)
@@ -125,7 +147,7 @@ class IbvsController(LeafSystem):
         self._shell_valid_port = self.DeclareVectorInputPort("shell_valid", 1)
         self._X_WG_port = self.DeclareAbstractInputPort("X_WG", AbstractValue.Make(RigidTransform()))
         self._enable_port = self.DeclareVectorInputPort("enable", 1)
-        self._state = self.DeclareDiscreteState(61)
+        self._state = self.DeclareDiscreteState(118)
         self.DeclarePeriodicDiscreteUpdateEvent(period_s, offset_s, self._update)
         ticket = {self.discrete_state_ticket(self._state)}
         for name, key, size in (("V_WG_command", "V", 6), ("error_px", "error_px", 2), ("converged", "converged", 1),
@@ -181,27 +203,36 @@ class IbvsController(LeafSystem):
     def stage_output_port(self):
         return self._ports["stage"]
 
-    def desired_marks(self, X_LP: np.ndarray, phone_uv: dict) -> dict[str, np.ndarray]:
+    def desired_marks(self, phone_uv: dict, *, hover_m: float | None = None, slope=None) -> dict[str, np.ndarray]:
         """Where the marks must be seen (4 x 2 normalised, undistorted points per camera) for the phone seen at
-        ``phone_uv`` ({"left", "right"}: its 4 corners' pixels) and estimated at X_LP (4 x 4, in L).
+        ``phone_uv`` ({"left", "right"}: its 4 corners' pixels), the shell ``hover_m`` above its seat.
 
-        Per camera, the homography of the phone's top plane to the image, fitted to the phone's corners as that
-        camera sees them, carries the marks' (x, y) on the seat into the image; the stereo estimate X_LP adds
-        only the small parallax of the marks' height above that plane (the shell's thickness and the hover).
-        The goal is so tied to each camera's own image of the phone, not to the believed calibration.
+        Per camera, and from that camera's view alone: the homography of the phone's top plane to the image,
+        fitted to the phone's corners, carries the marks' (x, y) on the seat into the image exactly; the marks'
+        height above that plane (the shell's thickness and the hover) adds a parallax. With ``slope`` ({"left",
+        "right"}: 4 x 2 image motion per metre of height, measured by the probe) it is height x slope, free of
+        calibration; without, it comes from the phone's monocular pose (seed 001's planar pose), which an
+        error in the believed intrinsics tilts. The goal is so tied to each camera's own image of the phone,
+        not to the believed hand-eye relation nor to X_LR.
         """
-        X_CL = {"left": np.eye(4), "right": self._X_RL}
+        hover = self._hover if hover_m is None else hover_m
+        X_SZ = np.eye(4)
+        X_SZ[2, 3] = hover
+        height = parts.X_PS_SEATED[2, 3] + hover
         marks = parts.shell_marks()
-        raised = transform_points(parts.X_PS_SEATED @ self._X_SZ, marks)
+        raised = transform_points(parts.X_PS_SEATED @ X_SZ, marks)
         out = {}
         for side in ("left", "right"):
             K, dist = self._intrinsics(side)
             H = estimate_homography(parts.phone_corners()[:, :2], pixels_to_normalized(phone_uv[side], K, dist),
                                     refine=False, name=f"{side} phone corners")
             on_plane = np.column_stack([marks[:, :2], np.ones(4)]) @ H.T
-            X_CP = X_CL[side] @ X_LP
-            p_flat, p_up = transform_points(X_CP, marks), transform_points(X_CP, raised)
-            parallax = p_up[:, :2] / p_up[:, 2:] - p_flat[:, :2] / p_flat[:, 2:]
+            if slope is not None:
+                parallax = height * slope[side]
+            else:
+                X_CP = planar_pose(parts.phone_corners(), phone_uv[side], K, dist).X_CO
+                p_flat, p_up = transform_points(X_CP, marks), transform_points(X_CP, raised)
+                parallax = p_up[:, :2] / p_up[:, 2:] - p_flat[:, :2] / p_flat[:, 2:]
             out[side] = on_plane[:, :2] / on_plane[:, 2:] + parallax
         return out
 
@@ -230,15 +261,47 @@ class IbvsController(LeafSystem):
                                                                 for side in ("left", "right")])
         x[_STATE["V"]], x[_STATE["holding"]] = 0.0, 0.0
         mode = int(round(self._enable_port.Eval(context)[0]))
-        if mode not in (PLACE_MODE, PICK_MODE):
-            x[_STATE["stage"]], x[_STATE["converged"]], x[_STATE["error_px"]] = 0.0, 0.0, 0.0
+        if mode == PROBE_MODE:
+            x[_STATE["converged"]], x[_STATE["settled"]], x[_STATE["remaining"]] = 0, 0, 0.0
+            self._probe(context, x)
+        elif mode not in (PLACE_MODE, PICK_MODE):
+            x[_STATE["stage"]], x[_STATE["converged"]], x[_STATE["error_px"]], x[_STATE["settled"]] = 0, 0, 0, 0
+            x[_STATE["remaining"]] = 0.0
         elif x[_STATE["latched" if mode == PLACE_MODE else "shell_latched"]] < 0.5:
             x[_STATE["holding"]] = 1.0  # the part was never seen: nothing to servo to
         elif mode == PLACE_MODE:
-            self._servo(context, x)
+            try:
+                self._servo(context, x)
+            except (ServoError, CalibrationError, PlanarPoseError):
+                x[_STATE["V"]], x[_STATE["holding"]] = 0.0, 1.0  # a degenerate view of phone or marks: hold
         else:
             self._pick(context, x)
         discrete_state.get_mutable_vector(self._state).SetFromVector(x)
+
+    def _marks_xy(self, context):
+        """Both cameras' marks as normalised points (8 x 2, left then right) and their visibility (8)."""
+        xy, seen = [], []
+        for side in ("left", "right"):
+            K, dist = self._intrinsics(side)
+            xy.append(pixels_to_normalized(self._ports[f"{side}_uv"].Eval(context).reshape(4, 2), K, dist))
+            seen.append(self._ports[f"{side}_visible"].Eval(context) > 0.5)
+        return np.vstack(xy), np.concatenate(seen)
+
+    def _probe(self, context, x):
+        """The tool goes straight down (the Supervisor's kinematic move): the marks' image motion per metre of
+        descent, measured here, is the parallax of height above the phone, with no calibration in it."""
+        xy, seen = self._marks_xy(context)
+        z = self._X_WG_port.Eval(context).GetAsMatrix4()[2, 3]
+        if x[_STATE["probed"]] < 0.5:
+            x[_STATE["probe_xy0"]], x[_STATE["probe_seen0"]], x[_STATE["probe_z0"]] = xy.ravel(), seen, z
+            x[_STATE["probed"]] = 1.0
+            return
+        dz = z - x[_STATE["probe_z0"]]
+        if abs(dz) > 0.5 * self._probe_m:
+            ok = seen & (x[_STATE["probe_seen0"]] > 0.5)
+            slope = (xy - x[_STATE["probe_xy0"]].reshape(8, 2)) / dz
+            x[_STATE["slope"]] = np.where(ok[:, None], slope, 0.0).ravel()
+            x[_STATE["slope_ok"]] = ok
 
     def _pick(self, context, x):
         uv, seen = {}, True
@@ -251,7 +314,11 @@ class IbvsController(LeafSystem):
         r = self._rig
         xy_L = pixels_to_normalized(uv["left"][None], r.K_left, r.dist_left)
         xy_R = pixels_to_normalized(uv["right"][None], r.K_right, r.dist_right)
-        p_L = triangulate_normalized(xy_L, xy_R, np.asarray(r.X_LR, float))[0]
+        try:
+            p_L = triangulate_normalized(xy_L, xy_R, np.asarray(r.X_LR, float))[0]
+        except StereoError:  # rays that do not meet in front of both cameras: not the cup
+            x[_STATE["holding"]] = 1.0
+            return
         X_LS = x[_STATE["X_LS"]].reshape(4, 4)
         p_Ld = transform_points(X_LS, np.array([[0.0, 0.0, self._approach - CUP_MARK_Z_G]]))[0]
         e_L = p_Ld - p_L
@@ -269,8 +336,24 @@ class IbvsController(LeafSystem):
         stage = max(1, int(x[_STATE["stage"]])) if self.scheme == "staged" else 1
         X_LP = x[_STATE["X_LP"]].reshape(4, 4)
         phone_uv = x[_STATE["phone_uv"]].reshape(2, 4, 2)
-        desired = self.desired_marks(X_LP, {"left": phone_uv[0], "right": phone_uv[1]})
-        X_LSd = X_LP @ parts.X_PS_SEATED @ self._X_SZ
+        # Before the probe the servo aims probe_m higher, with the modelled parallax; after, at hover_m with the
+        # measured one (marks the probe did not see keep the model's).
+        probed = x[_STATE["slope_ok"]] > 0.5
+        phone = {"left": phone_uv[0], "right": phone_uv[1]}
+        if probed.any():
+            hover = self._hover
+            desired = self.desired_marks(phone, hover_m=hover)
+            slope = x[_STATE["slope"]].reshape(2, 4, 2)
+            measured = self.desired_marks(phone, hover_m=hover, slope={"left": slope[0], "right": slope[1]})
+            for i, side in enumerate(("left", "right")):
+                use = probed[4 * i:4 * i + 4]
+                desired[side][use] = measured[side][use]
+        else:
+            hover = self._hover + self._probe_m
+            desired = self.desired_marks(phone, hover_m=hover)
+        X_SZ = np.eye(4)
+        X_SZ[2, 3] = hover
+        X_LSd = X_LP @ parts.X_PS_SEATED @ X_SZ
         p_LM = transform_points(X_LSd, parts.shell_marks())
         Z_desired = {"left": p_LM[:, 2], "right": transform_points(self._X_RL, p_LM)[:, 2]}
         X_CL = {"left": np.eye(4), "right": self._X_RL}
@@ -307,7 +390,20 @@ class IbvsController(LeafSystem):
         if self.scheme == "staged" and stage == 1 and rms[0] < self._stage_px:
             stage = 2
         x[_STATE["stage"]] = stage
-        x[_STATE["converged"]] = float((self.scheme == "stacked" or len(tasks) == 2) and max(rms) < self._tol)
+        # Converged after SETTLE_SAMPLES samples in a row within tol_px and with the step left to make, the
+        # twist over the gain (what the law would still correct), below settle_m and settle_rad: the features
+        # of four marks in two cameras never agree exactly (sub-pixel centroid biases), so a residual floor
+        # remains that no motion removes and the twist ignores.
+        # Image noise makes each sample's twist jitter: judge its running mean (about 0.25 s of samples).
+        # The correction at the shell (the twist is about L's origin, where a small turn reads as a big shift).
+        at_shell = np.concatenate([V_L[:3] + np.cross(V_L[3:], X_LSd[:3, 3]), V_L[3:]]) / self.gain
+        x[_STATE["remaining"]] = (1 - _SMOOTHING) * x[_STATE["remaining"]] + _SMOOTHING * at_shell
+        remaining = x[_STATE["remaining"]]
+        within = ((self.scheme == "stacked" or len(tasks) == 2) and max(rms) < self._tol
+                  and np.linalg.norm(remaining[:3]) < self._settle_m
+                  and np.linalg.norm(remaining[3:]) < self._settle_rad)
+        x[_STATE["settled"]] = x[_STATE["settled"]] + 1 if within else 0
+        x[_STATE["converged"]] = float(x[_STATE["settled"]] >= SETTLE_SAMPLES)
         X_WG = self._X_WG_port.Eval(context).GetAsMatrix4()
         # The shell, the tool and their twist: one rigid body; move the twist from L's origin to G.
         x[_STATE["V"]] = camera_to_tool_twist(V_L, self._X_WL[:3, :3], X_WG[:3, 3] - self._X_WL[:3, 3])

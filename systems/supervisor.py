@@ -46,7 +46,10 @@ class SupervisorParams:
     # Closed-loop pick: the approach phase is a visual servo too (servo_enable 2), and the descent, seal and lift
     # move relative to where it left the tool.
     servo_pick: bool = False
-    servo_overtravel: float = 0.01  # after a servo, descend up to this far past the expected contact (m)
+    servo_overtravel: float = 0.01  # after the pick's servo, descend up to this far past the expected contact (m)
+    place_overtravel: float = 0.002  # after the place servo, likewise (small: the shell must not be rammed)
+    probe_height: float = 0.008  # servo_place: the first servo hovers this much higher, then a straight probe down
+    probe_dwell: float = 0.12  # at the probe's end, still this long so the cameras see it there (s)
     stall_speed: float = 0.005  # a descent slower than this has stopped on contact (m/s)
 
 
@@ -61,6 +64,8 @@ class _State:
     refining: bool = False  # servo_pick: the open-loop approach is done and the servo refines it
     X_WG_contact: RigidTransform | None = None  # the tool when the cup sealed or the shell stopped on its seat
     z_previous: float | None = None  # the tool's height at the previous update (place descent, servo_place)
+    align_step: int = 0  # servo_place: 0 servo high, 1 probe down, 2 servo at the hover
+    t_probed: float | None = None  # when the probe reached its depth
     t_sealed: float | None = None
     failure: str = ""
 
@@ -82,6 +87,7 @@ class Supervisor(LeafSystem):
         - suction_command
         - phase
         - servo_enable
+        - twist_active
 
     Frames: W world; G tool (cup face); S back shell (top-face centre); P phone body (top-face centre). X_WS and
     X_WP are the poses the supervisor believes (ground truth, or a vision estimate); the goal is the shell
@@ -100,14 +106,18 @@ class Supervisor(LeafSystem):
     X_WG = X_WP X_PS_seated X_SG_held, so a grasp offset does not become a placement error. ``phase`` is the
     phase index into PHASES; ``phase_log(context)`` gives each phase with its start time (s).
 
-    With ``params.servo_place`` the align phase hands the tool to a visual servo: ``servo_enable`` is 1 during
-    it, and it ends when ``servo_converged`` is 1 (the shell ``align_height`` above its seat as the cameras see
-    it). The place descent then moves the tool straight down from where the servo left it until the descent
-    stalls on the seat (slower than ``stall_speed`` after at least half the hover); release and retreat start
-    from that contact pose. With ``params.servo_pick`` the approach, once the open-loop approach has reached
-    the believed pose (the cup is then in view), is refined by a servo (``servo_enable`` 2); the descent then
-    runs straight down until the cup seals, and the seal and lift start from that contact pose. The believed
-    poses, wrong by the calibration error, then enter only the coarse moves.
+    With ``params.servo_place`` the align phase hands the tool to a visual servo in three steps: the servo
+    (``servo_enable`` 1) to ``probe_height`` above the hover; when ``servo_converged``, a probe (``servo_enable``
+    3, the tool straight down by probe_height under pose control, then still for ``probe_dwell``) in which the
+    servo measures how the marks move in the images per metre of height; then the servo again, to the hover
+    ``align_height`` above the seat; the phase ends when it converges. ``twist_active`` is 1 while the servo
+    drives the tool (``servo_enable`` 1 or 2). The place descent then moves the tool straight down from where
+    the servo left it until the descent stalls on the seat (slower than ``stall_speed`` after at least half the
+    hover); release and retreat start from that contact pose. With ``params.servo_pick`` the approach, once
+    the open-loop approach has reached the believed pose (the cup is then in view), is refined by a servo
+    (``servo_enable`` 2); the descent then runs straight down until the cup seals, and the seal and lift start
+    from that contact pose. The believed poses, wrong by the calibration error, then enter only the coarse
+    moves.
     """
 
     def __init__(self, *, X_PS_seated: RigidTransform, params: SupervisorParams | None = None):
@@ -135,6 +145,9 @@ class Supervisor(LeafSystem):
         self._phase_port = self.DeclareVectorOutputPort("phase", 1, self._calc_phase, prerequisites_of_calc=ticket)
         self._servo_port = self.DeclareVectorOutputPort("servo_enable", 1, self._calc_servo,
                                                         prerequisites_of_calc=ticket)
+        self._twist_port = self.DeclareVectorOutputPort(
+            "twist_active", 1, lambda context, output: output.SetFromVector(
+                [1.0 if self._servo_port.Eval(context)[0] in (1.0, 2.0) else 0.0]), prerequisites_of_calc=ticket)
 
     def X_WG_input_port(self):
         return self._X_WG_port
@@ -159,6 +172,9 @@ class Supervisor(LeafSystem):
 
     def servo_enable_output_port(self):
         return self._servo_port
+
+    def twist_active_output_port(self):
+        return self._twist_port
 
     def servo_converged_input_port(self):
         if self._converged_port is None:
@@ -209,7 +225,7 @@ class Supervisor(LeafSystem):
             return up(X_WG_grasp, height)
         if p.servo_place and s.phase == PLACE:
             # Straight down from where the servo left the tool until the shell stops on its seat.
-            return up(s.X_WG_servoed, -(p.align_height + p.servo_overtravel))
+            return up(s.X_WG_servoed, -(p.align_height + p.place_overtravel))
         if p.servo_place and s.phase in (RELEASE, RETREAT):
             return up(s.X_WG_contact, -p.place_press_depth if s.phase == RELEASE else p.retreat_height)
         if s.phase in (TRANSFER, ALIGN, PLACE, RELEASE, RETREAT):
@@ -255,7 +271,17 @@ class Supervisor(LeafSystem):
             new.refining = s.refining or reached
             advance = s.refining and self._converged_port.Eval(context)[0] > 0.5
         elif s.phase == ALIGN and p.servo_place:
-            advance = self._converged_port.Eval(context)[0] > 0.5
+            converged = self._converged_port.Eval(context)[0] > 0.5
+            if s.align_step == 0 and converged:  # then straight down by probe_height, the cameras watching
+                new.align_step = 1
+                state.get_mutable_abstract_state(self._X_WGd_index).set_value(
+                    RigidTransform(X_WG.rotation(), X_WG.translation() - [0.0, 0.0, p.probe_height]))
+            elif s.align_step == 1:
+                if s.t_probed is None and err_m < p.align_tol:
+                    new.t_probed = t
+                if s.t_probed is not None and t - s.t_probed >= p.probe_dwell:
+                    new.align_step = 2
+            advance = s.align_step == 2 and converged
         elif s.phase == PLACE and p.servo_place:
             # Seated: the descent has stalled on contact, below the servo's hover.
             z = X_WG.translation()[2]
@@ -304,7 +330,7 @@ class Supervisor(LeafSystem):
     def _calc_servo(self, context, output: BasicVector):
         p, phase = self.params, self._state(context).phase
         if p.servo_place and phase == ALIGN:
-            output.SetFromVector([1.0])
+            output.SetFromVector([3.0 if self._state(context).align_step == 1 else 1.0])
         elif p.servo_pick and phase == APPROACH and self._state(context).refining:
             output.SetFromVector([2.0])
         else:

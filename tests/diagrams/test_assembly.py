@@ -29,6 +29,47 @@ def test_vision_runs_at_the_camera_period_and_the_inner_loop_is_continuous():
     assert by_name["cell/supervisor"]["update_period_s"] == pytest.approx(scenario.supervisor.period)
 
 
+ERROR = ["calibration_error.hand_eye_mm=10", "calibration_error.hand_eye_deg=3", "calibration_error.intrinsics_pct=3"]
+
+
+def test_ibvs_places_the_shell_within_half_a_mm_eye_to_hand():
+    # Exact calibration: the issue's eye-to-hand bound for the closed loop is 0.5 mm and 0.5 deg. Measured
+    # 0.10-0.17 mm and 0.23-0.25 deg; the marks' centroids (0.1-0.3 px at 0.7 m) set the floor.
+    r = run_scenario(load_scenario("assembly-ibvs-eye-to-hand"), name="assembly-ibvs-eye-to-hand")
+    assert r["success"] and r["final_phase"] == "done", r
+    assert r["placement_error_mm"] <= 0.5 and r["placement_error_deg"] <= 0.5
+    assert r["servo_final_error_px"] < 0.15 and r["convergence_time_s"] is not None
+
+
+def test_the_closed_loop_keeps_its_precision_under_calibration_error_and_the_open_loop_does_not():
+    # Seed 000's central claim: 10 mm / 3 deg hand-eye and 3 % intrinsic error. The closed loop (pick by the
+    # cup's image, place by the marks) still seats within 0.5 mm, 0.5 deg (measured 0.32-0.43 mm); look-then-
+    # move misses the shell (its believed pose is some 30 mm off) and never picks it.
+    closed = run_scenario(load_scenario("assembly-ibvs-eye-to-hand", ERROR), name="ibvs")
+    assert closed["success"], closed
+    assert closed["placement_error_mm"] <= 0.5 and closed["placement_error_deg"] <= 0.5
+    assert closed["calibration_error"]["hand_eye"]["deg"] == 3.0
+    open_loop = run_scenario(load_scenario("assembly-look-then-move", ERROR), name="look-then-move")
+    assert not open_loop["success"] and open_loop["placement_error_mm"] > 10 * closed["placement_error_mm"]
+
+
+def test_look_then_move_eye_in_hand_places_the_shell():
+    # One look from 0.3 m above with the pair on the tool, exact calibration: within the open loop's 1 mm
+    # (measured 0.22 mm).
+    r = run_scenario(load_scenario("assembly-look-then-move-eye-in-hand"), name="eye-in-hand")
+    assert r["success"], r
+    assert r["placement_error_mm"] <= 1.0 and r["placement_error_deg"] <= 1.0
+
+
+def test_closed_loop_diagram_runs_vision_and_control_at_the_camera_period():
+    scenario = load_scenario("assembly-ibvs-eye-to-hand")
+    by_name = {s["name"]: s for s in describe_diagram(make_assembly_diagram(scenario))["subsystems"]}
+    period = 1 / scenario.cameras.fps
+    for name in ("left_features", "right_features", "shell_pose", "phone_pose", "look_then_move", "ibvs"):
+        assert by_name[name]["update_period_s"] == pytest.approx(period), name
+    assert by_name["cell/inner_loop"]["update_period_s"] == "continuous"
+
+
 def test_assembly_builder_refuses_other_tasks():
     with pytest.raises(ValueError, match="task"):
         make_assembly_diagram(load_scenario("pick-place-truth"))

@@ -6,6 +6,8 @@ from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.systems.analysis import Simulator
 
 from eyehand.systems.ibvs_controller import IbvsController
+from eyehand.vision import parts
+from eyehand.vision.camera_model import project_points, transform_points
 from eyehand.vision.stereo import StereoRig
 
 K = np.array([[1000.0, 0, 320.0], [0, 1000.0, 240.0], [0, 0, 1]])
@@ -26,13 +28,29 @@ def _context(controller, *, enable=1.0, phone_valid=1.0):
     controller.phone_valid_input_port().FixValue(context, [phone_valid])
     controller.X_WG_input_port().FixValue(context, RigidTransform([0.45, 0.0, 0.1]))
     controller.enable_input_port().FixValue(context, [enable])
+    controller.X_LS_hat_input_port().FixValue(context, X_LP)
+    controller.shell_valid_input_port().FixValue(context, [1.0])
+    p_L = np.array([[0.05, 0.02, 0.5]])  # the cup, 0.1 m short of the phone
+    for side, X_CL in (("left", np.eye(4)), ("right", np.linalg.inv(X_LR))):
+        controller.cup_uv_px_input_port(side).FixValue(context, project_points(transform_points(X_CL, p_L), K)[0])
+        controller.cup_visible_input_port(side).FixValue(context, [1.0])
     return context
 
 
+def _phone_px():
+    """The phone's corners seen by each camera (pixels), from X_LP and the rig."""
+    X_CL = {"left": np.eye(4), "right": np.linalg.inv(X_LR)}
+    return {side: project_points(transform_points(X_CL[side] @ X_LP.GetAsMatrix4(), parts.phone_corners()), K)
+            for side in ("left", "right")}
+
+
 def _set_marks(controller, context, offset_px, visible):
-    desired = controller.desired_marks_px(X_LP.GetAsMatrix4())
+    phone = _phone_px()
+    desired = controller.desired_marks(phone)
     for side in ("left", "right"):
-        controller.marks_uv_px_input_port(side).FixValue(context, (desired[side] + offset_px).ravel())
+        controller.phone_uv_px_input_port(side).FixValue(context, phone[side].ravel())
+        uv = np.column_stack([desired[side], np.ones(4)]) @ K.T
+        controller.marks_uv_px_input_port(side).FixValue(context, (uv[:, :2] + offset_px).ravel())
         controller.marks_visible_input_port(side).FixValue(context, np.asarray(visible, float))
 
 
@@ -79,3 +97,17 @@ def test_bad_options_are_named():
         IbvsController(rig=RIG, X_WL=RigidTransform(), period_s=0.05, interaction="best")
     with pytest.raises(ValueError, match="gain"):
         IbvsController(rig=RIG, X_WL=RigidTransform(), period_s=0.05, gain=-1.0)
+
+
+def test_pick_mode_servos_the_cup_and_holds_without_it():
+    # enable = 2: the cup's bellows (triangulated) goes to the approach point over the latched shell; the
+    # twist points from the cup to that point. Without the cup in both images it holds.
+    c = IbvsController(rig=RIG, X_WL=RigidTransform(), period_s=0.05, latch_until_s=1.0, approach_m=0.05)
+    context = _context(c, enable=2.0)
+    _set_marks(c, context, [0.0, 0.0], [1, 1, 1, 1])
+    V, holding, error = _step(c, context)
+    assert holding == 0 and np.isfinite(V).all() and np.linalg.norm(V[3:]) > 0
+    assert error[0] > 0  # mm from the approach point
+    c.cup_visible_input_port("right").FixValue(context, [0.0])
+    V, holding, _ = _step(c, context)
+    assert holding == 1 and not V.any()

@@ -14,14 +14,14 @@ X_LS = RigidTransform(RollPitchYaw(np.radians([150.0, 2.0, -8.0])), [0.01, 0.05,
 X_LP = RigidTransform(RollPitchYaw(np.radians([148.0, -1.0, 5.0])), [0.0, -0.05, 0.60])
 
 
-def _run(planner, *, shell_valid=1.0, X_WG=RigidTransform()):
+def _run(planner, *, shell_valid=1.0, X_WG=None):
     simulator = Simulator(planner)
     context = simulator.get_mutable_context()
     planner.X_LS_hat_input_port().FixValue(context, X_LS)
     planner.shell_valid_input_port().FixValue(context, [shell_valid])
     planner.X_LP_hat_input_port().FixValue(context, X_LP)
     planner.phone_valid_input_port().FixValue(context, [1.0])
-    planner.X_WG_input_port().FixValue(context, X_WG)
+    planner.X_WG_input_port().FixValue(context, X_WG or RigidTransform())
     simulator.AdvanceTo(0.06)  # the updates at 0 and 0.05 s
     return simulator, context
 
