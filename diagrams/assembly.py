@@ -7,8 +7,10 @@ X_SG measured at the lift comes from the same estimates, so a calibration error 
 controllers believe the calibration of :func:`eyehand.diagrams.beliefs.believed_calibration` (the truth with
 ``scenario.calibration_error``), while the simulator keeps the truth.
 
-Exported ports: all of the cell's outputs under their names, and ``perception.shell_valid``,
-``perception.phone_valid``, ``perception.X_WS_hat``, ``perception.X_WP_hat``.
+Exported ports: all of the cell's outputs under their names; task "look_and_move" then adds ``ibvs.error_px``,
+``ibvs.converged``, ``ibvs.holding``, ``ibvs.stage`` (the IbvsController's outputs); both then add
+``perception.shell_valid``, ``perception.X_WS_hat``, ``perception.phone_valid``, ``perception.X_WP_hat`` (the
+planner's believed world poses) and ``look_then_move.u_grasp``, ``look_then_move.u_place`` (eq 23's u).
 """
 
 from __future__ import annotations
@@ -68,6 +70,7 @@ def make_assembly_diagram(scenario: Scenario, *, meshcat: Meshcat | None = None,
     builder.Connect(cell.GetOutputPort("arm.X_WG"), planner.X_WG_input_port())
     builder.Connect(planner.X_WS_hat_output_port(), cell.GetInputPort("supervisor.X_WS"))
     builder.Connect(planner.X_WP_hat_output_port(), cell.GetInputPort("supervisor.X_WP"))
+    export_outputs_of(builder, cell)
     if closed_loop:
         o = scenario.ibvs
         servo = builder.AddNamedSystem("ibvs", IbvsController(
@@ -91,7 +94,6 @@ def make_assembly_diagram(scenario: Scenario, *, meshcat: Meshcat | None = None,
         builder.Connect(servo.converged_output_port(), cell.GetInputPort("supervisor.servo_converged"))
         for name in ("error_px", "converged", "holding", "stage"):
             builder.ExportOutput(servo.GetOutputPort(name), f"ibvs.{name}")
-    export_outputs_of(builder, cell)
     for part, est, frame in (("shell", perception.shell_pose, "S"), ("phone", perception.phone_pose, "P")):
         builder.ExportOutput(est.valid_output_port(), f"perception.{part}_valid")
         builder.ExportOutput(getattr(planner, f"X_W{frame}_hat_output_port")(), f"perception.X_W{frame}_hat")

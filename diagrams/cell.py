@@ -292,6 +292,8 @@ def make_cell_diagram(scenario: Scenario, *, meshcat: Meshcat | None = None) -> 
             builder.ExportInput(inner_loop.X_WG_command_input_port(), "arm.X_WG_command")
     else:
         params = scenario.supervisor
+        if scenario.task in ("look_then_move", "look_and_move"):  # X_WS from one look (LookThenMovePlanner)
+            params = dc.replace(params, grasp_at_seal=True)
         if scenario.task == "look_and_move":  # the align phase is the place servo, hovering ibvs.hover_m up
             params = dc.replace(params, servo_place=True, servo_pick=True, align_height=scenario.ibvs.hover_m,
                                 probe_height=scenario.ibvs.probe_m)
@@ -314,7 +316,6 @@ def make_cell_diagram(scenario: Scenario, *, meshcat: Meshcat | None = None) -> 
             builder.Connect(supervisor.twist_active_output_port(), inner_loop.twist_active_input_port())
             builder.ExportInput(inner_loop.V_WG_command_input_port(), "arm.V_WG_command")
             builder.ExportInput(supervisor.servo_converged_input_port(), "supervisor.servo_converged")
-            builder.ExportOutput(supervisor.servo_enable_output_port(), "supervisor.servo_enable")
 
     if scenario.cameras.enabled:
         add_renderer(scene_graph, choose_renderer(scenario.cameras.renderer))
@@ -352,6 +353,8 @@ def make_cell_diagram(scenario: Scenario, *, meshcat: Meshcat | None = None) -> 
     builder.ExportOutput(gripper.status_output_port(), "suction.status")
     if supervisor is not None:
         builder.ExportOutput(supervisor.phase_output_port(), "supervisor.phase")
+        if scenario.task == "look_and_move":
+            builder.ExportOutput(supervisor.servo_enable_output_port(), "supervisor.servo_enable")
     builder.ExportOutput(scene_graph.get_query_output_port(), "scene_graph.query_object")
     diagram = builder.Build()
     diagram.set_name("cell")

@@ -51,6 +51,9 @@ class SupervisorParams:
     probe_height: float = 0.008  # servo_place: the first servo hovers this much higher, then a straight probe down
     probe_dwell: float = 0.12  # at the probe's end, still this long so the cameras see it there (s)
     stall_speed: float = 0.005  # a descent slower than this has stopped on contact (m/s)
+    # Measure the grasp at the end of the seal (the shell still where it was seen: for X_WS from one look)
+    # rather than at the end of the lift (for a live X_WS, which follows the carried shell).
+    grasp_at_seal: bool = False
 
 
 @dc.dataclass
@@ -58,7 +61,7 @@ class _State:
     phase: int = APPROACH
     t_start: float = 0.0
     log: tuple = ()  # ((phase name, start time (s)), ...)
-    X_SG_held: RigidTransform | None = None  # grasp measured at the end of the seal
+    X_SG_held: RigidTransform | None = None  # grasp measured at the end of the lift (or seal)
     X_WG_servoed: RigidTransform | None = None  # the tool where the place servo left it (servo_place)
     X_WG_approached: RigidTransform | None = None  # the tool where the approach servo left it (servo_pick)
     refining: bool = False  # servo_pick: the open-loop approach is done and the servo refines it
@@ -99,10 +102,11 @@ class Supervisor(LeafSystem):
     (abstract state) advances on periodic updates every ``params.period`` s: a motion phase ends
     when the measured tool pose X_WG is within tolerance of its target; the seal phase when the cup has been
     sealed for ``seal_dwell``; the place descent when the held shell (tool pose times the inverse of the grasp
-    measured at the seal) is within ``seat_tol`` of its seat height or below it (pressed); the release phase
+    measured at the lift) is within ``seat_tol`` of its seat height or below it (pressed); the release phase
     after ``release_dwell``. A phase lasting longer than
     ``timeout`` moves to "failed", and the tool then holds still. The grasp X_SG actually obtained is measured
-    at the end of the seal (before the lift, the shell still where it was seen), and the place target is
+    at the end of the lift (or, with ``grasp_at_seal``, at the end of the seal, the shell still where a single
+    look saw it), and the place target is
     X_WG = X_WP X_PS_seated X_SG_held, so a grasp offset does not become a placement error. ``phase`` is the
     phase index into PHASES; ``phase_log(context)`` gives each phase with its start time (s).
 
@@ -290,7 +294,7 @@ class Supervisor(LeafSystem):
                        and s.z_previous - z < p.stall_speed * p.period)
             new.z_previous = z
         elif s.phase == PLACE:
-            # Seated: the held shell, placed by the tool's kinematics and the grasp measured at the seal, is at
+            # Seated: the held shell, placed by the tool's kinematics and the grasp measured at the lift, is at
             # (or, pressed, below) its seat height on the phone. Cameras may not see it there: on the phone its
             # outline merges with the phone's.
             X_WS_held = X_WG @ s.X_SG_held.inverse()
@@ -303,7 +307,7 @@ class Supervisor(LeafSystem):
         if s.phase in (LIFT, TRANSFER, ALIGN, PLACE) and not sealed:
             new.phase, new.failure = FAILED, f"the shell was dropped during {PHASES[s.phase]} at t = {t:.3f} s"
         elif advance:
-            if s.phase == SEAL:  # sealed, still on the table where the shell was seen: the grasp obtained
+            if s.phase == (SEAL if p.grasp_at_seal else LIFT):
                 new.X_SG_held = self._X_WS_port.Eval(context).inverse() @ X_WG
             if s.phase == ALIGN:
                 new.X_WG_servoed = RigidTransform(X_WG)

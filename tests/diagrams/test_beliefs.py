@@ -45,3 +45,14 @@ def test_no_error_is_the_truth():
 def test_negative_error_is_named():
     with pytest.raises(ScenarioError, match="calibration_error.hand_eye_mm"):
         load_scenario("assembly-look-then-move", ["calibration_error.hand_eye_mm=-1"])
+
+
+def test_eye_in_hand_belief_is_the_camera_on_the_flange_perturbed():
+    # Eye-in-hand the hand-eye relation is the camera's pose on the flange: the same stated error, about it.
+    scenario = load_scenario("assembly-look-then-move-eye-in-hand", ERR)
+    cell = make_cell_diagram(scenario)
+    _, X_EL_believed, record = believed_calibration(cell, scenario)
+    X_LL = (_true_X_WL(cell, scenario).inverse() @ X_EL_believed).GetAsMatrix4()
+    assert np.linalg.norm(X_LL[:3, 3]) == pytest.approx(0.010, abs=1e-12)
+    assert np.degrees(np.linalg.norm(rotation_log(X_LL[:3, :3]))) == pytest.approx(3.0, abs=1e-9)
+    assert record["hand_eye"]["mm"] == 10.0

@@ -32,10 +32,14 @@ def test_builtin_scenario_builds_advances_and_sees_every_corner(name):
     scenario = load_scenario(name)
     diagram = make_task_diagram(scenario)
     expected = list(EXPORTED_OUTPUTS)
-    if scenario.task in ("pick_place_truth", "look_then_move"):
+    if scenario.task in ("pick_place_truth", "look_then_move", "look_and_move"):
         expected.insert(-1, "supervisor.phase")
-    if scenario.task == "look_then_move":
-        expected += ["perception.shell_valid", "perception.X_WS_hat", "perception.phone_valid", "perception.X_WP_hat"]
+    if scenario.task == "look_and_move":
+        expected.insert(-1, "supervisor.servo_enable")
+        expected += ["ibvs.error_px", "ibvs.converged", "ibvs.holding", "ibvs.stage"]
+    if scenario.task in ("look_then_move", "look_and_move"):
+        expected += ["perception.shell_valid", "perception.X_WS_hat", "perception.phone_valid", "perception.X_WP_hat",
+                     "look_then_move.u_grasp", "look_then_move.u_place"]
     if scenario.task == "pbvs_track":
         expected += ["pbvs.error", "pbvs.holding", "perception.X_LO_hat", "perception.target_valid"]
     assert [diagram.get_output_port(i).get_name() for i in range(diagram.num_output_ports())] == expected

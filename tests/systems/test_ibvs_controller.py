@@ -46,7 +46,8 @@ def _phone_px():
 
 def _set_marks(controller, context, offset_px, visible):
     phone = _phone_px()
-    desired = controller.desired_marks(phone)
+    # Before the probe the servo aims probe_m (8 mm by default) above the 2 mm hover.
+    desired = controller.desired_marks(phone, hover_m=0.010)
     for side in ("left", "right"):
         controller.phone_uv_px_input_port(side).FixValue(context, phone[side].ravel())
         uv = np.column_stack([desired[side], np.ones(4)]) @ K.T
@@ -111,3 +112,17 @@ def test_pick_mode_servos_the_cup_and_holds_without_it():
     c.cup_visible_input_port("right").FixValue(context, [0.0])
     V, holding, _ = _step(c, context)
     assert holding == 1 and not V.any()
+
+
+def test_desired_marks_are_the_seated_marks_as_each_camera_sees_them():
+    # Exact calibration: the homography transfer plus the modelled parallax puts the marks where the shell
+    # seated hover_m above the phone projects (to 1e-9 in normalised coordinates); a measured slope of the
+    # right size gives the same.
+    c = IbvsController(rig=RIG, X_WL=RigidTransform(), period_s=0.05, hover_m=0.002)
+    X_Z = np.eye(4)
+    X_Z[2, 3] = 0.002
+    phone = _phone_px()
+    desired = c.desired_marks(phone)
+    for side, X_CL in (("left", np.eye(4)), ("right", np.linalg.inv(X_LR))):
+        p = transform_points(X_CL @ X_LP.GetAsMatrix4() @ parts.X_PS_SEATED @ X_Z, parts.shell_marks())
+        np.testing.assert_allclose(desired[side], p[:, :2] / p[:, 2:], atol=1e-9)

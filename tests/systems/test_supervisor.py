@@ -34,7 +34,7 @@ def test_port_contracts():
     assert [supervisor.get_input_port(i).get_name() for i in range(supervisor.num_input_ports())] == [
         "X_WG", "X_WS", "X_WP", "suction_status"]
     assert [supervisor.get_output_port(i).get_name() for i in range(supervisor.num_output_ports())] == [
-        "X_WG_command", "suction_command", "phase"]
+        "X_WG_command", "suction_command", "phase", "servo_enable", "twist_active"]
     assert not supervisor.HasAnyDirectFeedthrough()
     pose = BodyPose(BodyIndex(2))
     assert pose.body_poses_input_port().get_name() == "body_poses" and pose.X_WB_output_port().get_name() == "X_WB"
