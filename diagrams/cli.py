@@ -9,6 +9,8 @@
     eyehand bench calibration                  accuracy and time of our calibration against OpenCV's
     eyehand bench vision --out DIR             detection rate, pose accuracy and time per stereo frame
     eyehand calibrate camera|stereo|hand-eye   calibrate from real images or pose files (see --help)
+    eyehand sweep SPEC --out DIR               Monte Carlo study: results.parquet, summary.csv, plots (--list)
+    eyehand bench sweep                        sweep trials per minute: 1 and 2 local workers, a Dask cluster
 
 SCENARIO is a built-in name or a path to a YAML file (see eyehand.diagrams.scenario).
 """
@@ -22,6 +24,7 @@ from pathlib import Path
 
 from eyehand.diagrams.calibrate_cli import add_calibrate_parser
 from eyehand.diagrams.scenario import ScenarioError, builtin_scenarios, load_scenario
+from eyehand.diagrams.sweep_cli import add_bench_sweep_parser, add_sweep_parser
 
 
 def _cmd_scenarios(args) -> int:
@@ -144,7 +147,9 @@ def make_parser() -> argparse.ArgumentParser:
     vision.add_argument("--out", required=True, help="output directory for bench.json")
     vision.add_argument("--trials", type=int, default=50, help="random rendered poses per configuration")
     vision.set_defaults(func=_cmd_bench)
+    add_bench_sweep_parser(bench_sub)
     add_calibrate_parser(sub)
+    add_sweep_parser(sub)
     return parser
 
 

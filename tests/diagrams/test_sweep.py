@@ -1,0 +1,255 @@
+"""Monte Carlo sweeps: the spec, the trials, identical results on every engine, resumption, failures.
+
+The sweeps here run a tiny study (ground-truth pick and place, cameras off, a fraction of a second simulated:
+about a second a trial), on real worker processes; interruptions are real kills of a real `eyehand sweep`.
+"""
+
+import dataclasses as dc
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import psutil
+import pytest
+import yaml
+
+from eyehand.diagrams.sweep import (
+    JOURNAL,
+    SweepError,
+    TrialJob,
+    base_scenarios,
+    builtin_specs,
+    expand_trials,
+    load_spec,
+    local_dask_cluster,
+    parse_spec,
+    read_results,
+    run_sweep,
+    run_trial,
+    scenario_texts,
+    trial_seed,
+)
+from eyehand.diagrams.sweep_report import summarize
+
+TINY = """
+description: tiny sweep of the tests
+scenarios: [pick-place-truth]
+overrides: {cameras.enabled: false}
+parameters:
+  t_max: {grid: [0.25, 0.4, -1]}  # the scenario refuses -1: that trial raises
+  X_WS.translation[0]: {normal: [0, 0.01], offset: true}
+  inner_loop.v_max: {uniform: [0.1, 0.3]}
+trials: 6
+metrics: [success, placement_error_mm, sim_time_s, final_phase]
+"""
+
+
+def deterministic(rows):
+    """The rows without the one column that is a measurement of the machine (wall time)."""
+    return [{k: v for k, v in row.items() if k != "wall_s"} for row in rows]
+
+
+@pytest.fixture(scope="module")
+def spec_file(tmp_path_factory):
+    path = tmp_path_factory.mktemp("spec") / "tiny.yaml"
+    path.write_text(TINY)
+    return path
+
+
+@pytest.fixture(scope="module")
+def reference(spec_file, tmp_path_factory):
+    """The tiny sweep run uninterrupted on one local worker: (output folder, results rows)."""
+    out = tmp_path_factory.mktemp("reference")
+    outcome = run_sweep(load_spec(spec_file), out, workers=1)
+    assert outcome.ran == 6
+    return out, deterministic(read_results(out))
+
+
+def eyehand_sweep(*args, **popen):
+    return subprocess.Popen([sys.executable, "-m", "eyehand.diagrams.cli", "sweep", *args],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **popen)
+
+
+def wait_for_rows(out, count, process, timeout=60.0):
+    """Waits until the sweep in ``out`` has journaled ``count`` rows (it must still be running)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        journal = out / JOURNAL
+        if journal.exists() and journal.read_bytes().count(b"\n") >= count:
+            return
+        assert process.poll() is None, process.communicate()
+        time.sleep(0.02)
+    raise AssertionError(f"no {count} rows in {timeout} s")
+
+
+def journal_lines(out):
+    return [json.loads(line) for line in (out / JOURNAL).read_text().splitlines()]
+
+
+# ----------------------------------------------------------------------------------------- spec and trials
+
+
+@pytest.mark.parametrize("change, message", [
+    ({"parameters": {"cameras.fps": {"gaussian": [0, 1]}}},
+     "sweep spec: parameters.cameras.fps: unknown distribution 'gaussian' (known: grid, choice, uniform"),
+    ({"parameters": {"cameras.fps": {"uniform": [5]}}},
+     "sweep spec: parameters.cameras.fps.uniform: expected two numbers [low, high]"),
+    ({"parameters": {"cameras.fps": {"grid": [5, "fast"]}}},
+     "sweep spec: parameters.cameras.fps.grid: values must be all numbers"),
+    ({"parameters": {"random_seed": {"integers": [0, 9]}}}, "sweep spec: parameters.random_seed: is set by the sweep"),
+    ({"trials": 0}, "sweep spec: trials: must be a whole number >= 1"),
+    ({"metrics": ["success", "seed"]}, "sweep spec: metrics: 'seed' is already a column"),
+    ({"repeats": 3}, "sweep spec: repeats: unknown key"),
+])
+def test_spec_errors_name_the_key(change, message):
+    data = {**yaml.safe_load(TINY), **change}
+    with pytest.raises(SweepError) as e:
+        parse_spec(data)
+    assert str(e.value).startswith(message), str(e.value)
+
+
+@pytest.mark.parametrize("parameter, message", [
+    ({"cameras.fsp": {"grid": [5]}}, "sweep spec: parameters.cameras.fsp: 'fsp' is not a scenario field (known "),
+    ({"cameras.delay_frames": {"uniform": [0, 2]}}, "sweep spec: parameters.cameras.delay_frames: the field is a"),
+    ({"X_WS.translation[3]": {"normal": [0, 1]}}, "sweep spec: parameters.X_WS.translation[3]: X_WS.translation has 3"),
+    ({"X_WO.translation[0]": {"normal": [0, 1]}}, "sweep spec: parameters.X_WO.translation[0]: scenario 'pick-place"),
+])
+def test_parameters_must_name_scenario_fields_of_their_kind(parameter, message):
+    spec = parse_spec({**yaml.safe_load(TINY), "parameters": parameter})
+    with pytest.raises(SweepError) as e:
+        base_scenarios(spec, scenario_texts(spec))
+    assert str(e.value).startswith(message), str(e.value)
+
+
+def test_trials_follow_from_their_index_alone(spec_file):
+    spec = load_spec(spec_file)
+    bases = base_scenarios(spec, scenario_texts(spec))
+    trials = expand_trials(spec, bases)
+    assert [dict(t.values)["t_max"] for t in trials] == [0.25, 0.4, -1, 0.25, 0.4, -1]
+    # a repeat shares its seed and random draws over the grid (common random numbers); repeats differ
+    for a, b in ((0, 1), (1, 2), (3, 5)):
+        assert trials[a].seed == trials[b].seed
+        assert dict(trials[a].values)["inner_loop.v_max"] == dict(trials[b].values)["inner_loop.v_max"]
+    assert trials[0].seed == trial_seed(0, 0) != trials[3].seed == trial_seed(0, 1)
+    assert 0.1 <= dict(trials[3].values)["inner_loop.v_max"] <= 0.3
+    # more trials extend the same sequence
+    assert expand_trials(load_spec(spec_file, trials=9), bases)[:6] == trials
+    # the offset is added to the base scenario's element, and the whole list is set with full precision
+    offset = dict(trials[3].values)["X_WS.translation[0]"]
+    override = next(o for o in trials[3].overrides if o.startswith("X_WS.translation="))
+    assert yaml.safe_load(override.partition("=")[2]) == [0.45 + offset, 0.06, 0.003]
+    assert trials[3].overrides[0] == "cameras.enabled=false"
+    assert trials[3].overrides[-1] == f"random_seed={trials[3].seed}"
+
+
+def test_builtin_specs_fit_the_scenarios_that_exist():
+    from eyehand.diagrams.scenario import builtin_scenarios
+
+    specs = builtin_specs()
+    assert {"calibration-robustness", "latency-fps", "placement-spread"} <= set(specs)
+    for name in specs:
+        spec = load_spec(name)
+        assert len(spec.scenarios) * len(spec.parameters) > 0
+        if all(s in builtin_scenarios() for s in spec.scenarios):
+            base_scenarios(spec, scenario_texts(spec))  # every parameter names a field of every scenario
+    assert len(load_spec("calibration-robustness").scenarios) == 4
+
+
+def test_sweep_list_names_the_builtin_specs():
+    out, err = eyehand_sweep("--list").communicate()
+    assert [line.split()[0] for line in out.splitlines()[:len(builtin_specs())]] == list(builtin_specs())
+
+
+def test_a_trial_over_its_timeout_is_stopped_and_recorded(spec_file):
+    spec = load_spec(spec_file)
+    trial = expand_trials(spec, base_scenarios(spec, scenario_texts(spec)))[0]
+    trial = dc.replace(trial, overrides=(*trial.overrides, "t_max=20"))
+    job = TrialJob(trial, scenario_texts(spec)["pick-place-truth"], spec.metrics, timeout_s=0.5)
+    start = time.perf_counter()
+    row = run_trial(job)
+    assert time.perf_counter() - start < 5
+    assert row["status"] == "error" and row["error"].startswith("TrialTimeout: ran longer than timeout_s = 0.5 s")
+    assert row["placement_error_mm"] is None
+
+
+# ---------------------------------------------------------------------------------------- running sweeps
+
+
+def test_failing_trial_is_recorded_not_dropped(reference, spec_file):
+    out, rows = reference
+    assert [r["trial"] for r in rows] == list(range(6))
+    assert [r["status"] for r in rows] == ["ok", "ok", "error"] * 2
+    for row in rows:
+        if row["t_max"] == -1:
+            assert row["error"] == "ScenarioError: t_max: must be > 0 (got -1.0)"
+            assert row["placement_error_mm"] is None
+        else:
+            assert row["error"] is None and row["sim_time_s"] == pytest.approx(row["t_max"])
+            assert row["final_phase"] == "approach" and row["success"] is False
+    summary = summarize(read_results(out), load_spec(spec_file))
+    assert [(s["t_max"], s["trials"], s["failed"]) for s in summary] == [(0.25, 2, 0), (0.4, 2, 0), (-1, 2, 2)]
+    assert (out / "summary.csv").exists() and (out / "plot_X_WS.translation_0.png").stat().st_size > 1000
+
+
+def test_one_and_two_workers_and_a_dask_cluster_give_the_same_table(reference, spec_file, tmp_path):
+    spec = load_spec(spec_file)
+    run_sweep(spec, tmp_path / "two", workers=2)
+    assert deterministic(read_results(tmp_path / "two")) == reference[1]
+    with local_dask_cluster(2) as cluster:
+        run_sweep(spec, tmp_path / "dask", scheduler=cluster.scheduler_address)
+    assert deterministic(read_results(tmp_path / "dask")) == reference[1]
+
+
+def test_a_folder_holding_a_sweep_is_only_resumed_with_its_own_spec(reference, spec_file):
+    out = reference[0]
+    with pytest.raises(SweepError, match="already holds a sweep; pass --resume"):
+        run_sweep(load_spec(spec_file), out)
+    other = parse_spec({**yaml.safe_load(TINY), "seed": 1})
+    with pytest.raises(SweepError, match=r"holds a sweep with another spec \(seed differs\)"):
+        run_sweep(other, out, resume=True)
+
+
+def test_a_killed_sweep_resumes_to_the_same_table(reference, spec_file, tmp_path):
+    out = tmp_path / "killed"
+    process = eyehand_sweep(str(spec_file), "--out", str(out), "--workers", "1")
+    wait_for_rows(out, 2, process)
+    process.kill()  # SIGKILL: no clean-up at all
+    process.communicate()
+    before = {r["trial"] for r in journal_lines(out)}
+    assert 2 <= len(before) < 6
+    outcome = run_sweep(load_spec(spec_file), out, workers=1, resume=True)
+    assert outcome.ran == 6 - len(before)  # only what was missing
+    assert sorted(r["trial"] for r in journal_lines(out)) == list(range(6))  # no duplicates
+    assert deterministic(read_results(out)) == reference[1]
+
+
+def test_ctrl_c_stops_the_sweep_and_resume_finishes_it(reference, spec_file, tmp_path):
+    out = tmp_path / "interrupted"
+    process = eyehand_sweep(str(spec_file), "--out", str(out), "--workers", "2", start_new_session=True)
+    wait_for_rows(out, 1, process)
+    os.killpg(process.pid, signal.SIGINT)  # what Ctrl-C in its terminal does: the whole process group
+    _, err = process.communicate(timeout=60)
+    assert process.returncode == 130, err
+    partial = deterministic(read_results(out))
+    assert f"interrupted with {len(partial)} of 6 trials done" in err and "with --resume to finish it" in err
+    assert 1 <= len(partial) < 6 and all(row in reference[1] for row in partial)
+    resumed = eyehand_sweep(str(spec_file), "--out", str(out), "--workers", "2", "--resume")
+    stdout, err = resumed.communicate(timeout=120)
+    assert resumed.returncode == 0, err
+    assert f"{6 - len(partial)} run now, 2 failed" in stdout
+    assert deterministic(read_results(out)) == reference[1]
+
+
+def test_the_trial_of_a_killed_worker_is_run_again(reference, spec_file, tmp_path):
+    out = tmp_path / "worker-killed"
+    process = eyehand_sweep(str(spec_file), "--out", str(out), "--workers", "1")
+    wait_for_rows(out, 1, process)
+    workers = [p for p in psutil.Process(process.pid).children() if "spawn_main" in " ".join(p.cmdline())]
+    assert len(workers) == 1
+    workers[0].kill()
+    _, err = process.communicate(timeout=120)
+    assert process.returncode == 0, err
+    assert deterministic(read_results(out)) == reference[1]
