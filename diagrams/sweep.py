@@ -327,8 +327,8 @@ def _check_parameter_field(p: Parameter, scenario: Scenario, scenario_name: str)
         ok = p.distribution in ("grid", "choice") and all(isinstance(v, bool) for v in values) and not p.offset
         want = "true/false values from grid or choice"
     elif isinstance(obj, int | np.integer):
-        ok = p.distribution == "integers" or (values and all(_scalar_kind(v) == "number" and float(v).is_integer()
-                                                             for v in values))
+        ok = p.distribution == "integers" or bool(values) and all(_scalar_kind(v) == "number" and isinstance(v, int)
+                                                                 for v in values)
         want = "whole numbers (integers, or grid or choice of whole numbers)"
     elif isinstance(obj, float | np.floating):
         ok = p.distribution not in ("grid", "choice") or all(_scalar_kind(v) == "number" for v in values)
@@ -455,26 +455,26 @@ class TrialTimeout(Exception):
 
 def run_trial(job: TrialJob) -> dict:
     """Runs one trial; returns its results row. Never raises for a failing trial: the row says why."""
-    from eyehand.diagrams.run import run_scenario
-
     start = time.perf_counter()
-    trial = job.trial
     try:
-        def run():
-            scenario = apply_overrides(load_scenario_text(job.scenario_text, source=trial.scenario), trial.overrides)
-            return run_scenario(scenario, name=trial.scenario)
-
-        report = _call_with_timeout(run, job.timeout_s)
+        report = _call_with_timeout(lambda: _report(job.trial, job.scenario_text), job.timeout_s)
         metrics = {m: report_value(report, m) for m in job.metrics}
     except TrialTimeout:
         return failed_row(job, f"TrialTimeout: ran longer than timeout_s = {job.timeout_s:g} s",
                           time.perf_counter() - start)
     except Exception as e:  # a failing trial is a result, recorded with its message
         return failed_row(job, f"{type(e).__name__}: {e}", time.perf_counter() - start)
-    return {**trial.row(), "status": "ok", **metrics, "error": None, "wall_s": time.perf_counter() - start}
+    return {**job.trial.row(), "status": "ok", **metrics, "error": None, "wall_s": time.perf_counter() - start}
 
 
-def failed_row(job: TrialJob, error: str, wall_s: float) -> dict:
+def _report(trial: Trial, scenario_text: str) -> dict:
+    from eyehand.diagrams.run import run_scenario
+
+    scenario = apply_overrides(load_scenario_text(scenario_text, source=trial.scenario), trial.overrides)
+    return run_scenario(scenario, name=trial.scenario)
+
+
+def failed_row(job: TrialJob, error: str, wall_s: float | None) -> dict:
     return {**job.trial.row(), "status": "error", **dict.fromkeys(job.metrics), "error": error, "wall_s": wall_s}
 
 
@@ -521,8 +521,6 @@ class LocalEngine:
     replaced. Workers ignore SIGINT (see _sigint_ignored): Ctrl-C is the parent's, which stops them."""
 
     def __init__(self, workers: int):
-        if workers < 1:
-            raise SweepError(f"--workers: must be >= 1 (got {workers})")
         self._count, self._context, self._workers = workers, multiprocessing.get_context("spawn"), []
 
     def __enter__(self) -> LocalEngine:
@@ -673,7 +671,7 @@ class DaskEngine:
                 try:
                     row = future.result()
                 except Exception as e:  # e.g. KilledWorker: recorded, and the sweep goes on
-                    row = failed_row(job, f"{type(e).__name__}: {e}", 0.0)
+                    row = failed_row(job, f"{type(e).__name__}: {e}", None)
                 future.release()
                 yield row
         finally:
@@ -788,7 +786,7 @@ def _prepare_folder(out: Path, state: dict, resume: bool) -> None:
                              "another --out")
         stored, current = json.loads(path.read_text()), json.loads(json.dumps(state["spec"]))
         for key in current:
-            if key != "trials" and stored["spec"].get(key) != current[key]:
+            if key not in ("trials", "description") and stored["spec"].get(key) != current[key]:
                 raise SweepError(f"sweep: {out} holds a sweep with another spec ({key} differs); resume it with "
                                  "its own spec, or choose another --out")
         for name, text in state["scenario_texts"].items():
@@ -846,6 +844,8 @@ def run_sweep(spec: SweepSpec, out: Path, *, workers: int = 1, scheduler: str | 
         KeyboardInterrupt: after writing the results of the trials finished so far.
     """
     out = Path(out)
+    if workers < 1:
+        raise SweepError(f"--workers: must be >= 1 (got {workers})")
     texts = scenario_texts(spec)
     trials = expand_trials(spec, base_scenarios(spec, texts))
     _prepare_folder(out, {"spec": spec.record(), "base_dir": str(spec.base_dir.resolve()),

@@ -58,7 +58,8 @@ def add_sweep_parser(subparsers) -> None:
     p.add_argument("--list", action="store_true", help="list the built-in specs")
     p.add_argument("--out", help="output directory: journal.jsonl, results.parquet, summary.csv, plot_*.png")
     p.add_argument("--workers", type=int, default=None,
-                   help="local worker processes (default: one per core); with --scheduler local, Dask workers")
+                   help="local worker processes (default: one per core); with --scheduler local, Dask workers; "
+                        "ignored with a scheduler address")
     p.add_argument("--scheduler", metavar="ADDRESS",
                    help="a Dask distributed scheduler (tcp://host:8786), or 'local' for a LocalCluster")
     p.add_argument("--trials", type=int, help="override the spec's number of trials")
