@@ -20,15 +20,16 @@ and its message; a trial whose worker process dies is run again once, then recor
 from __future__ import annotations
 
 import contextlib
-import ctypes
 import dataclasses as dc
 import itertools
 import json
 import logging
-import multiprocessing
 import os
+import queue
 import re
 import signal
+import socket
+import subprocess
 import sys
 import threading
 import time
@@ -36,6 +37,7 @@ import uuid
 import zlib
 from collections import Counter, deque
 from collections.abc import Iterable, Iterator
+from multiprocessing.connection import Connection
 from multiprocessing.connection import wait as wait_for_connections
 from pathlib import Path
 
@@ -449,19 +451,13 @@ class TrialJob:
     timeout_s: float | None
 
 
-class TrialTimeout(Exception):
-    """Raised in a trial that runs longer than the spec's timeout_s."""
-
-
 def run_trial(job: TrialJob) -> dict:
-    """Runs one trial; returns its results row. Never raises for a failing trial: the row says why."""
+    """Runs one trial in this process; returns its results row. Never raises for a failing trial: the row says
+    why. (The engines call it in a worker process of their own, which enforces timeout_s.)"""
     start = time.perf_counter()
     try:
-        report = _call_with_timeout(lambda: _report(job.trial, job.scenario_text), job.timeout_s)
+        report = _report(job.trial, job.scenario_text)
         metrics = {m: report_value(report, m) for m in job.metrics}
-    except TrialTimeout:
-        return failed_row(job, f"TrialTimeout: ran longer than timeout_s = {job.timeout_s:g} s",
-                          time.perf_counter() - start)
     except Exception as e:  # a failing trial is a result, recorded with its message
         return failed_row(job, f"{type(e).__name__}: {e}", time.perf_counter() - start)
     return {**job.trial.row(), "status": "ok", **metrics, "error": None, "wall_s": time.perf_counter() - start}
@@ -493,122 +489,83 @@ def report_value(report: dict, key: str):
     return value if value is None or isinstance(value, bool | int | float | str) else json.dumps(value)
 
 
-def _call_with_timeout(fn, timeout_s: float | None):
-    """``fn()``, interrupted by TrialTimeout after ``timeout_s``: raised asynchronously in the calling thread
-    (works in a worker's main thread and in a Dask worker's task thread), so it takes effect when the trial
-    next runs Python code: the runner returns to Python every 10 ms of simulated time."""
-    if timeout_s is None:
-        return fn()
-    thread = threading.get_ident()
-    timer = threading.Timer(timeout_s, lambda: ctypes.pythonapi.PyThreadState_SetAsyncExc(
-        ctypes.c_ulong(thread), ctypes.py_object(TrialTimeout)))
-    timer.daemon = True
-    timer.start()
-    try:
-        return fn()
-    finally:
-        timer.cancel()
-        timer.join()
-
-
 # ---------------------------------------------------------------------------------------------- the engines
 
 
-class LocalEngine:
-    """Worker processes on this machine, no service needed. Each is started by "spawn" (Drake is not fork-safe
-    once threads exist) and fed one trial at a time through its own pipe, so the parent knows which trial a
-    dying worker was running: that trial is run again once, then recorded as an error, and the worker is
-    replaced. Workers ignore SIGINT (see _sigint_ignored): Ctrl-C is the parent's, which stops them."""
+class _Runner:
+    """One worker process that runs the trials sent through its socket, one at a time, and is killed when a
+    trial runs past its timeout_s (even a simulation stuck in C++ is stopped that way).
 
-    def __init__(self, workers: int):
-        self._count, self._context, self._workers = workers, multiprocessing.get_context("spawn"), []
+    It is a fresh Python (``python -c``: Drake is not fork-safe once threads exist, and unlike multiprocessing's
+    spawn this neither re-runs the parent's main script nor refuses to start under a daemonic Dask worker), in
+    a session of its own, so Ctrl-C in the terminal reaches only the parent, which stops it. It exits when
+    its parent is gone (its socket closes)."""
 
-    def __enter__(self) -> LocalEngine:
-        try:
-            self._workers = [self._spawn() for _ in range(self._count)]
-            for worker in self._workers:  # ready once pydrake and the runner are imported
-                worker[1].send("ping")
-            for process, conn in self._workers:
-                if not (conn.poll(120) and _receive(conn) == "pong"):
-                    process.join(1)
-                    raise SweepError(f"sweep: a worker process did not start (exit code {process.exitcode})")
-        except BaseException:
-            self._stop(graceful=False)
-            raise
-        return self
-
-    def __exit__(self, exc_type, *exc) -> None:
-        self._stop(graceful=exc_type is None)
-
-    def _spawn(self):
-        parent, child = self._context.Pipe()
-        process = self._context.Process(target=_worker_main, args=(child,), name="eyehand-sweep-worker",
-                                        daemon=True)
-        with _sigint_ignored():
-            process.start()
+    def __init__(self):
+        parent, child = socket.socketpair()
+        code = f"from eyehand.diagrams.sweep import _worker_main; _worker_main({child.fileno()})"
+        self.process = subprocess.Popen([sys.executable, "-c", code], pass_fds=(child.fileno(),),
+                                        stdin=subprocess.DEVNULL, start_new_session=True)
         child.close()
-        return process, parent
+        self.conn = Connection(parent.detach())
+        self.job, self.started = None, 0.0  # the trial it is running, since when
 
-    def _stop(self, graceful: bool) -> None:
-        for process, conn in self._workers:
-            if graceful:
-                try:
-                    conn.send(None)
-                except OSError:
-                    pass
-            else:
-                process.terminate()
-        for process, conn in self._workers:
-            process.join(10)
-            if process.is_alive():
-                process.kill()
-                process.join()
-            conn.close()
-        self._workers = []
+    def wait_ready(self, timeout: float = 120.0) -> None:
+        """Waits until the process has imported pydrake and the runner (most of its start-up)."""
+        self.conn.send("ping")
+        if not (self.conn.poll(timeout) and _receive(self.conn) == "pong"):
+            code = self.stop()
+            raise SweepError(f"sweep: a worker process did not start ({_exit_text(code)})")
 
-    def run(self, jobs: Iterable[TrialJob]) -> Iterator[dict]:
-        """Yields each job's results row as it finishes (in the order they finish)."""
-        queue, busy, deaths = deque(jobs), {}, Counter()  # busy: worker slot -> (job, start time)
-        while queue or busy:
-            for slot, (_, conn) in enumerate(self._workers):
-                if slot in busy or not queue:
-                    continue
-                job = queue.popleft()
-                try:
-                    conn.send(job)
-                    busy[slot] = (job, time.perf_counter())
-                except OSError:  # died while idle: replace it and give the job to the next free worker
-                    queue.appendleft(job)
-                    self._replace(slot)
-            if not busy:
-                continue
-            watched = [self._workers[s][1] for s in busy] + [self._workers[s][0].sentinel for s in busy]
-            ready = set(wait_for_connections(watched))
-            for slot in list(busy):
-                process, conn = self._workers[slot]
-                if conn not in ready and process.sentinel not in ready:
-                    continue
-                job, start = busy.pop(slot)
-                row = _receive(conn)  # None: the worker died (its end of the pipe is closed)
-                if row is not None:
-                    yield row
-                    continue
-                process.join()
-                code = process.exitcode
-                self._replace(slot)
-                deaths[job.trial.index] += 1
-                if deaths[job.trial.index] < MAX_ATTEMPTS:
-                    queue.appendleft(job)
-                else:
-                    how = f"killed by {signal.Signals(-code).name}" if code < 0 else f"exit code {code}"
-                    yield failed_row(job, f"WorkerDied: the worker process died running this trial "
-                                          f"{MAX_ATTEMPTS} times (the last {how})", time.perf_counter() - start)
+    def submit(self, job: TrialJob) -> bool:
+        """Hands the trial over; False if the process has died meanwhile."""
+        try:
+            self.conn.send(job)
+        except OSError:
+            return False
+        self.job, self.started = job, time.perf_counter()
+        return True
 
-    def _replace(self, slot: int) -> None:
-        process, conn = self._workers[slot]
-        process.join(10)
-        conn.close()
-        self._workers[slot] = self._spawn()
+    def result(self) -> dict | None:
+        """The row of the trial handed over (waiting for it), or None if the process died running it."""
+        row = _receive(self.conn)
+        if row is not None:
+            self.job = None
+        return row
+
+    def overdue(self, now: float) -> bool:
+        return self.job is not None and self.job.timeout_s is not None and now - self.started > self.job.timeout_s
+
+    def timed_out_row(self) -> dict:
+        """Stops the process and returns the row of its overdue trial."""
+        job, wall = self.job, time.perf_counter() - self.started
+        self.stop()
+        return failed_row(job, f"TrialTimeout: ran longer than timeout_s = {job.timeout_s:g} s", wall)
+
+    def stop(self, graceful: bool = False) -> int | None:
+        """Ends the process (asks it to when ``graceful``, else kills it); returns its exit code."""
+        if graceful:
+            try:
+                self.conn.send(None)
+                self.process.wait(10)
+            except (OSError, subprocess.TimeoutExpired):
+                pass
+        if self.process.poll() is None:
+            self.process.kill()
+        self.process.wait()
+        self.conn.close()
+        return self.process.returncode
+
+
+def _exit_text(code: int | None) -> str:
+    if code is not None and code < 0:
+        return f"killed by {signal.Signals(-code).name}"
+    return f"exit code {code}"
+
+
+def _died_row(job: TrialJob, code: int | None, wall: float | None) -> dict:
+    return failed_row(job, f"WorkerDied: the worker process died running this trial {MAX_ATTEMPTS} times "
+                           f"(the last {_exit_text(code)})", wall)
 
 
 def _receive(conn):
@@ -618,10 +575,11 @@ def _receive(conn):
         return None
 
 
-def _worker_main(conn) -> None:
-    """A local worker: runs the trials it receives until told to stop (None) or its parent is gone."""
+def _worker_main(fd: int) -> None:
+    """A worker process: runs the trials it receives until told to stop (None) or its parent is gone."""
     import eyehand.diagrams.run  # noqa: F401 - importing pydrake is most of a worker's start-up
 
+    conn = Connection(fd)
     while True:
         try:
             job = conn.recv()
@@ -632,11 +590,109 @@ def _worker_main(conn) -> None:
             return
 
 
+class LocalEngine:
+    """Worker processes on this machine, no service needed, each fed one trial at a time through its own pipe
+    (a _Runner), so the parent knows which trial a dying worker was running: that trial is run again once,
+    then recorded as an error, and only that worker is replaced. Ctrl-C is the parent's, which stops them."""
+
+    def __init__(self, workers: int):
+        self._count, self._runners = workers, []
+
+    def __enter__(self) -> LocalEngine:
+        try:
+            for _ in range(self._count):
+                self._runners.append(_Runner())
+            for runner in self._runners:
+                runner.wait_ready()
+        except BaseException:
+            self._stop(graceful=False)
+            raise
+        return self
+
+    def __exit__(self, exc_type, *exc) -> None:
+        self._stop(graceful=exc_type is None)
+
+    def _stop(self, graceful: bool) -> None:
+        for runner in self._runners:
+            runner.stop(graceful)
+        self._runners = []
+
+    def run(self, jobs: Iterable[TrialJob]) -> Iterator[dict]:
+        """Yields each job's results row as it finishes (in the order they finish)."""
+        queue, deaths, runners = deque(jobs), Counter(), self._runners
+        while queue or any(r.job is not None for r in runners):
+            for k, runner in enumerate(runners):
+                if runner.job is None and queue:
+                    job = queue.popleft()
+                    if not runner.submit(job):  # died while idle: replaced, the job goes to the next one
+                        queue.appendleft(job)
+                        runner.stop()
+                        runners[k] = _Runner()
+            busy = [r for r in runners if r.job is not None]
+            if not busy:
+                continue
+            deadlines = [r.started + r.job.timeout_s for r in busy if r.job.timeout_s is not None]
+            timeout = max(0.0, min(deadlines) - time.perf_counter()) if deadlines else None
+            ready = set(wait_for_connections([r.conn for r in busy], timeout))  # a result, or a death (EOF)
+            for k, runner in enumerate(runners):
+                if runner.job is None:
+                    continue
+                if runner.conn in ready:
+                    job, wall = runner.job, time.perf_counter() - runner.started
+                    row = runner.result()
+                    if row is not None:
+                        yield row
+                        continue
+                    code = runner.stop()
+                    runners[k] = _Runner()
+                    deaths[job.trial.index] += 1
+                    if deaths[job.trial.index] < MAX_ATTEMPTS:
+                        queue.appendleft(job)
+                    else:
+                        yield _died_row(job, code, wall)
+                elif runner.overdue(time.perf_counter()):
+                    row = runner.timed_out_row()
+                    runners[k] = _Runner()
+                    yield row
+
+
+_IDLE_RUNNERS: queue.SimpleQueue = queue.SimpleQueue()  # in a Dask worker: its started, idle _Runners
+
+
+def run_trial_in_child(job: TrialJob) -> dict:
+    """A Dask task: runs the trial in a child process of the Dask worker (a _Runner, reused from task to task),
+    with the same rules as the local engine: timeout_s stops it, a death is retried once."""
+    code = wall = None
+    for _ in range(MAX_ATTEMPTS):
+        try:
+            runner = _IDLE_RUNNERS.get_nowait()
+        except queue.Empty:
+            runner = _Runner()
+        if not runner.submit(job):
+            runner.stop()
+            continue
+        if not runner.conn.poll(job.timeout_s):
+            return runner.timed_out_row()
+        wall = time.perf_counter() - runner.started
+        row = runner.result()
+        if row is not None:
+            _IDLE_RUNNERS.put(runner)
+            return row
+        code = runner.stop()
+    return _died_row(job, code, wall)
+
+
+def _warm() -> None:
+    """Starts a Dask worker's first trial process (before the clock of a benchmark starts)."""
+    runner = _Runner()
+    runner.wait_ready()
+    _IDLE_RUNNERS.put(runner)
+
+
 class DaskEngine:
     """Trials as tasks of a Dask distributed cluster, at ``address`` (``tcp://host:8786``). Each worker needs
-    eyehand installed; start them with one thread each (``dask worker ADDRESS --nthreads 1``): a trial is one
-    simulation, and threads would only share one GIL. Dask reruns a task whose worker dies (up to its
-    scheduler's ``allowed-failures``), then the trial is recorded as an error."""
+    eyehand installed. A task runs its trial in a child process of the Dask worker (run_trial_in_child), so a
+    crash or a timeout never takes a Dask worker down, and a worker may have several threads."""
 
     def __init__(self, address: str):
         self._address, self._client = address, None
@@ -646,14 +702,17 @@ class DaskEngine:
 
         try:
             self._client = Client(self._address, timeout="30s")
-        except OSError as e:
+        except (OSError, ValueError) as e:
             raise SweepError(f"--scheduler: cannot reach a Dask scheduler at {self._address!r}: {e}") from None
         try:
             self._client.wait_for_workers(1, timeout=120)
+            self._client.run(_warm)
         except TimeoutError:
             self._client.close()
             raise SweepError(f"--scheduler: the Dask scheduler at {self._address!r} has no workers") from None
-        self._client.run(_warm)
+        except ImportError as e:
+            self._client.close()
+            raise SweepError(f"--scheduler: the Dask workers cannot import eyehand ({e}); install it there") from None
         return self
 
     def __exit__(self, *exc) -> None:
@@ -663,7 +722,7 @@ class DaskEngine:
         from distributed import as_completed
 
         token = uuid.uuid4().hex[:8]
-        futures = {self._client.submit(run_trial, job, key=f"eyehand-trial-{job.trial.index}-{token}",
+        futures = {self._client.submit(run_trial_in_child, job, key=f"eyehand-trial-{job.trial.index}-{token}",
                                        pure=False): job for job in jobs}
         try:
             for future in as_completed(futures):
@@ -678,33 +737,21 @@ class DaskEngine:
             self._client.cancel([f for f in futures if not f.done()])
 
 
-def _warm() -> None:
-    import eyehand.diagrams.run  # noqa: F401
-
-
 def local_dask_cluster(workers: int):
     """A Dask LocalCluster of ``workers`` processes with one thread each (to test and benchmark the
-    distributed engine on one machine, as ``--scheduler local``)."""
+    distributed engine on one machine, as ``--scheduler local``). Its processes start with SIGINT ignored and
+    keep it so (Python installs no KeyboardInterrupt handler then): Ctrl-C, which the terminal sends to its
+    whole process group, stops only the parent, which closes the cluster. A Ctrl-C during the start is lost."""
     from distributed import LocalCluster
 
-    with _sigint_ignored():
+    main = threading.current_thread() is threading.main_thread()  # only the main thread may set handlers
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
+    try:
         return LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
                             silence_logs=logging.ERROR)
-
-
-@contextlib.contextmanager
-def _sigint_ignored():
-    """Ignores SIGINT while worker processes are started: they inherit that (and Python then installs no
-    KeyboardInterrupt handler in them), so Ctrl-C, which the terminal sends to its whole process group, stops
-    only the parent, which stops the workers. A Ctrl-C during these moments is lost."""
-    if threading.current_thread() is not threading.main_thread():  # only the main thread may set handlers
-        yield
-        return
-    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
-    try:
-        yield
     finally:
-        signal.signal(signal.SIGINT, previous)
+        if main:
+            signal.signal(signal.SIGINT, previous)
 
 
 # ----------------------------------------------------------------------------------- journal and results
@@ -777,8 +824,8 @@ def read_results(out: Path) -> list[dict]:
     return pq.read_table(Path(out) / RESULTS).to_pylist()
 
 
-def _prepare_folder(out: Path, state: dict, resume: bool) -> None:
-    """Checks that ``out`` is new, or holds this sweep when resuming (any trial count); records the sweep."""
+def _check_folder(out: Path, state: dict, resume: bool) -> None:
+    """Checks that ``out`` is new, or holds this sweep when resuming (with any trial count)."""
     path = out / STATE
     if path.exists():
         if not resume:
@@ -795,7 +842,11 @@ def _prepare_folder(out: Path, state: dict, resume: bool) -> None:
                                  "choose another --out")
     elif (out / JOURNAL).exists():
         raise SweepError(f"sweep: {out} holds a journal but no {STATE}; choose another --out")
+
+
+def _record_state(out: Path, state: dict) -> None:
     out.mkdir(parents=True, exist_ok=True)
+    path = out / STATE
     tmp = path.with_suffix(".tmp")
     tmp.write_text(json.dumps(state, indent=1) + "\n")
     os.replace(tmp, path)
@@ -848,36 +899,35 @@ def run_sweep(spec: SweepSpec, out: Path, *, workers: int = 1, scheduler: str | 
         raise SweepError(f"--workers: must be >= 1 (got {workers})")
     texts = scenario_texts(spec)
     trials = expand_trials(spec, base_scenarios(spec, texts))
-    _prepare_folder(out, {"spec": spec.record(), "base_dir": str(spec.base_dir.resolve()),
-                          "scenario_texts": texts}, resume)
+    state = {"spec": spec.record(), "base_dir": str(spec.base_dir.resolve()), "scenario_texts": texts}
+    _check_folder(out, state, resume)
     journal_rows, good_bytes = read_journal(out / JOURNAL)
     done = results_rows(journal_rows, range(spec.trials))
     done_indices = {r["trial"] for r in done}
     jobs = [TrialJob(t, texts[t.scenario], spec.metrics, spec.timeout_s) for t in trials
             if t.index not in done_indices]
-    bar = None
     start = time.perf_counter()
-    startup, run_start = 0.0, start
-    journal = _Journal(out / JOURNAL, good_bytes)
-    try:
-        if jobs:
-            with _open_engine(workers, scheduler) as engine:
-                run_start = time.perf_counter()
-                startup = run_start - start
+    # the folder is written only once the engine has started (a wrong --scheduler leaves it as it was)
+    with _open_engine(workers, scheduler) if jobs else contextlib.nullcontext() as engine:
+        run_start = time.perf_counter()
+        _record_state(out, state)
+        journal, bar = _Journal(out / JOURNAL, good_bytes), None
+        try:
+            if jobs:
                 bar = _Progress(spec.trials, len(done), sum(r["status"] == "error" for r in done), progress)
                 for row in engine.run(jobs):
                     journal.append(row)
                     journal_rows.append(row)
                     bar.update(row)
-        run_s = time.perf_counter() - run_start
-    finally:
-        journal.close()
-        if bar is not None:
-            bar.close()
-        rows = results_rows(journal_rows, range(spec.trials))
-        write_results(rows, spec.columns, out / RESULTS)
+            run_s = time.perf_counter() - run_start
+        finally:
+            journal.close()
+            if bar is not None:
+                bar.close()
+            rows = results_rows(journal_rows, range(spec.trials))
+            write_results(rows, spec.columns, out / RESULTS)
     files = (out / RESULTS, *write_summary(summarize(rows, spec), out / SUMMARY), *write_plots(rows, spec, out))
-    return SweepOutcome(rows=rows, ran=len(jobs), startup_s=startup, run_s=run_s, files=files)
+    return SweepOutcome(rows=rows, ran=len(jobs), startup_s=run_start - start, run_s=run_s, files=files)
 
 
 @contextlib.contextmanager

@@ -87,8 +87,9 @@ def _cmd_sweep(args) -> int:
         print(f"eyehand: error: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        if spec is None or not (out / RESULTS).exists():  # interrupted before the sweep began
-            raise
+        if spec is None or not (out / RESULTS).exists():
+            print("\neyehand: sweep interrupted before any trial ran", file=sys.stderr)
+            return 130
         print(f"\neyehand: sweep interrupted with {len(read_results(out))} of {spec.trials} trials done (in "
               f"{out / RESULTS}); run the same command with --resume to finish it", file=sys.stderr)
         return 130

@@ -4,7 +4,6 @@ The sweeps here run a tiny study (ground-truth pick and place, cameras off, a fr
 about a second a trial), on real worker processes; interruptions are real kills of a real `eyehand sweep`.
 """
 
-import dataclasses as dc
 import json
 import os
 import signal
@@ -19,7 +18,6 @@ import yaml
 from eyehand.diagrams.sweep import (
     JOURNAL,
     SweepError,
-    TrialJob,
     base_scenarios,
     builtin_specs,
     expand_trials,
@@ -28,7 +26,6 @@ from eyehand.diagrams.sweep import (
     parse_spec,
     read_results,
     run_sweep,
-    run_trial,
     scenario_texts,
     trial_seed,
 )
@@ -163,18 +160,6 @@ def test_sweep_list_names_the_builtin_specs():
     assert [line.split()[0] for line in out.splitlines()[:len(builtin_specs())]] == list(builtin_specs())
 
 
-def test_a_trial_over_its_timeout_is_stopped_and_recorded(spec_file):
-    spec = load_spec(spec_file)
-    trial = expand_trials(spec, base_scenarios(spec, scenario_texts(spec)))[0]
-    trial = dc.replace(trial, overrides=(*trial.overrides, "t_max=20"))
-    job = TrialJob(trial, scenario_texts(spec)["pick-place-truth"], spec.metrics, timeout_s=0.5)
-    start = time.perf_counter()
-    row = run_trial(job)
-    assert time.perf_counter() - start < 5
-    assert row["status"] == "error" and row["error"].startswith("TrialTimeout: ran longer than timeout_s = 0.5 s")
-    assert row["placement_error_mm"] is None
-
-
 # ---------------------------------------------------------------------------------------- running sweeps
 
 
@@ -194,13 +179,28 @@ def test_failing_trial_is_recorded_not_dropped(reference, spec_file):
     assert (out / "summary.csv").exists() and (out / "plot_X_WS.translation_0.png").stat().st_size > 1000
 
 
-def test_one_and_two_workers_and_a_dask_cluster_give_the_same_table(reference, spec_file, tmp_path):
+@pytest.fixture(scope="module")
+def dask_address():
+    with local_dask_cluster(2) as cluster:
+        yield cluster.scheduler_address
+
+
+def test_one_and_two_workers_and_a_dask_cluster_give_the_same_table(reference, spec_file, dask_address, tmp_path):
     spec = load_spec(spec_file)
     run_sweep(spec, tmp_path / "two", workers=2)
     assert deterministic(read_results(tmp_path / "two")) == reference[1]
-    with local_dask_cluster(2) as cluster:
-        run_sweep(spec, tmp_path / "dask", scheduler=cluster.scheduler_address)
+    run_sweep(spec, tmp_path / "dask", scheduler=dask_address)
     assert deterministic(read_results(tmp_path / "dask")) == reference[1]
+
+
+@pytest.mark.parametrize("engine", ["local", "dask"])
+def test_a_trial_over_its_timeout_is_stopped_and_recorded(engine, dask_address, tmp_path):
+    spec = parse_spec({**yaml.safe_load(TINY), "overrides": {"cameras.enabled": False, "t_max": 20},
+                       "parameters": {}, "trials": 1, "timeout_s": 1.5})  # the whole pick and place: ~4 s
+    outcome = run_sweep(spec, tmp_path, workers=1, scheduler=dask_address if engine == "dask" else None)
+    (row,) = outcome.rows
+    assert row["status"] == "error" and row["error"] == "TrialTimeout: ran longer than timeout_s = 1.5 s"
+    assert row["placement_error_mm"] is None and 1.5 <= row["wall_s"] < 3
 
 
 def test_a_folder_holding_a_sweep_is_only_resumed_with_its_own_spec(reference, spec_file):
@@ -247,7 +247,7 @@ def test_the_trial_of_a_killed_worker_is_run_again(reference, spec_file, tmp_pat
     out = tmp_path / "worker-killed"
     process = eyehand_sweep(str(spec_file), "--out", str(out), "--workers", "1")
     wait_for_rows(out, 1, process)
-    workers = [p for p in psutil.Process(process.pid).children() if "spawn_main" in " ".join(p.cmdline())]
+    workers = [p for p in psutil.Process(process.pid).children() if "_worker_main" in " ".join(p.cmdline())]
     assert len(workers) == 1
     workers[0].kill()
     _, err = process.communicate(timeout=120)
