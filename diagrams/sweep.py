@@ -53,6 +53,7 @@ DISTRIBUTIONS = ("grid", "choice", "uniform", "normal", "integers")
 SPEC_KEYS = ("description", "scenarios", "overrides", "parameters", "trials", "seed", "metrics", "timeout_s")
 RESERVED_COLUMNS = ("trial", "scenario", "seed", "status", "error", "wall_s")
 MAX_ATTEMPTS = 2  # a trial whose worker dies is run this many times before it is recorded as an error
+STARTED = "started"  # what a worker process says when it begins a trial
 _NAME = re.compile(r"^([A-Za-z_]\w*(?:\.[A-Za-z_]\w*)*)(?:\[(\d+)\])?$")
 
 
@@ -508,7 +509,7 @@ class _Runner:
                                         stdin=subprocess.DEVNULL, start_new_session=True)
         child.close()
         self.conn = Connection(parent.detach())
-        self.job, self.started = None, 0.0  # the trial it is running, since when
+        self.job, self.sent, self.started = None, 0.0, None  # its trial, when sent, when begun (None: not yet)
 
     def wait_ready(self, timeout: float = 120.0) -> None:
         """Waits until the process has imported pydrake and the runner (most of its start-up)."""
@@ -523,22 +524,32 @@ class _Runner:
             self.conn.send(job)
         except OSError:
             return False
-        self.job, self.started = job, time.perf_counter()
+        self.job, self.sent, self.started = job, time.perf_counter(), None
         return True
 
-    def result(self) -> dict | None:
-        """The row of the trial handed over (waiting for it), or None if the process died running it."""
-        row = _receive(self.conn)
-        if row is not None:
+    def receive(self):
+        """The next message about the trial handed over (waiting for it): STARTED when the process begins it
+        (a new process first imports pydrake: that does not count against the timeout), then its row; None
+        if the process died."""
+        message = _receive(self.conn)
+        if message == STARTED:
+            self.started = time.perf_counter()
+        elif message is not None:
             self.job = None
-        return row
+        return message
 
-    def overdue(self, now: float) -> bool:
-        return self.job is not None and self.job.timeout_s is not None and now - self.started > self.job.timeout_s
+    def deadline(self) -> float | None:
+        """When the running trial's timeout_s expires (None: no timeout, or not begun)."""
+        if self.job is None or self.job.timeout_s is None or self.started is None:
+            return None
+        return self.started + self.job.timeout_s
+
+    def wall(self) -> float:
+        return time.perf_counter() - (self.sent if self.started is None else self.started)
 
     def timed_out_row(self) -> dict:
         """Stops the process and returns the row of its overdue trial."""
-        job, wall = self.job, time.perf_counter() - self.started
+        job, wall = self.job, self.wall()
         self.stop()
         return failed_row(job, f"TrialTimeout: ran longer than timeout_s = {job.timeout_s:g} s", wall)
 
@@ -585,7 +596,11 @@ def _worker_main(fd: int) -> None:
             job = conn.recv()
             if job is None:
                 return
-            conn.send("pong" if job == "ping" else run_trial(job))
+            if job == "ping":
+                conn.send("pong")
+                continue
+            conn.send(STARTED)
+            conn.send(run_trial(job))
         except (EOFError, OSError):
             return
 
@@ -619,38 +634,40 @@ class LocalEngine:
 
     def run(self, jobs: Iterable[TrialJob]) -> Iterator[dict]:
         """Yields each job's results row as it finishes (in the order they finish)."""
-        queue, deaths, runners = deque(jobs), Counter(), self._runners
-        while queue or any(r.job is not None for r in runners):
+        pending, deaths, runners = deque(jobs), Counter(), self._runners
+        while pending or any(r.job is not None for r in runners):
             for k, runner in enumerate(runners):
-                if runner.job is None and queue:
-                    job = queue.popleft()
+                if runner.job is None and pending:
+                    job = pending.popleft()
                     if not runner.submit(job):  # died while idle: replaced, the job goes to the next one
-                        queue.appendleft(job)
+                        pending.appendleft(job)
                         runner.stop()
                         runners[k] = _Runner()
             busy = [r for r in runners if r.job is not None]
             if not busy:
                 continue
-            deadlines = [r.started + r.job.timeout_s for r in busy if r.job.timeout_s is not None]
+            deadlines = [d for d in (r.deadline() for r in busy) if d is not None]
             timeout = max(0.0, min(deadlines) - time.perf_counter()) if deadlines else None
-            ready = set(wait_for_connections([r.conn for r in busy], timeout))  # a result, or a death (EOF)
+            ready = set(wait_for_connections([r.conn for r in busy], timeout))  # a message, or a death (EOF)
             for k, runner in enumerate(runners):
                 if runner.job is None:
                     continue
                 if runner.conn in ready:
-                    job, wall = runner.job, time.perf_counter() - runner.started
-                    row = runner.result()
-                    if row is not None:
-                        yield row
+                    job, wall = runner.job, runner.wall()
+                    message = runner.receive()
+                    if message == STARTED:
+                        continue
+                    if message is not None:
+                        yield message
                         continue
                     code = runner.stop()
                     runners[k] = _Runner()
                     deaths[job.trial.index] += 1
                     if deaths[job.trial.index] < MAX_ATTEMPTS:
-                        queue.appendleft(job)
+                        pending.appendleft(job)
                     else:
                         yield _died_row(job, code, wall)
-                elif runner.overdue(time.perf_counter()):
+                elif (deadline := runner.deadline()) is not None and time.perf_counter() > deadline:
                     row = runner.timed_out_row()
                     runners[k] = _Runner()
                     yield row
@@ -671,13 +688,15 @@ def run_trial_in_child(job: TrialJob) -> dict:
         if not runner.submit(job):
             runner.stop()
             continue
-        if not runner.conn.poll(job.timeout_s):
-            return runner.timed_out_row()
-        wall = time.perf_counter() - runner.started
-        row = runner.result()
-        if row is not None:
+        message = runner.receive()
+        if message == STARTED:
+            if not runner.conn.poll(job.timeout_s):
+                return runner.timed_out_row()
+            message = runner.receive()
+        if message is not None:
             _IDLE_RUNNERS.put(runner)
-            return row
+            return message
+        wall = runner.wall()
         code = runner.stop()
     return _died_row(job, code, wall)
 
