@@ -945,7 +945,7 @@ def run_sweep(spec: SweepSpec, out: Path, *, workers: int = 1, scheduler: str | 
                 bar.close()
             rows = results_rows(journal_rows, range(spec.trials))
             write_results(rows, spec.columns, out / RESULTS)
-    files = (out / RESULTS, *write_summary(summarize(rows, spec), out / SUMMARY), *write_plots(rows, spec, out))
+    files = (out / RESULTS, write_summary(summarize(rows, spec), out / SUMMARY), *write_plots(rows, spec, out))
     return SweepOutcome(rows=rows, ran=len(jobs), startup_s=run_start - start, run_s=run_s, files=files)
 
 

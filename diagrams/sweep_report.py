@@ -1,7 +1,7 @@
 """What a sweep's results say: the summary table per grid point and the plots against each parameter.
 
-Pure functions of the results rows (dicts, as :func:`eyehand.diagrams.sweep.read_results` returns them) and
-the spec; only ok trials count in the statistics.
+Functions of the results rows (dicts, as :func:`eyehand.diagrams.sweep.read_results` returns them) and the
+spec; only ok trials count in the statistics.
 """
 
 from __future__ import annotations
@@ -21,7 +21,6 @@ if TYPE_CHECKING:
 def is_number(x) -> bool:
     """A finite int or float (not a bool)."""
     return isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)
-
 
 
 def summarize(rows: list[dict], spec: SweepSpec) -> list[dict]:
@@ -48,14 +47,15 @@ def summarize(rows: list[dict], spec: SweepSpec) -> list[dict]:
     return summary
 
 
-def write_summary(summary: list[dict], path: Path) -> list[Path]:
+def write_summary(summary: list[dict], path: Path) -> Path:
+    """The summary as CSV (numbers to 6 significant digits)."""
     columns = list(dict.fromkeys(k for entry in summary for k in entry))
     with open(path, "w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=columns)
         writer.writeheader()
         for entry in summary:
             writer.writerow({k: f"{v:.6g}" if isinstance(v, float) else v for k, v in entry.items()})
-    return [path]
+    return path
 
 
 def format_summary(summary: list[dict]) -> str:
