@@ -14,6 +14,7 @@ SPEC is a built-in spec name or a YAML file (see :mod:`eyehand.diagrams.sweep`).
 
 from __future__ import annotations
 
+import argparse
 import multiprocessing
 import os
 import sys
@@ -53,7 +54,9 @@ metrics: [success, placement_error_mm]
 def add_sweep_parser(subparsers) -> None:
     """Adds ``eyehand sweep`` to the command line's subparsers."""
     p = subparsers.add_parser("sweep", help="run a Monte Carlo study of scenarios (parameters, trials, metrics)",
-                              description=__doc__.splitlines()[0])
+                              description="Run a Monte Carlo study: a spec's scenarios, parameters, trials and "
+                                          "metrics, on local worker processes or a Dask cluster.",
+                              epilog=__doc__.split("\n\n")[1], formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("spec", nargs="?", help="built-in spec name (see --list) or YAML file")
     p.add_argument("--list", action="store_true", help="list the built-in specs")
     p.add_argument("--out", help="output directory: journal.jsonl, results.parquet, summary.csv, plot_*.png")

@@ -158,6 +158,9 @@ def test_builtin_specs_fit_the_scenarios_that_exist():
 def test_sweep_list_names_the_builtin_specs():
     out, err = eyehand_sweep("--list").communicate()
     assert [line.split()[0] for line in out.splitlines()[:len(builtin_specs())]] == list(builtin_specs())
+    bench = subprocess.run([sys.executable, "-m", "eyehand.diagrams.cli", "bench", "sweep", "--help"],
+                           capture_output=True, text=True)
+    assert bench.returncode == 0 and "--trials" in bench.stdout
 
 
 # ---------------------------------------------------------------------------------------- running sweeps
