@@ -767,7 +767,7 @@ def local_dask_cluster(workers: int):
     previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
     try:
         return LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
-                            silence_logs=logging.ERROR)
+                            silence_logs=logging.CRITICAL)  # shutdown chatter; task errors come back as rows
     finally:
         if main:
             signal.signal(signal.SIGINT, previous)

@@ -135,7 +135,9 @@ def _cmd_bench_sweep(args) -> int:
 
 def bench_sweep(trials: int = 12) -> dict[str, float]:
     """Prints trials per minute of the bench study with 1 and 2 local workers and a 2-worker Dask LocalCluster
-    (timed once every worker has started, start-up printed apart), and the 1 -> 2 worker scaling ratio."""
+    (timed once every worker has started, start-up printed apart), and the 1 -> 2 worker scaling ratio. The
+    mean trial time and the share of the time the workers were running trials tell the engine's overhead
+    (idle workers) from contention for the cores (longer trials)."""
     spec = with_trials(parse_spec(pyyaml.safe_load(BENCH_SPEC)), trials)
     cores = len(os.sched_getaffinity(0))
     print(f"sweep throughput: {trials} trials of ground-truth pick and place (cameras off) per engine, "
@@ -148,8 +150,10 @@ def bench_sweep(trials: int = 12) -> dict[str, float]:
             outcome = run_sweep(spec, Path(out), workers=workers, scheduler=scheduler)
             total = time.perf_counter() - start
         rates[label] = 60 * trials / outcome.run_s
-        print(f"  {label:29s} {rates[label]:6.1f} trials/min   (start-up {outcome.startup_s:4.1f} s; "
-              f"{60 * trials / total:5.1f} trials/min with it; {len(outcome.failed)} failed)")
+        trial_s = [r["wall_s"] for r in outcome.rows]
+        print(f"  {label:29s} {rates[label]:6.1f} trials/min   (start-up {outcome.startup_s:4.1f} s, "
+              f"{60 * trials / total:5.1f} trials/min with it; a trial {sum(trial_s) / trials:4.1f} s, workers busy "
+              f"{sum(trial_s) / (workers * outcome.run_s):4.0%}; {len(outcome.failed)} failed)")
     ratio = rates["local, 2 workers"] / rates["local, 1 worker"]
     print(f"  scaling 1 -> 2 local workers: {ratio:.2f}x (target >= 1.8x on 2 free cores)")
     print(f"  machine check: 2 busy Python processes do {cpu_scaling():.2f}x the work of 1 right now "
