@@ -936,14 +936,14 @@ def run_sweep(spec: SweepSpec, out: Path, *, workers: int = 1, scheduler: str | 
                 bar = _Progress(spec.trials, len(done), sum(r["status"] == "error" for r in done), progress)
                 for row in engine.run(jobs):
                     journal.append(row)
-                    journal_rows.append(row)
                     bar.update(row)
             run_s = time.perf_counter() - run_start
         finally:
             journal.close()
             if bar is not None:
                 bar.close()
-            rows = results_rows(journal_rows, range(spec.trials))
+            # from the file: what a Ctrl-C right after a row's write left there counts too
+            rows = results_rows(read_journal(out / JOURNAL)[0], range(spec.trials))
             write_results(rows, spec.columns, out / RESULTS)
     files = (out / RESULTS, write_summary(summarize(rows, spec), out / SUMMARY), *write_plots(rows, spec, out))
     return SweepOutcome(rows=rows, ran=len(jobs), startup_s=run_start - start, run_s=run_s, files=files)
