@@ -10,6 +10,8 @@
     eyehand bench vision --out DIR             detection rate, pose accuracy and time per stereo frame
     eyehand bench assembly                     wall time, real-time factor and its breakdown per assembly scenario
     eyehand calibrate camera|stereo|hand-eye   calibrate from real images or pose files (see --help)
+    eyehand sweep SPEC --out DIR               Monte Carlo study: results.parquet, summary.csv, plots (--list)
+    eyehand bench sweep                        sweep trials per minute: 1 and 2 local workers, a Dask cluster
 
 SCENARIO is a built-in name or a path to a YAML file (see eyehand.diagrams.scenario).
 """
@@ -23,6 +25,7 @@ from pathlib import Path
 
 from eyehand.diagrams.calibrate_cli import add_calibrate_parser
 from eyehand.diagrams.scenario import ScenarioError, builtin_scenarios, load_scenario
+from eyehand.diagrams.sweep_cli import add_bench_sweep_parser, add_sweep_parser
 
 
 def _cmd_scenarios(args) -> int:
@@ -155,7 +158,9 @@ def make_parser() -> argparse.ArgumentParser:
     assembly.add_argument("--scenarios", help="comma-separated scenarios (default: the assembly scenarios)")
     assembly.add_argument("--out", help="also write bench.json here")
     assembly.set_defaults(func=_cmd_bench)
+    add_bench_sweep_parser(bench_sub)
     add_calibrate_parser(sub)
+    add_sweep_parser(sub)
     return parser
 
 
