@@ -22,7 +22,7 @@ from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.primitives import ConstantValueSource
 
 from eyehand.diagrams.beliefs import believed_calibration
-from eyehand.diagrams.cell import camera_mounting, cell_models, export_outputs_of, make_cell_diagram
+from eyehand.diagrams.cell import cell_models, export_outputs_of, make_cell_diagram
 from eyehand.diagrams.perception import DEFAULT_LATENCY_S, add_perception
 from eyehand.diagrams.scenario import Scenario, pose
 from eyehand.systems.ibvs_controller import IbvsController
@@ -106,7 +106,9 @@ def make_assembly_diagram(scenario: Scenario, *, meshcat: Meshcat | None = None,
 
 def make_pbvs_diagram(scenario: Scenario, *, meshcat: Meshcat | None = None) -> Diagram:
     """Seed 001's loop (task "pbvs_track"): the dot target's planar pose from the left camera, the PI law in
-    the camera frame, the tool twist to the continuous inner loop. The controller believes the exact X_GL.
+    the camera frame, the tool twist to the continuous inner loop. The controller believes the calibration of
+    :func:`eyehand.diagrams.beliefs.believed_calibration` (X_GL and the left camera's intrinsics), exact unless
+    ``scenario.calibration_error`` says otherwise.
 
     Exported ports: the cell's outputs, and ``pbvs.error`` ([p; theta u] of the target in C, m and rad),
     ``pbvs.holding`` (1 while the target is not seen), ``perception.X_LO_hat``, ``perception.target_valid``.
@@ -115,10 +117,10 @@ def make_pbvs_diagram(scenario: Scenario, *, meshcat: Meshcat | None = None) -> 
         raise ValueError(f"task: make_pbvs_diagram builds 'pbvs_track' (got {scenario.task!r})")
     builder = DiagramBuilder()
     cell = builder.AddNamedSystem("cell", make_cell_diagram(scenario, meshcat=meshcat))
-    perception = add_perception(builder, cell, scenario)
-    plant = cell.GetSubsystemByName("plant")
-    _, X_PL, _ = camera_mounting(plant, cell.GetSubsystemByName("scene_graph"), cell_models(cell), scenario)
-    X_GL = tool_to_camera(cell, X_PL)
+    # The controller believes the calibration of eyehand.diagrams.beliefs: the truth with calibration_error.
+    rig, X_EL_believed, _ = believed_calibration(cell, scenario)
+    perception = add_perception(builder, cell, scenario, calibration=rig)
+    X_GL = tool_to_camera(cell, X_EL_believed)
     period = 1.0 / scenario.cameras.fps
     controller = builder.AddNamedSystem("pbvs", PbvsPiController(
         X_CO_desired=pose(scenario.X_CO_desired), X_GC=X_GL, Kp=scenario.pbvs_kp, Ki=scenario.pbvs_ki,

@@ -131,7 +131,7 @@ def run_scenario(scenario: Scenario, *, name: str = "", out: Path | None = None,
         report["convergence_time_s"] = within_since
         if scenario.cameras.enabled:
             report["final_feature_error_px"] = seated_feature_error_px(diagram, context)
-    if scenario.task in ("look_then_move", "look_and_move"):
+    if scenario.task in ("look_then_move", "look_and_move", "pbvs_track"):
         from eyehand.diagrams.beliefs import believed_calibration
 
         report["calibration_error"] = believed_calibration(cell, scenario)[2]

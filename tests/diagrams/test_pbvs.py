@@ -20,6 +20,17 @@ def test_pbvs_pi_holds_the_target_at_its_desired_pose():
     assert r["final_pose_error_mm"] <= 1.0 and r["final_pose_error_deg"] <= 0.5
 
 
+def test_pbvs_pi_does_not_care_about_the_hand_eye_error():
+    # Seed 001's point: the law runs in the camera frame, so a 10 mm / 3 deg error in the believed X_GL changes
+    # the path, not where the target ends up (measured 0.86 mm, 0.18 deg against 0.89 mm, 0.15 deg exact; the
+    # same 1 mm / 0.5 deg bound). An intrinsic error is another matter: PBVS trusts the pose estimate, and 3 %
+    # of fx, fy, cx, cy moved it 11 mm (`--set calibration_error.intrinsics_pct=3`).
+    r = run_scenario(load_scenario("seed001-pbvs", ["calibration_error.hand_eye_mm=10",
+                                                   "calibration_error.hand_eye_deg=3"]), name="seed001-pbvs")
+    assert r["calibration_error"]["hand_eye"]["deg"] == 3.0
+    assert r["final_pose_error_mm"] <= 1.0 and r["final_pose_error_deg"] <= 0.5
+
+
 def _controller():
     X_COd = RigidTransform(RotationMatrix.MakeXRotation(np.pi), [0, 0, 0.3])
     controller = PbvsPiController(X_CO_desired=X_COd, X_GC=RigidTransform([0, 0.08, 0]), Kp=1.5, Ki=0.3,

@@ -1,0 +1,256 @@
+"""The linear sampled-data model of the project's own visual loops, and its stability against simulation.
+
+:func:`pbvs_loop_model` builds, for a "pbvs_track" scenario (seed 001's PI position-based loop), the pieces of
+:mod:`eyehand.vision.stability` from the project's own systems at the goal configuration:
+
+- the arm and its inner loop: the same InnerLoop (resolved rate, computed torque) on the arm's MultibodyPlant,
+  in a Diagram of their own, linearised about the goal (q = q_goal, v = 0, q_ref = q_goal, no command) by
+  central differences of the Diagram's time derivatives (Drake's ``Linearize`` needs AutoDiff, which Python
+  LeafSystems do not offer), then discretised over the camera period T with the zero-order hold and the
+  controller's latency (the twist from the image captured at t_k starts 2 ms later);
+- the error map e = C x: the target's pose error in the camera (seed 001's e_t) against the tool's pose,
+  by central differences of the same geometry the estimator sees (X_CO = (X_WG X_GC)^-1 X_WO);
+- the controller: the PI law as PbvsPiController runs it, U = Kp e + Ki (z + T e), z += T e, mapped to the
+  tool by eq 12 through the believed X_GC (a matrix, at the goal);
+- the camera's output delay of ``cameras.delay_frames`` whole frames.
+
+The gain studied is Kp with Ki / Kp kept at the scenario's ratio. :func:`simulated_critical_gain` finds the
+same boundary by bisection on simulations of the full Diagram (rendered images, perception, the discrete
+plant), started a few millimetres from the goal, inside the integrator's band and clear of saturation.
+"""
+
+from __future__ import annotations
+
+import dataclasses as dc
+
+import numpy as np
+from pydrake.math import RigidTransform, RotationMatrix
+from pydrake.multibody.tree import JacobianWrtVariable
+from pydrake.systems.framework import DiagramBuilder
+
+from eyehand.diagrams.assembly import make_pbvs_diagram, tool_to_camera
+from eyehand.diagrams.cell import (
+    camera_mounting,
+    cell_models,
+    make_arm_control_plant,
+    make_cell_diagram,
+    make_simulator,
+)
+from eyehand.diagrams.perception import DEFAULT_LATENCY_S
+from eyehand.diagrams.scenario import Scenario, apply_overrides, pose
+from eyehand.systems.inner_loop import InnerLoop
+from eyehand.vision.stability import closed_loop_matrix, critical_gain, spectral_radius, zoh_discretize
+from eyehand.vision.visual_servo import camera_to_tool_twist, pose_error_camera
+
+
+@dc.dataclass
+class LoopModel:
+    """The pieces of a sampled-data visual loop (see :func:`eyehand.vision.stability.closed_loop_matrix`)."""
+
+    A: np.ndarray  # continuous arm + inner loop, x' = A x + B u (u the tool twist [w; v] in W)
+    B: np.ndarray
+    C: np.ndarray  # e = C x
+    T: float  # camera period (s)
+    tau: float  # latency from capture to the twist (s)
+    delay_frames: int
+    controller_of_gain: object  # gain -> (Ac, Bc, Cc, Dc)
+    gain: float  # the scenario's gain
+
+    def matrix(self, gain: float | None = None, delay_frames: int | None = None) -> np.ndarray:
+        Phi, G0, G1 = zoh_discretize(self.A, self.B, self.T, self.tau)
+        d = self.delay_frames if delay_frames is None else delay_frames
+        return closed_loop_matrix(Phi, G0, G1, self.C, self.controller_of_gain(self.gain if gain is None else gain), d)
+
+    def eigenvalues(self, gain: float | None = None, delay_frames: int | None = None) -> np.ndarray:
+        return np.linalg.eigvals(self.matrix(gain, delay_frames))
+
+    def critical_gain(self, delay_frames: int | None = None, *, high: float = 500.0) -> float:
+        return critical_gain(lambda g: self.matrix(g, delay_frames), low=1e-3 * self.gain, high=high)
+
+    def gain_margin(self, delay_frames: int | None = None) -> float:
+        """How many times the scenario's gain the loop tolerates."""
+        return self.critical_gain(delay_frames) / self.gain
+
+
+def _perturbed(X: np.ndarray, dx: np.ndarray) -> np.ndarray:
+    """X moved by dx = [dtheta; dp] (rotation vector and translation, in W)."""
+    from scipy.spatial.transform import Rotation
+
+    out = X.copy()
+    out[:3, :3] = Rotation.from_rotvec(dx[:3]).as_matrix() @ X[:3, :3]
+    out[:3, 3] = X[:3, 3] + dx[3:]
+    return out
+
+
+def goal_tool_pose(scenario: Scenario) -> RigidTransform:
+    """X_WG at which the target sits at X_CO_desired in the (true) left camera."""
+    cell = make_cell_diagram(dc.replace(scenario, cameras=dc.replace(scenario.cameras, enabled=True)))
+    plant = cell.GetSubsystemByName("plant")
+    _, X_EL, _ = camera_mounting(plant, cell.GetSubsystemByName("scene_graph"), cell_models(cell), scenario)
+    X_GL = tool_to_camera(cell, X_EL)
+    return pose(scenario.X_WO) @ pose(scenario.X_CO_desired).inverse() @ X_GL.inverse()
+
+
+def arm_linearization(scenario: Scenario, X_WG_goal: RigidTransform, *, step: float = 1e-6):
+    """(A, B, J_G, q_goal) of the arm + InnerLoop (twist mode) linearised at the goal; x = [q; v; q_ref]."""
+    from eyehand.diagrams.cell import solve_start_configuration
+
+    goal = dc.replace(scenario, X_WG_start=_as_transform(X_WG_goal))
+    control_plant = make_arm_control_plant(scenario)
+    q_goal = solve_start_configuration(goal, control_plant)
+    builder = DiagramBuilder()
+    plant = builder.AddSystem(make_arm_control_plant(scenario))
+    inner = builder.AddSystem(InnerLoop(control_plant, q_nominal=q_goal, command="twist", gains=scenario.inner_loop))
+    builder.Connect(plant.get_state_output_port(), inner.arm_state_input_port())
+    builder.Connect(inner.arm_torque_output_port(), plant.get_actuation_input_port())
+    builder.ExportInput(inner.V_WG_command_input_port(), "V_WG_command")
+    diagram = builder.Build()
+    context = diagram.CreateDefaultContext()
+    plant_context = plant.GetMyMutableContextFromRoot(context)
+    plant.SetPositions(plant_context, q_goal)
+    inner.set_reference(inner.GetMyMutableContextFromRoot(context), q_goal)
+    n = plant.num_positions()
+
+    def state_vector():  # [q; v; q_ref] whatever the Diagram's own order
+        return np.concatenate([plant.GetPositions(plant_context), plant.GetVelocities(plant_context),
+                               inner.GetMyContextFromRoot(context).get_continuous_state_vector().CopyToVector()])
+
+    def set_state(x):
+        plant.SetPositions(plant_context, x[:n])
+        plant.SetVelocities(plant_context, x[n:2 * n])
+        inner.set_reference(inner.GetMyMutableContextFromRoot(context), x[2 * n:])
+
+    def derivatives(x, u):
+        set_state(x)
+        diagram.get_input_port().FixValue(context, u)
+        d = diagram.AllocateTimeDerivatives()
+        diagram.CalcTimeDerivatives(context, d)
+        return _reorder(d.CopyToVector(), diagram, plant, inner)
+
+    x0, u0 = state_vector(), np.zeros(6)
+    A = np.column_stack([(derivatives(x0 + step * e, u0) - derivatives(x0 - step * e, u0)) / (2 * step)
+                         for e in np.eye(len(x0))])
+    B = np.column_stack([(derivatives(x0, u0 + step * e) - derivatives(x0, u0 - step * e)) / (2 * step)
+                         for e in np.eye(6)])
+    set_state(x0)
+    c = control_plant.CreateDefaultContext()
+    control_plant.SetPositions(c, q_goal)
+    G = control_plant.GetFrameByName("G")
+    J = control_plant.CalcJacobianSpatialVelocity(c, JacobianWrtVariable.kV, G, np.zeros(3),
+                                                  control_plant.world_frame(), control_plant.world_frame())
+    return A, B, J, q_goal
+
+
+def _reorder(values, diagram, plant, inner):
+    """The Diagram's derivative vector in the order [q; v; q_ref] (the subsystems' blocks, located by size)."""
+    sizes = [(s, s.num_continuous_states()) for s in diagram.GetSystems() if s.num_continuous_states() > 0]
+    blocks, start = {}, 0
+    for system, size in sizes:
+        blocks[system] = values[start:start + size]
+        start += size
+    return np.concatenate([blocks[plant], blocks[inner]])
+
+
+def _as_transform(X: RigidTransform):
+    from pydrake.common.schema import Rotation, Transform
+
+    return Transform(translation=X.translation(), rotation=Rotation(X.rotation()))
+
+
+def pbvs_loop_model(scenario: Scenario) -> LoopModel:
+    """The linear sampled-data model of the scenario's PBVS-PI loop at its goal (see the module doc)."""
+    if scenario.task != "pbvs_track":
+        raise ValueError(f"task: pbvs_loop_model models 'pbvs_track' (got {scenario.task!r})")
+    X_WG_goal = goal_tool_pose(scenario)
+    A, B, J, _ = arm_linearization(scenario, X_WG_goal)
+    n = J.shape[1]
+    cell = make_cell_diagram(scenario)
+    plant = cell.GetSubsystemByName("plant")
+    _, X_EL, _ = camera_mounting(plant, cell.GetSubsystemByName("scene_graph"), cell_models(cell), scenario)
+    X_GC = tool_to_camera(cell, X_EL).GetAsMatrix4()
+    X_WO, X_COd = pose(scenario.X_WO).GetAsMatrix4(), pose(scenario.X_CO_desired).GetAsMatrix4()
+    X_WG0 = X_WG_goal.GetAsMatrix4()
+
+    def error(dx):  # e_t of seed 001 with the tool moved by dx = [dtheta; dp] (Drake's [w; v] order)
+        X_WC = _perturbed(X_WG0, dx) @ X_GC
+        return pose_error_camera(np.linalg.inv(X_WC) @ X_WO, X_COd)
+
+    h = 1e-6
+    C_tool = np.column_stack([(error(h * e) - error(-h * e)) / (2 * h) for e in np.eye(6)])
+    C = np.zeros((6, A.shape[0]))
+    C[:, :n] = C_tool @ J
+    X_WC0 = X_WG0 @ X_GC
+    # Eq 12 at the goal: the camera twist [v; w] in C as the tool twist [w; v] in W, through the believed X_GC.
+    M = np.column_stack([camera_to_tool_twist(e, X_WC0[:3, :3], X_WG0[:3, 3] - X_WC0[:3, 3]) for e in np.eye(6)])
+    T = 1.0 / scenario.cameras.fps
+    ratio = scenario.pbvs_ki / scenario.pbvs_kp
+
+    def controller(kp):
+        ki = ratio * kp
+        return np.eye(6), T * np.eye(6), M * ki, M * (kp + ki * T)
+
+    return LoopModel(A=A, B=B, C=C, T=T, tau=2 * DEFAULT_LATENCY_S, delay_frames=scenario.cameras.delay_frames,
+                     controller_of_gain=controller, gain=scenario.pbvs_kp)
+
+
+def simulate_pbvs_error(scenario: Scenario, kp: float, *, t_end: float = 3.0, offset_mm: float = 3.0,
+                        offset_deg: float = 0.5) -> np.ndarray:
+    """The target's pose error norm (m, with rad x 0.1 m) every camera period, simulating the full Diagram from
+    the goal moved by offset_mm and offset_deg, at gain kp (Ki at the scenario's ratio)."""
+    X_WG = goal_tool_pose(scenario)
+    X_start = RigidTransform(RotationMatrix.MakeZRotation(np.radians(offset_deg)) @ X_WG.rotation(),
+                             X_WG.translation() + 1e-3 * offset_mm * np.array([0.6, -0.8, 0.0]))
+    s = dc.replace(scenario, X_WG_start=_as_transform(X_start), pbvs_kp=kp,
+                   pbvs_ki=scenario.pbvs_ki / scenario.pbvs_kp * kp, t_max=t_end)
+    diagram = make_pbvs_diagram(s)
+    simulator = make_simulator(diagram)
+    context = simulator.get_mutable_context()
+    T = 1.0 / s.cameras.fps
+    errors = []
+    for k in range(1, int(round(t_end / T)) + 1):
+        simulator.AdvanceTo(k * T)
+        e = diagram.GetOutputPort("pbvs.error").Eval(context)
+        errors.append(np.linalg.norm(e[:3]) + 0.1 * np.linalg.norm(e[3:]))
+        if not np.isfinite(errors[-1]) or errors[-1] > 0.05:
+            break  # diverging: no need to watch it leave
+    return np.array(errors)
+
+
+def is_stable(errors: np.ndarray) -> bool:
+    """Stable when the error's last third is smaller (RMS) than its first third and nothing diverged."""
+    if len(errors) < 9 or not np.isfinite(errors).all() or errors[-1] > 0.05:
+        return False
+    third = len(errors) // 3
+    return float(np.sqrt(np.mean(errors[-third:] ** 2))) < float(np.sqrt(np.mean(errors[:third] ** 2)))
+
+
+def simulated_critical_gain(scenario: Scenario, *, low: float, high: float, iterations: int = 6,
+                            t_end: float = 3.0) -> float:
+    """The gain where the full Diagram's loop turns unstable, by bisection between ``low`` and ``high``."""
+    for _ in range(iterations):
+        mid = 0.5 * (low + high)
+        if is_stable(simulate_pbvs_error(scenario, mid, t_end=t_end)):
+            low = mid
+        else:
+            high = mid
+    return 0.5 * (low + high)
+
+
+def stability_report(scenario: Scenario, *, delays=(0, 1, 2, 3), simulate=(0, 1), iterations: int = 6,
+                     t_end: float = 3.0) -> dict:
+    """Predicted (and, for the delays in ``simulate``, simulated) critical gains per camera delay."""
+    rows = []
+    for d in delays:
+        s = apply_overrides(scenario, [f"cameras.delay_frames={d}"])
+        model = pbvs_loop_model(s)
+        predicted = model.critical_gain()
+        row = {"delay_frames": d, "delay_s": d / s.cameras.fps, "predicted_critical_gain": predicted,
+               "gain": model.gain, "gain_margin": predicted / model.gain,
+               "spectral_radius_at_gain": spectral_radius(model.matrix()), "simulated_critical_gain": None}
+        if d in simulate:
+            row["simulated_critical_gain"] = simulated_critical_gain(s, low=0.5 * predicted, high=1.5 * predicted,
+                                                                     iterations=iterations, t_end=t_end)
+            row["relative_difference"] = row["simulated_critical_gain"] / predicted - 1.0
+        rows.append(row)
+    return {"scenario_task": scenario.task, "fps": scenario.cameras.fps, "gain_name": "pbvs_kp (Ki/Kp fixed)",
+            "rows": rows}
