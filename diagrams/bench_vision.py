@@ -8,7 +8,8 @@ the perception pipeline on the two images:
 
 * features: the shell's and the phone's ordered corners in both images (``vision.features``);
 * ``stereo``: seed 000's look-then-move pose from both images (``vision.stereo.stereo_rectangle_pose``);
-* ``stereo_refined``: that pose refined by reprojection error in both images (what StereoPoseEstimator outputs);
+* ``stereo_refined``: that pose refined by reprojection error in both images (``vision.stereo.stereo_part_pose``,
+  what StereoPoseEstimator outputs);
 * ``planar_closed_form``, ``planar_refined``: seed 001's closed form (eq 4-10) and its refinement, from the left
   camera alone, on the same corners (of the shell and of the phone), or in the target configuration on the
   target's eight used dots;
@@ -39,7 +40,7 @@ from eyehand.diagrams.scenario import Scenario, load_scenario
 from eyehand.vision import parts
 from eyehand.vision.features import dot_target_points, find_features
 from eyehand.vision.planar_pose import PlanarPoseError, planar_pose_closed_form, refine_planar_pose
-from eyehand.vision.stereo import StereoError, refine_stereo_pose, stereo_rectangle_pose
+from eyehand.vision.stereo import StereoError, stereo_part_pose, stereo_rectangle_pose
 
 CONFIGURATIONS = {
     "eye_in_hand_640": ("arm6-eye-in-hand", 640, 480),
@@ -169,18 +170,19 @@ def _run_configuration(scenario: Scenario, trials: int, rng: np.random.Generator
         f_L = find_features(left, rig.K_left, rig.dist_left, ("shell", "phone"))
         f_R = find_features(right, rig.K_right, rig.dist_right, ("shell", "phone"))
         middle = time.perf_counter()
-        stereo = {}
+        refined = {}
         for key in ("shell", "phone"):
             if f_L[key].all_visible and f_R[key].all_visible:
-                try:
-                    seed_pose = stereo_rectangle_pose(f_L[key].uv_px, f_R[key].uv_px, rig)
-                    refined, _ = refine_stereo_pose(seed_pose.X_LS, corners[key], f_L[key].uv_px, f_R[key].uv_px, rig)
-                    stereo[key] = (seed_pose.X_LS, refined)
+                try:  # what the StereoPoseEstimator runs
+                    refined[key] = stereo_part_pose(f_L[key].uv_px, f_R[key].uv_px, rig, corners[key]).X_LS
                 except StereoError:
                     pass
         end = time.perf_counter()
         features_ms.append(1e3 * (middle - start))
         vision_ms.append(1e3 * (end - start))
+        # The seed method's own pose (untimed: stereo_part_pose refines it and keeps only the refined pose).
+        stereo = {key: (stereo_rectangle_pose(f_L[key].uv_px, f_R[key].uv_px, rig).X_LS, X)
+                  for key, X in refined.items()}
 
         for key in ("shell", "phone"):
             attempts += 1

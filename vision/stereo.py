@@ -66,6 +66,10 @@ _PARALLEL_RATIO = 1e-9
 _COINCIDENT_RATIO = 1e-9
 # Rotation matrix tolerance (max |R^T R - I|) of the inputs that must be rotations.
 _ROTATION_ATOL = 1e-6
+# Gauss-Newton stops after a step below this (rad and m): from the seed pose the steps shrink about 100 times
+# each (e.g. 2e-3, 5e-6, 4e-8), so the pose is then within about 1e-8 of the optimum (1e-6 px), three or four
+# steps in all.
+_GN_STEP_TOL = 1e-6
 
 
 class StereoError(ValueError):
@@ -146,11 +150,22 @@ def _pixels(value, name: str, n: int | None = None) -> np.ndarray:
     return arr
 
 
-def _rotation_checked(R: np.ndarray, name: str) -> None:
-    err = float(np.abs(R.T @ R - np.eye(3)).max())
-    (a, b, c), (d, e, f), (g, h, i) = R.tolist()
+def _rotation_checked(R, name: str) -> None:
+    """Raises unless the 3x3 ``R`` (array or nested lists) is a rotation (to _ROTATION_ATOL), on plain floats."""
+    (a, b, c), (d, e, f), (g, h, i) = (row[:3] for row in (R.tolist() if isinstance(R, np.ndarray) else R))
+    # R^T R - I, entry by entry (it is symmetric).
+    err = max(abs(a * a + d * d + g * g - 1.0), abs(b * b + e * e + h * h - 1.0), abs(c * c + f * f + i * i - 1.0),
+              abs(a * b + d * e + g * h), abs(a * c + d * f + g * i), abs(b * c + e * f + h * i))
     if not err <= _ROTATION_ATOL or a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g) <= 0:
         raise StereoError(f"{name}: the 3x3 block must be a rotation (max |R^T R - I| = {err:.3g})")
+
+
+def _distortion(d) -> tuple[float, float]:
+    """(q1, q2) as plain floats: the first two entries of ``d``."""
+    if type(d) is tuple and len(d) == 2:
+        return float(d[0]), float(d[1])
+    q = np.asarray(d, float).ravel()[:2].tolist()
+    return tuple(q)
 
 
 def _calibration(calibration):
@@ -165,15 +180,15 @@ def _calibration(calibration):
     X_LR = _array(X_LR, "calibration.X_LR")
     if X_LR.shape != (4, 4) or not np.isfinite(X_LR).all():
         raise StereoError(f"calibration.X_LR: must be a finite 4x4 transform, got shape {X_LR.shape}")
-    _rotation_checked(X_LR[:3, :3], "calibration.X_LR")
-    baseline = float(np.linalg.norm(X_LR[:3, 3]))
+    rows = X_LR.tolist()
+    _rotation_checked(rows[:3], "calibration.X_LR")
+    baseline = math.sqrt(rows[0][3] ** 2 + rows[1][3] ** 2 + rows[2][3] ** 2)
     if baseline < _MIN_BASELINE_M:
         raise StereoError(
             f"calibration.X_LR: zero baseline ({baseline:.3g} m between the optical centres); "
             "a single viewpoint cannot triangulate")
-    d_L = tuple(float(q) for q in np.asarray(d_L, float).ravel()[:2])
-    d_R = tuple(float(q) for q in np.asarray(d_R, float).ravel()[:2])
-    return _intrinsics(K_L, "calibration.K_left"), d_L, _intrinsics(K_R, "calibration.K_right"), d_R, X_LR
+    return (_intrinsics(K_L, "calibration.K_left"), _distortion(d_L), _intrinsics(K_R, "calibration.K_right"),
+            _distortion(d_R), X_LR)
 
 
 def _intrinsics(K, name: str) -> np.ndarray:
@@ -286,7 +301,9 @@ def triangulate_normalized(xy_L, xy_R, X_LR) -> np.ndarray:
 def _dlt(xy_L: np.ndarray, xy_R: np.ndarray, X_LR: np.ndarray) -> np.ndarray:
     """The DLT of :func:`triangulate_normalized` on checked input."""
     R_RL = X_LR[:3, :3].T
-    P_R = np.column_stack((R_RL, -R_RL @ X_LR[:3, 3]))
+    P_R = np.empty((3, 4))
+    P_R[:, :3] = R_RL
+    P_R[:, 3] = -(R_RL @ X_LR[:3, 3])
     P_L = np.eye(3, 4)
     n = xy_L.shape[0]
     A = np.empty((n, 4, 4))
@@ -296,12 +313,13 @@ def _dlt(xy_L: np.ndarray, xy_R: np.ndarray, X_LR: np.ndarray) -> np.ndarray:
     A[:, 3] = xy_R[:, 1:] * P_R[2] - P_R[1]
     if n == 0:
         return np.zeros((0, 3))
-    # Rows of unit scale make the smallest singular vector well defined whatever the units.
-    A /= np.linalg.norm(A, axis=2, keepdims=True)
-    _, _, vt = np.linalg.svd(A)
-    h = vt[:, -1, :]
+    # Rows of unit scale make the smallest singular vector well defined whatever the units. It is the
+    # eigenvector of A^T A of the smallest eigenvalue (a symmetric 4x4 eigenproblem, cheaper than the SVD; the
+    # gap to the next eigenvalue, about (baseline / depth)^2, keeps it as accurate).
+    A /= np.sqrt(np.einsum("nij,nij->ni", A, A))[:, :, None]
+    h = np.linalg.eigh(np.einsum("nki,nkj->nij", A, A))[1][:, :, 0]
     w = h[:, 3]
-    far = np.abs(w) <= _PARALLEL_RATIO * np.linalg.norm(h[:, :3], axis=1)
+    far = np.abs(w) <= _PARALLEL_RATIO * np.sqrt(np.maximum(1.0 - w * w, 0.0))  # |h| = 1
     if far.any():
         raise StereoError(
             f"xy_L, xy_R: the two rays of point {int(np.flatnonzero(far)[0])} are parallel (point at infinity)")
@@ -520,8 +538,9 @@ _CROSS = [1, 2, 0, 1]
 
 def _gauss_newton(R, t, p_SQ, xy_L, xy_R, f_L, f_R, X_RL, max_iter: int = 12):
     """Gauss-Newton from a start near the optimum, both images stacked in one lean residual: (R, t, cost) once
-    the step is below 1e-9 (rad, m), or None if the cost rises or it does not settle (then LM takes over). With
-    residuals of a few tenths of a pixel it converges linearly, about 20 times per step.
+    the step is below _GN_STEP_TOL (rad, m), or None if the cost rises or it does not settle (then LM takes
+    over). With residuals of a few tenths of a pixel it converges linearly, about 100 times per step, so the
+    step that would follow the last one moves the corners by about 1e-6 px.
 
     For the perturbation R <- exp([w]x) R, t <- t + v of X_LS, a model point a = R p_SQ moves by w x a + v in
     L and by R_RL (w x a + v) in R, so a residual row g . dp (g the projection's gradient in the camera's frame,
@@ -533,11 +552,9 @@ def _gauss_newton(R, t, p_SQ, xy_L, xy_R, f_L, f_R, X_RL, max_iter: int = 12):
     f = np.repeat([f_L[0], f_R[0], f_L[1], f_R[1]], n)
     m = np.concatenate((xy_L[:, 0], xy_R[:, 0], xy_L[:, 1], xy_R[:, 1]))
     # h = g M row by row with M = I for the left rows and R_RL for the right ones: g = f / z (e_k - w e_2).
-    eye = np.eye(3)
-    M_k = np.concatenate((np.broadcast_to(eye[0], (n, 3)), np.broadcast_to(R_RL[0], (n, 3)),
-                          np.broadcast_to(eye[1], (n, 3)), np.broadcast_to(R_RL[1], (n, 3))))
-    M_2 = np.concatenate((np.broadcast_to(eye[2], (n, 3)), np.broadcast_to(R_RL[2], (n, 3))))
-    M_2 = np.concatenate((M_2, M_2))
+    r0, r1, r2 = R_RL.tolist()
+    M_k = np.repeat(np.array(((1.0, 0.0, 0.0), r0, (0.0, 1.0, 0.0), r1)), n, axis=0)
+    M_2 = np.repeat(np.array(((0.0, 0.0, 1.0), r2, (0.0, 0.0, 1.0), r2)), n, axis=0)
     f2 = f.reshape(2, 2 * n)  # the u rows' and the v rows' focal lengths, each over the 2n points
     J = np.empty((4 * n, 6))
     J_w = J[:, :3].reshape(4, n, 3)  # a view: the rotation columns, block by block (uL, uR, vL, vR)
@@ -569,7 +586,7 @@ def _gauss_newton(R, t, p_SQ, xy_L, xy_R, f_L, f_R, X_RL, max_iter: int = 12):
         if not all(map(math.isfinite, (s0, s1, s2, s3, s4, s5))):
             return None
         R, t = _exp_so3(s0, s1, s2) @ R, t + (s3, s4, s5)
-        if max(abs(s0), abs(s1), abs(s2), abs(s3), abs(s4), abs(s5)) < 1e-9:
+        if max(abs(s0), abs(s1), abs(s2), abs(s3), abs(s4), abs(s5)) < _GN_STEP_TOL:
             np.add(p_SQ @ R.T, t, out=p[:n])
             np.add(p[:n] @ R_RL.T, t_RL, out=p[n:])
             r = f * (np.concatenate((p[:, 0] / p[:, 2], p[:, 1] / p[:, 2])) - m)
@@ -617,7 +634,9 @@ def _refine(X0, p_SQ, xy_L, xy_R, K_L, K_R, X_LR, max_iter: int = 30, *, rotatio
             ) -> tuple[np.ndarray, float]:
     """:func:`refine_stereo_pose` on checked, undistorted input (``rotation``: X0's 3x3 block is already a
     rotation, e.g. the seed pose's)."""
-    X_RL = np.linalg.inv(X_LR)
+    X_RL = np.eye(4)
+    X_RL[:3, :3] = X_LR[:3, :3].T
+    X_RL[:3, 3] = -(X_RL[:3, :3] @ X_LR[:3, 3])
     f_L, f_R = (K_L[0, 0], K_L[1, 1]), (K_R[0, 0], K_R[1, 1])
 
     def in_front(R, t):
