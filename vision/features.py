@@ -16,7 +16,8 @@ How a part is found (:func:`find_part_corners`)
        where the silhouette signal crosses half-way between its inner and outer levels; the outer level must
        be the table's. Mixed pixels at an edge read in proportion to coverage, so that crossing is the edge.
     4. Lines are fitted to the undistorted edge points (distortion bends straight edges), with points further
-       than 0.8 px trimmed, and intersected.
+       than 0.8 px trimmed, and intersected. (:func:`find_features` runs steps 3-4 for all the parts of one
+       image at once, which costs little more than for one; the results are those of each part alone.)
     5. Order: the corners are put counter-clockwise as seen from the part's top side, then the cyclic shift
        that puts the asymmetric feature where the part's geometry does is chosen (one plane homography
        predicts the feature for all four shifts).
@@ -115,6 +116,8 @@ _PROFILE_STEP_PX = 0.25
 _PROFILE_SPACING_PX = 1.5
 # A profile needs this contrast (signal units, grey levels) between its two levels to locate an edge.
 _MIN_CONTRAST = 60.0
+# The phone's inner level is re-read this far (px) inside the first crossing (see _crossings).
+_INNER_PX = 1.0
 # Line fits: points further than this from the line (px) are trimmed; a side needs this fraction of its
 # profiles as inliers and an RMS residual below _MAX_LINE_RMS_PX. Aliased (point-sampled) rendering makes
 # staircase edges whose residuals are uniform in +-0.5 px (RMS 0.29 px).
@@ -439,6 +442,7 @@ def _corners_from_lines(lines: np.ndarray) -> np.ndarray:
 
 
 _NEXT = [1, 2, 3, 0]  # index of the next of 4 corners
+_SIDES = np.arange(4)
 
 
 def _signed_area(q: np.ndarray) -> float:
@@ -523,7 +527,8 @@ def _quad_polygon(mask_roi: np.ndarray, origin: np.ndarray):
         raise FeatureError("image: the part's blob vanished at full resolution")
     contour = max(contours, key=cv2.contourArea)
     area = cv2.contourArea(contour)
-    hull = cv2.convexHull(contour)
+    hull_idx = cv2.convexHull(contour, returnPoints=False)[:, 0]
+    hull = contour[hull_idx]
     perimeter = cv2.arcLength(hull, True)
     for eps in (0.01, 0.02, 0.03, 0.04):
         approx = cv2.approxPolyDP(hull, eps * perimeter, True)
@@ -531,38 +536,41 @@ def _quad_polygon(mask_roi: np.ndarray, origin: np.ndarray):
             break
     if len(approx) != 4:
         raise FeatureError(f"image: the part's outline has {len(approx)} sides, not 4 (occluded?)")
-    # The 4 vertices are outline points: find them along the outline (which may run either way round), and fit
-    # each side to the middle 70 % of the outline between its two vertices.
-    px, py = contour[:, 0, 0], contour[:, 0, 1]
-    m = len(px)
-    # Each (x, y) pair of int32 read as one int64 key: one comparison per point and vertex.
-    keys = np.ascontiguousarray(contour, np.int32).reshape(-1, 2).view(np.int64)
+    # The 4 vertices are hull points, so outline points: find them along the outline (which may run either way
+    # round), and fit each side to the middle 70 % of the outline between its two vertices. (Each (x, y) pair
+    # of int32 read as one int64 key: one comparison per hull point and vertex.)
+    keys = hull.reshape(-1, 2).view(np.int64)
     match = keys == np.ascontiguousarray(approx, np.int32).reshape(-1, 2).view(np.int64).T
-    idx = np.argmax(match, axis=0)
-    if not match[idx, np.arange(4)].all():
+    pos = np.argmax(match, axis=0)
+    if not match[pos, _SIDES].all():
         raise FeatureError("image: the part's outline polygon does not lie on its outline")
-    if int(((idx[_NEXT] - idx) % m).sum()) != m:  # the vertices run against the outline: reverse them
+    idx = hull_idx[pos].tolist()
+    m = len(contour)
+    if sum((idx[_NEXT[k]] - idx[k]) % m for k in range(4)) != m:  # the vertices run against the outline
         idx = idx[::-1]
-    span = (idx[_NEXT] - idx) % m
-    first, last = idx + np.ceil(0.15 * span).astype(int), idx + np.floor(0.85 * span).astype(int)
-    counts = last - first + 1
-    if counts.min() < 4:
+    first, counts = [], []
+    for k in range(4):
+        span = (idx[_NEXT[k]] - idx[k]) % m
+        first.append(idx[k] + math.ceil(0.15 * span))
+        counts.append(idx[k] + math.floor(0.85 * span) - first[-1] + 1)
+    if min(counts) < 4:
         raise FeatureError("image: a side of the part's outline is too short")
-    ids = (np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts) + np.repeat(first, counts)) % m
-    side = _Edges(px[ids].astype(float), py[ids].astype(float), counts)
-    quad = _corners_from_lines(side.fit()) + origin
+    ids = np.concatenate([np.arange(f, f + c) for f, c in zip(first, counts, strict=True)]) % m
+    xy = contour[ids, 0].astype(float)
+    quad = _corners_from_lines(_Edges(xy[:, 0], xy[:, 1], np.array(counts)).fit()) + origin
     x, y, w, h = cv2.boundingRect(contour)
     box = (x + origin[0], y + origin[1], x + w - 1 + origin[0], y + h - 1 + origin[1])
     return quad, box, area
 
 
-def _profiles(signal_roi: np.ndarray, origin: np.ndarray, quad: np.ndarray):
-    """Profiles across the 4 sides of ``quad``, one per pixel along each side but its ends: sample bases (u, v
-    in full-res px), outward normals (nu, nv), counts per side, and the signal across each (N, M)."""
-    # The 4 sides' constants on plain floats: direction, outward normal, margin and number of profiles.
+def _profile_rows(quad: np.ndarray, origin: np.ndarray) -> tuple[list, list]:
+    """The 4 sides' profile constants on plain floats: for each side its start corner (u, v), direction, outward
+    normal, the offset of its first profile along it, the ROI's origin, and the number of profiles (one every
+    _PROFILE_SPACING_PX along the side but its ends)."""
     q = quad.tolist()
-    cu, cv = quad.mean(axis=0).tolist()
-    du, dv, nu, nv, counts, start = [], [], [], [], [], []
+    cu, cv = 0.25 * (q[0][0] + q[1][0] + q[2][0] + q[3][0]), 0.25 * (q[0][1] + q[1][1] + q[2][1] + q[3][1])
+    ou_, ov_ = origin.tolist()
+    rows, counts = [], []
     for k in range(4):
         (au, av), (bu_, bv_) = q[k], q[_NEXT[k]]
         eu, ev = bu_ - au, bv_ - av
@@ -574,30 +582,21 @@ def _profiles(signal_roi: np.ndarray, origin: np.ndarray, quad: np.ndarray):
         count = int((length - 2 * margin) / _PROFILE_SPACING_PX)
         if count < 6:
             raise FeatureError("image: a side of the part is too short to locate")
-        du.append(ku), dv.append(kv), nu.append(ou), nv.append(ov), counts.append(count)
-        start.append(margin + 0.5 * (length - 2 * margin - (count - 1) * _PROFILE_SPACING_PX))
-    du, dv, nu, nv = np.array(du), np.array(dv), np.array(nu), np.array(nv)
-    counts = np.array(counts)
-    side = np.repeat(np.arange(4), counts)
-    t = (np.arange(len(side)) - np.repeat(np.cumsum(counts) - counts, counts)) * _PROFILE_SPACING_PX + np.repeat(
-        start, counts)
-    bu = quad[side, 0] + t * du[side]
-    bv = quad[side, 1] + t * dv[side]
-    nu, nv = nu[side], nv[side]
-    map_u = (bu - origin[0]).astype(np.float32)[:, None] + _OFFSETS32 * nu.astype(np.float32)[:, None]
-    map_v = (bv - origin[1]).astype(np.float32)[:, None] + _OFFSETS32 * nv.astype(np.float32)[:, None]
-    profile = cv2.remap(signal_roi, map_u, map_v, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-    return bu, bv, nu, nv, counts, profile
+        start = margin + 0.5 * (length - 2 * margin - (count - 1) * _PROFILE_SPACING_PX)
+        rows.append((au, av, ku, kv, ou, ov, start, ou_, ov_))
+        counts.append(count)
+    return rows, counts
 
 
-def _crossings(signal: np.ndarray, inner_px: float | None = None, table_level: float | None = None):
+def _crossings(signal: np.ndarray, inner: np.ndarray | None = None, table_level: np.ndarray | None = None):
     """Per profile (rows of ``signal``, rising outwards), the offset where it first crosses half-way between
     its inner and outer levels, and which profiles show a clean edge.
 
-    With ``inner_px`` the inner level is then re-read that far inside the first crossing and the crossing found
-    again: the phone's silhouette has the dark side face (not the brighter top) just inside it. With
-    ``table_level`` the outer level must be within 20 % of it: the edge must be against the table (not against an
-    occluder or a neighbour, and not still short of the edge at the end of the profile).
+    Where ``inner`` (one flag a row) is set the inner level is then re-read _INNER_PX inside the first crossing
+    and the crossing found again: the phone's silhouette has the dark side face (not the brighter top) just
+    inside it. With ``table_level`` (one a row) the outer level must be within 20 % of it: the edge must be
+    against the table (not against an occluder or a neighbour, and not still short of the edge at the end of
+    the profile).
     """
     m = signal.shape[1]
     rows = np.arange(len(signal))
@@ -606,8 +605,9 @@ def _crossings(signal: np.ndarray, inner_px: float | None = None, table_level: f
     half = 0.5 * (inside + outside)
     above = signal >= half[:, None]
     j = np.argmax(above, axis=1)
-    if inner_px:
-        inside = np.minimum(inside, signal[rows, np.maximum(j - int(round(inner_px / _PROFILE_STEP_PX)), 0)])
+    if inner is not None and inner.any():
+        reread = np.minimum(inside, signal[rows, np.maximum(j - int(round(_INNER_PX / _PROFILE_STEP_PX)), 0)])
+        inside = np.where(inner, reread, inside)
         half = 0.5 * (inside + outside)
         above = signal >= half[:, None]
         j = np.argmax(above, axis=1)
@@ -618,10 +618,7 @@ def _crossings(signal: np.ndarray, inner_px: float | None = None, table_level: f
     j = np.maximum(j, 1)
     f0, f1 = signal[rows, j - 1], signal[rows, j]
     frac = (half - f0) / np.where(f1 > f0, f1 - f0, 1.0)
-    return _OFFSETS[j - 1] + _PROFILE_STEP_PX * np.clip(frac, 0.0, 1.0), ok
-
-
-_DARK_LO, _DARK_HI = np.zeros(3, np.uint8), np.full(3, 70, np.uint8)
+    return _OFFSETS[j - 1] + _PROFILE_STEP_PX * np.minimum(np.maximum(frac, 0.0), 1.0), ok
 
 
 def _corner_visibility(part_mask: np.ndarray, origin: np.ndarray, corners_px: np.ndarray, w: int,
@@ -733,16 +730,23 @@ def find_part_corners(image, model: PartModel | str, K, dist=(0.0, 0.0), *, _img
             raise ValueError(f"model: must be one of {', '.join(PART_MODELS)} (got {model!r})")
         model = PART_MODELS[model]
     img = _img or _Image(image, K, dist)
-    try:
-        return _find_part(img, model)
-    except FeatureError:
-        return PartFeatures.none(4)
+    return _find_parts(img, [model])[0]
+
+
+_DARK_LO = np.zeros(3, np.uint8)
+
+
+def _median_rows(a: np.ndarray) -> np.ndarray:
+    """np.median(a, axis=0) of a 2-D array, by one sort (np.median's own steps cost more than the sort here)."""
+    s = np.sort(a, axis=0)
+    n = len(s)
+    return s[n // 2].astype(float) if n % 2 else 0.5 * (s[n // 2 - 1].astype(float) + s[n // 2])
 
 
 def _silhouette_signal(roi_rgb: np.ndarray, model: PartModel, coarse, img: _Image):
     """The silhouette signal on the ROI (uint8: about 0 on the part, rising to the table), the part's mask and
     the signal's level on the table."""
-    table = np.median(np.concatenate((roi_rgb[0, ::3], roi_rgb[-1, ::3], roi_rgb[::3, 0], roi_rgb[::3, -1])), axis=0)
+    table = _median_rows(np.concatenate((roi_rgb[0, ::3], roi_rgb[-1, ::3], roi_rgb[::3, 0], roi_rgb[::3, -1])))
     if model.colour == "blue":
         # A linear signal that is 0 on the top colour and on every darker shade of it (the side faces, lit by
         # the headlight's cosine) and equal to its contrast on the table: mixtures at the silhouette read in
@@ -755,8 +759,10 @@ def _silhouette_signal(roi_rgb: np.ndarray, model: PartModel, coarse, img: _Imag
         contrast = float(np.linalg.norm(perp))
         if contrast < _MIN_CONTRAST:
             raise FeatureError("image: the shell does not stand out from its surroundings")
-        signal = cv2.transform(roi_rgb, (perp / contrast).reshape(1, 3))
-        signal = signal.reshape(roi_rgb.shape[:2])
+        # As the first row of a 3 x 3 transform (OpenCV's fixed-point path, twice as fast as a 1 x 3 one).
+        weights = np.zeros((3, 3))
+        weights[0] = perp / contrast
+        signal = cv2.extractChannel(cv2.transform(roi_rgb, weights), 0)
         return signal, cv2.threshold(signal, 0.5 * contrast, 255, cv2.THRESH_BINARY_INV)[1], contrast
     # The phone's top and sides are dark neutral (grey 30 and 5): its silhouette is the grey level. Its mask
     # is dark in every channel (V < 120), which leaves out the saturated shell (V 214) and marker (V 200).
@@ -765,32 +771,119 @@ def _silhouette_signal(roi_rgb: np.ndarray, model: PartModel, coarse, img: _Imag
     return signal, cv2.inRange(roi_rgb, _DARK_LO, np.full(3, level, np.uint8)), float(table @ [0.299, 0.587, 0.114])
 
 
-def _find_part(img: _Image, model: PartModel) -> PartFeatures:
+@dc.dataclass
+class _Part:
+    """One part on its way through :func:`_find_parts`: what its outline stage found."""
+
+    model: PartModel
+    feature_px: np.ndarray
+    origin: np.ndarray
+    signal: np.ndarray
+    mask: np.ndarray
+    table_level: float
+    quad: np.ndarray
+    edges: _Edges | None = None
+    corners_n: np.ndarray | None = None
+
+
+def _part_outline(img: _Image, model: PartModel) -> _Part:
+    """Steps 1-2 of one part: the coarse blob, then the full-resolution silhouette and its polygon."""
     found = _coarse_part_blob(img, model)
     if found is None:
         raise FeatureError(f"image: no {model.name} with its asymmetric feature found")
     coarse, feature_px = found
     x0, y0, x1, y1 = img.roi(coarse, img.f + 6)
     origin = np.array([x0, y0], float)
-    roi_rgb = img.crop(x0, y0, x1, y1)
-    signal, mask, table_level = _silhouette_signal(roi_rgb, model, coarse, img)
+    signal, mask, table_level = _silhouette_signal(img.crop(x0, y0, x1, y1), model, coarse, img)
     quad, (bx0, by0, bx1, by1), area = _quad_polygon(mask, origin)
     if min(bx0, by0) < _BORDER_PX or bx1 > img.w - 1 - _BORDER_PX or by1 > img.h - 1 - _BORDER_PX:
         raise FeatureError(f"image: the {model.name} touches the image border (partly out of view)")
     if area < _MIN_PART_AREA_PX:
         raise FeatureError(f"image: the {model.name} is too small ({area:.0f} px^2)")
+    return _Part(model, feature_px, origin, signal, mask, table_level, quad)
 
-    bu, bv, nu, nv, counts, profile = _profiles(signal, origin, quad)
-    s, ok = _crossings(profile.astype(np.float32), inner_px=None if model.colour == "blue" else 1.0,
-                       table_level=table_level)
-    counts = np.add.reduceat(ok, np.concatenate(([0], np.cumsum(counts)[:-1])))
-    if counts.min() < 6:
-        raise FeatureError(f"image: a side of the {model.name} shows too little contrast")
+
+def _edge_points(img: _Image, found: list[_Part]) -> None:
+    """Steps 3-4 for every part of one image at once: the profiles across all their sides (each part's sampled
+    from its own silhouette signal), their crossings, the undistorted edge points and the trimmed line fits.
+    Sets each part's ``edges`` and ``corners_n``, or leaves them None where the part fails."""
+    rows, counts, owners = [], [], []
+    for part in found:
+        try:
+            r, c = _profile_rows(part.quad, part.origin)
+        except FeatureError:
+            continue
+        rows += r
+        counts += c
+        owners.append(part)
+    if not owners:
+        return
+    counts = np.array(counts)
+    block = np.repeat(np.arange(len(counts)), counts)
+    au, av, du, dv, nu, nv, start, ou, ov = np.array(rows)[block].T
+    t = (np.arange(len(block)) - np.repeat(np.cumsum(counts) - counts, counts)) * _PROFILE_SPACING_PX + start
+    bu = au + t * du
+    bv = av + t * dv
+    map_u = (bu - ou).astype(np.float32)[:, None] + _OFFSETS32 * nu.astype(np.float32)[:, None]
+    map_v = (bv - ov).astype(np.float32)[:, None] + _OFFSETS32 * nv.astype(np.float32)[:, None]
+    sizes = counts.reshape(-1, 4).sum(axis=1).tolist()
+    profile = np.empty(map_u.shape, np.float32)
+    a = 0
+    for part, n in zip(owners, sizes, strict=True):
+        profile[a:a + n] = cv2.remap(part.signal, map_u[a:a + n], map_v[a:a + n], cv2.INTER_LINEAR,
+                                     borderMode=cv2.BORDER_REPLICATE)
+        a += n
+    levels = np.array([part.table_level for part in owners])
+    phone = np.array([part.model.colour != "blue" for part in owners])
+    per_part = np.repeat(np.arange(len(owners)), sizes)
+    s, ok = _crossings(profile, phone[per_part] if phone.any() else None, levels[per_part])
+    kept = np.add.reduceat(ok, np.concatenate(([0], np.cumsum(counts)[:-1]))).reshape(-1, 4)
+    alive = kept.min(axis=1) >= 6
+    if not alive.any():
+        return
+    ok &= alive[per_part]
     x, y = img.undistort((bu + s * nu)[ok], (bv + s * nv)[ok])
-    edges = _Edges(x, y, counts)
+    kept = kept[alive]
+    edges = _Edges(x, y, kept.ravel())
     limit = _TRIM_PX / float(img.K[0, 0])
     edges.trim(edges.fit(), limit)
-    corners_n = _corners_from_lines(edges.fit())
+    lines = edges.fit()
+    stops = np.cumsum(kept.sum(axis=1))
+    for i, (part, a, b) in enumerate(zip([p for p, live in zip(owners, alive, strict=True) if live],
+                                         np.concatenate(([0], stops[:-1])), stops, strict=True)):
+        try:
+            part.corners_n = _corners_from_lines(lines[4 * i:4 * i + 4])
+        except FeatureError:
+            continue
+        part.edges = _Edges(x[a:b], y[a:b], kept[i])
+        part.edges.keep = edges.keep[a:b]
+
+
+def _find_parts(img: _Image, models) -> list[PartFeatures]:
+    """Every part of ``models`` in one image: the outline stage part by part, the edge points of all of them
+    at once, then ordering, side faces and checks part by part."""
+    found = []
+    for model in models:
+        try:
+            found.append(_part_outline(img, model))
+        except FeatureError:
+            found.append(None)
+    _edge_points(img, [part for part in found if part is not None])
+    out = []
+    for part in found:
+        try:
+            if part is None or part.edges is None:
+                raise FeatureError("image: the part was not found")
+            out.append(_finish_part(img, part))
+        except FeatureError:
+            out.append(PartFeatures.none(4))
+    return out
+
+
+def _finish_part(img: _Image, part: _Part) -> PartFeatures:
+    """Steps 5-6 of one part: order, side faces, metric check and visibility."""
+    model, edges, corners_n = part.model, part.edges, part.corners_n
+    limit = _TRIM_PX / float(img.K[0, 0])
     # perm[k] is the polygon side (edge block) that is model side k.
     perm = np.arange(4)
     if _signed_area(corners_n) > 0:
@@ -798,7 +891,7 @@ def _find_part(img: _Image, model: PartModel) -> PartFeatures:
         # with a negative signed area: reverse (corner 0 stays; side k becomes side 3 - k).
         corners_n, perm = corners_n[[0, 3, 2, 1]], perm[[3, 2, 1, 0]]
     model_xy32, candidates, half, model_xy = _model_constants(model)
-    fu, fv = img.normalized_point(float(feature_px[0]), float(feature_px[1])).tolist()
+    fu, fv = img.normalized_point(float(part.feature_px[0]), float(part.feature_px[1])).tolist()
     predictions = _apply(cv2.getPerspectiveTransform(model_xy32, corners_n.astype(np.float32)), candidates).tolist()
     errors = [math.hypot(pu - fu, pv - fv) for pu, pv in predictions]
     r = errors.index(min(errors))
@@ -810,53 +903,56 @@ def _find_part(img: _Image, model: PartModel) -> PartFeatures:
     shift = [(k + r) % 4 for k in range(4)]
     corners_n, perm = corners_n[shift], perm[shift]
     block_side = np.argsort(perm)  # the model side of each edge block
+    side = np.repeat(block_side, edges.counts)  # the model side of each edge point
     step_limit = _TRANSFER_TOL_PX / float(img.K[0, 0])
+    thick = model.size[2]
     first = True
+    tx, ty = edges.x, edges.y
     for _ in range(_TRANSFER_MAX_ITER):
         # The silhouette is the bottom edge (z = -thickness) along every side whose side face the camera sees
-        # (it is outside that face's plane); the homography of the bottom plane into the top plane of a
-        # monocular pose carries those points onto the top edge.
-        H = cv2.getPerspectiveTransform(model_xy32, corners_n.astype(np.float32))
-        r1, r2, r3, t = _plane_pose(H)
+        # (it is outside that face's plane). For the plane pose (r1 r2 r3, t) of a monocular homography, a
+        # point p on the bottom plane (r3 . p = r3 . t - thick) lies below p + thick r3 on the top plane, so
+        # the bottom plane's image maps onto the top plane's by T = I + k r3 r3^T, k = thick / (r3 . t - thick)
+        # (on homogeneous normalised coordinates).
+        r1, r2, r3, t = _plane_pose(cv2.getPerspectiveTransform(model_xy32, corners_n.astype(np.float32)))
         # The camera's position in the part's plane frame is -R^T t: which side faces does it see?
         px = -(r1[0] * t[0] + r1[1] * t[1] + r1[2] * t[2])
         py = -(r2[0] * t[0] + r2[1] * t[1] + r2[2] * t[2])
         sees = [py > half[0], -px > half[1], -py > half[2], px > half[3]]
-        any_seen = any(sees)
-        ex, ey = tx, ty = edges.x, edges.y
-        if any_seen:
-            thick = model.size[2]
-            P = np.array([[r1[0], r2[0], t[0]], [r1[1], r2[1], t[1]], [r1[2], r2[2], t[2]]])
-            H_bottom = P.copy()
-            H_bottom[:, 2] -= [thick * r3[0], thick * r3[1], thick * r3[2]]
-            T = (P @ np.linalg.inv(H_bottom)).tolist()
-            if all(sees):
-                pw = T[2][0] * ex + T[2][1] * ey + T[2][2]
-                tx = (T[0][0] * ex + T[0][1] * ey + T[0][2]) / pw
-                ty = (T[1][0] * ex + T[1][1] * ey + T[1][2]) / pw
-            else:
-                moved = np.repeat(np.array(sees)[block_side], edges.counts)
-                tx, ty = ex.copy(), ey.copy()
-                mx, my = ex[moved], ey[moved]
-                pw = T[2][0] * mx + T[2][1] * my + T[2][2]
-                tx[moved] = (T[0][0] * mx + T[0][1] * my + T[0][2]) / pw
-                ty[moved] = (T[1][0] * mx + T[1][1] * my + T[1][2]) / pw
-        if any_seen and first:
+        if not any(sees):
+            tx, ty = edges.x, edges.y
+            lines = edges.fit()[perm]
+            corners_n = _corners_from_lines(lines)
+            break
+        n0, n1, n2 = r3
+        k = thick / (n0 * t[0] + n1 * t[1] + n2 * t[2] - thick)
+        ex, ey = edges.x, edges.y
+        # k r3 . (x, y, 1) on the points of the sides seen, 0 (no move) on the others.
+        ks = (n0 * ex + n1 * ey + n2) * (np.array([k if seen else 0.0 for seen in sees]))[side]
+        pw = 1.0 + n2 * ks
+        tx, ty = (ex + n0 * ks) / pw, (ey + n1 * ks) / pw
+        if first:
             first = False
             # Near a corner the silhouette may turn along the box's vertical edge, whose image is as long as
-            # the top and bottom corners are apart: leave out the points that close to the corners.
-            bottom = _apply(H_bottom, model_xy)
-            rise = np.hypot(*(bottom - corners_n).T) + _CORNER_CLEARANCE_PX * limit / _TRIM_PX
-            side = np.repeat(block_side, edges.counts)
-            a, b = corners_n[side], corners_n[(side + 1) % 4]
-            d = b - a
-            length = np.hypot(d[:, 0], d[:, 1])
-            along = ((tx - a[:, 0]) * d[:, 0] + (ty - a[:, 1]) * d[:, 1]) / length
-            clear = (along > rise[side]) & (length - along > rise[(side + 1) % 4])
-            edges.keep = edges.keep * clear
+            # the top and bottom corners are apart: leave out the points that close to the corners. Per model
+            # side: its start corner, unit direction, and the clear stretch along it.
+            c = corners_n.tolist()
+            rise = []
+            for (mx, my), (cu, cv) in zip(model_xy.tolist(), c, strict=True):
+                bx, by, bz = (mx * r1[0] + my * r2[0] + t[0] - thick * n0, mx * r1[1] + my * r2[1] + t[1] - thick * n1,
+                              mx * r1[2] + my * r2[2] + t[2] - thick * n2)
+                rise.append(math.hypot(bx / bz - cu, by / bz - cv) + _CORNER_CLEARANCE_PX * limit / _TRIM_PX)
+            rows = []
+            for j in range(4):
+                (au, av), (bu, bv) = c[j], c[_NEXT[j]]
+                length = math.hypot(bu - au, bv - av)
+                rows.append((au, av, (bu - au) / length, (bv - av) / length, rise[j], length - rise[_NEXT[j]]))
+            a = np.array(rows)[side]
+            along = (tx - a[:, 0]) * a[:, 2] + (ty - a[:, 1]) * a[:, 3]
+            edges.keep = edges.keep * ((along > a[:, 4]) & (along < a[:, 5]))
         lines = edges.fit(tx, ty)[perm]
         corners_n, previous = _corners_from_lines(lines), corners_n
-        if not any_seen or np.abs(corners_n - previous).max() < step_limit:
+        if np.abs(corners_n - previous).max() < step_limit:
             break
     _check_metric(cv2.getPerspectiveTransform(model_xy32, corners_n.astype(np.float32)), model)
     residual = edges.residuals(lines[block_side], tx, ty) / limit * _TRIM_PX
@@ -865,7 +961,7 @@ def _find_part(img: _Image, model: PartModel) -> PartFeatures:
     if (kept < _MIN_INLIER_FRACTION * edges.counts).any() or (rms > _MAX_LINE_RMS_PX).any():
         raise FeatureError(f"image: a side of the {model.name} is not straight (RMS {rms.max():.2f} px)")
     corners_px = img.pixels(corners_n)
-    visible = _corner_visibility(mask, origin, corners_px, img.w, img.h)
+    visible = _corner_visibility(part.mask, part.origin, corners_px, img.w, img.h)
     return PartFeatures(np.where(visible[:, None], corners_px, 0.0), visible)
 
 
@@ -1004,7 +1100,8 @@ def _identify_dots(img: _Image, uv: np.ndarray, size: np.ndarray) -> PartFeature
 
 
 def find_features(image, K, dist=(0.0, 0.0), targets=("shell", "phone")) -> dict[str, PartFeatures]:
-    """Every requested target in one image, sharing the coarse classification.
+    """Every requested target in one image, sharing the coarse classification (and the parts their edge
+    profiles, see the module docstring).
 
     Args:
         image: H x W x 3 (or 4) uint8 RGB image.
@@ -1015,16 +1112,15 @@ def find_features(image, K, dist=(0.0, 0.0), targets=("shell", "phone")) -> dict
     Returns:
         A dict from target name to :class:`PartFeatures`.
     """
-    img = _Image(image, K, dist)
-    out = {}
     for name in targets:
-        if name == "dots":
-            out[name] = find_dots(None, K, dist, _img=img)
-        elif name in PART_MODELS:
-            out[name] = find_part_corners(None, PART_MODELS[name], K, dist, _img=img)
-        else:
+        if name != "dots" and name not in PART_MODELS:
             raise ValueError(f"targets: unknown target {name!r} (known: shell, phone, dots)")
-    return out
+    img = _Image(image, K, dist)
+    names = [name for name in targets if name in PART_MODELS]
+    out = dict(zip(names, _find_parts(img, [PART_MODELS[name] for name in names]), strict=True))
+    if "dots" in targets:
+        out["dots"] = find_dots(None, K, dist, _img=img)
+    return {name: out[name] for name in targets}
 
 
 # --------------------------------------------------------------------------
