@@ -297,9 +297,9 @@ class _Image:
     def undistort(self, u: np.ndarray, v: np.ndarray):
         """Undistorted normalised coordinates (x, y) of pixels (u, v), by vectorised Newton steps on the radius.
 
-        From r = r_d, Newton's method on r (1 + q1 r^2 + q2 r^4) = r_d reaches 1e-12 in 3 or 4 steps for the
-        lenses of the scenarios; anything not converged (strong distortion, points near the fold of the radial
-        map) goes to the safeguarded solver of the camera model.
+        From r = r_d, Newton's method on r (1 + q1 r^2 + q2 r^4) = r_d reaches 1e-12 in 3 steps for the lenses
+        of the scenarios (checked; 2 more where it has not); anything not converged then (strong distortion,
+        points near the fold of the radial map) goes to the safeguarded solver of the camera model.
         """
         K = self.K
         x = (u - K[0, 2]) * (1.0 / K[0, 0])
@@ -311,28 +311,28 @@ class _Image:
         r = r_d.copy()
         s, a, b = np.empty_like(r), np.empty_like(r), np.empty_like(r)
         c1, c2 = 3.0 * q1, 5.0 * q2
-        for _ in range(4):
-            # r -= (r (1 + s (q1 + q2 s)) - r_d) / (1 + s (3 q1 + 5 q2 s)), s = r^2, in place
+        for steps in (3, 2):
+            for _ in range(steps):
+                # r -= (r (1 + s (q1 + q2 s)) - r_d) / (1 + s (3 q1 + 5 q2 s)), s = r^2, in place
+                np.multiply(r, r, out=s)
+                np.multiply(s, q2, out=a)
+                a += q1
+                a *= s
+                a += 1.0
+                a *= r
+                a -= r_d
+                np.multiply(s, c2, out=b)
+                b += c1
+                b *= s
+                b += 1.0
+                a /= b
+                r -= a
             np.multiply(r, r, out=s)
-            np.multiply(s, q2, out=a)
-            a += q1
-            a *= s
-            a += 1.0
-            a *= r
-            a -= r_d
-            np.multiply(s, c2, out=b)
-            b += c1
-            b *= s
-            b += 1.0
-            a /= b
-            r -= a
-        s = r * r
-        f = 1.0 + s * (q1 + q2 * s)
-        if not (np.abs(r * f - r_d).max(initial=0.0) <= 1e-12 and (1.0 + s * (3.0 * q1 + 5.0 * q2 * s)).min(
-                initial=1.0) > 0):
-            xy = pixels_to_normalized(np.column_stack((u, v)), K, self.dist)
-            return xy[:, 0], xy[:, 1]
-        return x / f, y / f
+            f = 1.0 + s * (q1 + q2 * s)
+            if np.abs(r * f - r_d).max(initial=0.0) <= 1e-12 and (1.0 + s * (c1 + c2 * s)).min(initial=1.0) > 0:
+                return x / f, y / f
+        xy = pixels_to_normalized(np.column_stack((u, v)), K, self.dist)
+        return xy[:, 0], xy[:, 1]
 
     def normalized_point(self, u: float, v: float) -> np.ndarray:
         """Undistorted normalised coordinates of one pixel (as :meth:`undistort`, in plain floats)."""
@@ -442,7 +442,6 @@ def _corners_from_lines(lines: np.ndarray) -> np.ndarray:
 
 
 _NEXT = [1, 2, 3, 0]  # index of the next of 4 corners
-_SIDES = np.arange(4)
 
 
 def _signed_area(q: np.ndarray) -> float:
@@ -525,8 +524,9 @@ def _quad_polygon(mask_roi: np.ndarray, origin: np.ndarray):
     contours, _ = cv2.findContours(mask_roi, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
     if not contours:
         raise FeatureError("image: the part's blob vanished at full resolution")
-    contour = max(contours, key=cv2.contourArea)
-    area = cv2.contourArea(contour)
+    areas = [cv2.contourArea(c) for c in contours]
+    area = max(areas)
+    contour = contours[areas.index(area)]
     hull_idx = cv2.convexHull(contour, returnPoints=False)[:, 0]
     hull = contour[hull_idx]
     perimeter = cv2.arcLength(hull, True)
@@ -538,13 +538,14 @@ def _quad_polygon(mask_roi: np.ndarray, origin: np.ndarray):
         raise FeatureError(f"image: the part's outline has {len(approx)} sides, not 4 (occluded?)")
     # The 4 vertices are hull points, so outline points: find them along the outline (which may run either way
     # round), and fit each side to the middle 70 % of the outline between its two vertices. (Each (x, y) pair
-    # of int32 read as one int64 key: one comparison per hull point and vertex.)
-    keys = hull.reshape(-1, 2).view(np.int64)
-    match = keys == np.ascontiguousarray(approx, np.int32).reshape(-1, 2).view(np.int64).T
-    pos = np.argmax(match, axis=0)
-    if not match[pos, _SIDES].all():
-        raise FeatureError("image: the part's outline polygon does not lie on its outline")
-    idx = hull_idx[pos].tolist()
+    # of int32 read as one int64 key, looked up among the hull's.)
+    keys = hull.reshape(-1, 2).view(np.int64).ravel().tolist()
+    vertices = np.ascontiguousarray(approx, np.int32).reshape(-1, 2).view(np.int64).ravel().tolist()
+    hull_list = hull_idx.tolist()
+    try:
+        idx = [hull_list[keys.index(k)] for k in vertices]
+    except ValueError:
+        raise FeatureError("image: the part's outline polygon does not lie on its outline") from None
     m = len(contour)
     if sum((idx[_NEXT[k]] - idx[k]) % m for k in range(4)) != m:  # the vertices run against the outline
         idx = idx[::-1]
@@ -604,15 +605,15 @@ def _crossings(signal: np.ndarray, inner: np.ndarray | None = None, table_level:
     outside = (signal[:, m - 1] + signal[:, m - 2] + signal[:, m - 3]) * (1.0 / 3.0)
     half = 0.5 * (inside + outside)
     above = signal >= half[:, None]
-    j = np.argmax(above, axis=1)
+    j = above.argmax(axis=1)
     if inner is not None and inner.any():
         reread = np.minimum(inside, signal[rows, np.maximum(j - int(round(_INNER_PX / _PROFILE_STEP_PX)), 0)])
         inside = np.where(inner, reread, inside)
         half = 0.5 * (inside + outside)
         above = signal >= half[:, None]
-        j = np.argmax(above, axis=1)
+        j = above.argmax(axis=1)
     # A clean step: the crossing inside the profile, and the signal above half from there outwards.
-    ok = (outside - inside >= _MIN_CONTRAST) & (j > 0) & (np.count_nonzero(above, axis=1) == m - j)
+    ok = (outside - inside >= _MIN_CONTRAST) & (j > 0) & (np.add.reduce(above, axis=1) == m - j)
     if table_level is not None:
         ok &= np.abs(outside - table_level) <= 0.2 * table_level
     j = np.maximum(j, 1)
@@ -667,22 +668,26 @@ def _coarse_part_blob(img: _Image, model: PartModel):
             return None
         x, y, w, h = cv2.boundingRect(best)
         inside = np.zeros((h, w), np.uint8)
-        cv2.drawContours(inside, [best - [x, y]], -1, 255, cv2.FILLED)
+        cv2.drawContours(inside, [best], -1, 255, cv2.FILLED, offset=(-x, -y))
         window = _centroid(inside & img.mask("dark")[y:y + h, x:x + w] & ~img.mask("blue")[y:y + h, x:x + w])
         return None if window is None else (best, img.to_full(window + [x, y]))
     reds, _ = cv2.findContours(img.mask("red"), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
     if not reds:
         return None
     reds = sorted(reds, key=cv2.contourArea, reverse=True)[:4]
-    centres = [c.reshape(-1, 2).mean(axis=0) for c in reds]
+    centres = [None] * len(reds)  # each red blob's mean outline point, when needed
     darks, _ = cv2.findContours(img.mask("dark"), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
     for contour in sorted(darks, key=cv2.contourArea, reverse=True):
         if cv2.contourArea(contour) < min_area:
             break
-        for red, centre in zip(reds, centres, strict=True):
+        hull = cv2.convexHull(contour)
+        for i, red in enumerate(reds):
+            if centres[i] is None:
+                p = red.reshape(-1, 2).sum(axis=0).tolist()
+                centres[i] = (p[0] / len(red), p[1] / len(red))
             # Inside the blob's convex hull: the marker lies 2.5 mm from the phone's edge, which the subsampled
             # image may not resolve, opening the marker's hole into a notch.
-            if cv2.pointPolygonTest(cv2.convexHull(contour), (float(centre[0]), float(centre[1])), False) >= 0:
+            if cv2.pointPolygonTest(hull, centres[i], False) >= 0:
                 x, y, w, h = cv2.boundingRect(red)
                 marker = _centroid(img.mask("red")[y:y + h, x:x + w])
                 return contour, img.to_full(marker + [x, y])
@@ -738,9 +743,9 @@ _DARK_LO = np.zeros(3, np.uint8)
 
 def _median_rows(a: np.ndarray) -> np.ndarray:
     """np.median(a, axis=0) of a 2-D array, by one sort (np.median's own steps cost more than the sort here)."""
-    s = np.sort(a, axis=0)
-    n = len(s)
-    return s[n // 2].astype(float) if n % 2 else 0.5 * (s[n // 2 - 1].astype(float) + s[n // 2])
+    s = np.sort(a.T, axis=1)
+    n = s.shape[1]
+    return s[:, n // 2].astype(float) if n % 2 else 0.5 * (s[:, n // 2 - 1].astype(float) + s[:, n // 2])
 
 
 def _silhouette_signal(roi_rgb: np.ndarray, model: PartModel, coarse, img: _Image):
@@ -820,7 +825,7 @@ def _edge_points(img: _Image, found: list[_Part]) -> None:
         return
     counts = np.array(counts)
     block = np.repeat(np.arange(len(counts)), counts)
-    au, av, du, dv, nu, nv, start, ou, ov = np.array(rows)[block].T
+    au, av, du, dv, nu, nv, start, ou, ov = np.repeat(np.array(rows).T, counts, axis=1)
     t = (np.arange(len(block)) - np.repeat(np.cumsum(counts) - counts, counts)) * _PROFILE_SPACING_PX + start
     bu = au + t * du
     bv = av + t * dv
