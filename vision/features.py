@@ -1117,10 +1117,10 @@ def find_features(image, K, dist=(0.0, 0.0), targets=("shell", "phone")) -> dict
     Returns:
         A dict from target name to :class:`PartFeatures`.
     """
+    img = _Image(image, K, dist)
     for name in targets:
         if name != "dots" and name not in PART_MODELS:
             raise ValueError(f"targets: unknown target {name!r} (known: shell, phone, dots)")
-    img = _Image(image, K, dist)
     names = [name for name in targets if name in PART_MODELS]
     out = dict(zip(names, _find_parts(img, [PART_MODELS[name] for name in names]), strict=True))
     if "dots" in targets:
