@@ -355,11 +355,16 @@ class _Image:
         return np.array([x / f, y / f])
 
     def pixels(self, xy: np.ndarray) -> np.ndarray:
-        """(N, 2) pixels of (N, 2) undistorted normalised coordinates (lens distortion applied)."""
-        x, y = xy[:, 0], xy[:, 1]
-        s = x * x + y * y
-        f = 1.0 + s * (self.dist[0] + self.dist[1] * s)
-        return np.column_stack((self.K[0, 0] * f * x + self.K[0, 2], self.K[1, 1] * f * y + self.K[1, 2]))
+        """(N, 2) pixels of (N, 2) undistorted normalised coordinates (lens distortion applied; on plain floats:
+        N is a part's 4 corners)."""
+        fx, fy, cx, cy = self._fxy
+        q1, q2 = self.dist
+        out = []
+        for x, y in xy.tolist():
+            s = x * x + y * y
+            f = 1.0 + s * (q1 + q2 * s)
+            out.append((fx * f * x + cx, fy * f * y + cy))
+        return np.array(out).reshape(-1, 2)
 
 
 def _contours(mask: np.ndarray):
@@ -445,8 +450,8 @@ _NEXT = [1, 2, 3, 0]  # index of the next of 4 corners
 
 
 def _signed_area(q: np.ndarray) -> float:
-    x, y = q[:, 0], q[:, 1]
-    return 0.5 * float(np.dot(x, y[_NEXT]) - np.dot(x[_NEXT], y))
+    (x0, y0), (x1, y1), (x2, y2), (x3, y3) = q.tolist()
+    return 0.5 * ((x0 * y1 + x1 * y2 + x2 * y3 + x3 * y0) - (x1 * y0 + x2 * y1 + x3 * y2 + x0 * y3))
 
 
 def _apply(H: np.ndarray, xy: np.ndarray) -> np.ndarray:
