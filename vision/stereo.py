@@ -699,4 +699,5 @@ def stereo_part_pose(uv_L, uv_R, calibration, p_SQ=None, *, refine: bool = True)
     if p_SQ.shape != (4, 3) or not np.isfinite(p_SQ).all():
         raise StereoError(f"p_SQ: must be the (4, 3) finite corners of the part, got shape {p_SQ.shape}")
     X_LS, rms = _refine(seed.X_LS, p_SQ, xy_L, xy_R, K_L, K_R, X_LR, rotation=True)
-    return dc.replace(seed, X_LS=X_LS, fixed_angles=fixed_angles_xyz(X_LS[:3, :3]), refined=True, rms_px=rms)
+    return StereoPose(X_LS, fixed_angles_xyz(X_LS[:3, :3]), seed.p_LQ, seed.p_LSo, seed.x_star, seed.y_star,
+                      seed.z_star, refined=True, rms_px=rms)
