@@ -114,6 +114,7 @@ _PROFILE_STEP_PX = 0.25
 # Profiles are this far apart along a side (px): not a whole number, so that they sample every phase of the
 # staircase that point-sampled rendering makes of a slanted edge.
 _PROFILE_SPACING_PX = 1.5
+_REMAP_MAX_ROWS = 32000  # below cv2.remap's SHRT_MAX limit on the map's rows
 # A profile needs this contrast (signal units, grey levels) between its two levels to locate an edge.
 _MIN_CONTRAST = 60.0
 # The phone's inner level is re-read this far (px) inside the first crossing (see _crossings).
@@ -846,7 +847,11 @@ def _edge_points(img: _Image, found: list[_Part]) -> None:
     profile = np.empty(map_u.shape, np.float32)
     a = 0
     for part, n in zip(owners, sizes, strict=True):
-        profile[a:a + n] = cv2.remap(part.signal, map_u[a:a + n], map_v[a:a + n], cv2.INTER_LINEAR,
+        # cv2.remap takes at most 32767 rows: a degenerate outline (a vertex far outside the image) can ask for
+        # more, and the straightness and metric checks then refuse it, so sample it in pieces.
+        for b in range(a, a + n, _REMAP_MAX_ROWS):
+            e = min(a + n, b + _REMAP_MAX_ROWS)
+            profile[b:e] = cv2.remap(part.signal, map_u[b:e], map_v[b:e], cv2.INTER_LINEAR,
                                      borderMode=cv2.BORDER_REPLICATE)
         a += n
     levels = np.array([part.table_level for part in owners])

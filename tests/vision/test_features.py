@@ -345,3 +345,18 @@ def test_corner_visibility_matches_the_probe_rule():
     # Out of the image (the border margin) or off the mask's box: not visible.
     assert not features._corner_visibility(mask, origin, corners, 120, H)[1]
     assert not features._corner_visibility(mask, origin - 300.0, corners - 300.0, W, H).any()
+
+
+def test_edge_profiles_sampled_in_pieces_give_the_same_corners(monkeypatch):
+    # cv2.remap refuses maps of 32767 rows or more, which a degenerate outline (a vertex far outside the image)
+    # once asked for in a sweep trial and raised from deep inside OpenCV. The profiles are sampled in pieces;
+    # pieces of 7 rows give the same corners as one piece, exactly.
+    import eyehand.vision.features as features
+
+    image, _ = scene(eye=(0.15, 0.20, 0.42), roll_deg=8.0)
+    whole = find_features(image, K, DIST)
+    monkeypatch.setattr(features, "_REMAP_MAX_ROWS", 7)
+    pieces = find_features(image, K, DIST)
+    for name in ("shell", "phone"):
+        assert pieces[name].visible.all()
+        np.testing.assert_array_equal(pieces[name].uv_px, whole[name].uv_px)
