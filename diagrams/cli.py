@@ -10,6 +10,7 @@
     eyehand bench vision --out DIR             detection rate, pose accuracy and time per stereo frame
     eyehand bench assembly                     wall time, real-time factor and its breakdown per assembly scenario
     eyehand calibrate camera|stereo|hand-eye   calibrate from real images or pose files (see --help)
+    eyehand experiment [NAME --out DIR]        an experiment's report.json, summary.md and figures (alone: list)
     eyehand sweep SPEC --out DIR               Monte Carlo study: results.parquet, summary.csv, plots (--list)
     eyehand bench sweep                        sweep trials per minute: 1 and 2 local workers, a Dask cluster
 
@@ -81,6 +82,26 @@ def _cmd_run(args) -> int:
           f"{report['placement_error_deg']:.3f} deg; slip {report['max_slip_mm']:.3f} mm; "
           f"real-time factor {report['real_time_factor']:.2f}")
     print(f"wrote {out / 'report.json'}, {out / 'plots.png'}" + ("" if args.no_replay else f", {out / 'replay.html'}"))
+    return 0
+
+
+def _cmd_experiment(args) -> int:
+    from eyehand.diagrams.experiments import EXPERIMENTS, run_experiment
+
+    if args.name is None:
+        for name, text in EXPERIMENTS.items():
+            print(f"{name:20s} {text}")
+        return 0
+    if args.name not in EXPERIMENTS:
+        print(f"eyehand: error: experiment: {args.name!r} is not one of {', '.join(EXPERIMENTS)}", file=sys.stderr)
+        return 2
+    if args.out is None:
+        print("eyehand: error: --out: an experiment needs an output directory", file=sys.stderr)
+        return 2
+    out = _out_dir(args.out)
+    run_experiment(args.name, out)
+    print(f"{args.name}: wrote {out / 'report.json'}, {out / 'summary.md'} and the figures")
+    print((out / "summary.md").read_text())
     return 0
 
 
@@ -159,6 +180,11 @@ def make_parser() -> argparse.ArgumentParser:
     assembly.add_argument("--out", help="also write bench.json here")
     assembly.set_defaults(func=_cmd_bench)
     add_bench_sweep_parser(bench_sub)
+    experiment = sub.add_parser("experiment", help="run an experiment (report.json, summary.md, figures); "
+                                "alone, list them")
+    experiment.add_argument("name", nargs="?", help="experiment name (omit to list them)")
+    experiment.add_argument("--out", help="output directory")
+    experiment.set_defaults(func=_cmd_experiment)
     add_calibrate_parser(sub)
     add_sweep_parser(sub)
     return parser
