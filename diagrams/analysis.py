@@ -157,8 +157,12 @@ def _as_transform(X: RigidTransform):
     return Transform(translation=X.translation(), rotation=Rotation(X.rotation()))
 
 
-def pbvs_loop_model(scenario: Scenario) -> LoopModel:
-    """The linear sampled-data model of the scenario's PBVS-PI loop at its goal (see the module doc)."""
+def pbvs_loop_model(scenario: Scenario, *, exact_feedback: bool = False) -> LoopModel:
+    """The linear sampled-data model of the scenario's PBVS-PI loop at its goal (see the module doc).
+
+    With ``exact_feedback`` it models the loop that reads the true pose at its own instants (no camera delay,
+    no latency: make_pbvs_diagram(exact_feedback=True)).
+    """
     if scenario.task != "pbvs_track":
         raise ValueError(f"task: pbvs_loop_model models 'pbvs_track' (got {scenario.task!r})")
     X_WG_goal = goal_tool_pose(scenario)
@@ -189,12 +193,13 @@ def pbvs_loop_model(scenario: Scenario) -> LoopModel:
         ki = ratio * kp
         return np.eye(6), T * np.eye(6), M * ki, M * (kp + ki * T)
 
-    return LoopModel(A=A, B=B, C=C, T=T, tau=2 * DEFAULT_LATENCY_S, delay_frames=scenario.cameras.delay_frames,
+    return LoopModel(A=A, B=B, C=C, T=T, tau=0.0 if exact_feedback else 2 * DEFAULT_LATENCY_S,
+                     delay_frames=0 if exact_feedback else scenario.cameras.delay_frames,
                      controller_of_gain=controller, gain=scenario.pbvs_kp)
 
 
 def simulate_pbvs_error(scenario: Scenario, kp: float, *, t_end: float = 3.0, offset_mm: float = 3.0,
-                        offset_deg: float = 0.5) -> np.ndarray:
+                        offset_deg: float = 0.5, exact_feedback: bool = False) -> np.ndarray:
     """The target's pose error norm (m, with rad x 0.1 m) every camera period, simulating the full Diagram from
     the goal moved by offset_mm and offset_deg, at gain kp (Ki at the scenario's ratio)."""
     X_WG = goal_tool_pose(scenario)
@@ -202,7 +207,7 @@ def simulate_pbvs_error(scenario: Scenario, kp: float, *, t_end: float = 3.0, of
                              X_WG.translation() + 1e-3 * offset_mm * np.array([0.6, -0.8, 0.0]))
     s = dc.replace(scenario, X_WG_start=_as_transform(X_start), pbvs_kp=kp,
                    pbvs_ki=scenario.pbvs_ki / scenario.pbvs_kp * kp, t_max=t_end)
-    diagram = make_pbvs_diagram(s)
+    diagram = make_pbvs_diagram(s, exact_feedback=exact_feedback)
     simulator = make_simulator(diagram)
     context = simulator.get_mutable_context()
     T = 1.0 / s.cameras.fps
@@ -225,11 +230,11 @@ def is_stable(errors: np.ndarray) -> bool:
 
 
 def simulated_critical_gain(scenario: Scenario, *, low: float, high: float, iterations: int = 6,
-                            t_end: float = 3.0) -> float:
+                            t_end: float = 3.0, exact_feedback: bool = False) -> float:
     """The gain where the full Diagram's loop turns unstable, by bisection between ``low`` and ``high``."""
     for _ in range(iterations):
         mid = 0.5 * (low + high)
-        if is_stable(simulate_pbvs_error(scenario, mid, t_end=t_end)):
+        if is_stable(simulate_pbvs_error(scenario, mid, t_end=t_end, exact_feedback=exact_feedback)):
             low = mid
         else:
             high = mid

@@ -19,15 +19,16 @@ from pydrake.common.value import AbstractValue
 from pydrake.geometry import Meshcat
 from pydrake.math import RigidTransform
 from pydrake.systems.framework import Diagram, DiagramBuilder
-from pydrake.systems.primitives import ConstantValueSource
+from pydrake.systems.primitives import ConstantValueSource, ConstantVectorSource
 
 from eyehand.diagrams.beliefs import believed_calibration
-from eyehand.diagrams.cell import cell_models, export_outputs_of, make_cell_diagram
+from eyehand.diagrams.cell import camera_mounting, cell_models, export_outputs_of, make_cell_diagram
 from eyehand.diagrams.perception import DEFAULT_LATENCY_S, add_perception
 from eyehand.diagrams.scenario import Scenario, pose
 from eyehand.systems.ibvs_controller import IbvsController
 from eyehand.systems.look_then_move_planner import LookThenMovePlanner
 from eyehand.systems.pbvs_pi_controller import PbvsPiController
+from eyehand.systems.relative_pose import RelativePose
 from eyehand.systems.supervisor import X_SG_GRASP
 
 
@@ -104,7 +105,7 @@ def make_assembly_diagram(scenario: Scenario, *, meshcat: Meshcat | None = None,
     return diagram
 
 
-def make_pbvs_diagram(scenario: Scenario, *, meshcat: Meshcat | None = None) -> Diagram:
+def make_pbvs_diagram(scenario: Scenario, *, meshcat: Meshcat | None = None, exact_feedback: bool = False) -> Diagram:
     """Seed 001's loop (task "pbvs_track"): the dot target's planar pose from the left camera, the PI law in
     the camera frame, the tool twist to the continuous inner loop. The controller believes the calibration of
     :func:`eyehand.diagrams.beliefs.believed_calibration` (X_GL and the left camera's intrinsics), exact unless
@@ -112,6 +113,10 @@ def make_pbvs_diagram(scenario: Scenario, *, meshcat: Meshcat | None = None) -> 
 
     Exported ports: the cell's outputs, and ``pbvs.error`` ([p; theta u] of the target in C, m and rad),
     ``pbvs.holding`` (1 while the target is not seen), ``perception.X_LO_hat``, ``perception.target_valid``.
+
+    With ``exact_feedback`` the controller reads the target's true pose in the camera (RelativePose, sampled at
+    the controller's own instants) instead of the planar pose estimate: for analysing the loop apart from the
+    estimate's noise (eyehand.diagrams.analysis). The perception systems still run, for the exported ports.
     """
     if scenario.task != "pbvs_track":
         raise ValueError(f"task: make_pbvs_diagram builds 'pbvs_track' (got {scenario.task!r})")
@@ -125,8 +130,20 @@ def make_pbvs_diagram(scenario: Scenario, *, meshcat: Meshcat | None = None) -> 
     controller = builder.AddNamedSystem("pbvs", PbvsPiController(
         X_CO_desired=pose(scenario.X_CO_desired), X_GC=X_GL, Kp=scenario.pbvs_kp, Ki=scenario.pbvs_ki,
         period_s=period, offset_s=2 * DEFAULT_LATENCY_S))
-    builder.Connect(perception.target_pose.X_CO_hat_output_port(), controller.X_CO_hat_input_port())
-    builder.Connect(perception.target_pose.valid_output_port(), controller.valid_input_port())
+    if exact_feedback:
+        plant = cell.GetSubsystemByName("plant")
+        models = cell_models(cell)
+        flange = plant.GetFrameByName("flange", models.arm).body()
+        _, X_BL, _ = camera_mounting(plant, cell.GetSubsystemByName("scene_graph"), models, scenario)
+        truth = builder.AddNamedSystem("exact_X_LO", RelativePose(
+            body_A=flange.index(), X_AC=X_BL, body_B=plant.GetBodyByName("dot_target", models.target).index()))
+        builder.Connect(cell.GetOutputPort("plant.body_poses"), truth.body_poses_input_port())
+        one = builder.AddNamedSystem("exact_valid", ConstantVectorSource([1.0]))
+        builder.Connect(truth.X_CB_output_port(), controller.X_CO_hat_input_port())
+        builder.Connect(one.get_output_port(), controller.valid_input_port())
+    else:
+        builder.Connect(perception.target_pose.X_CO_hat_output_port(), controller.X_CO_hat_input_port())
+        builder.Connect(perception.target_pose.valid_output_port(), controller.valid_input_port())
     builder.Connect(cell.GetOutputPort("arm.X_WG"), controller.X_WG_input_port())
     builder.Connect(controller.V_WG_command_output_port(), cell.GetInputPort("arm.V_WG_command"))
     export_outputs_of(builder, cell)

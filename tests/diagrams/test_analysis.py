@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from eyehand.diagrams.analysis import pbvs_loop_model
+from eyehand.diagrams.analysis import is_stable, pbvs_loop_model, simulate_pbvs_error
 from eyehand.diagrams.scenario import load_scenario
 from eyehand.vision.stability import ideal_critical_gain
 
@@ -31,3 +31,13 @@ def test_predicted_boundary_falls_with_delay_and_the_scenario_gain_is_inside(mod
     for d, g in enumerate(gains):
         assert g == pytest.approx(ideal_critical_gain(model.T, d), rel=0.3)
     assert np.max(np.abs(model.eigenvalues())) < 1.0
+
+
+def test_the_model_predicts_where_the_simulated_loop_turns_unstable():
+    # Fed the target's exact pose (make_pbvs_diagram(exact_feedback=True): no estimate noise, no camera delay),
+    # the full Diagram's loop (the discrete plant, the InnerLoop, the controller) is stable 10 % below the
+    # predicted critical Kp and unstable 10 % above it (measured: stable at 48, unstable at 52, predicted 50.4).
+    scenario = load_scenario("seed001-pbvs")
+    predicted = pbvs_loop_model(scenario, exact_feedback=True).critical_gain()
+    assert is_stable(simulate_pbvs_error(scenario, 0.9 * predicted, t_end=2.5, exact_feedback=True))
+    assert not is_stable(simulate_pbvs_error(scenario, 1.1 * predicted, t_end=2.5, exact_feedback=True))
