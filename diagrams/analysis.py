@@ -157,11 +157,11 @@ def _as_transform(X: RigidTransform):
     return Transform(translation=X.translation(), rotation=Rotation(X.rotation()))
 
 
-def pbvs_loop_model(scenario: Scenario, *, exact_feedback: bool = False) -> LoopModel:
+def pbvs_loop_model(scenario: Scenario) -> LoopModel:
     """The linear sampled-data model of the scenario's PBVS-PI loop at its goal (see the module doc).
 
-    With ``exact_feedback`` it models the loop that reads the true pose at its own instants (no camera delay,
-    no latency: make_pbvs_diagram(exact_feedback=True)).
+    It models make_pbvs_diagram(exact_feedback=True) too, which samples the true pose at the capture instants
+    and delays it as the camera would.
     """
     if scenario.task != "pbvs_track":
         raise ValueError(f"task: pbvs_loop_model models 'pbvs_track' (got {scenario.task!r})")
@@ -193,8 +193,7 @@ def pbvs_loop_model(scenario: Scenario, *, exact_feedback: bool = False) -> Loop
         ki = ratio * kp
         return np.eye(6), T * np.eye(6), M * ki, M * (kp + ki * T)
 
-    return LoopModel(A=A, B=B, C=C, T=T, tau=0.0 if exact_feedback else 2 * DEFAULT_LATENCY_S,
-                     delay_frames=0 if exact_feedback else scenario.cameras.delay_frames,
+    return LoopModel(A=A, B=B, C=C, T=T, tau=2 * DEFAULT_LATENCY_S, delay_frames=scenario.cameras.delay_frames,
                      controller_of_gain=controller, gain=scenario.pbvs_kp)
 
 
@@ -210,6 +209,12 @@ def simulate_pbvs_error(scenario: Scenario, kp: float, *, t_end: float = 3.0, of
     diagram = make_pbvs_diagram(s, exact_feedback=exact_feedback)
     simulator = make_simulator(diagram)
     context = simulator.get_mutable_context()
+    if exact_feedback:  # the holds start with the target as it is, like a camera that has been running
+        X_LO = RigidTransform(diagram.GetSubsystemByName("exact_X_LO").X_CB_output_port().Eval(
+            diagram.GetSubsystemByName("exact_X_LO").GetMyContextFromRoot(context)))
+        for k in range(1 + s.cameras.delay_frames):
+            hold = diagram.GetSubsystemByName(f"exact_hold_{k}")
+            hold.GetMyMutableContextFromRoot(context).get_mutable_abstract_state(0).set_value(X_LO)
     T = 1.0 / s.cameras.fps
     errors = []
     for k in range(1, int(round(t_end / T)) + 1):
@@ -241,9 +246,15 @@ def simulated_critical_gain(scenario: Scenario, *, low: float, high: float, iter
     return 0.5 * (low + high)
 
 
-def stability_report(scenario: Scenario, *, delays=(0, 1, 2, 3), simulate=(0, 1), iterations: int = 6,
-                     t_end: float = 3.0) -> dict:
-    """Predicted (and, for the delays in ``simulate``, simulated) critical gains per camera delay."""
+def stability_report(scenario: Scenario, *, delays=(0, 1, 2, 3), simulate=(0, 1), iterations: int = 5,
+                     t_end: float = 2.5) -> dict:
+    """Predicted and (for the delays in ``simulate``) simulated critical gains of a PBVS-PI scenario's loop.
+
+    Simulated: bisection on the full Diagram with exact feedback (make_pbvs_diagram(exact_feedback=True)),
+    between 0.5x and 1.5x the prediction.
+    """
+    if scenario.task != "pbvs_track":
+        raise ValueError(f"task: the stability analysis covers 'pbvs_track' scenarios so far (got {scenario.task!r})")
     rows = []
     for d in delays:
         s = apply_overrides(scenario, [f"cameras.delay_frames={d}"])
@@ -253,9 +264,11 @@ def stability_report(scenario: Scenario, *, delays=(0, 1, 2, 3), simulate=(0, 1)
                "gain": model.gain, "gain_margin": predicted / model.gain,
                "spectral_radius_at_gain": spectral_radius(model.matrix()), "simulated_critical_gain": None}
         if d in simulate:
-            row["simulated_critical_gain"] = simulated_critical_gain(s, low=0.5 * predicted, high=1.5 * predicted,
-                                                                     iterations=iterations, t_end=t_end)
+            row["simulated_critical_gain"] = simulated_critical_gain(
+                s, low=0.5 * predicted, high=1.5 * predicted, iterations=iterations, t_end=t_end,
+                exact_feedback=True)
             row["relative_difference"] = row["simulated_critical_gain"] / predicted - 1.0
         rows.append(row)
     return {"scenario_task": scenario.task, "fps": scenario.cameras.fps, "gain_name": "pbvs_kp (Ki/Kp fixed)",
+            "simulation": "full Diagram, exact feedback sampled at the captures and delayed like the camera",
             "rows": rows}

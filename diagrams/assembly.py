@@ -19,7 +19,7 @@ from pydrake.common.value import AbstractValue
 from pydrake.geometry import Meshcat
 from pydrake.math import RigidTransform
 from pydrake.systems.framework import Diagram, DiagramBuilder
-from pydrake.systems.primitives import ConstantValueSource, ConstantVectorSource
+from pydrake.systems.primitives import ConstantValueSource, ConstantVectorSource, ZeroOrderHold
 
 from eyehand.diagrams.beliefs import believed_calibration
 from eyehand.diagrams.cell import camera_mounting, cell_models, export_outputs_of, make_cell_diagram
@@ -115,8 +115,9 @@ def make_pbvs_diagram(scenario: Scenario, *, meshcat: Meshcat | None = None, exa
     ``pbvs.holding`` (1 while the target is not seen), ``perception.X_LO_hat``, ``perception.target_valid``.
 
     With ``exact_feedback`` the controller reads the target's true pose in the camera (RelativePose, sampled at
-    the controller's own instants) instead of the planar pose estimate: for analysing the loop apart from the
-    estimate's noise (eyehand.diagrams.analysis). The perception systems still run, for the exported ports.
+    the capture instants and delayed by ``cameras.delay_frames``, as the estimate would be) instead of the
+    planar pose estimate: for analysing the loop apart from the estimate's noise (eyehand.diagrams.analysis).
+    The perception systems still run, for the exported ports.
     """
     if scenario.task != "pbvs_track":
         raise ValueError(f"task: make_pbvs_diagram builds 'pbvs_track' (got {scenario.task!r})")
@@ -138,8 +139,16 @@ def make_pbvs_diagram(scenario: Scenario, *, meshcat: Meshcat | None = None, exa
         truth = builder.AddNamedSystem("exact_X_LO", RelativePose(
             body_A=flange.index(), X_AC=X_BL, body_B=plant.GetBodyByName("dot_target", models.target).index()))
         builder.Connect(cell.GetOutputPort("plant.body_poses"), truth.body_poses_input_port())
+        # Sampled at the capture instants, then held back by the camera's delay (a chain of holds at the camera
+        # period: each samples the one before it, as it was, one frame later).
+        held = truth.X_CB_output_port()
+        for k in range(1 + scenario.cameras.delay_frames):
+            hold = builder.AddNamedSystem(f"exact_hold_{k}",
+                                          ZeroOrderHold(period, AbstractValue.Make(RigidTransform())))
+            builder.Connect(held, hold.get_input_port())
+            held = hold.get_output_port()
         one = builder.AddNamedSystem("exact_valid", ConstantVectorSource([1.0]))
-        builder.Connect(truth.X_CB_output_port(), controller.X_CO_hat_input_port())
+        builder.Connect(held, controller.X_CO_hat_input_port())
         builder.Connect(one.get_output_port(), controller.valid_input_port())
     else:
         builder.Connect(perception.target_pose.X_CO_hat_output_port(), controller.X_CO_hat_input_port())

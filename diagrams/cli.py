@@ -11,6 +11,7 @@
     eyehand bench assembly                     wall time, real-time factor and its breakdown per assembly scenario
     eyehand calibrate camera|stereo|hand-eye   calibrate from real images or pose files (see --help)
     eyehand experiment [NAME --out DIR]        an experiment's report.json, summary.md and figures (alone: list)
+    eyehand analyze stability SCENARIO --out DIR   predicted and simulated critical gains per camera delay
     eyehand sweep SPEC --out DIR               Monte Carlo study: results.parquet, summary.csv, plots (--list)
     eyehand bench sweep                        sweep trials per minute: 1 and 2 local workers, a Dask cluster
 
@@ -105,6 +106,26 @@ def _cmd_experiment(args) -> int:
     return 0
 
 
+def _cmd_analyze(args) -> int:
+    from eyehand.diagrams.analysis import stability_report
+
+    scenario = load_scenario(args.scenario, args.set)
+    out = _out_dir(args.out)
+    try:
+        report = stability_report(scenario, simulate=() if args.no_simulation else (0, 1))
+    except ValueError as e:
+        print(f"eyehand: error: {e}", file=sys.stderr)
+        return 2
+    (out / "report.json").write_text(json.dumps(report, indent=2) + "\n")
+    print(f"{'delay (frames)':>14s} {'predicted':>10s} {'simulated':>10s} {'margin':>7s}")
+    for row in report["rows"]:
+        simulated = row["simulated_critical_gain"]
+        print(f"{row['delay_frames']:14d} {row['predicted_critical_gain']:10.2f} "
+              f"{'-' if simulated is None else f'{simulated:.2f}':>10s} {row['gain_margin']:7.1f}")
+    print(f"gain: {report['gain_name']}; wrote {out / 'report.json'}")
+    return 0
+
+
 def _cmd_bench(args) -> int:
     from eyehand.diagrams import bench
 
@@ -180,6 +201,14 @@ def make_parser() -> argparse.ArgumentParser:
     assembly.add_argument("--out", help="also write bench.json here")
     assembly.set_defaults(func=_cmd_bench)
     add_bench_sweep_parser(bench_sub)
+    analyze = sub.add_parser("analyze", help="analyses of a scenario's loops")
+    analyze_sub = analyze.add_subparsers(dest="analysis", required=True)
+    stability = analyze_sub.add_parser("stability", help="predicted and simulated critical gains per camera delay")
+    stability.add_argument("scenario", help="built-in scenario name or YAML file (task pbvs_track so far)")
+    stability.add_argument("--out", required=True, help="output directory for report.json")
+    stability.add_argument("--no-simulation", action="store_true", help="the predictions only (fast)")
+    _add_set_option(stability)
+    stability.set_defaults(func=_cmd_analyze)
     experiment = sub.add_parser("experiment", help="run an experiment (report.json, summary.md, figures); "
                                 "alone, list them")
     experiment.add_argument("name", nargs="?", help="experiment name (omit to list them)")

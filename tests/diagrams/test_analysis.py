@@ -1,5 +1,7 @@
 """The PBVS-PI loop's linear model, built from the project's own InnerLoop and arm at the goal."""
 
+import json
+
 import numpy as np
 import pytest
 
@@ -33,11 +35,24 @@ def test_predicted_boundary_falls_with_delay_and_the_scenario_gain_is_inside(mod
     assert np.max(np.abs(model.eigenvalues())) < 1.0
 
 
-def test_the_model_predicts_where_the_simulated_loop_turns_unstable():
-    # Fed the target's exact pose (make_pbvs_diagram(exact_feedback=True): no estimate noise, no camera delay),
-    # the full Diagram's loop (the discrete plant, the InnerLoop, the controller) is stable 10 % below the
-    # predicted critical Kp and unstable 10 % above it (measured: stable at 48, unstable at 52, predicted 50.4).
-    scenario = load_scenario("seed001-pbvs")
-    predicted = pbvs_loop_model(scenario, exact_feedback=True).critical_gain()
+@pytest.mark.parametrize("delay", [0, 1])
+def test_the_model_predicts_where_the_simulated_loop_turns_unstable(delay):
+    # Fed the target's exact pose at the capture instants, delayed like the camera (make_pbvs_diagram(
+    # exact_feedback=True): the estimate's noise out of the loop), the full Diagram's loop (the discrete plant,
+    # the InnerLoop, the controller, 20 Hz) is stable 10 % below the predicted critical Kp and unstable 10 % above
+    # it, with 0 and with 1 frame of delay (predicted 45.3 and 15.9; the issue's acceptance band is 10 %).
+    scenario = load_scenario("seed001-pbvs", [f"cameras.delay_frames={delay}"])
+    predicted = pbvs_loop_model(scenario).critical_gain()
     assert is_stable(simulate_pbvs_error(scenario, 0.9 * predicted, t_end=2.5, exact_feedback=True))
     assert not is_stable(simulate_pbvs_error(scenario, 1.1 * predicted, t_end=2.5, exact_feedback=True))
+
+
+def test_analyze_stability_writes_the_rows(tmp_path, capsys):
+    from eyehand.diagrams.cli import main
+
+    assert main(["analyze", "stability", "seed001-pbvs", "--out", str(tmp_path), "--no-simulation"]) == 0
+    rows = json.loads((tmp_path / "report.json").read_text())["rows"]
+    assert [r["delay_frames"] for r in rows] == [0, 1, 2, 3]
+    assert all(r["predicted_critical_gain"] > 0 and r["simulated_critical_gain"] is None for r in rows)
+    assert main(["analyze", "stability", "assembly-look-then-move", "--out", str(tmp_path), "--no-simulation"]) == 2
+    assert "pbvs_track" in capsys.readouterr().err
