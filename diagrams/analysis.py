@@ -11,7 +11,8 @@
 - the error map e = C x: the target's pose error in the camera (seed 001's e_t) against the tool's pose,
   by central differences of the same geometry the estimator sees (X_CO = (X_WG X_GC)^-1 X_WO);
 - the controller: the PI law as PbvsPiController runs it, U = Kp e + Ki (z + T e), z += T e, mapped to the
-  tool by eq 12 through the believed X_GC (a matrix, at the goal);
+  tool by eq 12 through the X_GC the controller believes (``scenario.calibration_error``), while the error map
+  uses the true one: a hand-eye error moves the eigenvalues, not the goal;
 - the camera's output delay of ``cameras.delay_frames`` whole frames.
 
 The gain studied is Kp with Ki / Kp kept at the scenario's ratio. :func:`simulated_critical_gain` finds the
@@ -29,6 +30,7 @@ from pydrake.multibody.tree import JacobianWrtVariable
 from pydrake.systems.framework import DiagramBuilder
 
 from eyehand.diagrams.assembly import make_pbvs_diagram, tool_to_camera
+from eyehand.diagrams.beliefs import believed_calibration
 from eyehand.diagrams.cell import (
     camera_mounting,
     cell_models,
@@ -65,7 +67,7 @@ class LoopModel:
         return np.linalg.eigvals(self.matrix(gain, delay_frames))
 
     def critical_gain(self, delay_frames: int | None = None, *, high: float = 500.0) -> float:
-        return critical_gain(lambda g: self.matrix(g, delay_frames), low=1e-3 * self.gain, high=high)
+        return critical_gain(lambda g: self.matrix(g, delay_frames), low=0.1 * self.gain, high=high)
 
     def gain_margin(self, delay_frames: int | None = None) -> float:
         """How many times the scenario's gain the loop tolerates."""
@@ -171,7 +173,9 @@ def pbvs_loop_model(scenario: Scenario) -> LoopModel:
     cell = make_cell_diagram(scenario)
     plant = cell.GetSubsystemByName("plant")
     _, X_EL, _ = camera_mounting(plant, cell.GetSubsystemByName("scene_graph"), cell_models(cell), scenario)
-    X_GC = tool_to_camera(cell, X_EL).GetAsMatrix4()
+    X_GC = tool_to_camera(cell, X_EL).GetAsMatrix4()  # the truth: where the camera is
+    # What the controller believes (scenario.calibration_error): only the twist's mapping to the tool uses it.
+    X_GC_believed = tool_to_camera(cell, believed_calibration(cell, scenario)[1]).GetAsMatrix4()
     X_WO, X_COd = pose(scenario.X_WO).GetAsMatrix4(), pose(scenario.X_CO_desired).GetAsMatrix4()
     X_WG0 = X_WG_goal.GetAsMatrix4()
 
@@ -183,7 +187,7 @@ def pbvs_loop_model(scenario: Scenario) -> LoopModel:
     C_tool = np.column_stack([(error(h * e) - error(-h * e)) / (2 * h) for e in np.eye(6)])
     C = np.zeros((6, A.shape[0]))
     C[:, :n] = C_tool @ J
-    X_WC0 = X_WG0 @ X_GC
+    X_WC0 = X_WG0 @ X_GC_believed
     # Eq 12 at the goal: the camera twist [v; w] in C as the tool twist [w; v] in W, through the believed X_GC.
     M = np.column_stack([camera_to_tool_twist(e, X_WC0[:3, :3], X_WG0[:3, 3] - X_WC0[:3, 3]) for e in np.eye(6)])
     T = 1.0 / scenario.cameras.fps
