@@ -252,17 +252,22 @@ def simulated_critical_gain(scenario: Scenario, *, low: float, high: float, iter
 
 def stability_report(scenario: Scenario, *, delays=(0, 1, 2, 3), simulate=(0, 1), iterations: int = 5,
                      t_end: float = 2.5) -> dict:
-    """Predicted and (for the delays in ``simulate``) simulated critical gains of a PBVS-PI scenario's loop.
+    """Predicted and (for the delays in ``simulate``) simulated critical gains of a scenario's visual loop:
+    PBVS-PI ("pbvs_track") or the IBVS place servo ("look_and_move", predictions only so far).
 
     Simulated: bisection on the full Diagram with exact feedback (make_pbvs_diagram(exact_feedback=True)),
     between 0.5x and 1.5x the prediction.
     """
-    if scenario.task != "pbvs_track":
-        raise ValueError(f"task: the stability analysis covers 'pbvs_track' scenarios so far (got {scenario.task!r})")
+    if scenario.task not in ("pbvs_track", "look_and_move"):
+        raise ValueError(f"task: the stability analysis covers 'pbvs_track' and 'look_and_move' scenarios "
+                         f"(got {scenario.task!r})")
+    ibvs = scenario.task == "look_and_move"
+    if ibvs:
+        simulate = ()  # no servo-only harness for the place servo yet: the predictions only
     rows = []
     for d in delays:
         s = apply_overrides(scenario, [f"cameras.delay_frames={d}"])
-        model = pbvs_loop_model(s)
+        model = ibvs_loop_model(s) if ibvs else pbvs_loop_model(s)
         predicted = model.critical_gain()
         row = {"delay_frames": d, "delay_s": d / s.cameras.fps, "predicted_critical_gain": predicted,
                "gain": model.gain, "gain_margin": predicted / model.gain,
@@ -273,6 +278,74 @@ def stability_report(scenario: Scenario, *, delays=(0, 1, 2, 3), simulate=(0, 1)
                 exact_feedback=True)
             row["relative_difference"] = row["simulated_critical_gain"] / predicted - 1.0
         rows.append(row)
-    return {"scenario_task": scenario.task, "fps": scenario.cameras.fps, "gain_name": "pbvs_kp (Ki/Kp fixed)",
-            "simulation": "full Diagram, exact feedback sampled at the captures and delayed like the camera",
-            "rows": rows}
+    return {"scenario_task": scenario.task, "fps": scenario.cameras.fps,
+            "gain_name": "ibvs.gain (k of u = -k L+ e)" if ibvs else "pbvs_kp (Ki/Kp fixed)",
+            "simulation": "not yet for the place servo" if ibvs else
+            "full Diagram, exact feedback sampled at the captures and delayed like the camera", "rows": rows}
+
+
+def ibvs_loop_model(scenario: Scenario) -> LoopModel:
+    """The linear sampled-data model of a "look_and_move" scenario's place servo at its goal (the shell hovering
+    ``ibvs.hover_m`` over its seat, after the probe), for the gain k of u = -k L+ e.
+
+    The arm and inner loop as for PBVS-PI; the error: the four marks of the carried shell (rigid with the tool
+    at the nominal grasp) in both true cameras, normalised, against their place at the goal; the controller:
+    the IbvsController's law (staged: its second stage, both tasks; or stacked) differentiated at the goal
+    with the interaction matrix at the desired features, mapped to the tool through the believed X_WL.
+    """
+    from eyehand.systems.ibvs_controller import LEFT_SIDE, RIGHT_SIDE
+    from eyehand.systems.supervisor import X_SG_GRASP
+    from eyehand.vision import parts
+    from eyehand.vision.camera_model import transform_points
+    from eyehand.vision.visual_servo import binocular_ibvs_twist
+
+    if scenario.task != "look_and_move":
+        raise ValueError(f"task: ibvs_loop_model models 'look_and_move' (got {scenario.task!r})")
+    o = scenario.ibvs
+    X_Z = np.eye(4)
+    X_Z[2, 3] = o.hover_m
+    X_WS_goal = pose(scenario.X_WP).GetAsMatrix4() @ parts.X_PS_SEATED @ X_Z
+    X_WG_goal = X_WS_goal @ X_SG_GRASP.GetAsMatrix4()
+    A, B, J, _ = arm_linearization(scenario, RigidTransform(X_WG_goal))
+    n = J.shape[1]
+    cell = make_cell_diagram(scenario)
+    plant = cell.GetSubsystemByName("plant")
+    _, X_WL, X_WR = camera_mounting(plant, cell.GetSubsystemByName("scene_graph"), cell_models(cell), scenario)
+    X_LW, X_RW = X_WL.inverse().GetAsMatrix4(), X_WR.inverse().GetAsMatrix4()
+    X_GS = np.linalg.inv(X_SG_GRASP.GetAsMatrix4())
+    marks = parts.shell_marks()
+
+    def features(dx):  # the marks in L and in R (normalised), the tool moved by dx = [dtheta; dp] in W
+        X_WS = _perturbed(X_WG_goal, dx) @ X_GS
+        out = []
+        for X_CW in (X_LW, X_RW):
+            p = transform_points(X_CW @ X_WS, marks)
+            out.append(p[:, :2] / p[:, 2:])
+        return np.concatenate([f.ravel() for f in out])
+
+    s0, h = features(np.zeros(6)), 1e-7
+    C_tool = np.column_stack([(features(h * e) - features(-h * e)) / (2 * h) for e in np.eye(6)])
+    C = np.zeros((16, A.shape[0]))
+    C[:, :n] = C_tool @ J
+    rig = believed_calibration(cell, scenario)[0]
+    X_WL_believed = believed_calibration(cell, scenario)[1].GetAsMatrix4()
+    X_RL_believed = np.linalg.inv(np.asarray(rig.X_LR, float))
+    xy_d = {"left": s0[:8].reshape(4, 2), "right": s0[8:].reshape(4, 2)}
+    Z_d = {"left": transform_points(X_LW @ X_WS_goal, marks)[:, 2],
+           "right": transform_points(X_RW @ X_WS_goal, marks)[:, 2]}
+    X_CL = {"left": np.eye(4), "right": X_RL_believed}
+    ALL = (0, 1, 2, 3)
+    plan = ([[("left", LEFT_SIDE)], [("right", RIGHT_SIDE), ("left", ALL), ("right", ALL)]] if o.scheme == "staged"
+            else [[("left", ALL), ("right", ALL)]])
+
+    def law(e):  # the tool twist [w; v] in W for feature errors e (16), gain 1, the interaction at s*
+        xy = {"left": xy_d["left"] + e[:8].reshape(4, 2), "right": xy_d["right"] + e[8:].reshape(4, 2)}
+        tasks = [[{"xy": xy[side][list(slots)], "xy_desired": xy_d[side][list(slots)], "Z": Z_d[side][list(slots)],
+                   "Z_desired": Z_d[side][list(slots)], "X_CL": X_CL[side]} for side, slots in task] for task in plan]
+        V_L, _ = binocular_ibvs_twist(tasks, gain=1.0, interaction="desired")
+        return camera_to_tool_twist(V_L, X_WL_believed[:3, :3], X_WG_goal[:3, 3] - X_WL_believed[:3, 3])
+
+    g = 1e-6
+    D = np.column_stack([(law(g * e) - law(-g * e)) / (2 * g) for e in np.eye(16)])
+    return LoopModel(A=A, B=B, C=C, T=1.0 / scenario.cameras.fps, tau=2 * DEFAULT_LATENCY_S,
+                     delay_frames=scenario.cameras.delay_frames, controller_of_gain=lambda k: k * D, gain=o.gain)

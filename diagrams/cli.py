@@ -204,7 +204,7 @@ def make_parser() -> argparse.ArgumentParser:
     analyze = sub.add_parser("analyze", help="analyses of a scenario's loops")
     analyze_sub = analyze.add_subparsers(dest="analysis", required=True)
     stability = analyze_sub.add_parser("stability", help="predicted and simulated critical gains per camera delay")
-    stability.add_argument("scenario", help="built-in scenario name or YAML file (task pbvs_track so far)")
+    stability.add_argument("scenario", help="built-in scenario name or YAML file (task pbvs_track or look_and_move)")
     stability.add_argument("--out", required=True, help="output directory for report.json")
     stability.add_argument("--no-simulation", action="store_true", help="the predictions only (fast)")
     _add_set_option(stability)

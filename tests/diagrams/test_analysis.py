@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from eyehand.diagrams.analysis import is_stable, pbvs_loop_model, simulate_pbvs_error
+from eyehand.diagrams.analysis import ibvs_loop_model, is_stable, pbvs_loop_model, simulate_pbvs_error
 from eyehand.diagrams.scenario import load_scenario
 from eyehand.vision.stability import ideal_critical_gain
 
@@ -56,3 +56,14 @@ def test_analyze_stability_writes_the_rows(tmp_path, capsys):
     assert all(r["predicted_critical_gain"] > 0 and r["simulated_critical_gain"] is None for r in rows)
     assert main(["analyze", "stability", "assembly-look-then-move", "--out", str(tmp_path), "--no-simulation"]) == 2
     assert "pbvs_track" in capsys.readouterr().err
+
+
+def test_ibvs_place_servo_model():
+    # The place servo of assembly-ibvs-eye-to-hand (staged, interaction at s*): its gain k = 3 is well inside,
+    # and the boundary falls with delay within 30 % of the ideal limit (measured 45.8, 16.1, 10.8, 8.2 /s).
+    model = ibvs_loop_model(load_scenario("assembly-ibvs-eye-to-hand"))
+    assert model.C.shape[0] == 16 and np.max(np.abs(model.eigenvalues())) < 1.0
+    gains = [model.critical_gain(d) for d in range(4)]
+    assert all(b < a for a, b in zip(gains, gains[1:], strict=False))
+    for d, g in enumerate(gains):
+        assert g == pytest.approx(ideal_critical_gain(model.T, d), rel=0.3)
