@@ -41,7 +41,13 @@ from eyehand.diagrams.cell import (
 from eyehand.diagrams.perception import DEFAULT_LATENCY_S
 from eyehand.diagrams.scenario import Scenario, apply_overrides, pose
 from eyehand.systems.inner_loop import InnerLoop
-from eyehand.vision.stability import closed_loop_matrix, critical_gain, spectral_radius, zoh_discretize
+from eyehand.vision.stability import (
+    closed_loop_matrix,
+    critical_gain,
+    ideal_critical_gain,
+    spectral_radius,
+    zoh_discretize,
+)
 from eyehand.vision.visual_servo import camera_to_tool_twist, pose_error_camera
 
 
@@ -349,3 +355,50 @@ def ibvs_loop_model(scenario: Scenario) -> LoopModel:
     D = np.column_stack([(law(g * e) - law(-g * e)) / (2 * g) for e in np.eye(16)])
     return LoopModel(A=A, B=B, C=C, T=1.0 / scenario.cameras.fps, tau=2 * DEFAULT_LATENCY_S,
                      delay_frames=scenario.cameras.delay_frames, controller_of_gain=lambda k: k * D, gain=o.gain)
+
+
+def plot_eigenvalues(model: LoopModel, gains, delays=(0, 1, 2), *, gain_name: str = "k"):
+    """A figure of the closed-loop eigenvalues in the z-plane as the gain sweeps ``gains``, one panel per
+    delay, with the unit circle and each delay's critical gain in the title."""
+    import matplotlib.pyplot as plt
+
+    gains = np.asarray(gains, float)
+    fig, axes = plt.subplots(1, len(delays), figsize=(4.4 * len(delays), 4.2), squeeze=False)
+    for ax, d in zip(axes[0], delays, strict=True):
+        for g in gains:
+            ev = model.eigenvalues(g, d)
+            shade = g / gains[-1]
+            ax.scatter(ev.real, ev.imag, s=4, color=(shade, 0.2, 1 - shade))
+        ax.add_patch(plt.Circle((0, 0), 1.0, fill=False, color="k", lw=0.8))
+        ax.set_aspect("equal")
+        ax.set_xlim(-1.3, 1.3)
+        ax.set_ylim(-1.3, 1.3)
+        ax.set_xlabel("Re z")
+        ax.set_ylabel("Im z")
+        ax.set_title(f"d = {d} frames: critical {gain_name} = {model.critical_gain(d):.1f} /s")
+    fig.suptitle(f"closed-loop eigenvalues, {gain_name} from {gains[0]:g} (blue) to {gains[-1]:g} /s (red)")
+    fig.tight_layout()
+    return fig
+
+
+def critical_gains_by_rate(scenario: Scenario, model_of, rates, delays=range(4), *, gain_name: str = "k"):
+    """({(fps, d): critical gain}, figure) of ``model_of(scenario at fps)``, printed and plotted beside the
+    ideal limit 2 sin(pi / (2 (2d + 1))) * fps."""
+    import matplotlib.pyplot as plt
+
+    delays = list(delays)
+    table = {}
+    print(f"{'fps':>5s} {'delay':>5s} {'critical':>9s} {'ideal':>7s}")
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for fps in rates:
+        model = model_of(apply_overrides(scenario, [f"cameras.fps={fps}"]))
+        for d in delays:
+            table[fps, d] = model.critical_gain(d)
+            print(f"{fps:5.0f} {d:5d} {table[fps, d]:9.2f} {ideal_critical_gain(model.T, d):7.2f}")
+        ax.plot(delays, [table[fps, d] for d in delays], "o-", label=f"{fps:.0f} Hz")
+        ax.plot(delays, [ideal_critical_gain(model.T, d) for d in delays], ":", color="0.5")
+    ax.set_xlabel("camera delay (frames)")
+    ax.set_ylabel(f"critical {gain_name} (1/s); dotted: the ideal limit")
+    ax.set_yscale("log")
+    ax.legend()
+    return table, fig

@@ -31,9 +31,9 @@ import os
 import matplotlib.pyplot as plt
 import numpy as np
 
-from eyehand.diagrams.analysis import ibvs_loop_model
+from eyehand.diagrams.analysis import critical_gains_by_rate, ibvs_loop_model, plot_eigenvalues
 from eyehand.diagrams.scenario import apply_overrides, load_scenario
-from eyehand.vision.stability import ideal_critical_gain, spectral_radius
+from eyehand.vision.stability import spectral_radius
 
 TEST = os.environ.get("EYEHAND_TEST_MODE") == "1"
 scenario = load_scenario("assembly-ibvs-eye-to-hand")
@@ -44,42 +44,14 @@ print(f"T = {model.T} s, scenario k = {model.gain} /s, spectral radius there {sp
 # ## Eigenvalues against k, for 0, 1 and 2 frames of delay
 
 # %%
-gains = np.linspace(1.0, 60.0, 10 if TEST else 60)
-fig, axes = plt.subplots(1, 3, figsize=(13, 4.2))
-for ax, d in zip(axes, (0, 1, 2), strict=True):
-    for g in gains:
-        ev = model.eigenvalues(g, d)
-        ax.scatter(ev.real, ev.imag, s=4, c=[[g / gains[-1], 0.2, 1 - g / gains[-1]]])
-    ax.add_patch(plt.Circle((0, 0), 1.0, fill=False, color="k", lw=0.8))
-    ax.set_aspect("equal")
-    ax.set_xlim(-1.3, 1.3)
-    ax.set_ylim(-1.3, 1.3)
-    ax.set_xlabel("Re z")
-    ax.set_ylabel("Im z")
-    ax.set_title(f"d = {d}: critical k = {model.critical_gain(d):.1f} /s")
-fig.suptitle("closed-loop eigenvalues, k from 1 (blue) to 60 /s (red)")
-fig.tight_layout()
+fig = plot_eigenvalues(model, np.linspace(1.0, 60.0, 10 if TEST else 60), gain_name="k")
 
 # %% [markdown]
 # ## Critical k against frame rate and delay
 
 # %%
 rates = (10.0, 20.0) if TEST else (10.0, 20.0, 30.0)
-table = {}
-print(f"{'fps':>5s} {'delay':>5s} {'critical k':>11s} {'ideal':>7s}")
-for fps in rates:
-    m = ibvs_loop_model(apply_overrides(scenario, [f"cameras.fps={fps}"]))
-    for d in range(4):
-        table[fps, d] = m.critical_gain(d)
-        print(f"{fps:5.0f} {d:5d} {table[fps, d]:11.2f} {ideal_critical_gain(m.T, d):7.2f}")
-fig, ax = plt.subplots(figsize=(6, 4))
-for fps in rates:
-    ax.plot(range(4), [table[fps, d] for d in range(4)], "o-", label=f"{fps:.0f} Hz")
-    ax.plot(range(4), [ideal_critical_gain(1 / fps, d) for d in range(4)], ":", color="0.5")
-ax.set_xlabel("camera delay (frames)")
-ax.set_ylabel("critical k (1/s); dotted: the ideal limit")
-ax.set_yscale("log")
-ax.legend()
+table, fig = critical_gains_by_rate(scenario, ibvs_loop_model, rates, gain_name="k")
 
 # %% [markdown]
 # ## The stable region in the (k, delay) plane at 20 Hz

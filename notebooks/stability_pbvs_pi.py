@@ -28,9 +28,15 @@ import os
 import matplotlib.pyplot as plt
 import numpy as np
 
-from eyehand.diagrams.analysis import is_stable, pbvs_loop_model, simulate_pbvs_error
+from eyehand.diagrams.analysis import (
+    critical_gains_by_rate,
+    is_stable,
+    pbvs_loop_model,
+    plot_eigenvalues,
+    simulate_pbvs_error,
+)
 from eyehand.diagrams.scenario import apply_overrides, load_scenario
-from eyehand.vision.stability import closed_loop_matrix, ideal_critical_gain, spectral_radius, zoh_discretize
+from eyehand.vision.stability import closed_loop_matrix, spectral_radius, zoh_discretize
 
 TEST = os.environ.get("EYEHAND_TEST_MODE") == "1"
 scenario = load_scenario("seed001-pbvs")
@@ -41,41 +47,14 @@ print(f"T = {model.T} s, scenario Kp = {model.gain}, Ki = {scenario.pbvs_ki}")
 # ## Eigenvalues against Kp (Ki / Kp fixed), for 0, 1 and 2 frames of delay
 
 # %%
-gains = np.linspace(1.0, 60.0, 12 if TEST else 60)
-fig, axes = plt.subplots(1, 3, figsize=(13, 4.2))
-for ax, d in zip(axes, (0, 1, 2), strict=True):
-    for g in gains:
-        ev = model.eigenvalues(g, d)
-        ax.scatter(ev.real, ev.imag, s=4, c=[[g / gains[-1], 0.2, 1 - g / gains[-1]]])
-    ax.add_patch(plt.Circle((0, 0), 1.0, fill=False, color="k", lw=0.8))
-    ax.set_aspect("equal")
-    ax.set_xlim(-1.3, 1.3)
-    ax.set_ylim(-1.3, 1.3)
-    ax.set_xlabel("Re z")
-    ax.set_ylabel("Im z")
-    ax.set_title(f"d = {d} frames: critical Kp = {model.critical_gain(d):.1f} /s")
-fig.suptitle("closed-loop eigenvalues, Kp from 1 (blue) to 60 /s (red)")
-fig.tight_layout()
+fig = plot_eigenvalues(model, np.linspace(1.0, 60.0, 12 if TEST else 60), gain_name="Kp")
 
 # %% [markdown]
 # ## Critical gain against frame rate and delay, beside the ideal limit 2 sin(pi / (2 (2d + 1))) / T
 
 # %%
 rates = (10.0, 20.0) if TEST else (10.0, 20.0, 30.0)
-print(f"{'fps':>5s} {'delay':>5s} {'critical Kp':>12s} {'ideal k':>8s}")
-table = {}
-for fps in rates:
-    m = pbvs_loop_model(apply_overrides(scenario, [f"cameras.fps={fps}"]))
-    for d in range(4):
-        table[fps, d] = m.critical_gain(d)
-        print(f"{fps:5.0f} {d:5d} {table[fps, d]:12.2f} {ideal_critical_gain(m.T, d):8.2f}")
-fig, ax = plt.subplots(figsize=(6, 4))
-for fps in rates:
-    ax.plot(range(4), [table[fps, d] for d in range(4)], "o-", label=f"{fps:.0f} Hz")
-ax.set_xlabel("camera delay (frames)")
-ax.set_ylabel("critical Kp (1/s)")
-ax.set_yscale("log")
-ax.legend()
+table, fig = critical_gains_by_rate(scenario, pbvs_loop_model, rates, gain_name="Kp")
 
 # %% [markdown]
 # ## The stability region in the (Kp, Ki) plane at 20 Hz (spectral radius below 1), for d = 0 and 1
