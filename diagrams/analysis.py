@@ -25,6 +25,7 @@ from __future__ import annotations
 import dataclasses as dc
 
 import numpy as np
+from pydrake.common.schema import Transform
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.multibody.tree import JacobianWrtVariable
 from pydrake.systems.framework import DiagramBuilder
@@ -103,7 +104,7 @@ def arm_linearization(scenario: Scenario, X_WG_goal: RigidTransform, *, step: fl
     """(A, B, J_G, q_goal) of the arm + InnerLoop (twist mode) linearised at the goal; x = [q; v; q_ref]."""
     from eyehand.diagrams.cell import solve_start_configuration
 
-    goal = dc.replace(scenario, X_WG_start=_as_transform(X_WG_goal))
+    goal = dc.replace(scenario, X_WG_start=Transform(X_WG_goal))
     control_plant = make_arm_control_plant(scenario)
     q_goal = solve_start_configuration(goal, control_plant)
     builder = DiagramBuilder()
@@ -159,12 +160,6 @@ def _reorder(values, diagram, plant, inner):
     return np.concatenate([blocks[plant], blocks[inner]])
 
 
-def _as_transform(X: RigidTransform):
-    from pydrake.common.schema import Rotation, Transform
-
-    return Transform(translation=X.translation(), rotation=Rotation(X.rotation()))
-
-
 def pbvs_loop_model(scenario: Scenario) -> LoopModel:
     """The linear sampled-data model of the scenario's PBVS-PI loop at its goal (see the module doc).
 
@@ -214,7 +209,7 @@ def simulate_pbvs_error(scenario: Scenario, kp: float, *, t_end: float = 3.0, of
     X_WG = goal_tool_pose(scenario)
     X_start = RigidTransform(RotationMatrix.MakeZRotation(np.radians(offset_deg)) @ X_WG.rotation(),
                              X_WG.translation() + 1e-3 * offset_mm * np.array([0.6, -0.8, 0.0]))
-    s = dc.replace(scenario, X_WG_start=_as_transform(X_start), pbvs_kp=kp,
+    s = dc.replace(scenario, X_WG_start=Transform(X_start), pbvs_kp=kp,
                    pbvs_ki=scenario.pbvs_ki / scenario.pbvs_kp * kp, t_max=t_end)
     diagram = make_pbvs_diagram(s, exact_feedback=exact_feedback)
     simulator = make_simulator(diagram)
@@ -333,8 +328,8 @@ def ibvs_loop_model(scenario: Scenario) -> LoopModel:
     C_tool = np.column_stack([(features(h * e) - features(-h * e)) / (2 * h) for e in np.eye(6)])
     C = np.zeros((16, A.shape[0]))
     C[:, :n] = C_tool @ J
-    rig = believed_calibration(cell, scenario)[0]
-    X_WL_believed = believed_calibration(cell, scenario)[1].GetAsMatrix4()
+    rig, X_WL_believed, _ = believed_calibration(cell, scenario)
+    X_WL_believed = X_WL_believed.GetAsMatrix4()
     X_RL_believed = np.linalg.inv(np.asarray(rig.X_LR, float))
     xy_d = {"left": s0[:8].reshape(4, 2), "right": s0[8:].reshape(4, 2)}
     Z_d = {"left": transform_points(X_LW @ X_WS_goal, marks)[:, 2],

@@ -8,7 +8,7 @@ from pydrake.systems.framework import BasicVector, LeafSystem
 from pydrake.systems.sensors import ImageRgba8U
 
 from eyehand.vision.features import USED_DOTS, PartFeatures, find_features
-from eyehand.vision.marks import find_cup, find_shell_marks
+from eyehand.vision.marks import find_cup, find_shell_marks, image_hsv
 
 # Features per target: 4 top-face corners for a part, the 8 used dots for the target, the shell's 4 servo marks.
 TARGET_SIZES = {"shell": 4, "phone": 4, "dots": len(USED_DOTS), "marks": 4, "cup": 1}
@@ -138,10 +138,11 @@ class FeatureExtractor(LeafSystem):
         if image.width() > 0 and image.height() > 0:
             parts = tuple(t for t in self.targets if t not in ("marks", "cup"))
             found = find_features(image.data, self._K, self._dist, parts) if parts else {}
+            hsv = image_hsv(image.data) if {"marks", "cup"} & set(self.targets) else None  # one conversion
             if "marks" in self.targets:
-                found["marks"] = find_shell_marks(image.data)
+                found["marks"] = find_shell_marks(None, hsv=hsv)
             if "cup" in self.targets:
-                uv = find_cup(image.data)
+                uv = find_cup(None, hsv=hsv)
                 found["cup"] = PartFeatures.none(1) if uv is None else PartFeatures(uv[None], np.ones(1, bool))
             for t, (start, n) in self._layout.items():
                 values[start:start + 2 * n] = found[t].uv_px.ravel()

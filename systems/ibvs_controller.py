@@ -129,6 +129,7 @@ class IbvsController(LeafSystem):
         self._X_RL = np.linalg.inv(np.asarray(rig.X_LR, float))
         self._X_WL = X_WL.GetAsMatrix4()
         self._hover, self._probe_m = hover_m, probe_m
+        self._desired_memo = {}  # a pure function's last result (deterministic: keyed by all its inputs)
         self._latch_until, self._tol, self._stage_px = latch_until_s, tol_px, stage_px
         self._v_max, self._w_max = v_max, w_max
         self._approach, self._pick_tol = approach_m, pick_tol_m
@@ -210,10 +211,10 @@ class IbvsController(LeafSystem):
         Per camera, and from that camera's view alone: the homography of the phone's top plane to the image,
         fitted to the phone's corners, carries the marks' (x, y) on the seat into the image exactly; the marks'
         height above that plane (the shell's thickness and the hover) adds a parallax. With ``slope`` ({"left",
-        "right"}: 4 x 2 image motion per metre of height, measured by the probe) it is height x slope, free of
-        calibration; without, it comes from the phone's monocular pose (seed 001's planar pose), which an
-        error in the believed intrinsics tilts. The goal is so tied to each camera's own image of the phone,
-        not to the believed hand-eye relation nor to X_LR.
+        "right"}: 4 x 2 image motion per metre of height, measured by the probe; NaN rows for marks it did not
+        see) it is height x slope, free of calibration; otherwise it comes from the phone's monocular pose
+        (seed 001's planar pose), which an error in the believed intrinsics tilts. The goal is so tied to each
+        camera's own image of the phone, not to the believed hand-eye relation nor to X_LR.
         """
         hover = self._hover if hover_m is None else hover_m
         X_SZ = np.eye(4)
@@ -227,14 +228,25 @@ class IbvsController(LeafSystem):
             H = estimate_homography(parts.phone_corners()[:, :2], pixels_to_normalized(phone_uv[side], K, dist),
                                     refine=False, name=f"{side} phone corners")
             on_plane = np.column_stack([marks[:, :2], np.ones(4)]) @ H.T
-            if slope is not None:
-                parallax = height * slope[side]
-            else:
+            measured = np.full((4, 2), np.nan) if slope is None else np.asarray(slope[side], float)
+            parallax = height * measured
+            unmeasured = np.isnan(parallax).any(axis=1)
+            if unmeasured.any():  # marks the probe did not see (or no probe yet): the modelled parallax
                 X_CP = planar_pose(parts.phone_corners(), phone_uv[side], K, dist).X_CO
                 p_flat, p_up = transform_points(X_CP, marks), transform_points(X_CP, raised)
-                parallax = p_up[:, :2] / p_up[:, 2:] - p_flat[:, :2] / p_flat[:, 2:]
+                parallax[unmeasured] = (p_up[:, :2] / p_up[:, 2:] - p_flat[:, :2] / p_flat[:, 2:])[unmeasured]
             out[side] = on_plane[:, :2] / on_plane[:, 2:] + parallax
         return out
+
+    def _desired_for(self, phone_uv: np.ndarray, hover: float, slope) -> dict[str, np.ndarray]:
+        """:meth:`desired_marks`, computed once per goal: its inputs (the latched phone, the hover, the probed
+        slopes) change twice in a servo, not every sample."""
+        key = (phone_uv.tobytes(), hover, None if slope is None else slope.tobytes())
+        if self._desired_memo.get("key") != key:
+            phone = {"left": phone_uv[0], "right": phone_uv[1]}
+            sides = None if slope is None else {"left": slope[0], "right": slope[1]}
+            self._desired_memo = {"key": key, "value": self.desired_marks(phone, hover_m=hover, slope=sides)}
+        return {side: marks.copy() for side, marks in self._desired_memo["value"].items()}
 
     def _intrinsics(self, side: str):
         r = self._rig
@@ -339,18 +351,9 @@ class IbvsController(LeafSystem):
         # Before the probe the servo aims probe_m higher, with the modelled parallax; after, at hover_m with the
         # measured one (marks the probe did not see keep the model's).
         probed = x[_STATE["slope_ok"]] > 0.5
-        phone = {"left": phone_uv[0], "right": phone_uv[1]}
-        if probed.any():
-            hover = self._hover
-            desired = self.desired_marks(phone, hover_m=hover)
-            slope = x[_STATE["slope"]].reshape(2, 4, 2)
-            measured = self.desired_marks(phone, hover_m=hover, slope={"left": slope[0], "right": slope[1]})
-            for i, side in enumerate(("left", "right")):
-                use = probed[4 * i:4 * i + 4]
-                desired[side][use] = measured[side][use]
-        else:
-            hover = self._hover + self._probe_m
-            desired = self.desired_marks(phone, hover_m=hover)
+        hover = self._hover if probed.any() else self._hover + self._probe_m
+        slope = np.where(probed[:, None], x[_STATE["slope"]].reshape(8, 2), np.nan).reshape(2, 4, 2)
+        desired = self._desired_for(phone_uv, hover, slope if probed.any() else None)
         X_SZ = np.eye(4)
         X_SZ[2, 3] = hover
         X_LSd = X_LP @ parts.X_PS_SEATED @ X_SZ

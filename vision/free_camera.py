@@ -69,6 +69,8 @@ def servo(X_CO_start, X_CO_goal, *, law: str = "ibvs", interaction: str = "curre
     run stops at ``max_samples``, when ||e||^2 < ``threshold`` (with ``stop_at_threshold``), or when a point
     reaches the camera plane (IBVS's failure at 180 deg).
     """
+    if law not in ("ibvs", "pbvs"):
+        raise ServoError(f"law: must be 'ibvs' or 'pbvs' (got {law!r})")
     X = np.array(X_CO_start, float)
     xy_goal, Z_goal = _project(np.asarray(X_CO_goal, float), p_OQ)
     rows = {"X": [], "xy": [], "e": [], "V": []}
@@ -77,18 +79,11 @@ def servo(X_CO_start, X_CO_goal, *, law: str = "ibvs", interaction: str = "curre
         xy, Z = _project(X, p_OQ)
         if (Z <= 1e-3).any() or not np.isfinite(X).all():
             break  # a point reached the camera plane: the law cannot go on
-        try:
-            if law == "ibvs":
-                V, e = ibvs_twist(xy, xy_goal, Z, Z_goal, gain=gain, interaction=interaction)
-            elif law == "pbvs":
-                e = pose_error_camera(X, X_CO_goal)
-                V = gain * e
-            else:
-                raise ServoError(f"law: must be 'ibvs' or 'pbvs' (got {law!r})")
-        except ServoError:
-            if law not in ("ibvs", "pbvs"):
-                raise
-            break
+        if law == "ibvs":
+            V, e = ibvs_twist(xy, xy_goal, Z, Z_goal, gain=gain, interaction=interaction)
+        else:
+            e = pose_error_camera(X, X_CO_goal)
+            V = gain * e
         for key, value in (("X", X), ("xy", xy), ("e", e), ("V", V)):
             rows[key].append(np.array(value, copy=True))
         if converged is None and float(e @ e) < threshold:

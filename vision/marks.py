@@ -35,12 +35,25 @@ _WINDOW_TOL = 0.35  # predicted window position: error allowed, as a fraction of
 _MAX_FIT_RESIDUAL = 0.08  # affine fit residual allowed, as a fraction of the short mark spacing
 
 
-def find_shell_marks(image: np.ndarray) -> PartFeatures:
+def image_hsv(image: np.ndarray) -> np.ndarray:
+    """The image's HSV (OpenCV's ranges), once for :func:`find_shell_marks` and :func:`find_cup` together.
+
+    Raises:
+        FeatureError: the image is not an H x W x 3 (or 4) uint8 RGB array.
+    """
+    image = np.asarray(image)
+    if image.ndim != 3 or image.shape[2] not in (3, 4) or image.dtype != np.uint8:
+        raise FeatureError(f"image: expected an H x W x 3 (or 4) uint8 RGB array (got {image.dtype} {image.shape})")
+    return cv2.cvtColor(np.ascontiguousarray(image[..., :3]), cv2.COLOR_RGB2HSV)
+
+
+def find_shell_marks(image: np.ndarray | None, *, hsv: np.ndarray | None = None) -> PartFeatures:
     """The shell's four servo marks in an RGB image, ordered as :func:`eyehand.vision.parts.shell_marks`.
 
     Args:
         image: H x W x 3 (or 4) uint8 RGB, as the cameras render it (pixel coordinates are those of this
-            image: lens distortion is not removed here).
+            image: lens distortion is not removed here); or None with ``hsv``.
+        hsv: the image's :func:`image_hsv`, when the caller has it already (the cup uses it too).
 
     Returns:
         PartFeatures with 4 rows of (u, v) pixels (OpenCV's convention: the centre of the top-left pixel is
@@ -49,11 +62,7 @@ def find_shell_marks(image: np.ndarray) -> PartFeatures:
     Raises:
         FeatureError: the image is not an H x W x 3/4 uint8 array.
     """
-    image = np.asarray(image)
-    if image.ndim != 3 or image.shape[2] not in (3, 4) or image.dtype != np.uint8:
-        raise FeatureError(f"image: expected an H x W x 3 (or 4) uint8 RGB array (got {image.dtype} {image.shape})")
-    rgb = np.ascontiguousarray(image[..., :3])
-    hsv = cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV)
+    hsv = image_hsv(image) if hsv is None else hsv
     h, s, v = hsv[..., 0], hsv[..., 1], hsv[..., 2]
     blue = (h >= _HUE_RANGE[0]) & (h <= _HUE_RANGE[1]) & (s >= _MIN_SATURATION)
     if not blue.any():
@@ -143,16 +152,13 @@ def _affine(src: np.ndarray, dst: np.ndarray):
     return sol.T, residual
 
 
-def find_cup(image: np.ndarray) -> np.ndarray | None:
+def find_cup(image: np.ndarray | None, *, hsv: np.ndarray | None = None) -> np.ndarray | None:
     """The centroid (u, v) (pixels) of the suction cup's green bellows in an RGB image, or None if not seen.
 
     The bellows is the only saturated green in the cell; its silhouette's centroid is within a fraction of a
     millimetre of the projection of its axis point 5 mm above the cup face G (``CUP_MARK_Z_G``).
     """
-    image = np.asarray(image)
-    if image.ndim != 3 or image.shape[2] not in (3, 4) or image.dtype != np.uint8:
-        raise FeatureError(f"image: expected an H x W x 3 (or 4) uint8 RGB array (got {image.dtype} {image.shape})")
-    hsv = cv2.cvtColor(np.ascontiguousarray(image[..., :3]), cv2.COLOR_RGB2HSV)
+    hsv = image_hsv(image) if hsv is None else hsv
     green = ((hsv[..., 0] >= 45) & (hsv[..., 0] <= 80) & (hsv[..., 1] >= 120) & (hsv[..., 2] >= 40)).astype(np.uint8)
     count, labels, stats, centroids = cv2.connectedComponentsWithStats(green, connectivity=8)
     if count < 2:
@@ -167,4 +173,4 @@ CUP_MARK_Z_G = -0.005  # the bellows' centre on the cup axis, in the tool frame 
 _MIN_CUP_AREA_PX = 20
 
 
-__all__ = ["find_shell_marks", "find_cup", "FeatureError"]
+__all__ = ["find_shell_marks", "find_cup", "image_hsv", "FeatureError"]
