@@ -26,30 +26,41 @@ import dataclasses as dc
 
 import numpy as np
 from pydrake.common.schema import Transform
+from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.multibody.tree import JacobianWrtVariable
-from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.framework import Diagram, DiagramBuilder
+from pydrake.systems.primitives import ConstantValueSource, ConstantVectorSource, ZeroOrderHold
 
 from eyehand.diagrams.assembly import make_pbvs_diagram, tool_to_camera
 from eyehand.diagrams.beliefs import believed_calibration
 from eyehand.diagrams.cell import (
+    camera_intrinsics,
     camera_mounting,
     cell_models,
+    export_outputs_of,
     make_arm_control_plant,
     make_cell_diagram,
     make_simulator,
 )
 from eyehand.diagrams.perception import DEFAULT_LATENCY_S
 from eyehand.diagrams.scenario import Scenario, apply_overrides, pose
+from eyehand.systems.ibvs_controller import LEFT_SIDE, PLACE_MODE, RIGHT_SIDE, IbvsController
 from eyehand.systems.inner_loop import InnerLoop
+from eyehand.systems.projected_points import ProjectedPoints
+from eyehand.systems.relative_pose import RelativePose
+from eyehand.systems.supervisor import X_SG_GRASP
+from eyehand.vision import parts
+from eyehand.vision.camera_model import intrinsic_matrix, transform_points
 from eyehand.vision.stability import (
     closed_loop_matrix,
     critical_gain,
     ideal_critical_gain,
     spectral_radius,
+    stepped_discretize,
     zoh_discretize,
 )
-from eyehand.vision.visual_servo import camera_to_tool_twist, pose_error_camera
+from eyehand.vision.visual_servo import binocular_ibvs_twist, camera_to_tool_twist, pose_error_camera
 
 
 @dc.dataclass
@@ -64,9 +75,19 @@ class LoopModel:
     delay_frames: int
     controller_of_gain: object  # gain -> (Ac, Bc, Cc, Dc)
     gain: float  # the scenario's gain
+    # The arm as simulated on a discrete plant: (F, G, h) with x_{n+1} = F x_n + G u every plant step h (the
+    # plant's step and the inner loop's explicit Euler at it); None for a continuous plant (A, B, held).
+    step: tuple | None = None
+
+    def discretized(self):
+        """(Phi, Gamma0, Gamma1) of the held arm over one camera period (eyehand.vision.stability)."""
+        if self.step is not None:
+            F, G, h = self.step
+            return stepped_discretize(F, G, h, self.T, self.tau)
+        return zoh_discretize(self.A, self.B, self.T, self.tau)
 
     def matrix(self, gain: float | None = None, delay_frames: int | None = None) -> np.ndarray:
-        Phi, G0, G1 = zoh_discretize(self.A, self.B, self.T, self.tau)
+        Phi, G0, G1 = self.discretized()
         d = self.delay_frames if delay_frames is None else delay_frames
         return closed_loop_matrix(Phi, G0, G1, self.C, self.controller_of_gain(self.gain if gain is None else gain), d)
 
@@ -150,6 +171,49 @@ def arm_linearization(scenario: Scenario, X_WG_goal: RigidTransform, *, step: fl
     return A, B, J, q_goal
 
 
+def arm_step_map(scenario: Scenario, q_goal: np.ndarray, *, step: float = 1e-6):
+    """(F, G) of one plant step of the arm + InnerLoop (twist mode) at the goal, as the cell simulates them: the
+    cell's own discrete plant (``scenario.plant_time_step``, SAP, with every body of the cell) and the inner
+    loop's reference by explicit Euler at that step (eyehand.diagrams.cell.make_simulator), by central
+    differences of one simulated step of the arm's states; x = [q; v; q_ref] as :func:`arm_linearization`'s."""
+    h = scenario.plant_time_step
+    cell = make_cell_diagram(dc.replace(scenario, cameras=dc.replace(scenario.cameras, enabled=False)),
+                             twist_only=True)
+    simulator = make_simulator(cell)
+    plant, inner = cell.GetSubsystemByName("plant"), cell.GetSubsystemByName("inner_loop")
+    arm = cell_models(cell).arm
+    context = simulator.get_mutable_context()
+    plant_context = plant.GetMyMutableContextFromRoot(context)
+    inner_context = inner.GetMyMutableContextFromRoot(context)
+    rest = plant.GetPositionsAndVelocities(plant_context).copy()  # the other bodies, as they lie
+    n = len(q_goal)
+
+    def stepped(x, u):
+        context.SetTime(0.0)
+        plant.SetPositionsAndVelocities(plant_context, rest)
+        plant.SetPositions(plant_context, arm, x[:n])
+        plant.SetVelocities(plant_context, arm, x[n:2 * n])
+        inner.set_reference(inner_context, x[2 * n:])
+        cell.GetInputPort("arm.V_WG_command").FixValue(context, u)
+        simulator.Initialize()
+        simulator.AdvanceTo(h)
+        return np.concatenate([plant.GetPositions(plant_context, arm), plant.GetVelocities(plant_context, arm),
+                               inner_context.get_continuous_state_vector().CopyToVector()])
+
+    x0, u0 = np.concatenate([q_goal, np.zeros(n), q_goal]), np.zeros(6)
+    F = np.column_stack([(stepped(x0 + step * e, u0) - stepped(x0 - step * e, u0)) / (2 * step)
+                         for e in np.eye(len(x0))])
+    G = np.column_stack([(stepped(x0, u0 + step * e) - stepped(x0, u0 - step * e)) / (2 * step) for e in np.eye(6)])
+    return F, G
+
+
+def _plant_step(scenario: Scenario, q_goal: np.ndarray):
+    """A LoopModel's ``step`` for the scenario's plant: (F, G, h) when it is discrete, else None."""
+    if scenario.plant_time_step > 0:
+        return (*arm_step_map(scenario, q_goal), scenario.plant_time_step)
+    return None
+
+
 def _reorder(values, diagram, plant, inner):
     """The Diagram's derivative vector in the order [q; v; q_ref] (the subsystems' blocks, located by size)."""
     sizes = [(s, s.num_continuous_states()) for s in diagram.GetSystems() if s.num_continuous_states() > 0]
@@ -169,7 +233,7 @@ def pbvs_loop_model(scenario: Scenario) -> LoopModel:
     if scenario.task != "pbvs_track":
         raise ValueError(f"task: pbvs_loop_model models 'pbvs_track' (got {scenario.task!r})")
     X_WG_goal = goal_tool_pose(scenario)
-    A, B, J, _ = arm_linearization(scenario, X_WG_goal)
+    A, B, J, q_goal = arm_linearization(scenario, X_WG_goal)
     n = J.shape[1]
     cell = make_cell_diagram(scenario)
     plant = cell.GetSubsystemByName("plant")
@@ -199,7 +263,7 @@ def pbvs_loop_model(scenario: Scenario) -> LoopModel:
         return np.eye(6), T * np.eye(6), M * ki, M * (kp + ki * T)
 
     return LoopModel(A=A, B=B, C=C, T=T, tau=2 * DEFAULT_LATENCY_S, delay_frames=scenario.cameras.delay_frames,
-                     controller_of_gain=controller, gain=scenario.pbvs_kp)
+                     controller_of_gain=controller, gain=scenario.pbvs_kp, step=_plant_step(scenario, q_goal))
 
 
 def simulate_pbvs_error(scenario: Scenario, kp: float, *, t_end: float = 3.0, offset_mm: float = 3.0,
@@ -231,20 +295,165 @@ def simulate_pbvs_error(scenario: Scenario, kp: float, *, t_end: float = 3.0, of
     return np.array(errors)
 
 
-def is_stable(errors: np.ndarray) -> bool:
-    """Stable when the error's last third is smaller (RMS) than its first third and nothing diverged."""
-    if len(errors) < 9 or not np.isfinite(errors).all() or errors[-1] > 0.05:
+PLACE_SERVO_LIMIT_PX = 50.0  # a place servo whose mark error passes this (pixels) has left the linear regime
+
+
+def place_servo_goal(scenario: Scenario, hover_m: float) -> np.ndarray:
+    """X_WG (4 x 4) with the carried shell (at the nominal grasp) ``hover_m`` over its seat on the phone."""
+    X_Z = np.eye(4)
+    X_Z[2, 3] = hover_m
+    return pose(scenario.X_WP).GetAsMatrix4() @ parts.X_PS_SEATED @ X_Z @ X_SG_GRASP.GetAsMatrix4()
+
+
+def first_place_hover(scenario: Scenario) -> float:
+    """The hover of the place servo's first goal, before the probe measures the parallax (m)."""
+    return scenario.ibvs.hover_m + scenario.ibvs.probe_m
+
+
+def make_place_servo_diagram(scenario: Scenario, *, gain: float | None = None,
+                             X_WG_start: RigidTransform | None = None) -> Diagram:
+    """The IBVS place servo of a "look_and_move" scenario apart from the Supervisor and perception, for its
+    simulated stability boundary.
+
+    The cell as the scenario builds it (discrete plant, the InnerLoop taking the tool twist, suction off, no
+    rendering), the scenario's IbvsController in place mode at ``gain`` (default ``ibvs.gain``), fed exact
+    features: the carried shell's four marks, rigid with the cup at the nominal grasp, projected into both true
+    cameras (ProjectedPoints), sampled at the capture instants and held back by ``cameras.delay_frames`` more
+    frames, as the camera and feature extractor would deliver them; and the phone's corners and pose as the
+    look latches them, exact. With no probe the controller servoes to its first goal,
+    :func:`first_place_hover` over the seat. The controller believes ``scenario.calibration_error``'s rig and
+    X_WL, as in the assembly. ``X_WG_start`` defaults to that goal. Exported: the cell's outputs and
+    ``ibvs.error_px``, ``ibvs.stage``, ``ibvs.holding``.
+    """
+    if scenario.task != "look_and_move" or scenario.cameras.mounting != "eye_to_hand":
+        raise ValueError(f"task: make_place_servo_diagram builds the eye-to-hand 'look_and_move' place servo "
+                         f"(got task {scenario.task!r}, mounting {scenario.cameras.mounting!r})")
+    o, c = scenario.ibvs, scenario.cameras
+    start = X_WG_start if X_WG_start is not None else RigidTransform(place_servo_goal(scenario, first_place_hover(
+        scenario)))
+    s = dc.replace(scenario, X_WG_start=Transform(start), cameras=dc.replace(c, enabled=False))
+    builder = DiagramBuilder()
+    cell = builder.AddNamedSystem("cell", make_cell_diagram(s, twist_only=True))
+    plant = cell.GetSubsystemByName("plant")
+    models = cell_models(cell)
+    rig, X_WL_believed, _ = believed_calibration(cell, scenario)
+    _, X_WL, X_WR = camera_mounting(plant, cell.GetSubsystemByName("scene_graph"), models, scenario)
+    period = 1.0 / c.fps
+    servo = builder.AddNamedSystem("ibvs", IbvsController(
+        rig=rig, X_WL=X_WL_believed, period_s=period, offset_s=2 * DEFAULT_LATENCY_S,
+        gain=o.gain if gain is None else gain, interaction=o.interaction, scheme=o.scheme, hover_m=o.hover_m,
+        tol_px=o.tol_px, stage_px=o.stage_px, v_max=o.v_max, w_max=o.w_max, latch_until_s=period,
+        probe_m=o.probe_m))
+    i = camera_intrinsics(scenario)
+    K = intrinsic_matrix(i.fx, i.fy, i.cx, i.cy)
+    world = plant.world_body().index()
+    cup = plant.GetBodyByName("cup", models.cup)
+    X_cup_G = plant.GetFrameByName("G", models.cup).GetFixedPoseInBodyFrame().GetAsMatrix4()
+    p_cup_marks = transform_points(X_cup_G @ np.linalg.inv(X_SG_GRASP.GetAsMatrix4()), parts.shell_marks())
+    phone = plant.GetBodyByName("phone_body", models.phone).index()
+    body_poses = cell.GetOutputPort("plant.body_poses")
+    for side, X_WC in (("left", X_WL), ("right", X_WR)):
+        marks = builder.AddNamedSystem(f"exact_{side}_marks", ProjectedPoints(
+            body_A=world, X_AC=X_WC, body_B=cup.index(), p_BQ=p_cup_marks, K=K, dist=i.dist, width=c.width,
+            height=c.height))
+        corners = builder.AddNamedSystem(f"exact_{side}_phone", ProjectedPoints(
+            body_A=world, X_AC=X_WC, body_B=phone, p_BQ=parts.phone_corners(), K=K, dist=i.dist, width=c.width,
+            height=c.height))
+        for system in (marks, corners):
+            builder.Connect(body_poses, system.body_poses_input_port())
+        held = marks.uv_px_output_port()
+        for k in range(1 + c.delay_frames):  # the capture, then the camera's delay (as make_pbvs_diagram)
+            hold = builder.AddNamedSystem(f"exact_{side}_hold_{k}", ZeroOrderHold(period, 8))
+            builder.Connect(held, hold.get_input_port())
+            held = hold.get_output_port()
+        builder.Connect(held, servo.marks_uv_px_input_port(side))
+        builder.Connect(marks.visible_output_port(), servo.marks_visible_input_port(side))
+        builder.Connect(corners.uv_px_output_port(), servo.phone_uv_px_input_port(side))
+        for port, size in ((servo.cup_uv_px_input_port(side), 2), (servo.cup_visible_input_port(side), 1)):
+            builder.Connect(builder.AddSystem(ConstantVectorSource(np.zeros(size))).get_output_port(), port)
+    X_LP = builder.AddNamedSystem("exact_X_LP", RelativePose(body_A=world, X_AC=X_WL, body_B=phone))
+    builder.Connect(body_poses, X_LP.body_poses_input_port())
+    builder.Connect(X_LP.X_CB_output_port(), servo.X_LP_hat_input_port())
+    for port, value in ((servo.phone_valid_input_port(), 1.0), (servo.shell_valid_input_port(), 0.0),
+                        (servo.enable_input_port(), float(PLACE_MODE))):
+        builder.Connect(builder.AddSystem(ConstantVectorSource([value])).get_output_port(), port)
+    shell = builder.AddSystem(ConstantValueSource(AbstractValue.Make(RigidTransform())))
+    builder.Connect(shell.get_output_port(), servo.X_LS_hat_input_port())
+    builder.Connect(cell.GetOutputPort("arm.X_WG"), servo.X_WG_input_port())
+    builder.Connect(servo.V_WG_command_output_port(), cell.GetInputPort("arm.V_WG_command"))
+    export_outputs_of(builder, cell)
+    for name in ("error_px", "stage", "holding"):
+        builder.ExportOutput(servo.GetOutputPort(name), f"ibvs.{name}")
+    diagram = builder.Build()
+    diagram.set_name("place_servo")
+    return diagram
+
+
+def simulate_place_servo_error(scenario: Scenario, gain: float, *, t_end: float = 2.5, offset_mm: float = 0.05,
+                               offset_deg: float = 0.01) -> np.ndarray:
+    """The place servo's mark error (pixels, the norm of its tasks' RMS errors) every camera period, simulating
+    :func:`make_place_servo_diagram` at ``gain`` from its goal moved by ``offset_mm`` and ``offset_deg``: small
+    enough for the first sample to pass to the staged scheme's second stage (the one modelled) and for the twist
+    to stay clear of its saturation."""
+    X_WG = RigidTransform(place_servo_goal(scenario, first_place_hover(scenario)))
+    X_start = RigidTransform(RotationMatrix.MakeZRotation(np.radians(offset_deg)) @ X_WG.rotation(),
+                             X_WG.translation() + 1e-3 * offset_mm * np.array([0.6, -0.8, 0.0]))
+    diagram = make_place_servo_diagram(scenario, gain=gain, X_WG_start=X_start)
+    simulator = make_simulator(diagram)
+    context = simulator.get_mutable_context()
+    for side in ("left", "right"):  # the holds start with the marks as they are, like a camera that has been running
+        marks = diagram.GetSubsystemByName(f"exact_{side}_marks")
+        uv = marks.uv_px_output_port().Eval(marks.GetMyContextFromRoot(context))
+        for k in range(1 + scenario.cameras.delay_frames):
+            hold = diagram.GetSubsystemByName(f"exact_{side}_hold_{k}")
+            hold.GetMyMutableContextFromRoot(context).get_mutable_discrete_state_vector().SetFromVector(uv)
+    T = 1.0 / scenario.cameras.fps
+    errors = []
+    for k in range(1, int(round(t_end / T)) + 1):
+        simulator.AdvanceTo(k * T)
+        errors.append(float(np.linalg.norm(diagram.GetOutputPort("ibvs.error_px").Eval(context))))
+        if not np.isfinite(errors[-1]) or errors[-1] > PLACE_SERVO_LIMIT_PX:
+            break
+    return np.array(errors)
+
+
+def growth_per_sample(errors: np.ndarray) -> float:
+    """The error's growth factor per sample over its second half, from a straight-line fit to log(error): the
+    simulated loop's spectral radius, once its slowest mode dominates (the fit spans several of its
+    oscillations, so their ripple averages out)."""
+    tail = np.asarray(errors, float)[len(errors) // 2:]
+    return float(np.exp(np.polyfit(np.arange(len(tail)), np.log(np.maximum(tail, 1e-300)), 1)[0]))
+
+
+def is_stable(errors: np.ndarray, *, limit: float = 0.05) -> bool:
+    """Stable when nothing diverged (passed ``limit``, in the errors' unit) and the error decays: it fell below
+    1e-3 of its start, or its last third is smaller (RMS) than its first third (a loop that grew into the
+    twist's saturation and cycles there fails this) and its second half still shrinks (a mode growing slowly
+    from the transient's tail fails that: :func:`growth_per_sample` >= 1)."""
+    errors = np.asarray(errors, float)
+    if len(errors) < 9 or not np.isfinite(errors).all() or errors[-1] > limit:
         return False
+    if errors[-1] < 1e-3 * errors[0]:
+        return True
     third = len(errors) // 3
-    return float(np.sqrt(np.mean(errors[-third:] ** 2))) < float(np.sqrt(np.mean(errors[:third] ** 2)))
+    shrank = np.sqrt(np.mean(errors[-third:] ** 2)) < np.sqrt(np.mean(errors[:third] ** 2))
+    return bool(shrank and growth_per_sample(errors) < 1.0)
 
 
 def simulated_critical_gain(scenario: Scenario, *, low: float, high: float, iterations: int = 6,
                             t_end: float = 3.0, exact_feedback: bool = False) -> float:
-    """The gain where the full Diagram's loop turns unstable, by bisection between ``low`` and ``high``."""
+    """The gain where the full Diagram's loop turns unstable, by bisection between ``low`` and ``high``: Kp of
+    the PBVS-PI loop ("pbvs_track", :func:`simulate_pbvs_error`) or k of the IBVS place servo
+    ("look_and_move", :func:`simulate_place_servo_error`, on exact features whatever ``exact_feedback``)."""
+
+    def stable(gain):
+        if scenario.task == "look_and_move":
+            return is_stable(simulate_place_servo_error(scenario, gain, t_end=t_end), limit=PLACE_SERVO_LIMIT_PX)
+        return is_stable(simulate_pbvs_error(scenario, gain, t_end=t_end, exact_feedback=exact_feedback))
+
     for _ in range(iterations):
         mid = 0.5 * (low + high)
-        if is_stable(simulate_pbvs_error(scenario, mid, t_end=t_end, exact_feedback=exact_feedback)):
+        if stable(mid):
             low = mid
         else:
             high = mid
@@ -254,21 +463,21 @@ def simulated_critical_gain(scenario: Scenario, *, low: float, high: float, iter
 def stability_report(scenario: Scenario, *, delays=(0, 1, 2, 3), simulate=(0, 1), iterations: int = 5,
                      t_end: float = 2.5) -> dict:
     """Predicted and (for the delays in ``simulate``) simulated critical gains of a scenario's visual loop:
-    PBVS-PI ("pbvs_track") or the IBVS place servo ("look_and_move", predictions only so far).
+    PBVS-PI ("pbvs_track") or the IBVS place servo ("look_and_move").
 
-    Simulated: bisection on the full Diagram with exact feedback (make_pbvs_diagram(exact_feedback=True)),
-    between 0.5x and 1.5x the prediction.
+    Simulated: bisection between 0.5x and 1.5x the prediction, on the full Diagram with exact feedback
+    (make_pbvs_diagram(exact_feedback=True)) for PBVS-PI, on :func:`make_place_servo_diagram` for the place
+    servo. The place servo is studied at the goal it servoes to first, before the probe
+    (``ibvs.hover_m + ibvs.probe_m`` over the seat), for the prediction as for the simulation.
     """
     if scenario.task not in ("pbvs_track", "look_and_move"):
         raise ValueError(f"task: the stability analysis covers 'pbvs_track' and 'look_and_move' scenarios "
                          f"(got {scenario.task!r})")
     ibvs = scenario.task == "look_and_move"
-    if ibvs:
-        simulate = ()  # no servo-only harness for the place servo yet: the predictions only
     rows = []
     for d in delays:
         s = apply_overrides(scenario, [f"cameras.delay_frames={d}"])
-        model = ibvs_loop_model(s) if ibvs else pbvs_loop_model(s)
+        model = ibvs_loop_model(s, hover_m=first_place_hover(s)) if ibvs else pbvs_loop_model(s)
         predicted = model.critical_gain()
         row = {"delay_frames": d, "delay_s": d / s.cameras.fps, "predicted_critical_gain": predicted,
                "gain": model.gain, "gain_margin": predicted / model.gain,
@@ -281,33 +490,27 @@ def stability_report(scenario: Scenario, *, delays=(0, 1, 2, 3), simulate=(0, 1)
         rows.append(row)
     return {"scenario_task": scenario.task, "fps": scenario.cameras.fps,
             "gain_name": "ibvs.gain (k of u = -k L+ e)" if ibvs else "pbvs_kp (Ki/Kp fixed)",
-            "simulation": "not yet for the place servo" if ibvs else
-            "full Diagram, exact feedback sampled at the captures and delayed like the camera", "rows": rows}
+            "simulation": "the place servo's Diagram (discrete plant, InnerLoop, IbvsController) on exact features"
+            if ibvs else "full Diagram, exact feedback", "feedback": "sampled at the captures and delayed like the "
+            "camera", "rows": rows}
 
 
-def ibvs_loop_model(scenario: Scenario) -> LoopModel:
+def ibvs_loop_model(scenario: Scenario, *, hover_m: float | None = None) -> LoopModel:
     """The linear sampled-data model of a "look_and_move" scenario's place servo at its goal (the shell hovering
-    ``ibvs.hover_m`` over its seat, after the probe), for the gain k of u = -k L+ e.
+    ``hover_m``, default ``ibvs.hover_m`` as after the probe, over its seat), for the gain k of u = -k L+ e.
 
     The arm and inner loop as for PBVS-PI; the error: the four marks of the carried shell (rigid with the tool
     at the nominal grasp) in both true cameras, normalised, against their place at the goal; the controller:
     the IbvsController's law (staged: its second stage, both tasks; or stacked) differentiated at the goal
     with the interaction matrix at the desired features, mapped to the tool through the believed X_WL.
     """
-    from eyehand.systems.ibvs_controller import LEFT_SIDE, RIGHT_SIDE
-    from eyehand.systems.supervisor import X_SG_GRASP
-    from eyehand.vision import parts
-    from eyehand.vision.camera_model import transform_points
-    from eyehand.vision.visual_servo import binocular_ibvs_twist
 
     if scenario.task != "look_and_move":
         raise ValueError(f"task: ibvs_loop_model models 'look_and_move' (got {scenario.task!r})")
     o = scenario.ibvs
-    X_Z = np.eye(4)
-    X_Z[2, 3] = o.hover_m
-    X_WS_goal = pose(scenario.X_WP).GetAsMatrix4() @ parts.X_PS_SEATED @ X_Z
-    X_WG_goal = X_WS_goal @ X_SG_GRASP.GetAsMatrix4()
-    A, B, J, _ = arm_linearization(scenario, RigidTransform(X_WG_goal))
+    X_WG_goal = place_servo_goal(scenario, o.hover_m if hover_m is None else hover_m)
+    X_WS_goal = X_WG_goal @ np.linalg.inv(X_SG_GRASP.GetAsMatrix4())
+    A, B, J, q_goal = arm_linearization(scenario, RigidTransform(X_WG_goal))
     n = J.shape[1]
     cell = make_cell_diagram(scenario)
     plant = cell.GetSubsystemByName("plant")
@@ -349,7 +552,8 @@ def ibvs_loop_model(scenario: Scenario) -> LoopModel:
     g = 1e-6
     D = np.column_stack([(law(g * e) - law(-g * e)) / (2 * g) for e in np.eye(16)])
     return LoopModel(A=A, B=B, C=C, T=1.0 / scenario.cameras.fps, tau=2 * DEFAULT_LATENCY_S,
-                     delay_frames=scenario.cameras.delay_frames, controller_of_gain=lambda k: k * D, gain=o.gain)
+                     delay_frames=scenario.cameras.delay_frames, controller_of_gain=lambda k: k * D, gain=o.gain,
+                     step=_plant_step(scenario, q_goal))
 
 
 def plot_eigenvalues(model: LoopModel, gains, delays=(0, 1, 2), *, gain_name: str = "k"):

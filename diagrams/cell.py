@@ -56,6 +56,7 @@ from pydrake.multibody.inverse_kinematics import InverseKinematics
 from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import (
     AddMultibodyPlant,
+    DiscreteContactApproximation,
     MultibodyPlant,
     MultibodyPlantConfig,
 )
@@ -169,10 +170,13 @@ def add_cell_models(plant: MultibodyPlant, scenario: Scenario) -> CellModels:
     return CellModels(arm, cup, table, phone, shell, target, board)
 
 
-def make_arm_control_plant(scenario: Scenario) -> MultibodyPlant:
+def make_arm_control_plant(scenario: Scenario, *, time_step: float = 0.0) -> MultibodyPlant:
     """A finalised plant of the arm, cup and any payload fixed to the tool (the chessboard at X_GK), with the
-    cell's joint order, for control and IK: the controller knows what the arm carries."""
-    plant = MultibodyPlant(0.0)
+    cell's joint order, for control and IK: the controller knows what the arm carries. Continuous by default;
+    with ``time_step`` > 0 discrete as the cell's plant is (SAP), for a model of the arm as simulated."""
+    plant = MultibodyPlant(time_step)
+    if time_step > 0:
+        plant.set_discrete_contact_approximation(DiscreteContactApproximation.kSap)
     parser = make_parser(plant)
     _, cup = add_arm_and_tool(plant, scenario, parser)
     if scenario.X_GK is not None:
@@ -232,12 +236,15 @@ def camera_intrinsics(scenario: Scenario) -> CameraIntrinsics:
     return CameraIntrinsics(c.width, c.height, c.fx, c.fy, c.cx, c.cy, c.q1, c.q2)
 
 
-def make_cell_diagram(scenario: Scenario, *, meshcat: Meshcat | None = None) -> Diagram:
+def make_cell_diagram(scenario: Scenario, *, meshcat: Meshcat | None = None, twist_only: bool = False) -> Diagram:
     """Builds the cell Diagram of ``scenario`` (see the module docstring for its exported ports).
 
     Args:
         scenario: a validated Scenario.
         meshcat: when given, a MeshcatVisualizer draws the scene in it.
+        twist_only: whatever the task, the arm takes its tool twist from the input ``arm.V_WG_command`` and the
+            suction stays off, as for task "pbvs_track": a servo studied apart from the Supervisor
+            (eyehand.diagrams.analysis).
 
     Returns:
         The Diagram, named "cell", with subsystems "plant", "scene_graph", "inner_loop", "suction_gripper",
@@ -263,7 +270,8 @@ def make_cell_diagram(scenario: Scenario, *, meshcat: Meshcat | None = None) -> 
     control_plant = make_arm_control_plant(scenario)
     q0 = solve_start_configuration(scenario, control_plant)
     plant.SetDefaultPositions(models.arm, q0)
-    command = {"pbvs_track": "twist", "look_and_move": "switched"}.get(scenario.task, "pose")
+    twist_only = twist_only or scenario.task == "pbvs_track"
+    command = "twist" if twist_only else {"look_and_move": "switched"}.get(scenario.task, "pose")
     inner_loop = builder.AddNamedSystem(
         "inner_loop", InnerLoop(control_plant, q_nominal=q0, command=command, gains=scenario.inner_loop))
     builder.Connect(plant.get_state_output_port(models.arm), inner_loop.arm_state_input_port())
@@ -279,10 +287,10 @@ def make_cell_diagram(scenario: Scenario, *, meshcat: Meshcat | None = None) -> 
     builder.Connect(gripper.spatial_forces_output_port(), plant.get_applied_spatial_force_input_port())
 
     supervisor = None
-    if scenario.task in ("hold", "calibrate", "pbvs_track"):
+    if twist_only or scenario.task in ("hold", "calibrate"):
         off = builder.AddNamedSystem("suction_off", ConstantVectorSource([0.0]))
         builder.Connect(off.get_output_port(), gripper.suction_command_input_port())
-        if scenario.task == "pbvs_track":
+        if twist_only:
             builder.ExportInput(inner_loop.V_WG_command_input_port(), "arm.V_WG_command")
         elif scenario.task == "hold":
             hold = builder.AddNamedSystem(

@@ -66,6 +66,35 @@ def zoh_discretize(A, B, T: float, tau: float = 0.0):
     return Phi, G_late, Phi_late @ G_early
 
 
+def stepped_discretize(F, G, h: float, T: float, tau: float = 0.0):
+    """:func:`zoh_discretize` for an arm that is itself discrete: x_{n+1} = F x_n + G u_n every step h (a
+    discrete plant), with u held over the camera period T and switched tau after the sample.
+
+    T and tau must be whole multiples of h (to 1e-6 of a step). Returns (Phi, Gamma0, Gamma1) with the same
+    meaning as :func:`zoh_discretize`: with F = e^{A h} and G = int_0^h e^{A s} ds B both give the same.
+    """
+    F, G = np.atleast_2d(np.asarray(F, float)), np.atleast_2d(np.asarray(G, float))
+    n = F.shape[0]
+    if F.shape != (n, n) or G.shape[0] != n:
+        raise StabilityError(f"F, G: expected F n x n and G with n rows (got {F.shape} and {G.shape})")
+    if not h > 0 or not T > 0:
+        raise StabilityError(f"h, T: the plant step and the sample period must be > 0 (got {h}, {T})")
+    if not 0 <= tau < T:
+        raise StabilityError(f"tau: the latency must be in [0, T) (got {tau} for T = {T})")
+    steps, late = T / h, tau / h
+    for name, value in (("T", steps), ("tau", late)):
+        if abs(value - round(value)) > 1e-6:
+            raise StabilityError(f"{name}: must be a whole number of plant steps h = {h} (got {value:.6g} steps)")
+    N, m = int(round(steps)), int(round(late))
+    powers = [np.eye(n)]
+    for _ in range(N):
+        powers.append(F @ powers[-1])
+    # x_N = F^N x_0 + sum_{j < m} F^(N-1-j) G u_{k-1} + sum_{j >= m} F^(N-1-j) G u_k
+    Gamma1 = sum((powers[N - 1 - j] @ G for j in range(m)), np.zeros_like(G))
+    Gamma0 = sum((powers[N - 1 - j] @ G for j in range(m, N)), np.zeros_like(G))
+    return powers[N], Gamma0, Gamma1
+
+
 def closed_loop_matrix(Phi, Gamma0, Gamma1, C, controller, d: int) -> np.ndarray:
     """The discrete closed loop's state matrix.
 

@@ -1,11 +1,20 @@
-"""The PBVS-PI loop's linear model, built from the project's own InnerLoop and arm at the goal."""
+"""The visual loops' linear models (PBVS-PI, the IBVS place servo), built from the project's own InnerLoop, arm
+and discrete plant at the goal, against simulations of their Diagrams."""
 
 import json
 
 import numpy as np
 import pytest
 
-from eyehand.diagrams.analysis import ibvs_loop_model, is_stable, pbvs_loop_model, simulate_pbvs_error
+from eyehand.diagrams.analysis import (
+    PLACE_SERVO_LIMIT_PX,
+    first_place_hover,
+    ibvs_loop_model,
+    is_stable,
+    pbvs_loop_model,
+    simulate_pbvs_error,
+    simulate_place_servo_error,
+)
 from eyehand.diagrams.scenario import load_scenario
 from eyehand.vision.stability import ideal_critical_gain
 
@@ -40,7 +49,8 @@ def test_the_model_predicts_where_the_simulated_loop_turns_unstable(delay):
     # Fed the target's exact pose at the capture instants, delayed like the camera (make_pbvs_diagram(
     # exact_feedback=True): the estimate's noise out of the loop), the full Diagram's loop (the discrete plant,
     # the InnerLoop, the controller, 20 Hz) is stable 10 % below the predicted critical Kp and unstable 10 % above
-    # it, with 0 and with 1 frame of delay (predicted 45.3 and 15.9; the issue's acceptance band is 10 %).
+    # it, with 0 and with 1 frame of delay (predicted 42.9 and 15.4; `eyehand analyze stability seed001-pbvs`
+    # bisects the simulated boundary to 40.9 and 14.2; the issue's acceptance band is 10 %).
     scenario = load_scenario("seed001-pbvs", [f"cameras.delay_frames={delay}"])
     predicted = pbvs_loop_model(scenario).critical_gain()
     assert is_stable(simulate_pbvs_error(scenario, 0.9 * predicted, t_end=2.5, exact_feedback=True))
@@ -60,10 +70,24 @@ def test_analyze_stability_writes_the_rows(tmp_path, capsys):
 
 def test_ibvs_place_servo_model():
     # The place servo of assembly-ibvs-eye-to-hand (staged, interaction at s*): its gain k = 3 is well inside,
-    # and the boundary falls with delay within 30 % of the ideal limit (measured 45.8, 16.1, 10.8, 8.2 /s).
+    # and the boundary falls with delay within 30 % of the ideal limit (measured 36.4, 14.7, 10.2, 7.9 /s).
     model = ibvs_loop_model(load_scenario("assembly-ibvs-eye-to-hand"))
     assert model.C.shape[0] == 16 and np.max(np.abs(model.eigenvalues())) < 1.0
     gains = [model.critical_gain(d) for d in range(4)]
     assert all(b < a for a, b in zip(gains, gains[1:], strict=False))
     for d, g in enumerate(gains):
         assert g == pytest.approx(ideal_critical_gain(model.T, d), rel=0.3)
+
+
+@pytest.mark.parametrize("delay", [0, 1])
+def test_the_place_servo_model_predicts_where_its_simulated_loop_turns_unstable(delay):
+    # The place servo's Diagram (discrete plant, InnerLoop, the IbvsController) on exact mark features sampled at
+    # the captures and delayed like the camera, at its first goal: stable 10 % below the predicted critical k,
+    # unstable 10 % above it (predicted 36.4 and 14.7 /s; bisection on simulation gives 37.0 and 15.4). Without
+    # the plant's 1 ms step in the model (a continuous arm: 45.8 and 16.1) the first check fails at d = 0.
+    scenario = load_scenario("assembly-ibvs-eye-to-hand", [f"cameras.delay_frames={delay}"])
+    model = ibvs_loop_model(scenario, hover_m=first_place_hover(scenario))
+    assert model.step is not None and model.step[2] == scenario.plant_time_step
+    predicted = model.critical_gain()
+    assert is_stable(simulate_place_servo_error(scenario, 0.9 * predicted), limit=PLACE_SERVO_LIMIT_PX)
+    assert not is_stable(simulate_place_servo_error(scenario, 1.1 * predicted), limit=PLACE_SERVO_LIMIT_PX)

@@ -10,6 +10,7 @@ from eyehand.vision.stability import (
     ideal_critical_gain,
     ideal_loop_eigenvalues,
     spectral_radius,
+    stepped_discretize,
     zoh_discretize,
 )
 
@@ -55,7 +56,20 @@ def test_pi_controller_state_is_in_the_loop():
         assert M.shape == (3, 3) and (spectral_radius(M) < 1) == stable
 
 
+def test_a_discrete_plant_stepped_over_the_period_matches_the_continuous_hold():
+    """F = e^{A h}, G = int e^{A s} ds B stepped 50 times with the switch after 4 steps is the exact hold over
+    T with tau = 4 h: the same (Phi, Gamma0, Gamma1) to rounding (1e-9)."""
+    rng = np.random.default_rng(3)
+    A, B = rng.normal(size=(4, 4)) - 3 * np.eye(4), rng.normal(size=(4, 2))
+    h, tau = 0.001, 0.004
+    F, G, _ = zoh_discretize(A, B, h)
+    for stepped, exact in zip(stepped_discretize(F, G, h, T, tau), zoh_discretize(A, B, T, tau), strict=True):
+        np.testing.assert_allclose(stepped, exact, atol=1e-9)
+
+
 def test_bad_inputs_are_named():
+    with pytest.raises(StabilityError, match="tau: must be a whole number"):
+        stepped_discretize(np.eye(1), np.eye(1), 0.001, T, tau=0.0025)
     with pytest.raises(StabilityError, match="T"):
         ideal_critical_gain(0.0, 1)
     with pytest.raises(StabilityError, match="d"):
