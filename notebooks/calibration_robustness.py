@@ -91,6 +91,7 @@ for factor in (0.8, 1.2):
     ax.semilogy(T * np.arange(1, len(errors) + 1), 1e3 * np.maximum(errors, 1e-6),
                 label=f"Kp = {factor:.1f} x {boundary:.1f} ({'stable' if stable else 'unstable'})")
     print(f"Kp = {factor * boundary:.1f} with 10 deg of hand-eye error: {'stable' if stable else 'unstable'}")
+    assert stable == (factor < 1), "the simulation disagrees with the predicted boundary"
 ax.set_xlabel("time (s)")
 ax.set_ylabel("target pose error (mm, with 0.1 m x rad)")
 ax.legend()

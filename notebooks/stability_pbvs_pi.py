@@ -127,6 +127,7 @@ for factor in (0.8, 1.2):
     ax.semilogy(model.T * np.arange(1, len(errors) + 1), 1e3 * np.maximum(errors, 1e-6),
                 label=f"Kp = {factor:.1f} x {critical:.1f} ({'stable' if stable else 'unstable'})")
     print(f"Kp = {factor * critical:.1f}: {'stable' if stable else 'unstable'}")
+    assert stable == (factor < 1), "the simulation disagrees with the predicted boundary"
 ax.set_xlabel("time (s)")
 ax.set_ylabel("target pose error (mm, with 0.1 m x rad)")
 ax.legend()
