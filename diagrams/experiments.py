@@ -26,7 +26,9 @@ import numpy as np
 from eyehand.vision.free_camera import pose_from_translation_theta_u, servo
 
 EXPERIMENTS = {"vs-canonical": "the classic visual servoing cases on a free-flying camera (ViSP's 4-point IBVS, "
-                               "90 and 180 deg about the optical axis, interaction-matrix choices, PBVS)"}
+                               "90 and 180 deg about the optical axis, interaction-matrix choices, PBVS)",
+               "seed000-workspace": "eye-to-hand against eye-in-hand: stereo precision and usable workspace over the "
+                                    "table, and the height at which the eye-in-hand pair loses binocular overlap"}
 VISP_ITERATIONS = 191  # ViSP's tutorial-ibvs-4pts, current interaction matrix
 
 
@@ -126,4 +128,8 @@ def _plots(runs, out: Path) -> None:
 def run_experiment(name: str, out: Path) -> dict:
     if name not in EXPERIMENTS:
         raise ValueError(f"experiment: {name!r} is not one of {', '.join(EXPERIMENTS)}")
+    if name == "seed000-workspace":
+        from eyehand.diagrams.workspace import seed000_workspace
+
+        return seed000_workspace(out)
     return vs_canonical(out)
