@@ -26,6 +26,7 @@ from eyehand.diagrams.cell import camera_mounting, cell_models, export_outputs_o
 from eyehand.diagrams.perception import DEFAULT_LATENCY_S, add_perception
 from eyehand.diagrams.scenario import Scenario, pose
 from eyehand.systems.ibvs_controller import IbvsController
+from eyehand.systems.kinematic_target_planner import KinematicTargetPlanner
 from eyehand.systems.look_then_move_planner import LookThenMovePlanner
 from eyehand.systems.pbvs_pi_controller import PbvsPiController
 from eyehand.systems.relative_pose import RelativePose
@@ -132,6 +133,9 @@ def make_pbvs_diagram(scenario: Scenario, *, meshcat: Meshcat | None = None, exa
         X_CO_desired=pose(scenario.X_CO_desired), X_GC=X_GL, Kp=scenario.pbvs_kp, Ki=scenario.pbvs_ki,
         period_s=period, offset_s=2 * DEFAULT_LATENCY_S))
     if exact_feedback:
+        if scenario.target_motion is not None:
+            raise ValueError("target_motion: exact_feedback reads the target's body in the plant; a moving target "
+                             "is not one (leave target_motion out to analyse the loop)")
         plant = cell.GetSubsystemByName("plant")
         models = cell_models(cell)
         flange = plant.GetFrameByName("flange", models.arm).body()
@@ -165,6 +169,41 @@ def make_pbvs_diagram(scenario: Scenario, *, meshcat: Meshcat | None = None, exa
     return diagram
 
 
+def make_target_look_then_move_diagram(scenario: Scenario, *, meshcat: Meshcat | None = None) -> Diagram:
+    """Seed 001's "kinematics alone" (task "target_look_then_move"), the approach its PI control is compared
+    with: the dot target's planar pose from the left camera during the look (``supervisor.look_time``), taken
+    through the believed eye-hand relation X_GL (:func:`eyehand.diagrams.beliefs.believed_calibration`) to the
+    tool pose that would put the target at ``X_CO_desired``; the InnerLoop in pose mode then moves there, open
+    loop (KinematicTargetPlanner).
+
+    Exported ports: the cell's outputs, and ``kinematic.X_WG_command`` (the tool pose commanded),
+    ``kinematic.looked`` (1 once the look gave it), ``perception.X_LO_hat``, ``perception.target_valid``.
+    """
+    if scenario.task != "target_look_then_move":
+        raise ValueError(f"task: make_target_look_then_move_diagram builds 'target_look_then_move' "
+                         f"(got {scenario.task!r})")
+    builder = DiagramBuilder()
+    cell = builder.AddNamedSystem("cell", make_cell_diagram(scenario, meshcat=meshcat))
+    rig, X_EL_believed, _ = believed_calibration(cell, scenario)
+    perception = add_perception(builder, cell, scenario, calibration=rig)
+    planner = builder.AddNamedSystem("kinematic", KinematicTargetPlanner(
+        X_CO_desired=pose(scenario.X_CO_desired), X_GC=tool_to_camera(cell, X_EL_believed),
+        period_s=1.0 / scenario.cameras.fps, offset_s=2 * DEFAULT_LATENCY_S,
+        look_until_s=scenario.supervisor.look_time))
+    builder.Connect(perception.target_pose.X_CO_hat_output_port(), planner.X_CO_hat_input_port())
+    builder.Connect(perception.target_pose.valid_output_port(), planner.valid_input_port())
+    builder.Connect(cell.GetOutputPort("arm.X_WG"), planner.X_WG_input_port())
+    builder.Connect(planner.X_WG_command_output_port(), cell.GetInputPort("arm.X_WG_command"))
+    export_outputs_of(builder, cell)
+    builder.ExportOutput(planner.X_WG_command_output_port(), "kinematic.X_WG_command")
+    builder.ExportOutput(planner.looked_output_port(), "kinematic.looked")
+    builder.ExportOutput(perception.target_pose.X_CO_hat_output_port(), "perception.X_LO_hat")
+    builder.ExportOutput(perception.target_pose.valid_output_port(), "perception.target_valid")
+    diagram = builder.Build()
+    diagram.set_name("target_look_then_move")
+    return diagram
+
+
 def tool_to_camera(cell: Diagram, X_BL: RigidTransform) -> RigidTransform:
     """X_GL of an eye-in-hand camera mounted at X_BL on the flange body B (the cup is welded to the flange)."""
     plant = cell.GetSubsystemByName("plant")
@@ -181,4 +220,6 @@ def make_task_diagram(scenario: Scenario, *, meshcat: Meshcat | None = None) -> 
         return make_assembly_diagram(scenario, meshcat=meshcat)
     if scenario.task == "pbvs_track":
         return make_pbvs_diagram(scenario, meshcat=meshcat)
+    if scenario.task == "target_look_then_move":
+        return make_target_look_then_move_diagram(scenario, meshcat=meshcat)
     return make_cell_diagram(scenario, meshcat=meshcat)

@@ -42,12 +42,14 @@ import os
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.geometry import (
+    GeometryInstance,
     MakeRenderEngineGl,
     MakeRenderEngineVtk,
     Meshcat,
     MeshcatVisualizer,
     RenderEngineGlParams,
     RenderEngineVtkParams,
+    Role,
     SceneGraph,
     kHasRenderEngineGl,
 )
@@ -69,6 +71,7 @@ from eyehand.diagrams.scenario import Scenario, pose
 from eyehand.models import models_dir
 from eyehand.systems.body_pose import BodyPose
 from eyehand.systems.inner_loop import InnerLoop
+from eyehand.systems.moving_target import MovingTarget
 from eyehand.systems.stereo_camera import CameraIntrinsics, StereoCamera
 from eyehand.systems.suction_gripper import SuctionGripper, SuctionTarget
 from eyehand.systems.supervisor import X_SG_GRASP, Supervisor
@@ -156,7 +159,7 @@ def add_cell_models(plant: MultibodyPlant, scenario: Scenario) -> CellModels:
         plant.SetDefaultFloatingBaseBodyPose(plant.GetBodyByName("phone_body", phone), pose(scenario.X_WP))
     plant.SetDefaultFloatingBaseBodyPose(plant.GetBodyByName("back_shell", shell), pose(scenario.X_WS))
     target = board = None
-    if scenario.X_WO is not None:
+    if scenario.X_WO is not None and scenario.target_motion is None:  # a moving target is drawn by MovingTarget
         target = parser.AddModels(url="package://eyehand/dot_target.sdf")[0]
         plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("dot_target", target), pose(scenario.X_WO))
     if scenario.X_WK is not None or scenario.X_GK is not None:
@@ -167,6 +170,42 @@ def add_cell_models(plant: MultibodyPlant, scenario: Scenario) -> CellModels:
         else:
             plant.WeldFrames(plant.GetFrameByName("G", cup), K, pose(scenario.X_GK))
     return CellModels(arm, cup, table, phone, shell, target, board)
+
+
+def model_geometries(url: str, body: str) -> list[GeometryInstance]:
+    """The visual geometry of one body of a model file, posed in the body frame, with its perception and
+    illustration properties: what SceneGraph would get from the plant, for a body the plant does not hold."""
+    plant, scene_graph = MultibodyPlant(0.0), SceneGraph()
+    plant.RegisterAsSourceForSceneGraph(scene_graph)
+    make_parser(plant).AddModels(url=url)
+    plant.Finalize()
+    inspector = scene_graph.model_inspector()
+    geometries = []
+    for geometry_id in inspector.GetGeometries(plant.GetBodyFrameIdOrThrow(plant.GetBodyByName(body).index()),
+                                               Role.kPerception):
+        instance = GeometryInstance(inspector.GetPoseInFrame(geometry_id), inspector.GetShape(geometry_id),
+                                    inspector.GetName(geometry_id))
+        instance.set_perception_properties(inspector.GetPerceptionProperties(geometry_id))
+        illustration = inspector.GetIllustrationProperties(geometry_id)
+        if illustration is not None:
+            instance.set_illustration_properties(illustration)
+        geometries.append(instance)
+    return geometries
+
+
+def target_pose(diagram: Diagram, context) -> RigidTransform:
+    """The dot target's true pose X_WO at ``context`` (the root context of ``diagram``, a cell or a Diagram
+    holding one): welded in the plant, or moved by the cell's MovingTarget."""
+    cell = cell_of(diagram)
+    if cell.HasSubsystemNamed("moving_target"):
+        target = cell.GetSubsystemByName("moving_target")
+        return target.X_WO_output_port().Eval(target.GetMyContextFromRoot(context))
+    models = cell_models(cell)
+    if models.target is None:
+        raise ValueError("X_WO: this cell has no dot target")
+    plant = cell.GetSubsystemByName("plant")
+    return plant.EvalBodyPoseInWorld(plant.GetMyContextFromRoot(context),
+                                     plant.GetBodyByName("dot_target", models.target))
 
 
 def make_arm_control_plant(scenario: Scenario) -> MultibodyPlant:
@@ -279,7 +318,7 @@ def make_cell_diagram(scenario: Scenario, *, meshcat: Meshcat | None = None) -> 
     builder.Connect(gripper.spatial_forces_output_port(), plant.get_applied_spatial_force_input_port())
 
     supervisor = None
-    if scenario.task in ("hold", "calibrate", "pbvs_track"):
+    if scenario.task in ("hold", "calibrate", "pbvs_track", "target_look_then_move"):
         off = builder.AddNamedSystem("suction_off", ConstantVectorSource([0.0]))
         builder.Connect(off.get_output_port(), gripper.suction_command_input_port())
         if scenario.task == "pbvs_track":
@@ -288,7 +327,7 @@ def make_cell_diagram(scenario: Scenario, *, meshcat: Meshcat | None = None) -> 
             hold = builder.AddNamedSystem(
                 "hold_pose", ConstantValueSource(AbstractValue.Make(pose(scenario.X_WG_start))))
             builder.Connect(hold.get_output_port(), inner_loop.X_WG_command_input_port())
-        else:
+        else:  # calibrate and target_look_then_move: a procedure or a planner gives the tool pose
             builder.ExportInput(inner_loop.X_WG_command_input_port(), "arm.X_WG_command")
     else:
         params = scenario.supervisor
@@ -316,6 +355,14 @@ def make_cell_diagram(scenario: Scenario, *, meshcat: Meshcat | None = None) -> 
             builder.Connect(supervisor.twist_active_output_port(), inner_loop.twist_active_input_port())
             builder.ExportInput(inner_loop.V_WG_command_input_port(), "arm.V_WG_command")
             builder.ExportInput(supervisor.servo_converged_input_port(), "supervisor.servo_converged")
+
+    if scenario.target_motion is not None:
+        m = scenario.target_motion
+        target = builder.AddNamedSystem("moving_target", MovingTarget(
+            scene_graph, model_geometries("package://eyehand/dot_target.sdf", "dot_target"), X_WO=pose(scenario.X_WO),
+            amplitude=m.amplitude(), frequency_hz=m.frequency_hz, phase_rad=m.phase_rad(), ramp_s=m.ramp_s,
+            name="dot_target"))
+        builder.Connect(target.geometry_pose_output_port(), scene_graph.get_source_pose_port(target.source_id))
 
     if scenario.cameras.enabled:
         add_renderer(scene_graph, choose_renderer(scenario.cameras.renderer))

@@ -26,7 +26,7 @@ import sys
 from pathlib import Path
 
 from eyehand.diagrams.calibrate_cli import add_calibrate_parser
-from eyehand.diagrams.scenario import ScenarioError, builtin_scenarios, load_scenario
+from eyehand.diagrams.scenario import TARGET_TASKS, ScenarioError, builtin_scenarios, load_scenario
 from eyehand.diagrams.sweep_cli import add_bench_sweep_parser, add_sweep_parser
 
 
@@ -74,7 +74,7 @@ def _cmd_run(args) -> int:
         print(f"{args.scenario}: calibration {'succeeded' if report['success'] else 'did not succeed'}; "
               f"wrote {out / 'report.json'} and the calibration files")
         return 0
-    if scenario.task == "pbvs_track":
+    if scenario.task in TARGET_TASKS:
         print(f"{args.scenario}: target held at {report['final_pose_error_mm']:.3f} mm, "
               f"{report['final_pose_error_deg']:.3f} deg from its desired pose in the camera; wrote {out}")
         return 0

@@ -14,19 +14,46 @@ vs-canonical
     - A pure rotation about the optical axis of 90 deg (IBVS retreats along the axis, then converges: the
       retreat distance is reported) and of 180 deg (IBVS with the current matrix retreats without end and fails;
       PBVS succeeds).
+
+seed001-stationary
+    Seed 001 Figs 6-9 on the seed001-pbvs scenario (PA-10-like arm, eye-in-hand, nine-dot target fixed on the
+    table, desired target pose (0, 0, 300 mm), RPY (0, 0, 0) in the seed's frames): "kinematics alone" (task
+    target_look_then_move: the target's planar pose from one look, through the believed eye-hand relation, the
+    tool moved there open loop) against PI visual control in the camera frame (task pbvs_track), each with the
+    exact eye-hand relation and with one 10 mm / 3 deg off (``calibration_error.hand_eye_mm``, ``_deg``;
+    directions from the scenario's seed, recorded). The error plotted is the target's true pose in the camera
+    against the desired one.
+
+seed001-moving
+    Seed 001 Figs 10-11 on the seed001-moving scenario: the target moved as a hand would (its
+    ``target_motion``, eyehand.vision.target_motion), rendered where it is, the arm keeping it at the desired
+    pose with the PI law. Reports the maximum position and orientation tracking errors (overall and per axis)
+    beside the paper's 35.5 mm (X) and 16.5 deg (pitch), and the error a camera standing still would have seen.
+
+Errors (both seed 001 experiments): position p_CO - p_COd in the camera frame (mm); orientation the roll,
+pitch, yaw (about the camera's x, y, z) of R_CO R_COd^T, which is the seed's R_CT for its target frame T (ours,
+O, has +z towards the camera: T = O turned half a turn about x) (deg), and its angle.
 """
 
 from __future__ import annotations
 
 import json
+import time
 from pathlib import Path
 
 import numpy as np
 
 from eyehand.vision.free_camera import pose_from_translation_theta_u, servo
+from eyehand.vision.resolved_rate import rotation_log
+from eyehand.vision.stereo import fixed_angles_xyz
+from eyehand.vision.target_motion import AXES
 
 EXPERIMENTS = {"vs-canonical": "the classic visual servoing cases on a free-flying camera (ViSP's 4-point IBVS, "
-                               "90 and 180 deg about the optical axis, interaction-matrix choices, PBVS)"}
+                               "90 and 180 deg about the optical axis, interaction-matrix choices, PBVS)",
+               "seed001-stationary": "seed 001 Figs 6-9: kinematics alone vs PI visual control, fixed target, "
+                                     "exact and 10 mm / 3 deg eye-hand relation",
+               "seed001-moving": "seed 001 Figs 10-11: PI visual control keeps a hand-moved target at "
+                                 "(0, 0, 300 mm); maximum tracking errors"}
 VISP_ITERATIONS = 191  # ViSP's tutorial-ibvs-4pts, current interaction matrix
 
 
@@ -123,7 +150,242 @@ def _plots(runs, out: Path) -> None:
         plt.close(fig)
 
 
-def run_experiment(name: str, out: Path) -> dict:
+HAND_EYE_ERROR = {"calibration_error.hand_eye_mm": 10.0, "calibration_error.hand_eye_deg": 3.0}
+STATIONARY_RUNS = {  # name: (task, eye-hand relation accurate, the paper's figure)
+    "kinematics_accurate": ("target_look_then_move", True, "Fig. 6"),
+    "kinematics_inaccurate": ("target_look_then_move", False, "Fig. 7"),
+    "pi_accurate": ("pbvs_track", True, "Fig. 8"),
+    "pi_inaccurate": ("pbvs_track", False, "Fig. 9"),
+}
+PAPER_MOVING = {"max_position_error_mm": 35.5, "position_axis": "x", "max_orientation_error_deg": 16.5,
+                "orientation_axis": "pitch"}
+RECORD_PERIOD_S = 0.01
+
+
+def relative_pose_error(X_CO: np.ndarray, X_CO_desired: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+    """(p_CO - p_COd (mm, 3), roll, pitch, yaw of R_CO R_COd^T (deg, 3), its rotation angle (deg))."""
+    R = X_CO[:3, :3] @ X_CO_desired[:3, :3].T
+    return (1e3 * (X_CO[:3, 3] - X_CO_desired[:3, 3]), np.degrees(fixed_angles_xyz(R)),
+            float(np.degrees(np.linalg.norm(rotation_log(R)))))
+
+
+def track_relative_pose(scenario) -> dict:
+    """Simulates ``scenario`` (a seed 001 task) for ``t_max`` and records, every 10 ms, the target's true pose
+    error in the left camera (true camera and target poses at that instant), and the estimate's validity.
+
+    Returns arrays ``t`` (s), ``position_mm`` (N x 3), ``rpy_deg`` (N x 3), ``angle_deg`` (N), ``valid`` (N),
+    ``still_position_mm``, ``still_rpy_deg``, ``still_angle_deg`` (the error a camera held at its start pose
+    would see), ``camera_lag_mm`` (N, the camera's distance from where it should be, X_WO X_COd^-1) and
+    ``camera_goal_travel_mm`` (N, how far that place is from where it was at the start), ``wall_time_s`` and
+    ``calibration_error`` (what the controller believed, as run reports it).
+    """
+    from eyehand.diagrams.assembly import make_task_diagram
+    from eyehand.diagrams.beliefs import believed_calibration
+    from eyehand.diagrams.cell import camera_mounting, cell_models, cell_of, make_simulator, target_pose
+    from eyehand.diagrams.scenario import pose
+
+    start = time.perf_counter()
+    diagram = make_task_diagram(scenario)
+    simulator = make_simulator(diagram)
+    context = simulator.get_mutable_context()
+    cell = cell_of(diagram)
+    plant = cell.GetSubsystemByName("plant")
+    models = cell_models(cell)
+    flange = plant.GetFrameByName("flange", models.arm).body()
+    _, X_BL, _ = camera_mounting(plant, cell.GetSubsystemByName("scene_graph"), models, scenario)
+    X_COd = pose(scenario.X_CO_desired).GetAsMatrix4()
+    valid_port = diagram.GetOutputPort("perception.target_valid")
+    columns = {key: [] for key in ("t", "position_mm", "rpy_deg", "angle_deg", "valid", "still_position_mm",
+                                   "still_rpy_deg", "still_angle_deg", "camera_lag_mm", "camera_goal_travel_mm")}
+    p_WCd_start = None
+    X_LW_start = None
+    steps = int(round(scenario.t_max / RECORD_PERIOD_S))
+    for k in range(steps + 1):
+        if k:
+            simulator.AdvanceTo(k * RECORD_PERIOD_S)
+        X_WL = (plant.EvalBodyPoseInWorld(plant.GetMyContextFromRoot(context), flange) @ X_BL).GetAsMatrix4()
+        X_WO = target_pose(diagram, context).GetAsMatrix4()
+        X_LW_start = np.linalg.inv(X_WL) if X_LW_start is None else X_LW_start
+        for prefix, X_LW in (("", np.linalg.inv(X_WL)), ("still_", X_LW_start)):
+            p, rpy, angle = relative_pose_error(X_LW @ X_WO, X_COd)
+            columns[f"{prefix}position_mm"].append(p)
+            columns[f"{prefix}rpy_deg"].append(rpy)
+            columns[f"{prefix}angle_deg"].append(angle)
+        # Where the camera should be (X_WO X_COd^-1): how far it is from there, how far that is from the start.
+        p_WCd = (X_WO @ np.linalg.inv(X_COd))[:3, 3]
+        p_WCd_start = p_WCd if p_WCd_start is None else p_WCd_start
+        columns["camera_lag_mm"].append(1e3 * float(np.linalg.norm(X_WL[:3, 3] - p_WCd)))
+        columns["camera_goal_travel_mm"].append(1e3 * float(np.linalg.norm(p_WCd - p_WCd_start)))
+        columns["t"].append(context.get_time())
+        columns["valid"].append(float(valid_port.Eval(context)[0]))
+    run = {key: np.array(value) for key, value in columns.items()}
+    run["wall_time_s"] = time.perf_counter() - start
+    run["calibration_error"] = believed_calibration(cell, scenario)[2]
+    return run
+
+
+def _scenario(name: str, overrides: dict, t_max: float | None):
+    from eyehand.diagrams.scenario import load_scenario
+
+    items = dict(overrides, **({"t_max": t_max} if t_max is not None else {}))
+    return load_scenario(name, [f"{key}={value}" for key, value in items.items()])
+
+
+def _lost(run: dict) -> int:
+    """Samples without a valid target estimate after the first one (the first arrives 1 ms after t = 0)."""
+    seen = np.flatnonzero(run["valid"] > 0.5)
+    return int(np.sum(run["valid"][seen[0]:] < 0.5)) if len(seen) else len(run["valid"])
+
+
+def _final(run: dict) -> dict:
+    """The errors at the end of a run: norms, per axis, and the largest over its last 0.5 s."""
+    tail = run["t"] >= run["t"][-1] - 0.5
+    p, rpy = run["position_mm"], run["rpy_deg"]
+    return {"final_position_error_mm": float(np.linalg.norm(p[-1])),
+            "final_orientation_error_deg": float(run["angle_deg"][-1]),
+            "final_position_error_xyz_mm": p[-1].tolist(), "final_orientation_error_rpy_deg": rpy[-1].tolist(),
+            "last_0.5s_max_position_error_mm": float(np.max(np.linalg.norm(p[tail], axis=1))),
+            "last_0.5s_max_orientation_error_deg": float(np.max(run["angle_deg"][tail]))}
+
+
+def seed001_stationary(out: Path, *, t_max: float | None = None, runs=tuple(STATIONARY_RUNS)) -> dict:
+    """Seed 001 Figs 6-9 (see the module docstring); ``t_max`` shortens every run (default the scenario's 5 s),
+    ``runs`` picks some of STATIONARY_RUNS."""
+    unknown = set(runs) - set(STATIONARY_RUNS)
+    if unknown:
+        raise ValueError(f"runs: {sorted(unknown)} not among {', '.join(STATIONARY_RUNS)}")
+    start = time.perf_counter()
+    rows, series = {}, {}
+    for name in runs:
+        task, accurate, figure = STATIONARY_RUNS[name]
+        scenario = _scenario("seed001-pbvs", dict({"task": task}, **({} if accurate else HAND_EYE_ERROR)), t_max)
+        run = track_relative_pose(scenario)
+        series[name] = run
+        rows[name] = {"task": task, "paper_figure": figure, "eye_hand_error": run["calibration_error"]["hand_eye"],
+                      **_final(run),
+                      "target_lost_samples": _lost(run), "sim_time_s": float(run["t"][-1]),
+                      "wall_time_s": run["wall_time_s"]}
+    report = {"experiment": "seed001-stationary", "scenario": "seed001-pbvs",
+              "desired_X_CO": "(0, 0, 300 mm), RPY (0, 0, 0) in the seed's frames", "eye_hand_error_injected":
+              HAND_EYE_ERROR, "runs": rows, "wall_time_s": time.perf_counter() - start}
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "report.json").write_text(json.dumps(report, indent=2) + "\n")
+    lines = ["# seed001-stationary: kinematics alone vs PI visual control, fixed target (seed 001 Figs 6-9)", "",
+             "The target's true pose in the camera against (0, 0, 300 mm), RPY (0, 0, 0); inaccurate = the believed "
+             f"eye-hand relation {HAND_EYE_ERROR['calibration_error.hand_eye_mm']:g} mm / "
+             f"{HAND_EYE_ERROR['calibration_error.hand_eye_deg']:g} deg off. The paper gives these as plots only "
+             "(no numbers): kinematics degrades with the eye-hand error, PI control does not.", "",
+             "| run | paper | paper's finding | final position error (mm) | final orientation error (deg) |",
+             "|---|---|---|---|---|"]
+    finding = {"kinematics_accurate": "converges", "kinematics_inaccurate": "offset by the eye-hand error",
+               "pi_accurate": "converges", "pi_inaccurate": "unaffected by the eye-hand error"}
+    for name, row in rows.items():
+        lines.append(f"| {name} | {row['paper_figure']} | {finding[name]} | {row['final_position_error_mm']:.2f} | "
+                     f"{row['final_orientation_error_deg']:.2f} |")
+    (out / "summary.md").write_text("\n".join(lines) + "\n")
+    for name, run in series.items():
+        title = f"{name.replace('_', ', ')} eye-hand relation ({STATIONARY_RUNS[name][2]} of seed 001)"
+        _plot_pose_error(run, out / f"{name}.png", title)
+    return report
+
+
+def seed001_moving(out: Path, *, t_max: float | None = None) -> dict:
+    """Seed 001 Figs 10-11 (see the module docstring); ``t_max`` shortens the run (default the scenario's)."""
+    scenario = _scenario("seed001-moving", {}, t_max)
+    run = track_relative_pose(scenario)
+    p, rpy = np.abs(run["position_mm"]), np.abs(run["rpy_deg"])
+    still_p = np.abs(run["still_position_mm"])
+    m = scenario.target_motion
+    report = {
+        "experiment": "seed001-moving", "scenario": "seed001-moving",
+        "max_position_error_mm": float(np.max(np.linalg.norm(run["position_mm"], axis=1))),
+        "max_orientation_error_deg": float(np.max(run["angle_deg"])),
+        "max_position_error_axis_mm": dict(zip("xyz", np.max(p, axis=0).tolist(), strict=True)),
+        "max_orientation_error_axis_deg": dict(zip(AXES[3:], np.max(rpy, axis=0).tolist(), strict=True)),
+        "paper": PAPER_MOVING,
+        "still_camera_max_position_error_mm": float(np.max(np.linalg.norm(run["still_position_mm"], axis=1))),
+        "still_camera_max_orientation_error_deg": float(np.max(run["still_angle_deg"])),
+        "still_camera_max_position_error_axis_mm": dict(zip("xyz", np.max(still_p, axis=0).tolist(), strict=True)),
+        "max_camera_lag_mm": float(np.max(run["camera_lag_mm"])),
+        "max_camera_goal_travel_mm": float(np.max(run["camera_goal_travel_mm"])),
+        "target_lost_samples": _lost(run),
+        "target_motion": {"X_WO_rest_m": scenario.X_WO.translation.tolist(), "amplitude_m": m.amplitude_m,
+                          "amplitude_deg": m.amplitude_deg, "frequency_hz": m.frequency_hz,
+                          "phase_deg": m.phase_deg, "ramp_s": m.ramp_s,
+                          "law": "offset_i(t) = s(t / ramp_s) a_i sin(2 pi f_i t + phase_i), s minimum jerk, "
+                                 "X_WO(t) = X_WO [Rz(yaw) Ry(pitch) Rx(roll), (x, y, z)]"},
+        "gains": {"Kp": scenario.pbvs_kp, "Ki": scenario.pbvs_ki}, "fps": scenario.cameras.fps,
+        "sim_time_s": float(run["t"][-1]), "wall_time_s": run["wall_time_s"],
+    }
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "report.json").write_text(json.dumps(report, indent=2) + "\n")
+    axis_p = max(report["max_position_error_axis_mm"], key=report["max_position_error_axis_mm"].get)
+    axis_r = max(report["max_orientation_error_axis_deg"], key=report["max_orientation_error_axis_deg"].get)
+    lines = ["# seed001-moving: PI visual control keeps a hand-moved target at (0, 0, 300 mm) (seed 001 Figs 10-11)",
+             "", f"Target motion: {m.amplitude_m} m, {m.amplitude_deg} deg (x y z, roll pitch yaw), "
+             f"{m.frequency_hz} Hz, faded in over {m.ramp_s} s; Kp {scenario.pbvs_kp}, Ki {scenario.pbvs_ki}, "
+             f"{scenario.cameras.fps:g} Hz camera; {report['sim_time_s']:.1f} s simulated.", "",
+             "| figure | paper | ours | a camera standing still |", "|---|---|---|---|",
+             f"| max position error, largest axis (Fig. 10) | 35.5 mm (x) | "
+             f"{report['max_position_error_axis_mm'][axis_p]:.1f} mm ({axis_p}) | "
+             f"{report['still_camera_max_position_error_axis_mm'][axis_p]:.1f} mm ({axis_p}) |",
+             f"| max position error, x | 35.5 mm | {report['max_position_error_axis_mm']['x']:.1f} mm | "
+             f"{report['still_camera_max_position_error_axis_mm']['x']:.1f} mm |",
+             f"| max orientation error, largest axis (Fig. 11) | 16.5 deg (pitch) | "
+             f"{report['max_orientation_error_axis_deg'][axis_r]:.1f} deg ({axis_r}) | |",
+             f"| max orientation error, pitch | 16.5 deg | {report['max_orientation_error_axis_deg']['pitch']:.1f} deg"
+             " | |",
+             f"| max position error, norm | | {report['max_position_error_mm']:.1f} mm | "
+             f"{report['still_camera_max_position_error_mm']:.1f} mm |",
+             f"| max orientation error, angle | | {report['max_orientation_error_deg']:.1f} deg | "
+             f"{report['still_camera_max_orientation_error_deg']:.1f} deg |",
+             f"| camera's max distance from where it should be | | {report['max_camera_lag_mm']:.1f} mm | "
+             f"{report['max_camera_goal_travel_mm']:.1f} mm |",
+             f"| samples without a target estimate | | {report['target_lost_samples']} | |"]
+    (out / "summary.md").write_text("\n".join(lines) + "\n")
+    _plot_pose_error(run, out / "tracking_error.png", "moving target, PI control (Figs. 10-11 of seed 001)",
+                     still=True)
+    return report
+
+
+def _plot_pose_error(run: dict, path: Path, title: str, *, still: bool = False) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(2, 1, figsize=(8, 6.5), sharex=True)
+    t = run["t"]
+    for k, axis in enumerate("xyz"):
+        line, = axes[0].plot(t, run["position_mm"][:, k], label=axis)
+        if still:
+            axes[0].plot(t, run["still_position_mm"][:, k], color=line.get_color(), ls=":", lw=0.8,
+                         label=f"{axis}, camera standing still")
+    for k, axis in enumerate(AXES[3:]):
+        line, = axes[1].plot(t, run["rpy_deg"][:, k], label=axis)
+        if still:
+            axes[1].plot(t, run["still_rpy_deg"][:, k], color=line.get_color(), ls=":", lw=0.8,
+                         label=f"{axis}, camera standing still")
+    axes[0].set_ylabel("target position error in camera (mm)")
+    axes[1].set_ylabel("target orientation error (deg)")
+    axes[1].set_xlabel("time (s)")
+    axes[0].set_title(title)
+    for ax in axes:
+        ax.axhline(0.0, color="0.7", lw=0.6)
+        ax.legend(fontsize=7, ncol=2)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def run_experiment(name: str, out: Path, *, t_max: float | None = None) -> dict:
+    """Runs experiment ``name`` into ``out``; ``t_max`` shortens the seed 001 experiments' runs (s)."""
     if name not in EXPERIMENTS:
         raise ValueError(f"experiment: {name!r} is not one of {', '.join(EXPERIMENTS)}")
+    if t_max is not None and not t_max > 0:
+        raise ValueError(f"t_max: must be > 0 (got {t_max})")
+    if name == "seed001-stationary":
+        return seed001_stationary(out, t_max=t_max)
+    if name == "seed001-moving":
+        return seed001_moving(out, t_max=t_max)
     return vs_canonical(out)

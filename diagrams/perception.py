@@ -45,7 +45,14 @@ from pydrake.geometry import Meshcat
 from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.primitives import ConstantValueSource
 
-from eyehand.diagrams.cell import camera_intrinsics, camera_mounting, cell_models, export_outputs_of, make_cell_diagram
+from eyehand.diagrams.cell import (
+    camera_intrinsics,
+    camera_mounting,
+    cell_models,
+    export_outputs_of,
+    make_cell_diagram,
+    target_pose,
+)
 from eyehand.diagrams.scenario import Scenario
 from eyehand.systems.feature_extractor import FeatureExtractor
 from eyehand.systems.planar_pose_estimator import PlanarPoseEstimator
@@ -163,10 +170,10 @@ def true_poses(diagram: Diagram, context) -> dict[str, np.ndarray]:
     plant_context = plant.GetMyContextFromRoot(context)
     models = cell_models(cell)
     out = {}
-    for key, body, instance in (("X_WS", "back_shell", models.shell), ("X_WP", "phone_body", models.phone),
-                                ("X_WO", "dot_target", models.target)):
-        if instance is not None:
-            out[key] = plant.EvalBodyPoseInWorld(plant_context, plant.GetBodyByName(body, instance)).GetAsMatrix4()
+    for key, body, instance in (("X_WS", "back_shell", models.shell), ("X_WP", "phone_body", models.phone)):
+        out[key] = plant.EvalBodyPoseInWorld(plant_context, plant.GetBodyByName(body, instance)).GetAsMatrix4()
+    if models.target is not None or cell.HasSubsystemNamed("moving_target"):
+        out["X_WO"] = target_pose(diagram, context).GetAsMatrix4()
     for key in ("X_WL", "X_WR"):
         out[key] = diagram.GetOutputPort(f"camera.{key}").Eval(context).GetAsMatrix4()
     return out

@@ -10,8 +10,8 @@ from pathlib import Path
 import numpy as np
 
 from eyehand.diagrams.assembly import make_task_diagram
-from eyehand.diagrams.cell import cell_models, cell_of, choose_renderer, make_simulator
-from eyehand.diagrams.scenario import Scenario, pose
+from eyehand.diagrams.cell import cell_models, cell_of, choose_renderer, make_simulator, target_pose
+from eyehand.diagrams.scenario import TARGET_TASKS, Scenario, pose
 from eyehand.systems.supervisor import LIFT, PHASES, PLACE
 from eyehand.vision.parts import X_PS_SEATED
 from eyehand.vision.resolved_rate import rotation_log
@@ -131,7 +131,7 @@ def run_scenario(scenario: Scenario, *, name: str = "", out: Path | None = None,
         report["convergence_time_s"] = within_since
         if scenario.cameras.enabled:
             report["final_feature_error_px"] = seated_feature_error_px(diagram, context)
-    if scenario.task in ("look_then_move", "look_and_move", "pbvs_track"):
+    if scenario.task in ("look_then_move", "look_and_move") + TARGET_TASKS:
         from eyehand.diagrams.beliefs import believed_calibration
 
         report["calibration_error"] = believed_calibration(cell, scenario)[2]
@@ -139,9 +139,9 @@ def run_scenario(scenario: Scenario, *, name: str = "", out: Path | None = None,
         report["servo_final_error_px"] = servo_error[-1] if servo_error else None
         spans = zip(log[:-1], log[1:], strict=True)
         report["servo_time_s"] = next((b - a for (n, a), (_, b) in spans if n == "align"), None)
-    if scenario.task == "pbvs_track":
+    if scenario.task in TARGET_TASKS:
         # The target's true pose in the left camera against the desired one (the shell is not moved here).
-        X_WO = plant.EvalBodyPoseInWorld(plant_context, plant.GetBodyByName("dot_target", models.target))
+        X_WO = target_pose(diagram, context)
         X_LO = diagram.GetOutputPort("camera.X_WL").Eval(context).inverse() @ X_WO
         E = pose(scenario.X_CO_desired).inverse() @ X_LO
         report["final_pose_error_mm"] = 1e3 * float(np.linalg.norm(X_LO.translation()

@@ -28,7 +28,9 @@ from eyehand.systems.supervisor import SupervisorParams
 SCENARIO_DIR = Path(__file__).parent / "scenarios"
 
 ARMS = ("arm6", "pa10")
-TASKS = ("hold", "pick_place_truth", "calibrate", "look_then_move", "look_and_move", "pbvs_track")
+TASKS = ("hold", "pick_place_truth", "calibrate", "look_then_move", "look_and_move", "pbvs_track",
+         "target_look_then_move")
+TARGET_TASKS = ("pbvs_track", "target_look_then_move")  # seed 001: eye-in-hand, the dot target O
 SUCTION_MODES = ("force", "weld")
 MOUNTINGS = ("eye_to_hand", "eye_in_hand")
 RENDERERS = ("auto", "vtk", "gl")
@@ -113,6 +115,33 @@ class IbvsOptions:
 
 
 @dc.dataclass
+class TargetMotion:
+    """The dot target moved as a hand would move it (seed 001 Figs 10-11; eyehand.vision.target_motion).
+
+    Each axis of the target's rest frame (its pose X_WO) follows amplitude sin(2 pi frequency t + phase),
+    faded in from rest by a minimum-jerk ramp: X_WO(t) = X_WO [Rz(yaw) Ry(pitch) Rx(roll), (x, y, z)]. The
+    target is then not welded to the table: it is drawn and rendered from a geometry source of its own
+    (eyehand.systems.moving_target), held by an unseen hand (no mass, no contact).
+    """
+
+    # Amplitudes along the rest frame's x, y, z (m) and of roll, pitch, yaw about its x, y, z (deg).
+    amplitude_m: list[float] = dc.field(default_factory=lambda: [0.0, 0.0, 0.0])
+    amplitude_deg: list[float] = dc.field(default_factory=lambda: [0.0, 0.0, 0.0])
+    # Frequency (Hz, > 0) and phase (deg) of each axis, in the order x, y, z, roll, pitch, yaw.
+    frequency_hz: list[float] = dc.field(default_factory=lambda: [0.25] * 6)
+    phase_deg: list[float] = dc.field(default_factory=lambda: [0.0] * 6)
+    # The motion fades in over this time from rest (zero velocity and acceleration at t = 0) (s).
+    ramp_s: float = 1.0
+
+    def amplitude(self) -> np.ndarray:
+        """The six amplitudes in SI units (m, m, m, rad, rad, rad)."""
+        return np.concatenate([self.amplitude_m, np.radians(self.amplitude_deg)])
+
+    def phase_rad(self) -> np.ndarray:
+        return np.radians(self.phase_deg)
+
+
+@dc.dataclass
 class Scenario:
     """One cell: arm, tool, table, phone body P, back shell S, optional dot target O and board K."""
 
@@ -139,6 +168,8 @@ class Scenario:
     phone_fixed: bool = True
     # Optional dot target O (seed 001) and chessboard K, welded to the table when given (m, rad).
     X_WO: Transform | None = None
+    # With a target: none keeps it welded at X_WO; a motion moves it from X_WO as a hand would (see TargetMotion).
+    target_motion: TargetMotion | None = None
     X_WK: Transform | None = None
     # Or the chessboard carried by the tool: its pose K in the tool frame G, welded to the cup (m, rad).
     X_GK: Transform | None = None
@@ -147,7 +178,8 @@ class Scenario:
     # procedures drive it); "look_then_move" runs the Supervisor on the stereo estimates (seed 000's open loop);
     # "look_and_move" is look_then_move with a visual servo for the place (seed 000's closed loop, options in
     # ibvs); "pbvs_track" holds the dot target O at X_CO_desired from the left camera with seed 001's PI
-    # controller.
+    # controller; "target_look_then_move" is seed 001's "kinematics alone": one look at the target, then the
+    # tool moved open loop to where the believed eye-hand relation says X_CO_desired is.
     task: str = "hold"
     # "force": the cup pulls with vacuum pressure x area (SuctionGripper); "weld": a weld constraint holds
     # the shell from the moment the cup seals (faster; needs the discrete plant).
@@ -178,9 +210,9 @@ class Scenario:
         _check_choice("cameras.renderer", c.renderer, RENDERERS)
         _check_choice("task", self.task, TASKS)
         _check_choice("suction_mode", self.suction_mode, SUCTION_MODES)
-        if self.task == "pbvs_track" and (self.X_WO is None or c.mounting != "eye_in_hand"):
-            raise ScenarioError("task: pbvs_track needs the dot target (X_WO) and eye_in_hand cameras")
-        if self.task in ("look_then_move", "look_and_move", "pbvs_track") and not c.enabled:
+        if self.task in TARGET_TASKS and (self.X_WO is None or c.mounting != "eye_in_hand"):
+            raise ScenarioError(f"task: {self.task} needs the dot target (X_WO) and eye_in_hand cameras")
+        if self.task in ("look_then_move", "look_and_move") + TARGET_TASKS and not c.enabled:
             raise ScenarioError(f"cameras.enabled: {self.task} needs the cameras")
         if self.task == "look_and_move" and c.mounting != "eye_to_hand":
             raise ScenarioError("task: look_and_move servos the carried shell in static cameras (eye_to_hand)")
@@ -195,6 +227,8 @@ class Scenario:
                 value = getattr(getattr(self, group), f.name)
                 if not isinstance(value, bool):
                     _check_positive(f"{group}.{f.name}", value)
+        if self.target_motion is not None:
+            _check_target_motion(self)
         _check_positive("t_max", self.t_max)
         _check_positive("pbvs_kp", self.pbvs_kp)
         if not (math.isfinite(self.pbvs_ki) and self.pbvs_ki >= 0):
@@ -254,6 +288,19 @@ def pose(transform: Transform) -> RigidTransform:
 
 def _rpy_deg(deg):
     return Rotation(RollPitchYaw(np.radians(deg)))
+
+
+def _check_target_motion(scenario: Scenario) -> None:
+    m = scenario.target_motion
+    if scenario.X_WO is None:
+        raise ScenarioError("target_motion: moves the dot target, so X_WO (its rest pose) must be given")
+    for name, size in (("amplitude_m", 3), ("amplitude_deg", 3), ("frequency_hz", 6), ("phase_deg", 6)):
+        value = getattr(m, name)
+        if len(value) != size or not all(math.isfinite(v) for v in value):
+            raise ScenarioError(f"target_motion.{name}: expected {size} finite numbers (got {value})")
+    if not all(f > 0 for f in m.frequency_hz):
+        raise ScenarioError(f"target_motion.frequency_hz: must all be > 0 (got {m.frequency_hz})")
+    _check_positive("target_motion.ramp_s", m.ramp_s)
 
 
 def _check_choice(path, value, choices):
@@ -381,6 +428,9 @@ def _check_type(value, hint, path: str) -> None:
     elif hint is str:
         if not isinstance(value, str):
             raise ScenarioError(f"{path}: expected a string (got {value!r})")
+    elif typing.get_origin(hint) is list:
+        if not (isinstance(value, list) and all(_is_number(x) for x in value)):
+            raise ScenarioError(f"{path}: expected a list of numbers (got {value!r})")
     elif hint is Transform:
         if not isinstance(value, dict):
             raise ScenarioError(f"{path}: expected a transform {{translation: [x, y, z], rotation: ...}}")

@@ -35,3 +35,18 @@ def grasp_command(X_AL: np.ndarray, X_LS_hat: np.ndarray, X_SG: np.ndarray) -> n
 def place_command(X_AL: np.ndarray, X_LP_hat: np.ndarray, X_PS_seated: np.ndarray, X_SG_held: np.ndarray) -> np.ndarray:
     """The tool pose X_AG that seats the held shell on the phone seen at X_LP_hat: X_AL X_LP X_PS X_SG."""
     return X_AL @ X_LP_hat @ X_PS_seated @ X_SG_held
+
+
+def relative_pose_goal(X_AG_capture: np.ndarray, X_GC: np.ndarray, X_CO_hat: np.ndarray,
+                       X_CO_desired: np.ndarray) -> np.ndarray:
+    """Seed 001's "kinematics alone": the tool pose X_AG that puts a target seen once at X_CO_desired.
+
+    The target seen at X_CO_hat from an eye-in-hand camera C, with the tool at X_AG_capture, is believed at
+    X_AO = X_AG_capture X_GC X_CO_hat in the base (X_GC the believed eye-hand relation); the camera must then
+    be at X_AC = X_AO X_CO_desired^-1, so the tool at X_AC X_GC^-1. The arm moved there open loop leaves the
+    target at X_CO_desired only if X_GC is right: with the truth X_GC' = X_GC D the target ends at
+    D^-1 X_CO_desired X_CO_hat^-1 D X_CO_hat, off by as much as D fails to commute with the move.
+    """
+    X_GC = np.asarray(X_GC, float)
+    X_AO = camera_in_base(X_AG_capture=X_AG_capture, X_GL=X_GC) @ np.asarray(X_CO_hat, float)
+    return X_AO @ np.linalg.inv(np.asarray(X_CO_desired, float)) @ np.linalg.inv(X_GC)

@@ -31,6 +31,12 @@ def test_builtins_load_and_validate():
         ("X_WS: {translation: [1, 2]}", "X_WS.translation"),
         ("X_WS: {translaton: [1, 2, 3]}", "X_WS.translaton"),
         ("X_WG_start: {translation: [3.0, 0, 0.3]}", "X_WG_start"),
+        ("target_motion: {ramp_s: 1.0}", "target_motion"),  # no X_WO: nothing to move
+        ("X_WO: {}\ntarget_motion: {amplitude_m: [0.01, 0.02]}", "target_motion.amplitude_m"),
+        ("X_WO: {}\ntarget_motion: {amplitude_deg: [1, 2, x]}", "target_motion.amplitude_deg"),
+        ("X_WO: {}\ntarget_motion: {frequency_hz: [0.1, 0.1, 0.1, 0.1, 0.1, 0]}", "target_motion.frequency_hz"),
+        ("X_WO: {}\ntarget_motion: {ramp_s: 0}", "target_motion.ramp_s"),
+        ("task: target_look_then_move", "task"),  # needs the dot target and eye-in-hand cameras
     ],
 )
 def test_bad_field_is_named(text, field):

@@ -46,3 +46,26 @@ def test_pose_command_angles_round_trip():
     u = pose_command(X)
     np.testing.assert_allclose(u[:3], [0.1, 0.2, 0.3])
     np.testing.assert_allclose(rotation_from_fixed_angles_xyz(*u[3:]), X[:3, :3], atol=1e-12)
+
+
+def test_relative_pose_goal_reaches_the_desired_pose_only_with_the_true_eye_hand_relation():
+    from eyehand.vision.look_then_move import relative_pose_goal
+
+    rng = np.random.default_rng(1)
+    X_AG = _pose(rng.normal(size=3) * 0.5, [0.6, 0.05, 0.33])
+    X_GC = _pose([0.17, 0.07, 0.01], [-0.04, 0.08, -0.08])
+    X_COd = _pose([np.pi, 0, 0], [0, 0, 0.3])
+    X_CO = _pose([np.pi - 0.1, 0.15, 0.2], [0.07, 0.04, 0.41])  # seen 100 mm and 14 deg off
+    X_AO = X_AG @ X_GC @ X_CO
+    goal = relative_pose_goal(X_AG, X_GC, X_CO, X_COd)
+    np.testing.assert_allclose(np.linalg.inv(goal @ X_GC) @ X_AO, X_COd, atol=1e-12)
+    # Believing X_GC D^-1 when the truth is (X_GC D^-1) D: the target ends at D^-1 X_COd X_CO^-1 D X_CO, as the
+    # docstring says, millimetres off for 10 mm / 3 deg.
+    D = _pose(np.radians(3) * np.array([0.6, 0.0, 0.8]), [0.006, 0.0, 0.008])
+    goal = relative_pose_goal(X_AG, X_GC @ np.linalg.inv(D), X_CO, X_COd)
+    final = np.linalg.inv(goal @ X_GC) @ X_AO
+    np.testing.assert_allclose(final, np.linalg.inv(D) @ X_COd @ np.linalg.inv(X_CO) @ D @ X_CO, atol=1e-12)
+    assert np.linalg.norm(final[:3, 3] - X_COd[:3, 3]) > 1e-3
+    # No move, no error: a target already at the desired pose stays there whatever the belief.
+    goal = relative_pose_goal(X_AG, X_GC @ np.linalg.inv(D), X_COd, X_COd)
+    np.testing.assert_allclose(goal, X_AG, atol=1e-12)
