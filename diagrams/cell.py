@@ -28,7 +28,10 @@ The camera ports are absent when ``cameras.enabled`` is false. With task "calibr
 input port, ``arm.X_WG_command`` (RigidTransform, the tool pose to go to), which the caller fixes. With task
 "look_then_move" it has two, ``supervisor.X_WS`` and ``supervisor.X_WP`` (the believed poses of the shell and
 phone in W), which :func:`eyehand.diagrams.assembly.make_assembly_diagram` feeds from perception. With task
-"pbvs_track" the inner loop takes a twist, ``arm.V_WG_command`` ([w; v] of G in W), fed by the PBVS controller.
+"pbvs_track" the inner loop takes a twist, ``arm.V_WG_command`` ([w; v] of G in W), fed by the PBVS controller;
+with task "target_look_then_move" a pose, ``arm.X_WG_command``, fed by the KinematicTargetPlanner. With
+``target_motion`` the dot target is not in the plant: the subsystem "moving_target" (MovingTarget) draws it for
+SceneGraph along its path, and :func:`target_pose` gives its true pose either way.
 Task "look_and_move" has the look_then_move inputs plus ``arm.V_WG_command`` (the place servo's twist, used
 while the supervisor's ``supervisor.servo_enable`` output is 1) and ``supervisor.servo_converged``. Simulate
 with :func:`make_simulator`, which also switches the weld constraint in the "weld" suction mode.

@@ -286,7 +286,31 @@ def seed001_stationary(out: Path, *, t_max: float | None = None, runs=tuple(STAT
     for name, run in series.items():
         title = f"{name.replace('_', ', ')} eye-hand relation ({STATIONARY_RUNS[name][2]} of seed 001)"
         _plot_pose_error(run, out / f"{name}.png", title)
+    _plot_comparison(series, out / "comparison.png")
     return report
+
+
+def _plot_comparison(series: dict, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    for name, run in series.items():
+        style = "-" if name.startswith("pi") else "--"
+        axes[0].semilogy(run["t"], np.maximum(np.linalg.norm(run["position_mm"], axis=1), 1e-3), style, label=name)
+        axes[1].semilogy(run["t"], np.maximum(run["angle_deg"], 1e-4), style, label=name)
+    axes[0].set_ylabel("|target position error| in camera (mm)")
+    axes[1].set_ylabel("target orientation error angle (deg)")
+    for ax in axes:
+        ax.set_xlabel("time (s)")
+        ax.grid(True, which="both", lw=0.3)
+        ax.legend(fontsize=8)
+    fig.suptitle("seed 001 Figs 6-9: kinematics alone (dashed) vs PI visual control (solid)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
 
 
 def seed001_moving(out: Path, *, t_max: float | None = None) -> dict:

@@ -1,4 +1,4 @@
-"""vs-canonical: the classic visual servoing cases reproduce the literature's figures and failures."""
+"""Experiments: vs-canonical reproduces the literature's figures and failures; seed 001's Figs 6-11 their claims."""
 
 import json
 
@@ -7,7 +7,12 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from eyehand.diagrams.cli import main
+from eyehand.diagrams.experiments import run_experiment, seed001_stationary, track_relative_pose
+from eyehand.diagrams.scenario import load_scenario
 from eyehand.vision.free_camera import se3_exp
+
+# Measured maxima over the first 4 s of seed001-moving (`run_experiment("seed001-moving", out, t_max=4.0)`).
+MOVING_4S = {"position_mm": 43.4, "orientation_deg": 10.0}
 
 
 def test_se3_exponential_of_a_screw_motion():
@@ -41,3 +46,65 @@ def test_experiment_alone_lists_and_an_unknown_name_is_named(capsys):
     assert "vs-canonical" in capsys.readouterr().out
     assert main(["experiment", "nope", "--out", "/tmp/x"]) == 2
     assert "experiment: 'nope'" in capsys.readouterr().err
+
+
+def test_seed001_stationary_kinematics_suffers_the_eye_hand_error_and_pi_does_not(tmp_path):
+    # Seed 001 Figs 6-7 and 9, shortened: kinematics alone for 2 s (its moves settle in 1.5 s), PI control for 4 s
+    # of the 5 (PI with the exact relation, Fig. 8, is tests/diagrams/test_pbvs.py's case). Measured at 5 s
+    # (`eyehand experiment seed001-stationary`): with the believed eye-hand relation 10 mm / 3 deg off,
+    # kinematics alone leaves the target 6.3 mm off (6.6 mm predicted by relative_pose_goal's formula with an
+    # exact estimate), against 1.1 mm with the exact relation (the one look's estimate error); PI control 0.9 mm
+    # either way. Bounds: kinematics, inaccurate > 4 mm and more than three times its accurate run; PI,
+    # inaccurate under 1.5 mm at 4 s (the loop settles slowly: 2.6 mm at 3 s, 0.5-0.9 mm from 4 s on) and under a
+    # third of the kinematic error.
+    kinematic = seed001_stationary(tmp_path / "kin", t_max=2.0,
+                                   runs=("kinematics_accurate", "kinematics_inaccurate"))["runs"]
+    pi = seed001_stationary(tmp_path / "pi", t_max=4.0, runs=("pi_inaccurate",))["runs"]["pi_inaccurate"]
+    kin_ok, kin_bad = kinematic["kinematics_accurate"], kinematic["kinematics_inaccurate"]
+    assert kin_bad["eye_hand_error"]["mm"] == 10.0 and kin_ok["eye_hand_error"]["mm"] == 0.0
+    assert pi["eye_hand_error"]["deg"] == 3.0
+    assert kin_bad["final_position_error_mm"] > max(4.0, 3 * kin_ok["final_position_error_mm"])
+    assert pi["final_position_error_mm"] < 1.5
+    assert pi["last_0.5s_max_position_error_mm"] < kin_bad["last_0.5s_max_position_error_mm"] / 3
+    assert all(row["target_lost_samples"] == 0 for row in (kin_ok, kin_bad, pi))
+    for name in ("summary.md", "comparison.png", "kinematics_accurate.png", "kinematics_inaccurate.png"):
+        assert (tmp_path / "kin" / name).stat().st_size > 0, name
+    assert "Fig. 7" in (tmp_path / "kin" / "summary.md").read_text()
+
+
+def test_seed001_moving_target_is_tracked_from_rendered_images(tmp_path):
+    # Seed 001 Figs 10-11, the first 4 s of the 12 (they hold the first peaks of x and pitch). The target moves
+    # 40 mm / 15 deg at up to 38 mm/s; the camera sees it only through the renderer and the planar pose estimate.
+    # Measured over these 4 s: 43.4 mm (x 39.4 mm), 10.0 deg (pitch 6.6 deg); the camera at most 78.7 mm from
+    # where it should be, a place that moved up to 126.9 mm (ratio 0.62); orientation error 0.53 of a still
+    # camera's (18.7 deg). (Its position error alone, 44.0 mm, is no smaller: following the target's tilt
+    # swings the camera, and the law's translation lags that swing.) Bounds: the target is never lost, the
+    # errors stay under 1.25 x the measured maxima (room for another machine's renderer, not for a lost target,
+    # which would grow them without bound), and the camera keeps up: its largest distance from where it should be
+    # is well under how far that place moves (a camera standing still would lag by all of it).
+    report = run_experiment("seed001-moving", tmp_path, t_max=4.0)
+    assert report["target_lost_samples"] == 0
+    assert set(report["max_position_error_axis_mm"]) == {"x", "y", "z"}
+    assert set(report["max_orientation_error_axis_deg"]) == {"roll", "pitch", "yaw"}
+    assert report["paper"]["max_position_error_mm"] == 35.5
+    assert report["max_position_error_mm"] < 1.25 * MOVING_4S["position_mm"]
+    assert report["max_orientation_error_deg"] < 1.25 * MOVING_4S["orientation_deg"]
+    assert report["max_camera_lag_mm"] < 0.8 * report["max_camera_goal_travel_mm"]  # 0.62 measured
+    assert report["max_orientation_error_deg"] < 0.8 * report["still_camera_max_orientation_error_deg"]  # 0.53
+    assert (tmp_path / "tracking_error.png").stat().st_size > 0
+    assert "35.5 mm (x)" in (tmp_path / "summary.md").read_text()
+
+
+def test_seed001_runs_are_deterministic():
+    # Same scenario and seed, same numbers: rendering, features, estimates and the simulation have no hidden state.
+    scenario = load_scenario("seed001-moving", ["t_max=0.3"])
+    a, b = track_relative_pose(scenario), track_relative_pose(scenario)
+    for key in ("position_mm", "rpy_deg", "valid", "camera_lag_mm"):
+        np.testing.assert_array_equal(a[key], b[key])
+
+
+def test_seed001_experiments_name_bad_input(tmp_path):
+    with pytest.raises(ValueError, match="^t_max:"):
+        run_experiment("seed001-moving", tmp_path, t_max=0.0)
+    with pytest.raises(ValueError, match="^runs:"):
+        seed001_stationary(tmp_path, runs=("pi_sometimes",))
