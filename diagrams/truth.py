@@ -11,7 +11,8 @@ from eyehand.vision.camera_model import project_points, transform_points
 
 
 def part_poses(diagram: Diagram, context: Context) -> dict[str, np.ndarray]:
-    """Poses X_WS (shell), X_WP (phone) and, when present, X_WO (target), X_WK (board) as 4x4 arrays."""
+    """Poses X_WS (shell), X_WP (phone) and, when present, X_WO (target), X_WK (board) as 4x4 arrays: the plant's
+    bodies (a moving target is not one; :func:`eyehand.diagrams.cell.target_pose` gives its pose)."""
     plant = cell_of(diagram).GetSubsystemByName("plant")
     plant_context = plant.GetMyContextFromRoot(context)
     models = cell_models(diagram)
