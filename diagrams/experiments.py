@@ -408,6 +408,8 @@ def run_experiment(name: str, out: Path, *, t_max: float | None = None) -> dict:
         raise ValueError(f"experiment: {name!r} is not one of {', '.join(EXPERIMENTS)}")
     if t_max is not None and not t_max > 0:
         raise ValueError(f"t_max: must be > 0 (got {t_max})")
+    if t_max is not None and name == "vs-canonical":
+        raise ValueError("t_max: vs-canonical runs by samples, not simulated time; it has no t_max")
     if name == "seed001-stationary":
         return seed001_stationary(out, t_max=t_max)
     if name == "seed001-moving":

@@ -43,7 +43,8 @@ def test_vs_canonical_reproduces_visp_and_the_classic_failures(tmp_path, capsys)
 
 def test_experiment_alone_lists_and_an_unknown_name_is_named(capsys):
     assert main(["experiment"]) == 0
-    assert "vs-canonical" in capsys.readouterr().out
+    listed = capsys.readouterr().out
+    assert all(name in listed for name in ("vs-canonical", "seed001-stationary", "seed001-moving"))
     assert main(["experiment", "nope", "--out", "/tmp/x"]) == 2
     assert "experiment: 'nope'" in capsys.readouterr().err
 
@@ -106,5 +107,7 @@ def test_seed001_runs_are_deterministic():
 def test_seed001_experiments_name_bad_input(tmp_path):
     with pytest.raises(ValueError, match="^t_max:"):
         run_experiment("seed001-moving", tmp_path, t_max=0.0)
+    with pytest.raises(ValueError, match="^t_max:"):
+        run_experiment("vs-canonical", tmp_path, t_max=1.0)
     with pytest.raises(ValueError, match="^runs:"):
         seed001_stationary(tmp_path, runs=("pi_sometimes",))
