@@ -196,12 +196,15 @@ def model_geometries(url: str, body: str) -> list[GeometryInstance]:
     return geometries
 
 
-def target_pose(diagram: Diagram, context) -> RigidTransform:
+def target_pose(diagram: Diagram, context, at_time: float | None = None) -> RigidTransform:
     """The dot target's true pose X_WO at ``context`` (the root context of ``diagram``, a cell or a Diagram
-    holding one): welded in the plant, or moved by the cell's MovingTarget."""
+    holding one): welded in the plant, or moved by the cell's MovingTarget, then optionally at another time
+    ``at_time`` (s) of its path (e.g. an image's capture time)."""
     cell = cell_of(diagram)
     if cell.HasSubsystemNamed("moving_target"):
         target = cell.GetSubsystemByName("moving_target")
+        if at_time is not None:
+            return RigidTransform(target.pose_at(at_time))
         return target.X_WO_output_port().Eval(target.GetMyContextFromRoot(context))
     models = cell_models(cell)
     if models.target is None:

@@ -176,12 +176,15 @@ def track_relative_pose(scenario) -> dict:
     Returns arrays ``t`` (s), ``position_mm`` (N x 3), ``rpy_deg`` (N x 3), ``angle_deg`` (N), ``valid`` (N),
     ``still_position_mm``, ``still_rpy_deg``, ``still_angle_deg`` (the error a camera held at its start pose
     would see), ``camera_lag_mm`` (N, the camera's distance from where it should be, X_WO X_COd^-1) and
-    ``camera_goal_travel_mm`` (N, how far that place is from where it was at the start), ``wall_time_s`` and
+    ``camera_goal_travel_mm`` (N, how far that place is from where it was at the start), ``estimate_error_mm``
+    and ``_deg`` (N, the planar pose estimate against the truth at its image's capture; NaN within 2 ms of a
+    capture), ``wall_time_s`` and
     ``calibration_error`` (what the controller believed, as run reports it).
     """
     from eyehand.diagrams.assembly import make_task_diagram
     from eyehand.diagrams.beliefs import believed_calibration
     from eyehand.diagrams.cell import camera_mounting, cell_models, cell_of, make_simulator, target_pose
+    from eyehand.diagrams.perception import DEFAULT_LATENCY_S
     from eyehand.diagrams.scenario import pose
 
     start = time.perf_counter()
@@ -195,8 +198,11 @@ def track_relative_pose(scenario) -> dict:
     _, X_BL, _ = camera_mounting(plant, cell.GetSubsystemByName("scene_graph"), models, scenario)
     X_COd = pose(scenario.X_CO_desired).GetAsMatrix4()
     valid_port = diagram.GetOutputPort("perception.target_valid")
+    estimate_port = diagram.GetOutputPort("perception.X_LO_hat")
+    stamp_port, X_WL_capture_port = diagram.GetOutputPort("camera.frame_stamp"), diagram.GetOutputPort("camera.X_WL")
     columns = {key: [] for key in ("t", "position_mm", "rpy_deg", "angle_deg", "valid", "still_position_mm",
-                                   "still_rpy_deg", "still_angle_deg", "camera_lag_mm", "camera_goal_travel_mm")}
+                                   "still_rpy_deg", "still_angle_deg", "camera_lag_mm", "camera_goal_travel_mm",
+                                   "estimate_error_mm", "estimate_error_deg")}
     p_WCd_start = None
     X_LW_start = None
     steps = int(round(scenario.t_max / RECORD_PERIOD_S))
@@ -216,6 +222,16 @@ def track_relative_pose(scenario) -> dict:
         p_WCd_start = p_WCd if p_WCd_start is None else p_WCd_start
         columns["camera_lag_mm"].append(1e3 * float(np.linalg.norm(X_WL[:3, 3] - p_WCd)))
         columns["camera_goal_travel_mm"].append(1e3 * float(np.linalg.norm(p_WCd - p_WCd_start)))
+        # The estimate against the truth at the capture of the frame it came from (the target's pose then); not
+        # in the instant between a capture and the estimate from it (a sample can fall there by round-off).
+        stamp = stamp_port.Eval(context)[0]
+        p, angle = np.full(3, np.nan), np.nan
+        if context.get_time() - stamp >= 2 * DEFAULT_LATENCY_S:
+            X_LO_capture = X_WL_capture_port.Eval(context).inverse() @ target_pose(diagram, context, at_time=stamp)
+            p, _, angle = relative_pose_error(estimate_port.Eval(context).GetAsMatrix4(),
+                                              X_LO_capture.GetAsMatrix4())
+        columns["estimate_error_mm"].append(float(np.linalg.norm(p)))
+        columns["estimate_error_deg"].append(angle)
         columns["t"].append(context.get_time())
         columns["valid"].append(float(valid_port.Eval(context)[0]))
     run = {key: np.array(value) for key, value in columns.items()}
@@ -235,6 +251,13 @@ def _lost(run: dict) -> int:
     """Samples without a valid target estimate after the first one (the first arrives 1 ms after t = 0)."""
     seen = np.flatnonzero(run["valid"] > 0.5)
     return int(np.sum(run["valid"][seen[0]:] < 0.5)) if len(seen) else len(run["valid"])
+
+
+def _max_seen(run: dict, key: str, statistic=np.nanmax) -> float:
+    """The largest (or another ``statistic`` of) ``run[key]`` from the first valid estimate on (NaN: not
+    sampled)."""
+    seen = np.flatnonzero(run["valid"] > 0.5)
+    return float(statistic(run[key][seen[0]:])) if len(seen) else float("nan")
 
 
 def _final(run: dict) -> dict:
@@ -264,6 +287,8 @@ def seed001_stationary(out: Path, *, t_max: float | None = None, runs=tuple(STAT
         rows[name] = {"task": task, "paper_figure": figure, "eye_hand_error": run["calibration_error"]["hand_eye"],
                       **_final(run),
                       "target_lost_samples": _lost(run), "sim_time_s": float(run["t"][-1]),
+                      "max_estimate_error_mm": _max_seen(run, "estimate_error_mm"),
+                      "max_estimate_error_deg": _max_seen(run, "estimate_error_deg"),
                       "wall_time_s": run["wall_time_s"]}
     report = {"experiment": "seed001-stationary", "scenario": "seed001-pbvs",
               "desired_X_CO": "(0, 0, 300 mm), RPY (0, 0, 0) in the seed's frames", "eye_hand_error_injected":
@@ -330,6 +355,10 @@ def seed001_moving(out: Path, *, t_max: float | None = None) -> dict:
         "still_camera_max_position_error_mm": float(np.max(np.linalg.norm(run["still_position_mm"], axis=1))),
         "still_camera_max_orientation_error_deg": float(np.max(run["still_angle_deg"])),
         "still_camera_max_position_error_axis_mm": dict(zip("xyz", np.max(still_p, axis=0).tolist(), strict=True)),
+        "max_estimate_error_mm": _max_seen(run, "estimate_error_mm"),
+        "max_estimate_error_deg": _max_seen(run, "estimate_error_deg"),
+        "median_estimate_error_mm": _max_seen(run, "estimate_error_mm", np.nanmedian),
+        "median_estimate_error_deg": _max_seen(run, "estimate_error_deg", np.nanmedian),
         "max_camera_lag_mm": float(np.max(run["camera_lag_mm"])),
         "max_camera_goal_travel_mm": float(np.max(run["camera_goal_travel_mm"])),
         "target_lost_samples": _lost(run),
@@ -365,6 +394,9 @@ def seed001_moving(out: Path, *, t_max: float | None = None) -> dict:
              f"{report['still_camera_max_orientation_error_deg']:.1f} deg |",
              f"| camera's max distance from where it should be | | {report['max_camera_lag_mm']:.1f} mm | "
              f"{report['max_camera_goal_travel_mm']:.1f} mm |",
+             f"| planar pose estimate against the truth, median (max) | | "
+             f"{report['median_estimate_error_mm']:.2f} mm, {report['median_estimate_error_deg']:.2f} deg "
+             f"({report['max_estimate_error_mm']:.2f} mm, {report['max_estimate_error_deg']:.2f} deg) | |",
              f"| samples without a target estimate | | {report['target_lost_samples']} | |"]
     (out / "summary.md").write_text("\n".join(lines) + "\n")
     _plot_pose_error(run, out / "tracking_error.png", "moving target, PI control (Figs. 10-11 of seed 001)",
