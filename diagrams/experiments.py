@@ -46,7 +46,7 @@ import numpy as np
 from eyehand.vision.free_camera import pose_from_translation_theta_u, servo
 from eyehand.vision.resolved_rate import rotation_log
 from eyehand.vision.stereo import fixed_angles_xyz
-from eyehand.vision.target_motion import AXES
+from eyehand.vision.target_motion import AXES, hand_motion_offset
 
 EXPERIMENTS = {"vs-canonical": "the classic visual servoing cases on a free-flying camera (ViSP's 4-point IBVS, "
                                "90 and 180 deg about the optical axis, interaction-matrix choices, PBVS)",
@@ -345,6 +345,9 @@ def seed001_moving(out: Path, *, t_max: float | None = None) -> dict:
     p, rpy = np.abs(run["position_mm"]), np.abs(run["rpy_deg"])
     still_p = np.abs(run["still_position_mm"])
     m = scenario.target_motion
+    offsets = np.array([hand_motion_offset(t, m.amplitude(), m.frequency_hz, m.phase_rad(), m.ramp_s)
+                        for t in run["t"]])
+    rates = np.gradient(offsets, run["t"], axis=0)
     report = {
         "experiment": "seed001-moving", "scenario": "seed001-moving",
         "max_position_error_mm": float(np.max(np.linalg.norm(run["position_mm"], axis=1))),
@@ -365,6 +368,8 @@ def seed001_moving(out: Path, *, t_max: float | None = None) -> dict:
         "target_motion": {"X_WO_rest_m": scenario.X_WO.translation.tolist(), "amplitude_m": m.amplitude_m,
                           "amplitude_deg": m.amplitude_deg, "frequency_hz": m.frequency_hz,
                           "phase_deg": m.phase_deg, "ramp_s": m.ramp_s,
+                          "peak_speed_mm_s": 1e3 * float(np.max(np.linalg.norm(rates[:, :3], axis=1))),
+                          "peak_rate_deg_s": float(np.degrees(np.max(np.abs(rates[:, 3:])))),
                           "law": "offset_i(t) = s(t / ramp_s) a_i sin(2 pi f_i t + phase_i), s minimum jerk, "
                                  "X_WO(t) = X_WO [Rz(yaw) Ry(pitch) Rx(roll), (x, y, z)]"},
         "gains": {"Kp": scenario.pbvs_kp, "Ki": scenario.pbvs_ki}, "fps": scenario.cameras.fps,
@@ -401,7 +406,29 @@ def seed001_moving(out: Path, *, t_max: float | None = None) -> dict:
     (out / "summary.md").write_text("\n".join(lines) + "\n")
     _plot_pose_error(run, out / "tracking_error.png", "moving target, PI control (Figs. 10-11 of seed 001)",
                      still=True)
+    _plot_target_motion(run["t"], offsets, out / "target_motion.png")
     return report
+
+
+def _plot_target_motion(t: np.ndarray, offsets: np.ndarray, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
+    for k, axis in enumerate(AXES):
+        ax, scale = (axes[0], 1e3) if k < 3 else (axes[1], np.degrees(1.0))
+        ax.plot(t, scale * offsets[:, k], label=axis)
+    axes[0].set_ylabel("target offset from rest (mm)")
+    axes[1].set_ylabel("target rotation from rest (deg)")
+    axes[1].set_xlabel("time (s)")
+    axes[0].set_title("the hand-like target motion (eyehand.vision.target_motion)")
+    for ax in axes:
+        ax.legend(fontsize=8, ncol=3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
 
 
 def _plot_pose_error(run: dict, path: Path, title: str, *, still: bool = False) -> None:

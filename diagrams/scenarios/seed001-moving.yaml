@@ -26,7 +26,8 @@ X_WP:
 # The rest pose of the target, held 100 mm above the table so that it can move down and tilt freely.
 X_WO:
   translation: [0.63, 0.0, 0.10]
-# A slow hand: 20-40 mm and 10-15 deg, periods of 5.6-10 s (peak 38 mm/s and 11 deg/s), faded in over 1 s.
+# A slow hand: 20-40 mm and 10-15 deg, periods of 5.6-10 s, faded in over 1 s (up to 81 mm/s and 19 deg/s
+# while it fades in, 48 mm/s and 11 deg/s after).
 target_motion:
   amplitude_m: [0.04, 0.03, 0.02]
   amplitude_deg: [10.0, 15.0, 10.0]

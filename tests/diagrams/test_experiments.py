@@ -75,7 +75,7 @@ def test_seed001_stationary_kinematics_suffers_the_eye_hand_error_and_pi_does_no
 
 def test_seed001_moving_target_is_tracked_from_rendered_images(tmp_path):
     # Seed 001 Figs 10-11, the first 4 s of the 12 (they hold the first peaks of x and pitch). The target moves
-    # 40 mm / 15 deg at up to 38 mm/s; the camera sees it only through the renderer and the planar pose estimate.
+    # 40 mm / 15 deg at up to 81 mm/s; the camera sees it only through the renderer and the planar pose estimate.
     # Measured over these 4 s: 43.4 mm (x 39.4 mm), 10.0 deg (pitch 6.6 deg); the camera at most 78.7 mm from
     # where it should be, a place that moved up to 126.9 mm (ratio 0.62); orientation error 0.53 of a still
     # camera's (18.7 deg). (Its position error alone, 44.0 mm, is no smaller: following the target's tilt
@@ -94,10 +94,10 @@ def test_seed001_moving_target_is_tracked_from_rendered_images(tmp_path):
     assert report["max_orientation_error_deg"] < 0.8 * report["still_camera_max_orientation_error_deg"]  # 0.53
     # The cameras render the target where the ground truth says, when it says: the planar pose estimate agrees
     # with the true pose at each image's capture to 0.15 mm, 0.12 deg (median; measured). One frame of lag
-    # would put it 1-4 mm off at these speeds, hence 0.5 mm and 0.4 deg. (The maximum, 3.6 mm, comes from the
+    # would put it 2-4 mm off at these speeds, hence 0.5 mm and 0.4 deg. (The maximum, 3.6 mm, comes from the
     # frames whose features are a frame stale: the camera's and the extractor's event times differ by round-off.)
     assert report["median_estimate_error_mm"] < 0.5 and report["median_estimate_error_deg"] < 0.4
-    assert (tmp_path / "tracking_error.png").stat().st_size > 0
+    assert (tmp_path / "tracking_error.png").stat().st_size > 0 and (tmp_path / "target_motion.png").stat().st_size
     assert "35.5 mm (x)" in (tmp_path / "summary.md").read_text()
 
 
