@@ -253,9 +253,9 @@ def _lost(run: dict) -> int:
     return int(np.sum(run["valid"][seen[0]:] < 0.5)) if len(seen) else len(run["valid"])
 
 
-def _max_seen(run: dict, key: str, statistic=np.nanmax) -> float:
-    """The largest (or another ``statistic`` of) ``run[key]`` from the first valid estimate on (NaN: not
-    sampled)."""
+def _after_first_estimate(run: dict, key: str, statistic=np.nanmax) -> float:
+    """``statistic`` (default the largest) of ``run[key]`` from the first valid estimate on, NaNs (not sampled)
+    left out."""
     seen = np.flatnonzero(run["valid"] > 0.5)
     return float(statistic(run[key][seen[0]:])) if len(seen) else float("nan")
 
@@ -287,8 +287,8 @@ def seed001_stationary(out: Path, *, t_max: float | None = None, runs=tuple(STAT
         rows[name] = {"task": task, "paper_figure": figure, "eye_hand_error": run["calibration_error"]["hand_eye"],
                       **_final(run),
                       "target_lost_samples": _lost(run), "sim_time_s": float(run["t"][-1]),
-                      "max_estimate_error_mm": _max_seen(run, "estimate_error_mm"),
-                      "max_estimate_error_deg": _max_seen(run, "estimate_error_deg"),
+                      "max_estimate_error_mm": _after_first_estimate(run, "estimate_error_mm"),
+                      "max_estimate_error_deg": _after_first_estimate(run, "estimate_error_deg"),
                       "wall_time_s": run["wall_time_s"]}
     report = {"experiment": "seed001-stationary", "scenario": "seed001-pbvs",
               "desired_X_CO": "(0, 0, 300 mm), RPY (0, 0, 0) in the seed's frames", "eye_hand_error_injected":
@@ -358,10 +358,10 @@ def seed001_moving(out: Path, *, t_max: float | None = None) -> dict:
         "still_camera_max_position_error_mm": float(np.max(np.linalg.norm(run["still_position_mm"], axis=1))),
         "still_camera_max_orientation_error_deg": float(np.max(run["still_angle_deg"])),
         "still_camera_max_position_error_axis_mm": dict(zip("xyz", np.max(still_p, axis=0).tolist(), strict=True)),
-        "max_estimate_error_mm": _max_seen(run, "estimate_error_mm"),
-        "max_estimate_error_deg": _max_seen(run, "estimate_error_deg"),
-        "median_estimate_error_mm": _max_seen(run, "estimate_error_mm", np.nanmedian),
-        "median_estimate_error_deg": _max_seen(run, "estimate_error_deg", np.nanmedian),
+        "max_estimate_error_mm": _after_first_estimate(run, "estimate_error_mm"),
+        "max_estimate_error_deg": _after_first_estimate(run, "estimate_error_deg"),
+        "median_estimate_error_mm": _after_first_estimate(run, "estimate_error_mm", np.nanmedian),
+        "median_estimate_error_deg": _after_first_estimate(run, "estimate_error_deg", np.nanmedian),
         "max_camera_lag_mm": float(np.max(run["camera_lag_mm"])),
         "max_camera_goal_travel_mm": float(np.max(run["camera_goal_travel_mm"])),
         "target_lost_samples": _lost(run),
@@ -379,19 +379,21 @@ def seed001_moving(out: Path, *, t_max: float | None = None) -> dict:
     (out / "report.json").write_text(json.dumps(report, indent=2) + "\n")
     axis_p = max(report["max_position_error_axis_mm"], key=report["max_position_error_axis_mm"].get)
     axis_r = max(report["max_orientation_error_axis_deg"], key=report["max_orientation_error_axis_deg"].get)
+    paper_p = f"{PAPER_MOVING['max_position_error_mm']} mm ({PAPER_MOVING['position_axis']})"
+    paper_r = f"{PAPER_MOVING['max_orientation_error_deg']} deg ({PAPER_MOVING['orientation_axis']})"
     lines = ["# seed001-moving: PI visual control keeps a hand-moved target at (0, 0, 300 mm) (seed 001 Figs 10-11)",
              "", f"Target motion: {m.amplitude_m} m, {m.amplitude_deg} deg (x y z, roll pitch yaw), "
              f"{m.frequency_hz} Hz, faded in over {m.ramp_s} s; Kp {scenario.pbvs_kp}, Ki {scenario.pbvs_ki}, "
              f"{scenario.cameras.fps:g} Hz camera; {report['sim_time_s']:.1f} s simulated.", "",
              "| figure | paper | ours | a camera standing still |", "|---|---|---|---|",
-             f"| max position error, largest axis (Fig. 10) | 35.5 mm (x) | "
+             f"| max position error, largest axis (Fig. 10) | {paper_p} | "
              f"{report['max_position_error_axis_mm'][axis_p]:.1f} mm ({axis_p}) | "
              f"{report['still_camera_max_position_error_axis_mm'][axis_p]:.1f} mm ({axis_p}) |",
-             f"| max position error, x | 35.5 mm | {report['max_position_error_axis_mm']['x']:.1f} mm | "
+             f"| max position error, x | {paper_p} | {report['max_position_error_axis_mm']['x']:.1f} mm | "
              f"{report['still_camera_max_position_error_axis_mm']['x']:.1f} mm |",
-             f"| max orientation error, largest axis (Fig. 11) | 16.5 deg (pitch) | "
+             f"| max orientation error, largest axis (Fig. 11) | {paper_r} | "
              f"{report['max_orientation_error_axis_deg'][axis_r]:.1f} deg ({axis_r}) | |",
-             f"| max orientation error, pitch | 16.5 deg | {report['max_orientation_error_axis_deg']['pitch']:.1f} deg"
+             f"| max orientation error, pitch | {paper_r} | {report['max_orientation_error_axis_deg']['pitch']:.1f} deg"
              " | |",
              f"| max position error, norm | | {report['max_position_error_mm']:.1f} mm | "
              f"{report['still_camera_max_position_error_mm']:.1f} mm |",
