@@ -48,10 +48,14 @@ class FeatureExtractor(LeafSystem):
     Timing: a periodic discrete update every ``period_s`` s from ``offset_s`` (and one at initialisation)
     reads the image and stores the features; the outputs come from that state only (zero-order hold, no
     direct feedthrough). A discrete update at the time of a camera capture sees that capture (Drake applies
-    unrestricted updates, the camera's, before discrete ones). Before any image the outputs are all zero.
+    unrestricted updates, the camera's, before discrete ones) when the two times are the same number: the
+    default ``offset_s`` is ``period_s``, the StereoCamera's own offset, so that Drake computes both event
+    times alike. (With an offset of 0, k T and T + (k - 1) T differ by round-off at some k, and the update
+    then runs just before the capture and reads the previous frame.) Before any image the outputs are zero.
     """
 
-    def __init__(self, *, K, dist=(0.0, 0.0), targets=("shell", "phone"), period_s: float, offset_s: float = 0.0):
+    def __init__(self, *, K, dist=(0.0, 0.0), targets=("shell", "phone"), period_s: float,
+                 offset_s: float | None = None):
         super().__init__()
         targets = tuple(targets)
         unknown = [t for t in targets if t not in TARGET_SIZES]
@@ -59,6 +63,7 @@ class FeatureExtractor(LeafSystem):
             raise ValueError(f"targets: must be distinct names among {', '.join(TARGET_SIZES)} (got {targets!r})")
         if not period_s > 0:
             raise ValueError(f"period_s: must be > 0 (got {period_s})")
+        offset_s = period_s if offset_s is None else offset_s
         if not offset_s >= 0:
             raise ValueError(f"offset_s: must be >= 0 (got {offset_s})")
         K = np.asarray(K, float)

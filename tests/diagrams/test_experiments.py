@@ -94,9 +94,11 @@ def test_seed001_moving_target_is_tracked_from_rendered_images(tmp_path):
     assert report["max_orientation_error_deg"] < 0.8 * report["still_camera_max_orientation_error_deg"]  # 0.53
     # The cameras render the target where the ground truth says, when it says: the planar pose estimate agrees
     # with the true pose at each image's capture to 0.15 mm, 0.12 deg (median; measured). One frame of lag
-    # would put it 2-4 mm off at these speeds, hence 0.5 mm and 0.4 deg. (The maximum, 3.6 mm, comes from the
-    # frames whose features are a frame stale: the camera's and the extractor's event times differ by round-off.)
+    # would put it 2-4 mm off at these speeds, hence 0.5 mm and 0.4 deg. No frame is stale either: the maximum
+    # is 0.37 mm and 0.37 deg (it was 3.6 mm while the extractors' update times differed from the camera's
+    # captures by round-off, so some updates read the previous frame), hence 1 mm and 1 deg.
     assert report["median_estimate_error_mm"] < 0.5 and report["median_estimate_error_deg"] < 0.4
+    assert report["max_estimate_error_mm"] < 1.0 and report["max_estimate_error_deg"] < 1.0
     assert (tmp_path / "tracking_error.png").stat().st_size > 0 and (tmp_path / "target_motion.png").stat().st_size
     assert "35.5 mm (x)" in (tmp_path / "summary.md").read_text()
 
