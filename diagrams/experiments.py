@@ -72,39 +72,82 @@ def _canonical_runs():
     return runs
 
 
-def _retreat(run) -> float:
+def max_retreat(run) -> float:
     """How far the camera moved back along the optical axis beyond the start (m), over the run."""
     z = -run.camera_path_O[:, 2]
     return float(np.max(z) - z[0]) if len(z) else float("nan")
 
 
-def vs_canonical(out: Path) -> dict:
-    """Runs the canonical cases and writes report.json, summary.md and the figures to ``out``."""
-    runs = _canonical_runs()
+def _arm_runs(t_max: float | None):
+    """The canonical cases on the arm (eyehand.diagrams.vs_arm), each within ``t_max`` s (default 12 s, 15 s for
+    the turns about the optical axis: 300 and 375 samples)."""
+    from eyehand.diagrams.vs_arm import scaled, servo_on_arm
+
+    goal = scaled(pose_from_translation_theta_u([0.0, 0.0, 0.75], [0.0, 0.0, 0.0]))
+    start = scaled(pose_from_translation_theta_u([0.15, -0.1, 1.0], np.radians([10.0, -10.0, 50.0])))
+    runs = {f"ibvs_{choice}": servo_on_arm(start, goal, interaction=choice, t_max=t_max or 12.0)
+            for choice in ("current", "desired", "mean")}
+    runs["pbvs"] = servo_on_arm(start, goal, law="pbvs", t_max=t_max or 12.0)
+    for deg in (90.0, 180.0):
+        turned = scaled(pose_from_translation_theta_u([0.0, 0.0, 0.75], [0.0, 0.0, np.radians(deg) * (1 - 1e-6)]))
+        runs[f"rot{deg:.0f}_ibvs"] = servo_on_arm(turned, goal, t_max=t_max or 15.0)
+        runs[f"rot{deg:.0f}_pbvs"] = servo_on_arm(turned, goal, law="pbvs", t_max=t_max or 15.0)
+    return runs
+
+
+def _rows(runs) -> dict:
     rows = {}
     for name, run in runs.items():
         final = run.error[-1] if len(run.error) else np.full(8, np.nan)
         rows[name] = {"samples_to_converge": run.converged_at, "converged": run.converged_at is not None,
-                      "final_error_norm_sq": float(final @ final), "max_retreat_m": _retreat(run),
+                      "final_error_norm_sq": float(final @ final), "max_retreat_m": max_retreat(run),
                       "samples_run": int(len(run.error))}
+    return rows
+
+
+def vs_canonical(out: Path, *, arm: bool = True, arm_t_max: float | None = None) -> dict:
+    """Runs the canonical cases on the free camera and (with ``arm``) on the arm, each arm run within
+    ``arm_t_max`` s, and writes report.json, summary.md and the figures to ``out``."""
+    runs = _canonical_runs()
+    rows = _rows(runs)
+    arm_runs = _arm_runs(arm_t_max) if arm else {}
+    arm_rows = _rows(arm_runs)
     report = {"experiment": "vs-canonical", "dt_s": 0.04, "gain": 0.5, "threshold_error_norm_sq": 1e-4,
-              "visp_iterations_current": VISP_ITERATIONS, "runs": rows}
+              "visp_iterations_current": VISP_ITERATIONS, "runs": rows, "arm": arm_rows}
+    if arm:
+        from eyehand.diagrams.vs_arm import SCALE
+
+        report["arm_setup"] = {"scenario": "seed001-pbvs at 25 Hz", "square_half_side_m": 0.1 * SCALE,
+                               "scale_of_visp_case": SCALE, "features": "rendered dots (0, +-40 mm), (+-40 mm, 0)",
+                               "t_max_s": arm_t_max}
     out.mkdir(parents=True, exist_ok=True)
     (out / "report.json").write_text(json.dumps(report, indent=2) + "\n")
-    lines = ["# vs-canonical: the classic visual servoing cases on a free-flying camera", "",
-             "Four points of a 0.2 m square, 25 Hz, gain 0.5, converged when ||e||^2 < 1e-4.", "",
-             "| case | samples to converge | published | max retreat (m) |", "|---|---|---|---|"]
+    lines = ["# vs-canonical: the classic visual servoing cases on a free-flying camera and on the arm", "",
+             "Four points of a 0.2 m square, 25 Hz, gain 0.5, converged when ||e||^2 < 1e-4. On the arm: seed 001's "
+             "7-DOF arm and eye-in-hand camera, the nine-dot target's four edge dots (the same images at 0.283 of "
+             "the scale), rendered and measured, through the inner loop and the plant (eyehand.diagrams.vs_arm).", "",
+             "| case | published | free camera: samples | max retreat (m) | arm: samples "
+             "| max retreat (m, x 1/0.283) |", "|---|---|---|---|---|---|"]
     published = {"ibvs_current": f"{VISP_ITERATIONS} (ViSP tutorial-ibvs-4pts)",
                  "rot180_ibvs": "fails (Chaumette 1998)", "rot90_ibvs": "retreats, converges"}
+
+    def samples(row):
+        return row["samples_to_converge"] if row["converged"] else f"does not converge ({row['samples_run']} run)"
+
     for name, row in rows.items():
-        samples = row["samples_to_converge"] if row["converged"] else "does not converge"
-        lines.append(f"| {name} | {samples} | {published.get(name, '')} | {row['max_retreat_m']:.3f} |")
+        on_arm = arm_rows.get(name)
+        arm_cells = (f"{samples(on_arm)} | {on_arm['max_retreat_m'] / report['arm_setup']['scale_of_visp_case']:.3f}"
+                     if on_arm else "- | -")
+        lines.append(f"| {name} | {published.get(name, '')} | {samples(row)} | {row['max_retreat_m']:.3f} | "
+                     f"{arm_cells} |")
     (out / "summary.md").write_text("\n".join(lines) + "\n")
     _plots(runs, out)
+    if arm:
+        _plots(arm_runs, out, prefix="arm_", goal_xy=runs["ibvs_current"].xy[-1])  # the same image points
     return report
 
 
-def _plots(runs, out: Path) -> None:
+def _plots(runs, out: Path, *, prefix: str = "", goal_xy=None) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -112,18 +155,20 @@ def _plots(runs, out: Path) -> None:
 
     for name in ("ibvs_current", "rot90_ibvs", "rot180_ibvs", "pbvs"):
         run = runs[name]
+        if not len(run.error):
+            continue
         fig, axes = plt.subplots(2, 2, figsize=(10, 8))
         ax = axes[0, 0]
         for i in range(run.xy.shape[1]):
             ax.plot(run.xy[:, i, 0], run.xy[:, i, 1], lw=1)
             ax.plot(*run.xy[0, i], "o", color="0.5")
-        goal = runs["ibvs_current"].xy[-1]
+        goal = runs["ibvs_current"].xy[-1] if goal_xy is None else goal_xy
         ax.plot(goal[:, 0], goal[:, 1], "k*", ms=10, label="desired")
         ax.set_xlabel("x (normalised image coordinate)")
         ax.set_ylabel("y (normalised image coordinate)")
         ax.invert_yaxis()
         ax.legend(fontsize=8)
-        ax.set_title(f"{name}: feature trajectories")
+        ax.set_title(f"{prefix}{name}: feature trajectories")
         ax = axes[0, 1]
         t = 0.04 * np.arange(len(run.error))
         ax.semilogy(t, np.maximum(np.sum(run.error**2, axis=1), 1e-16))
@@ -148,7 +193,7 @@ def _plots(runs, out: Path) -> None:
         ax.set_zlabel("z_O (m)")
         ax.set_title("camera path in the target frame")
         fig.tight_layout()
-        fig.savefig(out / f"{name}.png", dpi=80)
+        fig.savefig(out / f"{prefix}{name}.png", dpi=80)
         plt.close(fig)
 
 
@@ -466,12 +511,13 @@ def _plot_pose_error(run: dict, path: Path, title: str, *, still: bool = False) 
 
 
 def run_experiment(name: str, out: Path, *, t_max: float | None = None) -> dict:
-    """Runs experiment ``name`` into ``out``; ``t_max`` shortens the seed 001 experiments' runs (s)."""
+    """Runs experiment ``name`` into ``out``; ``t_max`` shortens the simulated runs (s): the seed 001
+    experiments' and vs-canonical's on the arm."""
     if name not in EXPERIMENTS:
         raise ValueError(f"experiment: {name!r} is not one of {', '.join(EXPERIMENTS)}")
     if t_max is not None and not t_max > 0:
         raise ValueError(f"t_max: must be > 0 (got {t_max})")
-    if t_max is not None and name in ("vs-canonical", "seed000-workspace"):
+    if t_max is not None and name == "seed000-workspace":
         raise ValueError(f"t_max: {name} runs no timed simulation; it has no t_max")
     if name == "seed000-workspace":
         from eyehand.diagrams.workspace import seed000_workspace
@@ -481,4 +527,4 @@ def run_experiment(name: str, out: Path, *, t_max: float | None = None) -> dict:
         return seed001_stationary(out, t_max=t_max)
     if name == "seed001-moving":
         return seed001_moving(out, t_max=t_max)
-    return vs_canonical(out)
+    return vs_canonical(out, arm_t_max=t_max)

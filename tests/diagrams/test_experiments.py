@@ -7,9 +7,16 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from eyehand.diagrams.cli import main
-from eyehand.diagrams.experiments import run_experiment, seed001_stationary, track_relative_pose
+from eyehand.diagrams.experiments import (
+    max_retreat,
+    run_experiment,
+    seed001_stationary,
+    track_relative_pose,
+    vs_canonical,
+)
 from eyehand.diagrams.scenario import load_scenario
-from eyehand.vision.free_camera import se3_exp
+from eyehand.diagrams.vs_arm import SCALE, scaled, servo_on_arm
+from eyehand.vision.free_camera import pose_from_translation_theta_u, se3_exp, servo
 
 # Measured maxima over the first 4 s of seed001-moving (`run_experiment("seed001-moving", out, t_max=4.0)`).
 MOVING_4S = {"position_mm": 43.4, "orientation_deg": 10.0}
@@ -25,7 +32,7 @@ def test_se3_exponential_of_a_screw_motion():
 
 
 def test_vs_canonical_reproduces_visp_and_the_classic_failures(tmp_path, capsys):
-    assert main(["experiment", "vs-canonical", "--out", str(tmp_path)]) == 0
+    vs_canonical(tmp_path, arm=False)  # the free camera's cases (the arm's: the test below)
     runs = json.loads((tmp_path / "report.json").read_text())["runs"]
     # ViSP's tutorial-ibvs-4pts takes 191 iterations with the current interaction matrix; the same law,
     # start, gain, rate and threshold here take exactly that many (the SE(3) integration is the same).
@@ -115,6 +122,29 @@ def test_seed001_experiments_name_bad_input(tmp_path):
     with pytest.raises(ValueError, match="^t_max:"):
         run_experiment("seed001-moving", tmp_path, t_max=0.0)
     with pytest.raises(ValueError, match="^t_max:"):
-        run_experiment("vs-canonical", tmp_path, t_max=1.0)
+        run_experiment("seed000-workspace", tmp_path, t_max=1.0)
     with pytest.raises(ValueError, match="^runs:"):
         seed001_stationary(tmp_path, runs=("pi_sometimes",))
+
+
+def test_the_canonical_cases_on_the_arm_follow_the_free_camera():
+    # The arm (seed 001's, its eye-in-hand camera, rendered dots, the inner loop and plant) runs ViSP's case at
+    # 0.283 of its scale, which leaves every image point where the free camera has it. Over the first 3 s
+    # (75 samples) ||e||^2 stays within 10 % of the free camera's sample by sample (measured: within 2 %; the
+    # full run converges at sample 191, as ViSP's does, `eyehand experiment vs-canonical`): the inner loop
+    # follows the twist and the rendered features agree with the exact ones.
+    goal = pose_from_translation_theta_u([0.0, 0.0, 0.75], [0.0, 0.0, 0.0])
+    start = pose_from_translation_theta_u([0.15, -0.1, 1.0], np.radians([10.0, -10.0, 50.0]))
+    free = servo(start, goal)
+    arm = servo_on_arm(scaled(start), scaled(goal), t_max=3.0)
+    n = len(arm.error)
+    assert n >= 74
+    np.testing.assert_allclose(np.sum(arm.error**2, axis=1), np.sum(free.error[:n] ** 2, axis=1), rtol=0.10)
+    # 90 deg about the optical axis: IBVS retreats along it (the free camera by 0.318 m by sample 35, here at
+    # scale), PBVS turns in place (within 1 mm). Two seconds cover the retreat's peak.
+    turned = pose_from_translation_theta_u([0.0, 0.0, 0.75], [0.0, 0.0, np.radians(90.0)])
+    free_retreat = max_retreat(servo(turned, goal, max_samples=60))
+    ibvs = servo_on_arm(scaled(turned), scaled(goal), t_max=2.0)
+    pbvs = servo_on_arm(scaled(turned), scaled(goal), law="pbvs", t_max=2.0)
+    assert max_retreat(ibvs) == pytest.approx(SCALE * free_retreat, rel=0.10)
+    assert abs(max_retreat(pbvs)) < 1e-3
