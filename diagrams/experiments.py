@@ -50,6 +50,8 @@ from eyehand.vision.target_motion import AXES, hand_motion_offset
 
 EXPERIMENTS = {"vs-canonical": "the classic visual servoing cases on a free-flying camera (ViSP's 4-point IBVS, "
                                "90 and 180 deg about the optical axis, interaction-matrix choices, PBVS)",
+               "seed000-calibration": "look-then-move against binocular look-and-move as the calibration error "
+                                      "grows, eye-to-hand and eye-in-hand: final placement error",
                "seed000-workspace": "eye-to-hand against eye-in-hand: stereo precision and usable workspace over the "
                                     "table, and the height at which the eye-in-hand pair loses binocular overlap",
                "seed001-stationary": "seed 001 Figs 6-9: kinematics alone vs PI visual control, fixed target, "
@@ -517,8 +519,12 @@ def run_experiment(name: str, out: Path, *, t_max: float | None = None) -> dict:
         raise ValueError(f"experiment: {name!r} is not one of {', '.join(EXPERIMENTS)}")
     if t_max is not None and not t_max > 0:
         raise ValueError(f"t_max: must be > 0 (got {t_max})")
-    if t_max is not None and name == "seed000-workspace":
-        raise ValueError(f"t_max: {name} runs no timed simulation; it has no t_max")
+    if t_max is not None and name in ("seed000-workspace", "seed000-calibration"):
+        raise ValueError(f"t_max: {name} runs whole tasks or no timed simulation; it has no t_max")
+    if name == "seed000-calibration":
+        from eyehand.diagrams.calibration_experiment import seed000_calibration
+
+        return seed000_calibration(out)
     if name == "seed000-workspace":
         from eyehand.diagrams.workspace import seed000_workspace
 
