@@ -85,9 +85,11 @@ def _cell(run: dict) -> str:
     if run["status"] != "ok":
         return f"error ({run['error']})"
     mm, deg = run["placement_error_mm"], run["placement_error_deg"]
-    if not run["success"]:
-        return f"fails ({run['failure'] or run['final_phase']})" + (f", {mm:.2f} mm" if mm is not None else "")
-    return f"{mm:.3f} mm, {deg:.3f} deg"
+    if run["success"]:
+        return f"{mm:.3f} mm, {deg:.3f} deg"
+    if run["final_phase"] == "done":  # placed, but beyond the scenario's success bound
+        return f"placed {mm:.2f} mm, {deg:.2f} deg off (beyond its bound)"
+    return f"fails: {run['failure'] or run['final_phase']}" + (f" (shell {mm:.0f} mm off)" if mm is not None else "")
 
 
 def _summary(report: dict) -> str:
