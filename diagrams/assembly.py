@@ -26,6 +26,7 @@ from eyehand.diagrams.cell import camera_mounting, cell_models, export_outputs_o
 from eyehand.diagrams.perception import DEFAULT_LATENCY_S, add_perception
 from eyehand.diagrams.scenario import Scenario, pose
 from eyehand.systems.ibvs_controller import IbvsController
+from eyehand.systems.ibvs_eye_in_hand_controller import IbvsEyeInHandController
 from eyehand.systems.look_then_move_planner import LookThenMovePlanner
 from eyehand.systems.pbvs_pi_controller import PbvsPiController
 from eyehand.systems.relative_pose import RelativePose
@@ -60,7 +61,9 @@ def make_assembly_diagram(scenario: Scenario, *, meshcat: Meshcat | None = None,
     else:
         hand_eye = {"X_GL": tool_to_camera(cell, X_PL_believed)}
         X_WL_port = None  # the estimators' own world outputs then use the camera's pose; the planner's do not
-    perception = add_perception(builder, cell, scenario, calibration=rig, X_WL_port=X_WL_port, marks=closed_loop)
+    eye_to_hand = scenario.cameras.mounting == "eye_to_hand"
+    perception = add_perception(builder, cell, scenario, calibration=rig, X_WL_port=X_WL_port,
+                                marks=closed_loop and eye_to_hand, sight=closed_loop and not eye_to_hand)
     planner = builder.AddNamedSystem("look_then_move", LookThenMovePlanner(
         mounting=scenario.cameras.mounting, X_SG_grasp=X_SG_GRASP, period_s=period, offset_s=2 * DEFAULT_LATENCY_S,
         look_until_s=scenario.supervisor.look_time, **hand_eye))
@@ -74,21 +77,16 @@ def make_assembly_diagram(scenario: Scenario, *, meshcat: Meshcat | None = None,
     export_outputs_of(builder, cell)
     if closed_loop:
         o = scenario.ibvs
-        servo = builder.AddNamedSystem("ibvs", IbvsController(
-            rig=rig, X_WL=X_WL_believed, period_s=period, offset_s=2 * DEFAULT_LATENCY_S, gain=o.gain,
-            interaction=o.interaction, scheme=o.scheme, hover_m=o.hover_m, tol_px=o.tol_px, stage_px=o.stage_px,
-            v_max=o.v_max, w_max=o.w_max, latch_until_s=scenario.supervisor.look_time,
-            approach_m=scenario.supervisor.approach_height, probe_m=o.probe_m))
-        for side, extractor in (("left", perception.left_features), ("right", perception.right_features)):
-            builder.Connect(extractor.uv_px_output_port("marks"), servo.marks_uv_px_input_port(side))
-            builder.Connect(extractor.visible_output_port("marks"), servo.marks_visible_input_port(side))
-            builder.Connect(extractor.uv_px_output_port("cup"), servo.cup_uv_px_input_port(side))
-            builder.Connect(extractor.uv_px_output_port("phone"), servo.phone_uv_px_input_port(side))
-            builder.Connect(extractor.visible_output_port("cup"), servo.cup_visible_input_port(side))
-        builder.Connect(perception.shell_pose.X_LS_hat_output_port(), servo.X_LS_hat_input_port())
-        builder.Connect(perception.shell_pose.valid_output_port(), servo.shell_valid_input_port())
-        builder.Connect(perception.phone_pose.X_LP_hat_output_port(), servo.X_LP_hat_input_port())
-        builder.Connect(perception.phone_pose.valid_output_port(), servo.phone_valid_input_port())
+        if eye_to_hand:
+            servo = _add_eye_to_hand_servo(builder, cell, scenario, perception, rig, X_WL_believed, period)
+        else:
+            servo = builder.AddNamedSystem("ibvs", IbvsEyeInHandController(
+                rig=rig, X_GL=hand_eye["X_GL"], period_s=period, offset_s=2 * DEFAULT_LATENCY_S, gain=o.gain,
+                interaction=o.interaction, hover_m=o.hover_m, probe_m=o.probe_m, tol_px=o.tol_px, v_max=o.v_max,
+                w_max=o.w_max))
+            for side, extractor in (("left", perception.left_features), ("right", perception.right_features)):
+                builder.Connect(extractor.uv_px_output_port("sight"), servo.sight_uv_px_input_port(side))
+                builder.Connect(extractor.visible_output_port("sight"), servo.sight_visible_input_port(side))
         builder.Connect(cell.GetOutputPort("arm.X_WG"), servo.X_WG_input_port())
         builder.Connect(cell.GetOutputPort("supervisor.servo_enable"), servo.enable_input_port())
         builder.Connect(servo.V_WG_command_output_port(), cell.GetInputPort("arm.V_WG_command"))
@@ -103,6 +101,27 @@ def make_assembly_diagram(scenario: Scenario, *, meshcat: Meshcat | None = None,
     diagram = builder.Build()
     diagram.set_name("assembly")
     return diagram
+
+
+def _add_eye_to_hand_servo(builder, cell, scenario, perception, rig, X_WL_believed, period) -> IbvsController:
+    """The eye-to-hand IbvsController, fed the marks, the cup and the latched phone and shell."""
+    o = scenario.ibvs
+    servo = builder.AddNamedSystem("ibvs", IbvsController(
+        rig=rig, X_WL=X_WL_believed, period_s=period, offset_s=2 * DEFAULT_LATENCY_S, gain=o.gain,
+        interaction=o.interaction, scheme=o.scheme, hover_m=o.hover_m, tol_px=o.tol_px, stage_px=o.stage_px,
+        v_max=o.v_max, w_max=o.w_max, latch_until_s=scenario.supervisor.look_time,
+        approach_m=scenario.supervisor.approach_height, probe_m=o.probe_m))
+    for side, extractor in (("left", perception.left_features), ("right", perception.right_features)):
+        builder.Connect(extractor.uv_px_output_port("marks"), servo.marks_uv_px_input_port(side))
+        builder.Connect(extractor.visible_output_port("marks"), servo.marks_visible_input_port(side))
+        builder.Connect(extractor.uv_px_output_port("cup"), servo.cup_uv_px_input_port(side))
+        builder.Connect(extractor.uv_px_output_port("phone"), servo.phone_uv_px_input_port(side))
+        builder.Connect(extractor.visible_output_port("cup"), servo.cup_visible_input_port(side))
+    builder.Connect(perception.shell_pose.X_LS_hat_output_port(), servo.X_LS_hat_input_port())
+    builder.Connect(perception.shell_pose.valid_output_port(), servo.shell_valid_input_port())
+    builder.Connect(perception.phone_pose.X_LP_hat_output_port(), servo.X_LP_hat_input_port())
+    builder.Connect(perception.phone_pose.valid_output_port(), servo.phone_valid_input_port())
+    return servo
 
 
 def make_pbvs_diagram(scenario: Scenario, *, meshcat: Meshcat | None = None, exact_feedback: bool = False) -> Diagram:

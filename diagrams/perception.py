@@ -82,7 +82,7 @@ def true_stereo_calibration(cell: Diagram, scenario: Scenario) -> StereoRig:
 
 def add_perception(builder: DiagramBuilder, cell: Diagram, scenario: Scenario, *, calibration=None,
                    latency_s: float = DEFAULT_LATENCY_S, refine: bool = True, X_WL_port=None,
-                   marks: bool = False) -> PerceptionSystems:
+                   marks: bool = False, sight: bool = False) -> PerceptionSystems:
     """Adds the perception systems to ``builder`` and connects them to ``cell`` (already added to it).
 
     Args:
@@ -96,7 +96,9 @@ def add_perception(builder: DiagramBuilder, cell: Diagram, scenario: Scenario, *
         X_WL_port: the output port giving the pose of L in W that the estimators believe (a calibration's, for
             controllers); default the cell's true ``camera.X_WL``.
         marks: the extractors also find the shell's servo marks and the cup (targets "marks" and "cup", for the
-            closed-loop pick and place).
+            closed-loop pick and place, eye-to-hand).
+        sight: the extractors also find the phone's sight dots through the carried shell's holes (target
+            "sight", for the eye-in-hand place servo).
 
     Returns:
         The added systems.
@@ -111,7 +113,7 @@ def add_perception(builder: DiagramBuilder, cell: Diagram, scenario: Scenario, *
     rig = calibration if calibration is not None else true_stereo_calibration(cell, scenario)
     X_WL_port = X_WL_port if X_WL_port is not None else cell.GetOutputPort("camera.X_WL")
     has_target = scenario.X_WO is not None
-    extra = ("marks", "cup") if marks else ()
+    extra = (("marks", "cup") if marks else ()) + (("sight",) if sight else ())
     left_targets = ("shell", "phone", "dots") if has_target else ("shell", "phone")
     left = builder.AddNamedSystem("left_features", FeatureExtractor(
         K=rig.K_left, dist=rig.dist_left, targets=left_targets + extra, period_s=period))

@@ -98,13 +98,16 @@ class CalibrationError:
 
 @dc.dataclass
 class IbvsOptions:
-    """Task look_and_move: seed 000's binocular look-and-move place (eyehand.systems.ibvs_controller)."""
+    """Task look_and_move: seed 000's binocular look-and-move place (eyehand.systems.ibvs_controller, or
+    eyehand.systems.ibvs_eye_in_hand_controller with the cameras on the tool; there scheme and stage_px do not
+    apply: one stacked task on the sight dots)."""
 
     gain: float = 2.0  # k of u = -k L+ e (1/s)
     interaction: str = "desired"  # the interaction matrix at the "current", "desired" or "mean" features
     scheme: str = "staged"  # "staged" (left side with the left camera, then the right side) or "stacked"
     hover_m: float = 0.002  # the servo's goal: the shell this far above its seat (m); then straight down
-    probe_m: float = 0.008  # the first servo aims this much higher, then a probe down measures the parallax (m)
+    probe_m: float = 0.008  # the first servo aims this much higher, then a probe down measures the parallax (m);
+    # eye-in-hand, probe_m = the shell's thickness + hover_m makes the measured parallax exact
     tol_px: float = 0.5  # converged once every task's RMS mark error stays below this (pixels) and the
     # correction still to make (twist / gain, a running mean) is below 0.1 mm and 0.11 deg
     stage_px: float = 1.0  # the staged scheme moves to its second stage below this left-side error (pixels)
@@ -182,8 +185,6 @@ class Scenario:
             raise ScenarioError("task: pbvs_track needs the dot target (X_WO) and eye_in_hand cameras")
         if self.task in ("look_then_move", "look_and_move", "pbvs_track") and not c.enabled:
             raise ScenarioError(f"cameras.enabled: {self.task} needs the cameras")
-        if self.task == "look_and_move" and c.mounting != "eye_to_hand":
-            raise ScenarioError("task: look_and_move servos the carried shell in static cameras (eye_to_hand)")
         _check_choice("ibvs.interaction", self.ibvs.interaction, ("current", "desired", "mean"))
         _check_choice("ibvs.scheme", self.ibvs.scheme, ("staged", "stacked"))
         for name in ("gain", "hover_m", "probe_m", "tol_px", "stage_px", "v_max", "w_max"):

@@ -8,10 +8,12 @@ from pydrake.systems.framework import BasicVector, LeafSystem
 from pydrake.systems.sensors import ImageRgba8U
 
 from eyehand.vision.features import USED_DOTS, PartFeatures, find_features
-from eyehand.vision.marks import find_cup, find_shell_marks, image_hsv
+from eyehand.vision.marks import find_cup, find_shell_marks, find_sight_dots, image_hsv
 
 # Features per target: 4 top-face corners for a part, the 8 used dots for the target, the shell's 4 servo marks.
-TARGET_SIZES = {"shell": 4, "phone": 4, "dots": len(USED_DOTS), "marks": 4, "cup": 1}
+# "sight": the phone's 2 sight dots seen through the carried shell's holes, then the 2 holes' rims.
+TARGET_SIZES = {"shell": 4, "phone": 4, "dots": len(USED_DOTS), "marks": 4, "cup": 1, "sight": 4}
+_HSV_TARGETS = {"marks", "cup", "sight"}
 
 
 class FeatureExtractor(LeafSystem):
@@ -40,7 +42,9 @@ class FeatureExtractor(LeafSystem):
     order of ``eyehand.vision.parts.outline_corners``; for "dots" N = 8, the used dots in the order of
     ``eyehand.vision.features.dot_target_points`` (see ``eyehand.vision.features`` for the method); for
     "marks" N = 4, the shell's servo marks in the order of ``eyehand.vision.parts.shell_marks`` (see
-    ``eyehand.vision.marks``); for "cup" N = 1, the suction cup's green bellows.
+    ``eyehand.vision.marks``); for "cup" N = 1, the suction cup's green bellows; for "sight" N = 4, the phone's
+    two sight dots seen through the carried shell's holes and the holes' rims
+    (``eyehand.vision.marks.find_sight_dots``).
 
     Frames: none; pixels of the camera whose image comes in, with intrinsics K (pixels) and radial
     distortion (q1, q2) given to the constructor (they straighten edges before lines are fitted).
@@ -136,14 +140,16 @@ class FeatureExtractor(LeafSystem):
         image = self._image_port.Eval(context)
         values = np.zeros(discrete_state.get_vector(self._state_index).size())
         if image.width() > 0 and image.height() > 0:
-            parts = tuple(t for t in self.targets if t not in ("marks", "cup"))
+            parts = tuple(t for t in self.targets if t not in _HSV_TARGETS)
             found = find_features(image.data, self._K, self._dist, parts) if parts else {}
-            hsv = image_hsv(image.data) if {"marks", "cup"} & set(self.targets) else None  # one conversion
+            hsv = image_hsv(image.data) if _HSV_TARGETS & set(self.targets) else None  # one conversion
             if "marks" in self.targets:
                 found["marks"] = find_shell_marks(None, hsv=hsv)
             if "cup" in self.targets:
                 uv = find_cup(None, hsv=hsv)
                 found["cup"] = PartFeatures.none(1) if uv is None else PartFeatures(uv[None], np.ones(1, bool))
+            if "sight" in self.targets:
+                found["sight"] = find_sight_dots(None, hsv=hsv)
             for t, (start, n) in self._layout.items():
                 values[start:start + 2 * n] = found[t].uv_px.ravel()
                 values[start + 2 * n:start + 3 * n] = found[t].visible

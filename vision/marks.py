@@ -169,8 +169,59 @@ def find_cup(image: np.ndarray | None, *, hsv: np.ndarray | None = None) -> np.n
     return np.array(centroids[k], float)
 
 
+# The phone's sight dots: yellow (dot 0) and magenta (dot 1), as OpenCV hue ranges (0..180).
+_SIGHT_HUES = ((18, 35), (140, 165))
+_MIN_SIGHT_AREA_PX = 12
+_MIN_SIGHT_ROUNDNESS = 0.7  # blob area over its enclosing circle's: a disc seen at 30 deg gives 0.87
+
+
+def find_sight_dots(image: np.ndarray | None, *, hsv: np.ndarray | None = None) -> PartFeatures:
+    """The phone's two sight dots seen through the carried shell's two holes, and the holes' rims.
+
+    Returns PartFeatures with 4 rows (pixels, as :func:`find_shell_marks`): rows 0 and 1 the centroids of the
+    yellow and the magenta dot (:data:`eyehand.vision.parts.SIGHT_CENTERS` order), rows 2 and 3 the centroids
+    of the holes that frame them (the image of each hole's rim on the shell's top face). A dot counts only
+    inside a hole of the shell's top face (found as in :func:`find_shell_marks`), whole (round: a dot cut by
+    the hole's wall would bias its centroid), and then its hole counts too; else both rows are not visible.
+    Binary centroids: each hole's rim is some 50 px across in the eye-in-hand views, each dot 20 px.
+    """
+    hsv = image_hsv(image) if hsv is None else hsv
+    h, s, v = hsv[..., 0], hsv[..., 1], hsv[..., 2]
+    uv, visible = np.zeros((4, 2)), np.zeros(4, bool)
+    blue = (h >= _HUE_RANGE[0]) & (h <= _HUE_RANGE[1]) & (s >= _MIN_SATURATION)
+    if not blue.any():
+        return PartFeatures(uv, visible)
+    top = (blue & (v >= _TOP_BRIGHTNESS * float(np.percentile(v[blue], 95)))).astype(np.uint8)
+    count, labels, stats, _ = cv2.connectedComponentsWithStats(top, connectivity=8)
+    if count < 2:
+        return PartFeatures(uv, visible)
+    face = (labels == 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))).astype(np.uint8)
+    contours, _ = cv2.findContours(face, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    filled = np.zeros_like(face)
+    cv2.drawContours(filled, contours, -1, 1, thickness=cv2.FILLED)
+    _, hole_labels = cv2.connectedComponents((filled & (1 - face)).astype(np.uint8), connectivity=8)
+    for k, (lo, hi) in enumerate(_SIGHT_HUES):
+        dot = ((h >= lo) & (h <= hi) & (s >= 100) & (v >= 60) & (hole_labels > 0)).astype(np.uint8)
+        n, dot_labels, dot_stats, centroids = cv2.connectedComponentsWithStats(dot, connectivity=8)
+        if n < 2:
+            continue
+        j = 1 + int(np.argmax(dot_stats[1:, cv2.CC_STAT_AREA]))
+        area = dot_stats[j, cv2.CC_STAT_AREA]
+        points = np.column_stack(np.nonzero(dot_labels == j)[::-1]).astype(np.float32)
+        _, radius = cv2.minEnclosingCircle(points)
+        if area < _MIN_SIGHT_AREA_PX or area < _MIN_SIGHT_ROUNDNESS * np.pi * (radius + 0.5) ** 2:
+            continue
+        hole = hole_labels[int(round(centroids[j][1])), int(round(centroids[j][0]))]
+        if hole == 0:
+            continue
+        ys, xs = np.nonzero(hole_labels == hole)
+        uv[k], uv[2 + k] = centroids[j], (xs.mean(), ys.mean())
+        visible[k] = visible[2 + k] = True
+    return PartFeatures(uv, visible)
+
+
 CUP_MARK_Z_G = -0.005  # the bellows' centre on the cup axis, in the tool frame G (m; G's +z points out of the cup)
 _MIN_CUP_AREA_PX = 20
 
 
-__all__ = ["find_shell_marks", "find_cup", "image_hsv", "FeatureError"]
+__all__ = ["find_shell_marks", "find_cup", "find_sight_dots", "image_hsv", "FeatureError"]

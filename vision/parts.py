@@ -22,6 +22,13 @@ PHONE_MARKER_SIZE = (0.012, 0.025)
 SHELL_MARK_CENTERS = ((0.069, 0.024), (-0.069, 0.024), (-0.069, -0.024), (0.069, -0.024))
 SHELL_MARK_DIAMETER = 0.005
 
+# Two square through-holes in the shell over two sight dots on the phone, at the same (x, y) in S and P: seated,
+# each dot is centred under its hole, 3 mm (the shell's thickness) below the hole's rim. Dot 0 (+x) is yellow,
+# dot 1 (-x) magenta. The eye-in-hand place servo looks at each dot through its hole.
+SIGHT_CENTERS = ((0.035, -0.012), (-0.035, -0.012))
+SHELL_HOLE_SIZE = 0.014  # side of the square holes (m)
+SIGHT_DOT_DIAMETER = 0.005
+
 # The shell seated on the phone: shell bottom on phone top, outlines aligned.
 X_PS_SEATED = np.array([[1.0, 0, 0, 0], [0, 1.0, 0, 0], [0, 0, 1.0, SHELL_SIZE[2]], [0, 0, 0, 1.0]])
 
@@ -56,6 +63,11 @@ def phone_corners() -> np.ndarray:
 def shell_marks() -> np.ndarray:
     """Centres of the shell's four servo marks in S (4 x 3, m), in the order of :func:`outline_corners`."""
     return np.array([[x, y, 0.0] for x, y in SHELL_MARK_CENTERS])
+
+
+def sight_centers() -> np.ndarray:
+    """Centres of the phone's two sight dots in P, and of the shell's holes in S (2 x 3, m), dot 0 first."""
+    return np.array([[x, y, 0.0] for x, y in SIGHT_CENTERS])
 
 
 def dot_centers() -> np.ndarray:

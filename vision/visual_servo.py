@@ -14,6 +14,7 @@ import numpy as np
 from eyehand.vision.resolved_rate import rotation_log
 
 INTERACTION_CHOICES = ("current", "desired", "mean")
+MOVING_CHOICES = ("part", "cameras")
 _NULL_SPACE_DAMPING = 0.1  # of the largest singular value, for the second task of a staged scheme
 
 
@@ -165,32 +166,81 @@ def twist_transform(X_BA: np.ndarray) -> np.ndarray:
     return T
 
 
-def _stage_jacobian(xy, Z, X_CL) -> np.ndarray:
-    """d(s)/dt of points on a body seen by a static camera C, for the body's twist [v; w] about L in L.
+def _stage_jacobian(xy, Z, X_CL, moving: str = "part") -> np.ndarray:
+    """d(s)/dt of points seen by camera C for a twist [v; w] about L in L: of the body that carries the points
+    in front of static cameras (``moving`` "part"), or of the rig that carries the cameras past static points
+    ("cameras").
 
-    A body point moving with twist V_C (about C's origin, in C) is seen as if the camera moved by -V_C, so
-    ds/dt = -L(s, Z) V_C, and V_C = T(X_CL) V_L.
+    A static point seen by a camera moving with twist V_C (about C's origin, in C) moves as ds/dt = L(s, Z) V_C;
+    a body point moving with V_C is seen as if the camera moved by -V_C, so ds/dt = -L(s, Z) V_C; and
+    V_C = T(X_CL) V_L.
     """
-    return -point_interaction_matrix(xy, Z) @ twist_transform(X_CL)
+    sign = -1.0 if moving == "part" else 1.0
+    return sign * point_interaction_matrix(xy, Z) @ twist_transform(X_CL)
 
 
-def binocular_ibvs_twist(tasks, *, gain: float, interaction: str = "current") -> tuple[np.ndarray, list]:
-    """Seed 000 eq 24-28 for a part carried in front of static cameras: the part's twist from point features.
+def sight_goal(rim_xy: np.ndarray, drop_m: float, *, probe_shift=None, probe_m: float | None = None,
+               down_C=None, Z_rim=None) -> np.ndarray:
+    """Where a sight dot must be seen (normalised) for its hole's rim seen at ``rim_xy``: the dot ``drop_m``
+    straight below the rim's centre C (the shell parallel to the phone, hovering drop_m - thickness above it).
+
+    The dot is C + drop_m d, with d the world's down direction in the camera, seen displaced from C by the
+    parallax q. Measured (``probe_shift``, the dot's image motion, N x 2, while the cameras went straight down
+    by ``probe_m`` towards it): q = (drop_m / probe_m) probe_shift, exact (the image of C is that of the dot
+    from a camera drop_m higher) when probe_m = drop_m and the probe ends at the goal, to first order otherwise.
+    Modelled (``down_C``, d in the camera as the calibration believes it, and ``Z_rim``, the depths of C):
+    q = proj(C + drop_m d) - proj(C), which a hand-eye rotation error tilts.
+
+    Args:
+        rim_xy: N x 2 normalised image points of the rims' centres.
+        drop_m: the dots' depth below the rims, along the vertical (m), > 0.
+
+    Returns:
+        N x 2 desired normalised image points of the dots.
+    """
+    rim_xy = np.asarray(rim_xy, float).reshape(-1, 2)
+    if not drop_m > 0:
+        raise ServoError(f"drop_m: must be > 0 (got {drop_m})")
+    if probe_shift is not None:
+        if probe_m is None or not probe_m > 0:
+            raise ServoError(f"probe_m: must be > 0 with probe_shift (got {probe_m})")
+        shift = np.asarray(probe_shift, float).reshape(rim_xy.shape)
+        return rim_xy + (drop_m / probe_m) * shift
+    if down_C is None or Z_rim is None:
+        raise ServoError("sight_goal: needs probe_shift and probe_m, or down_C and Z_rim")
+    Z_rim = np.broadcast_to(np.asarray(Z_rim, float), (len(rim_xy),))
+    if (Z_rim <= 0).any():
+        raise ServoError(f"Z_rim: depths must be > 0 (got {Z_rim.tolist()})")
+    C = np.column_stack([rim_xy * Z_rim[:, None], Z_rim])
+    D = C + drop_m * np.asarray(down_C, float)
+    if (D[:, 2] <= 0).any():
+        raise ServoError("down_C: the dots would lie behind the camera")
+    return D[:, :2] / D[:, 2:]
+
+
+def binocular_ibvs_twist(tasks, *, gain: float, interaction: str = "current",
+                         moving: str = "part") -> tuple[np.ndarray, list]:
+    """Seed 000 eq 24-28 on point features of two cameras: the twist of the part carried in front of static
+    cameras (``moving`` "part", eye-to-hand) or of the cameras carried past static points ("cameras",
+    eye-in-hand; the rig and the tool are one rigid body).
 
     Each task is a list of camera blocks; a block is a dict with ``xy``, ``xy_desired`` (N x 2 normalised
     points in its camera C), ``Z``, ``Z_desired`` (N depths, m) and ``X_CL`` (4 x 4, the reference camera L in
-    C; identity for L itself). A task's rows stack its blocks' J = -L T(X_CL) (see :func:`_stage_jacobian`) and
-    errors e = s - s*. One task: V = -k J+ e. Two tasks: the second runs in the first's null space (task
-    priority, Siciliano & Slotine), V = J1+ (-k e1) + (J2 P1)# (-k e2 - J2 J1+ (-k e1)), P1 = I - J1+ J1, with
-    the damped pseudo-inverse (damping 0.1 of the largest singular value):
+    C; identity for L itself). A task's rows stack its blocks' J = -L T(X_CL) (part) or +L T(X_CL) (cameras)
+    (see :func:`_stage_jacobian`) and errors e = s - s*. One task: V = -k J+ e. Two tasks: the second runs in
+    the first's null space (task priority, Siciliano & Slotine), V = J1+ (-k e1) + (J2 P1)# (-k e2 - J2 J1+
+    (-k e1)), P1 = I - J1+ J1, with the damped pseudo-inverse (damping 0.1 of the largest singular value):
     seed 000's staged scheme keeps the left side on target while the right side is servoed. ``interaction``
     picks L at the current features, the desired ones or their mean.
 
     Returns:
-        (V_L = [v; w] of the part about L's origin, in L (m/s, rad/s); [e_1, e_2] the tasks' errors).
+        (V_L = [v; w] of the part (or of the cameras) about L's origin, in L (m/s, rad/s); [e_1, e_2] the
+        tasks' errors).
     """
     if interaction not in INTERACTION_CHOICES:
         raise ServoError(f"interaction: must be one of {', '.join(INTERACTION_CHOICES)} (got {interaction!r})")
+    if moving not in MOVING_CHOICES:
+        raise ServoError(f"moving: must be one of {', '.join(MOVING_CHOICES)} (got {moving!r})")
     if not gain > 0:
         raise ServoError(f"gain: must be > 0 (got {gain})")
     if not 1 <= len(tasks) <= 2:
@@ -205,11 +255,12 @@ def binocular_ibvs_twist(tasks, *, gain: float, interaction: str = "current") ->
                 raise ServoError(f"tasks[{i}][{j}].xy_desired: shape {xy_d.shape} differs from xy's {xy.shape}")
             X_CL = np.asarray(block["X_CL"], float)
             if interaction == "current":
-                J = _stage_jacobian(xy, block["Z"], X_CL)
+                J = _stage_jacobian(xy, block["Z"], X_CL, moving)
             elif interaction == "desired":
-                J = _stage_jacobian(xy_d, block["Z_desired"], X_CL)
+                J = _stage_jacobian(xy_d, block["Z_desired"], X_CL, moving)
             else:
-                J = 0.5 * (_stage_jacobian(xy, block["Z"], X_CL) + _stage_jacobian(xy_d, block["Z_desired"], X_CL))
+                J = 0.5 * (_stage_jacobian(xy, block["Z"], X_CL, moving)
+                           + _stage_jacobian(xy_d, block["Z_desired"], X_CL, moving))
             J_rows.append(J)
             e_rows.append((xy - xy_d).ravel())
         Js.append(np.vstack(J_rows))

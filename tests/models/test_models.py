@@ -23,6 +23,8 @@ from pydrake.multibody.tree import RevoluteJoint
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 
+from eyehand.vision import parts
+
 MODELS_DIR = pathlib.Path(__file__).resolve().parents[2] / "models"
 
 ALL_MODELS = [
@@ -288,7 +290,7 @@ def test_suction_cup_frames():
     np.testing.assert_allclose(X_CG.GetAsMatrix4(), RigidTransform([0, 0, 0.08]).GetAsMatrix4(), atol=1e-12)
 
 
-@pytest.mark.parametrize("name", list(FLAT_PARTS))
+@pytest.mark.parametrize("name", [n for n in FLAT_PARTS if n != "back_shell"])  # the shell: five boxes, below
 def test_flat_part_top_face_at_origin(name):
     size, modulus, mu = FLAT_PARTS[name]
     _, plant, scene_graph, model = _load(name)
@@ -306,6 +308,24 @@ def test_flat_part_top_face_at_origin(name):
     assert props.GetProperty("material", "coulomb_friction").dynamic_friction() == pytest.approx(mu)
     body = plant.get_body(plant.GetBodyIndices(model)[0])
     np.testing.assert_allclose(body.default_com(), [0, 0, -size[2] / 2], atol=1e-12)
+
+
+def test_back_shell_boxes_are_rigid_with_their_tops_on_the_top_face():
+    # The shell is five boxes framing its holes (their layout: tests/models/test_parts_geometry.py).
+    _, plant, scene_graph, model = _load("back_shell")
+    inspector, geoms = _geometries(plant, scene_graph, model, Role.kProximity)
+    assert len(geoms) == 5
+    for _, gid in geoms:
+        shape = inspector.GetShape(gid)
+        # 1e-12: values copied verbatim from the file; round-off only.
+        assert shape.height() == pytest.approx(0.003, abs=1e-12)
+        assert inspector.GetPoseInFrame(gid).translation()[2] == pytest.approx(-0.0015, abs=1e-12)
+        props = inspector.GetProximityProperties(gid)
+        assert not props.HasProperty("hydroelastic", "hydroelastic_modulus")  # rigid
+        assert props.GetProperty("material", "coulomb_friction").dynamic_friction() == pytest.approx(0.6)
+    body = plant.get_body(plant.GetBodyIndices(model)[0])
+    # 1e-9: the file's rounded COM of the five boxes (uniform density), below the top face's centre.
+    np.testing.assert_allclose(body.default_com(), [0, 0.000465, -0.0015], atol=1e-9)
 
 
 def _visuals(name):
@@ -335,7 +355,11 @@ def test_phone_and_shell_markers():
     np.testing.assert_allclose(p, [0.055, 0.02, 0.0001], atol=1e-9)
     np.testing.assert_allclose([shape.width(), shape.depth()], [0.018, 0.018], atol=1e-9)
     np.testing.assert_allclose(rgb, [0.02, 0.02, 0.02], atol=1e-6)
-    np.testing.assert_allclose(shell["body"][2], [0.15, 0.4, 0.85], atol=1e-6)
+    np.testing.assert_allclose(shell["frame_top"][2], [0.15, 0.4, 0.85], atol=1e-6)
+    for k, (x, y) in enumerate(parts.SIGHT_CENTERS):
+        shape, p, rgb = phone[f"sight_dot_{k}"]
+        np.testing.assert_allclose(p, [x, y, 0.0001], atol=1e-9)
+        assert 2 * shape.radius() == pytest.approx(parts.SIGHT_DOT_DIAMETER, abs=1e-9)
 
 
 def test_dot_target_layout():

@@ -1,0 +1,246 @@
+"""IbvsEyeInHandController: seed 000's binocular look-and-move (eq 24-28) with the stereo pair on the tool."""
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.math import RigidTransform
+from pydrake.systems.framework import BasicVector, LeafSystem
+
+from eyehand.systems.supervisor import X_SG_GRASP
+from eyehand.vision import parts
+from eyehand.vision.camera_model import pixels_to_normalized, transform_points
+from eyehand.vision.visual_servo import (
+    INTERACTION_CHOICES,
+    ServoError,
+    binocular_ibvs_twist,
+    camera_to_tool_twist,
+    saturate_twist,
+    sight_goal,
+)
+
+SIDES = ("left", "right")
+_STATE = {"V": slice(0, 6), "error_px": slice(6, 8), "converged": 8, "holding": 9, "stage": 10, "settled": 11,
+          "remaining": slice(12, 18), "probed": 18, "probe_xy0": slice(19, 27), "probe_seen0": slice(27, 31),
+          "shift": slice(31, 39), "shift_ok": slice(39, 43), "probe_z0": 43}
+_SIZE = 44
+SETTLE_SAMPLES = 3
+_SMOOTHING = 0.2  # weight of the newest sample in the running mean of the correction still to make
+PLACE_MODE, PROBE_MODE = 1, 3  # values of the enable input (the Supervisor's servo_enable)
+
+
+class IbvsEyeInHandController(LeafSystem):
+    """u = -k L+ e on the phone's two sight dots, seen through the carried shell's two holes by both cameras.
+
+    .. pydrake_system::
+
+        name: IbvsEyeInHandController
+        input_ports:
+        - left_sight_uv_px
+        - left_sight_visible
+        - right_sight_uv_px
+        - right_sight_visible
+        - X_WG
+        - enable
+        output_ports:
+        - V_WG_command
+        - error_px
+        - converged
+        - holding
+        - stage
+
+    Frames: L, R the cameras, carried by the tool G (eye-in-hand); S the shell, held by the cup; P the phone;
+    W the world. ``<side>_sight_*`` are the FeatureExtractor's target "sight"
+    (:func:`eyehand.vision.marks.find_sight_dots`): rows 0, 1 the dots, rows 2, 3 the rims of their holes.
+
+    Endpoint-closed: with the shell on the tool the rims are (nearly) fixed in the images and the dots move;
+    the error of each dot, in each camera that sees it whole, is against where its own hole's rim, seen in the
+    same image at the same instant, says it must be with the shell ``hover_m`` above its seat (the dot
+    thickness + hover straight below the rim centre; :func:`eyehand.vision.visual_servo.sight_goal`). Neither
+    the grasp nor the hand-eye relation X_GL enters the goal; the believed X_GL only maps the twist to the tool
+    and gives the depths of the interaction matrix (path, not goal).
+
+    While ``enable`` is 1, every ``period_s`` (at ``offset_s``): e = s - s* over the dots seen, and the cameras'
+    twist about L from :func:`eyehand.vision.visual_servo.binocular_ibvs_twist` (moving "cameras", one stacked
+    task), saturated (direction kept) and moved to the tool through the believed X_GL. Before the probe the
+    goal is ``probe_m`` higher and the parallax is modelled (the world's vertical in each camera through the
+    believed X_GL; the depths of the rims through the nominal grasp). Probe (``enable`` 3): the Supervisor
+    moves the tool straight down by ``probe_m``; each dot's image motion then is the parallax itself, with no
+    calibration in it, and the second servo, at ``hover_m``, uses it (``probe_m`` = shell thickness +
+    ``hover_m`` makes it exact). ``stage`` is 1 while fewer than all four (dot, camera) features are seen (a
+    far hole's dot hides behind its wall when high), 2 with all four. ``converged`` is 1 once, for
+    SETTLE_SAMPLES samples in a row, all four are seen, their RMS error is below ``tol_px`` and the correction
+    still to make at the shell (twist / k, a running mean) is below ``settle_m`` and ``settle_rad``.
+
+    Feature loss: without both dots seen by some camera (yaw needs two), the output is zero (the arm holds),
+    ``holding`` is 1, and servoing resumes when they return. While ``enable`` is 0 the output is zero. Outputs
+    are held between samples and never NaN. ``error_px`` is the RMS error of the [left, right] camera's dots
+    (pixels; 0 for a camera that sees none).
+    """
+
+    def __init__(self, *, rig, X_GL: RigidTransform, period_s: float, offset_s: float = 0.0, gain: float = 2.0,
+                 interaction: str = "desired", hover_m: float = 0.002, probe_m: float = 0.005, tol_px: float = 0.5,
+                 v_max: float = 0.05, w_max: float = 0.3, settle_m: float = 1e-4, settle_rad: float = 2e-3):
+        super().__init__()
+        if interaction not in INTERACTION_CHOICES:
+            raise ValueError(f"interaction: must be one of {', '.join(INTERACTION_CHOICES)} (got {interaction!r})")
+        for name, value in (("period_s", period_s), ("gain", gain), ("hover_m", hover_m), ("probe_m", probe_m),
+                            ("tol_px", tol_px), ("v_max", v_max), ("w_max", w_max)):
+            if not value > 0:
+                raise ValueError(f"{name}: must be > 0 (got {value})")
+        self.period_s, self.gain, self.interaction = period_s, gain, interaction
+        self._rig = rig
+        X_LR = np.asarray(rig.X_LR, float)
+        self._X_CL = {"left": np.eye(4), "right": np.linalg.inv(X_LR)}
+        self._X_GL = X_GL.GetAsMatrix4()
+        self._hover, self._probe_m, self._tol = hover_m, probe_m, tol_px
+        self._v_max, self._w_max, self._settle_m, self._settle_rad = v_max, w_max, settle_m, settle_rad
+        # The rims' centres in each camera with the shell at the nominal grasp (depths of the goal only).
+        X_GS = X_SG_GRASP.inverse().GetAsMatrix4()
+        p_GH = transform_points(X_GS, parts.sight_centers())
+        self._p_CH = {side: transform_points(self._X_CL[side] @ np.linalg.inv(self._X_GL), p_GH) for side in SIDES}
+        self._ports = {}
+        for side in SIDES:
+            self._ports[f"{side}_uv"] = self.DeclareVectorInputPort(f"{side}_sight_uv_px", 8)
+            self._ports[f"{side}_visible"] = self.DeclareVectorInputPort(f"{side}_sight_visible", 4)
+        self._X_WG_port = self.DeclareAbstractInputPort("X_WG", AbstractValue.Make(RigidTransform()))
+        self._enable_port = self.DeclareVectorInputPort("enable", 1)
+        self._state = self.DeclareDiscreteState(_SIZE)
+        self.DeclarePeriodicDiscreteUpdateEvent(period_s, offset_s, self._update)
+        ticket = {self.discrete_state_ticket(self._state)}
+        for name, key, size in (("V_WG_command", "V", 6), ("error_px", "error_px", 2), ("converged", "converged", 1),
+                                ("holding", "holding", 1), ("stage", "stage", 1)):
+            self._ports[name] = self.DeclareVectorOutputPort(name, size, self._slice(_STATE[key]),
+                                                             prerequisites_of_calc=ticket)
+
+    def sight_uv_px_input_port(self, side: str):
+        return self._ports[f"{side}_uv"]
+
+    def sight_visible_input_port(self, side: str):
+        return self._ports[f"{side}_visible"]
+
+    def X_WG_input_port(self):
+        return self._X_WG_port
+
+    def enable_input_port(self):
+        return self._enable_port
+
+    def V_WG_command_output_port(self):
+        return self._ports["V_WG_command"]
+
+    def error_px_output_port(self):
+        return self._ports["error_px"]
+
+    def converged_output_port(self):
+        return self._ports["converged"]
+
+    def holding_output_port(self):
+        return self._ports["holding"]
+
+    def stage_output_port(self):
+        return self._ports["stage"]
+
+    # Implementation.
+    def _slice(self, index):
+        def calc(context, output: BasicVector):
+            output.SetFromVector(np.atleast_1d(context.get_discrete_state(self._state).get_value()[index]))
+
+        return calc
+
+    def _intrinsics(self, side: str):
+        r = self._rig
+        return (r.K_left, r.dist_left) if side == "left" else (r.K_right, r.dist_right)
+
+    def _sight(self, context):
+        """Each camera's dots and rims as normalised points (2 x 2 each) and which dots it sees (2)."""
+        out = {}
+        for side in SIDES:
+            K, dist = self._intrinsics(side)
+            uv = self._ports[f"{side}_uv"].Eval(context).reshape(4, 2)
+            seen = self._ports[f"{side}_visible"].Eval(context)
+            xy = pixels_to_normalized(uv, K, dist)
+            out[side] = (xy[:2], xy[2:], (seen[:2] > 0.5) & (seen[2:] > 0.5))
+        return out
+
+    def _update(self, context, discrete_state):
+        x = context.get_discrete_state(self._state).get_value().copy()
+        x[_STATE["V"]], x[_STATE["holding"]] = 0.0, 0.0
+        mode = int(round(self._enable_port.Eval(context)[0]))
+        if mode == PROBE_MODE:
+            x[_STATE["converged"]], x[_STATE["settled"]], x[_STATE["remaining"]] = 0, 0, 0.0
+            self._probe(context, x)
+        elif mode != PLACE_MODE:
+            x[_STATE["stage"]], x[_STATE["converged"]], x[_STATE["error_px"]], x[_STATE["settled"]] = 0, 0, 0, 0
+            x[_STATE["remaining"]] = 0.0
+        else:
+            try:
+                self._servo(context, x)
+            except ServoError:
+                x[_STATE["V"]], x[_STATE["holding"]] = 0.0, 1.0  # a degenerate view: hold
+        discrete_state.get_mutable_vector(self._state).SetFromVector(x)
+
+    def _probe(self, context, x):
+        """The tool goes straight down by probe_m (the Supervisor's kinematic move): each dot's image motion
+        over it, measured here, is the parallax of the hover goal."""
+        sight = self._sight(context)
+        dots = np.vstack([sight[side][0] for side in SIDES])
+        seen = np.concatenate([sight[side][2] for side in SIDES])
+        z = self._X_WG_port.Eval(context).GetAsMatrix4()[2, 3]
+        if x[_STATE["probed"]] < 0.5:
+            x[_STATE["probe_xy0"]], x[_STATE["probe_seen0"]] = dots.ravel(), seen
+            x[_STATE["probed"]] = 1.0
+            x[_STATE["shift_ok"]], x[_STATE["probe_z0"]] = 0.0, z
+            return
+        dz = abs(z - x[_STATE["probe_z0"]])
+        if dz > 0.5 * self._probe_m:
+            ok = seen & (x[_STATE["probe_seen0"]] > 0.5)
+            # Scaled to exactly probe_m of descent (the Supervisor's move ends within its tolerance).
+            shift = (dots - x[_STATE["probe_xy0"]].reshape(4, 2)) * (self._probe_m / dz)
+            x[_STATE["shift"]] = np.where(ok[:, None], shift, 0.0).ravel()
+            x[_STATE["shift_ok"]] = ok
+
+    def _servo(self, context, x):
+        sight = self._sight(context)
+        probed = x[_STATE["shift_ok"]].reshape(2, 2) > 0.5
+        thickness = parts.SHELL_SIZE[2]
+        drop = thickness + self._hover + (0.0 if probed.any() else self._probe_m)
+        X_WG = self._X_WG_port.Eval(context).GetAsMatrix4()
+        X_WL = X_WG @ self._X_GL
+        down_W = np.array([0.0, 0.0, -1.0])
+        blocks, rms, dots_seen = [], [0.0, 0.0], set()
+        for c, side in enumerate(SIDES):
+            dot_xy, rim_xy, seen = sight[side]
+            k = np.flatnonzero(seen)
+            if len(k) == 0:
+                continue
+            R_CW = (X_WL @ np.linalg.inv(self._X_CL[side]))[:3, :3].T
+            Z_rim = self._p_CH[side][k, 2]
+            desired = sight_goal(rim_xy[k], drop, down_C=R_CW @ down_W, Z_rim=Z_rim)
+            measured = probed[c, k]
+            if measured.any():
+                shift = x[_STATE["shift"]].reshape(2, 2, 2)[c, k[measured]]
+                desired[measured] = sight_goal(rim_xy[k[measured]], drop, probe_shift=shift, probe_m=self._probe_m)
+            Z = Z_rim + drop * (R_CW @ down_W)[2]
+            blocks.append({"xy": dot_xy[k], "xy_desired": desired, "Z": Z, "Z_desired": Z,
+                           "X_CL": self._X_CL[side]})
+            Kc, _ = self._intrinsics(side)
+            rms[c] = float(np.sqrt(np.mean(np.sum(((dot_xy[k] - desired) * np.diag(Kc)[:2]) ** 2, axis=1))))
+            dots_seen.update(k.tolist())
+        if dots_seen != {0, 1}:
+            x[_STATE["holding"]] = 1.0  # a dot lost: hold still until it returns
+            x[_STATE["settled"]], x[_STATE["converged"]] = 0, 0
+            return
+        V_L, _ = binocular_ibvs_twist([blocks], gain=self.gain, interaction=self.interaction, moving="cameras")
+        V_L = saturate_twist(V_L, self._v_max, self._w_max)
+        full = sum(len(b["xy"]) for b in blocks) == 4
+        x[_STATE["error_px"]], x[_STATE["stage"]] = rms, 2.0 if full else 1.0
+        # The correction at the shell's centre (the twist is about L's origin, where a small turn reads as a big
+        # shift), as a running mean over about 0.25 s of samples: image noise makes each sample's twist jitter.
+        p_LS = transform_points(np.linalg.inv(self._X_GL) @ X_SG_GRASP.inverse().GetAsMatrix4(), np.zeros((1, 3)))[0]
+        at_shell = np.concatenate([V_L[:3] + np.cross(V_L[3:], p_LS), V_L[3:]]) / self.gain
+        x[_STATE["remaining"]] = (1 - _SMOOTHING) * x[_STATE["remaining"]] + _SMOOTHING * at_shell
+        remaining = x[_STATE["remaining"]]
+        within = (full and max(rms) < self._tol and np.linalg.norm(remaining[:3]) < self._settle_m
+                  and np.linalg.norm(remaining[3:]) < self._settle_rad)
+        x[_STATE["settled"]] = x[_STATE["settled"]] + 1 if within else 0
+        x[_STATE["converged"]] = float(x[_STATE["settled"]] >= SETTLE_SAMPLES)
+        # The cameras, the tool and the shell: one rigid body; move the twist from L's origin to G.
+        x[_STATE["V"]] = camera_to_tool_twist(V_L, X_WL[:3, :3], X_WG[:3, 3] - X_WL[:3, 3])
