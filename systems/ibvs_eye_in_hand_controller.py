@@ -59,16 +59,17 @@ class IbvsEyeInHandController(LeafSystem):
     and gives the depths of the interaction matrix (path, not goal).
 
     While ``enable`` is 1, every ``period_s`` (at ``offset_s``): e = s - s* over the dots seen, and the cameras'
-    twist about L from :func:`eyehand.vision.visual_servo.binocular_ibvs_twist` (moving "cameras", one stacked
-    task), saturated (direction kept) and moved to the tool through the believed X_GL. Before the probe the
-    goal is ``probe_m`` higher and the parallax is modelled (the world's vertical in each camera through the
-    believed X_GL; the depths of the rims through the nominal grasp). Probe (``enable`` 3): the Supervisor
-    moves the tool straight down by ``probe_m``; each dot's image motion then is the parallax itself, with no
-    calibration in it, and the second servo, at ``hover_m``, uses it (``probe_m`` = shell thickness +
-    ``hover_m`` makes it exact). ``stage`` is 1 while fewer than all four (dot, camera) features are seen (a
-    far hole's dot hides behind its wall when high), 2 with all four. ``converged`` is 1 once, for
-    SETTLE_SAMPLES samples in a row, all four are seen, their RMS error is below ``tol_px`` and the correction
-    still to make at the shell (twist / k, a running mean) is below ``settle_m`` and ``settle_rad``.
+    twist about L from :func:`eyehand.vision.visual_servo.binocular_ibvs_twist` (moving "cameras", one stacked task,
+    on translation and the turn about the world's vertical: two dots leave the turn about the line through them
+    nearly unseen, and the seat's contact sets the tilt), saturated (direction kept) and moved to the tool through
+    the believed X_GL. Before the probe the goal is ``probe_m`` higher and the parallax is modelled (the world's
+    vertical in each camera through the believed X_GL; the depths of the rims through the nominal grasp). Probe
+    (``enable`` 3): the Supervisor moves the tool straight down by ``probe_m``; each dot's image motion then is the
+    parallax itself, with no calibration in it, and the second servo, at ``hover_m``, uses it (``probe_m`` = shell
+    thickness + ``hover_m`` makes it exact). ``stage`` is 1 while fewer than all four (dot, camera) features are
+    seen (a far hole's dot hides behind its wall when high), 2 with all four. ``converged`` is 1 once, for
+    SETTLE_SAMPLES samples in a row, all four are seen, their RMS error is below ``tol_px`` and the correction still
+    to make at the shell (twist / k, a running mean) is below ``settle_m`` and ``settle_rad``.
 
     Feature loss: without both dots seen by some camera (yaw needs two), the output is zero (the arm holds),
     ``holding`` is 1, and servoing resumes when they return. While ``enable`` is 0 the output is zero. Outputs
@@ -228,7 +229,12 @@ class IbvsEyeInHandController(LeafSystem):
             x[_STATE["holding"]] = 1.0  # a dot lost: hold still until it returns
             x[_STATE["settled"]], x[_STATE["converged"]] = 0, 0
             return
-        V_L, _ = binocular_ibvs_twist([blocks], gain=self.gain, interaction=self.interaction, moving="cameras")
+        # Four degrees of freedom: translation, and the turn about the world's vertical (as the calibration
+        # believes it; the seat's contact sets the tilt).
+        basis = np.zeros((6, 4))
+        basis[:3, :3], basis[3:, 3] = np.eye(3), X_WL[:3, :3].T @ [0.0, 0.0, 1.0]
+        V_L, _ = binocular_ibvs_twist([blocks], gain=self.gain, interaction=self.interaction, moving="cameras",
+                                      basis=basis)
         V_L = saturate_twist(V_L, self._v_max, self._w_max)
         full = sum(len(b["xy"]) for b in blocks) == 4
         x[_STATE["error_px"]], x[_STATE["stage"]] = rms, 2.0 if full else 1.0

@@ -218,8 +218,8 @@ def sight_goal(rim_xy: np.ndarray, drop_m: float, *, probe_shift=None, probe_m: 
     return D[:, :2] / D[:, 2:]
 
 
-def binocular_ibvs_twist(tasks, *, gain: float, interaction: str = "current",
-                         moving: str = "part") -> tuple[np.ndarray, list]:
+def binocular_ibvs_twist(tasks, *, gain: float, interaction: str = "current", moving: str = "part",
+                         basis=None) -> tuple[np.ndarray, list]:
     """Seed 000 eq 24-28 on point features of two cameras: the twist of the part carried in front of static
     cameras (``moving`` "part", eye-to-hand) or of the cameras carried past static points ("cameras",
     eye-in-hand; the rig and the tool are one rigid body).
@@ -231,7 +231,10 @@ def binocular_ibvs_twist(tasks, *, gain: float, interaction: str = "current",
     the first's null space (task priority, Siciliano & Slotine), V = J1+ (-k e1) + (J2 P1)# (-k e2 - J2 J1+
     (-k e1)), P1 = I - J1+ J1, with the damped pseudo-inverse (damping 0.1 of the largest singular value):
     seed 000's staged scheme keeps the left side on target while the right side is servoed. ``interaction``
-    picks L at the current features, the desired ones or their mean.
+    picks L at the current features, the desired ones or their mean. ``basis`` (6 x m, one task only) restricts
+    the twist to the span of its columns, V = B (J B)+ (-k e): the law on the m degrees of freedom it names
+    (eye-in-hand, two dots leave the turn about the line through them nearly unseen, and a plain
+    pseudo-inverse answers a residual with a fast spin about it; the seat's contact sets that turn).
 
     Returns:
         (V_L = [v; w] of the part (or of the cameras) about L's origin, in L (m/s, rad/s); [e_1, e_2] the
@@ -265,6 +268,14 @@ def binocular_ibvs_twist(tasks, *, gain: float, interaction: str = "current",
             e_rows.append((xy - xy_d).ravel())
         Js.append(np.vstack(J_rows))
         es.append(np.concatenate(e_rows))
+    if basis is not None:
+        B = np.asarray(basis, float)
+        if len(tasks) != 1 or B.ndim != 2 or B.shape[0] != 6:
+            raise ServoError(f"basis: expected a 6 x m matrix and one task (got shape {B.shape}, {len(tasks)} tasks)")
+        V = B @ np.linalg.pinv(Js[0] @ B) @ (-gain * es[0])
+        if not np.isfinite(V).all():
+            raise ServoError("the interaction matrix is singular for these features")
+        return V, es
     J1_pinv = np.linalg.pinv(Js[0])
     V = J1_pinv @ (-gain * es[0])
     if len(tasks) == 2:

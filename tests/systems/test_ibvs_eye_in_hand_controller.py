@@ -1,0 +1,96 @@
+"""IbvsEyeInHandController on fixed inputs: feature loss holds the arm and servoing resumes; never NaN."""
+
+import numpy as np
+import pytest
+from pydrake.math import RigidTransform, RollPitchYaw
+from pydrake.systems.analysis import Simulator
+
+from eyehand.systems.ibvs_eye_in_hand_controller import IbvsEyeInHandController
+from eyehand.systems.supervisor import X_SG_GRASP
+from eyehand.vision import parts
+from eyehand.vision.camera_model import project_points, transform_points
+from eyehand.vision.stereo import StereoRig
+from eyehand.vision.visual_servo import sight_goal
+
+K = np.array([[600.0, 0, 319.5], [0, 600.0, 239.5], [0, 0, 1]])
+X_LR = np.eye(4)
+X_LR[0, 3] = 0.07
+RIG = StereoRig(K, (0.0, 0.0), K, (0.0, 0.0), X_LR)
+# The left camera 125 mm straight above the hole over dot 0, looking along the tool's axis (down).
+X_GL = RigidTransform([-0.035, -0.012, -0.125])
+X_WG = RigidTransform(RollPitchYaw(np.pi, 0, np.pi), [0.45, -0.06, 0.03])
+X_CL = {"left": np.eye(4), "right": np.linalg.inv(X_LR)}
+
+
+def _controller():
+    return IbvsEyeInHandController(rig=RIG, X_GL=X_GL, period_s=0.05, hover_m=0.002, probe_m=0.005)
+
+
+def _context(controller, enable=1.0):
+    simulator = Simulator(controller)
+    context = simulator.get_mutable_context()
+    controller.X_WG_input_port().FixValue(context, X_WG)
+    controller.enable_input_port().FixValue(context, [enable])
+    return simulator, context
+
+
+def _set_sight(controller, context, offset_px, visible):
+    """Rims where the nominal grasp puts them; dots offset_px from where the (modelled) goal wants them."""
+    p_GH = transform_points(X_SG_GRASP.inverse().GetAsMatrix4(), parts.sight_centers())
+    X_WL = X_WG.GetAsMatrix4() @ X_GL.GetAsMatrix4()
+    for side in ("left", "right"):
+        X_CG = X_CL[side] @ np.linalg.inv(X_GL.GetAsMatrix4())
+        p_CH = transform_points(X_CG, p_GH)
+        rim_xy = p_CH[:, :2] / p_CH[:, 2:]
+        down_C = (X_WL @ np.linalg.inv(X_CL[side]))[:3, :3].T @ [0, 0, -1.0]
+        # Before the probe: the goal is probe_m above the hover.
+        goal = sight_goal(rim_xy, parts.SHELL_SIZE[2] + 0.002 + 0.005, down_C=down_C, Z_rim=p_CH[:, 2])
+        dots = np.column_stack([goal, np.ones(2)]) @ K.T
+        rims = np.column_stack([rim_xy, np.ones(2)]) @ K.T
+        uv = np.vstack([dots[:, :2] + offset_px, rims[:, :2]])
+        controller.sight_uv_px_input_port(side).FixValue(context, uv.ravel())
+        controller.sight_visible_input_port(side).FixValue(context, np.asarray(visible * 2, float))
+
+
+def _step(controller, simulator, context):
+    simulator.AdvanceTo(context.get_time() + controller.period_s)
+    return (controller.V_WG_command_output_port().Eval(context), controller.holding_output_port().Eval(context)[0],
+            controller.error_px_output_port().Eval(context), controller.stage_output_port().Eval(context)[0])
+
+
+def test_feature_loss_holds_and_servoing_resumes():
+    c = _controller()
+    simulator, context = _context(c)
+    _set_sight(c, context, [5.0, -3.0], [1, 1])
+    V, holding, error, stage = _step(c, simulator, context)
+    assert holding == 0 and np.linalg.norm(V) > 0 and np.isfinite(V).all() and stage == 2
+    np.testing.assert_allclose(error, [np.hypot(5, 3)] * 2, rtol=1e-9)
+    _set_sight(c, context, [5.0, -3.0], [1, 0])  # dot 1 is lost in both images: yaw is not seen
+    V, holding, _, _ = _step(c, simulator, context)
+    assert holding == 1 and not V.any()
+    _set_sight(c, context, [5.0, -3.0], [1, 1])  # it returns
+    V, holding, _, _ = _step(c, simulator, context)
+    assert holding == 0 and np.linalg.norm(V) > 0
+
+
+def test_the_tool_moves_the_way_that_reduces_the_error():
+    # Dots seen 5 px right of their goal in both images: the cameras (and the tool) must move right, along
+    # the cameras' +x, which is the tool's +x here.
+    c = _controller()
+    simulator, context = _context(c)
+    _set_sight(c, context, [5.0, 0.0], [1, 1])
+    V, _, _, _ = _step(c, simulator, context)
+    v_G = X_WG.rotation().inverse() @ V[3:]
+    assert v_G[0] > 0 and abs(v_G[1]) < 0.1 * v_G[0]
+
+
+def test_disabled_it_outputs_zero_and_bad_options_are_named():
+    c = _controller()
+    simulator, context = _context(c, enable=0.0)
+    _set_sight(c, context, [5.0, -3.0], [1, 1])
+    V, holding, _, stage = _step(c, simulator, context)
+    assert not V.any() and holding == 0 and stage == 0
+    with pytest.raises(ValueError, match="interaction"):
+        IbvsEyeInHandController(rig=RIG, X_GL=X_GL, period_s=0.05, interaction="best")
+    with pytest.raises(ValueError, match="probe_m"):
+        IbvsEyeInHandController(rig=RIG, X_GL=X_GL, period_s=0.05, probe_m=0.0)
