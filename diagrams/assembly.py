@@ -83,10 +83,13 @@ def make_assembly_diagram(scenario: Scenario, *, meshcat: Meshcat | None = None,
             servo = builder.AddNamedSystem("ibvs", IbvsEyeInHandController(
                 rig=rig, X_GL=hand_eye["X_GL"], period_s=period, offset_s=2 * DEFAULT_LATENCY_S, gain=o.gain,
                 interaction=o.interaction, hover_m=o.hover_m, probe_m=o.probe_m, tol_px=o.tol_px, v_max=o.v_max,
-                w_max=o.w_max))
+                w_max=o.w_max, approach_m=scenario.supervisor.approach_height))
             for side, extractor in (("left", perception.left_features), ("right", perception.right_features)):
-                builder.Connect(extractor.uv_px_output_port("sight"), servo.sight_uv_px_input_port(side))
-                builder.Connect(extractor.visible_output_port("sight"), servo.sight_visible_input_port(side))
+                for target in ("sight", "holes", "cup"):
+                    builder.Connect(extractor.uv_px_output_port(target),
+                                    getattr(servo, f"{target}_uv_px_input_port")(side))
+                    builder.Connect(extractor.visible_output_port(target),
+                                    getattr(servo, f"{target}_visible_input_port")(side))
         builder.Connect(cell.GetOutputPort("arm.X_WG"), servo.X_WG_input_port())
         builder.Connect(cell.GetOutputPort("supervisor.servo_enable"), servo.enable_input_port())
         builder.Connect(servo.V_WG_command_output_port(), cell.GetInputPort("arm.V_WG_command"))

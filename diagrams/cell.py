@@ -295,10 +295,8 @@ def make_cell_diagram(scenario: Scenario, *, meshcat: Meshcat | None = None) -> 
         if scenario.task in ("look_then_move", "look_and_move"):  # X_WS from one look (LookThenMovePlanner)
             params = dc.replace(params, grasp_at_seal=True)
         if scenario.task == "look_and_move":  # the align phase is the place servo, hovering ibvs.hover_m up
-            # Eye-in-hand the pick stays open loop (the cup is not in the tool's views), descending until it seals.
-            eye_to_hand = scenario.cameras.mounting == "eye_to_hand"
-            params = dc.replace(params, servo_place=True, servo_pick=eye_to_hand, descend_to_seal=not eye_to_hand,
-                                align_height=scenario.ibvs.hover_m, probe_height=scenario.ibvs.probe_m)
+            params = dc.replace(params, servo_place=True, servo_pick=True, align_height=scenario.ibvs.hover_m,
+                                probe_height=scenario.ibvs.probe_m)
         supervisor = builder.AddNamedSystem("supervisor", Supervisor(
             X_PS_seated=RigidTransform(X_PS_SEATED), params=params))
         for name, body, port in (("shell_pose", shell_body, supervisor.X_WS_input_port()),

@@ -106,8 +106,7 @@ class IbvsOptions:
     interaction: str = "desired"  # the interaction matrix at the "current", "desired" or "mean" features
     scheme: str = "staged"  # "staged" (left side with the left camera, then the right side) or "stacked"
     hover_m: float = 0.002  # the servo's goal: the shell this far above its seat (m); then straight down
-    probe_m: float = 0.008  # the first servo aims this much higher, then a probe down measures the parallax (m);
-    # eye-in-hand, probe_m = the shell's thickness + hover_m makes the measured parallax exact
+    probe_m: float = 0.008  # the first servo aims this much higher, then a probe down measures the parallax (m)
     tol_px: float = 0.5  # converged once every task's RMS mark error stays below this (pixels) and the
     # correction still to make (twist / gain, a running mean) is below 0.1 mm and 0.11 deg
     stage_px: float = 1.0  # the staged scheme moves to its second stage below this left-side error (pixels)

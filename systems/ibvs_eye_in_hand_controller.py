@@ -8,6 +8,9 @@ from pydrake.systems.framework import BasicVector, LeafSystem
 from eyehand.systems.supervisor import X_SG_GRASP
 from eyehand.vision import parts
 from eyehand.vision.camera_model import pixels_to_normalized, transform_points
+from eyehand.vision.marks import CUP_MARK_Z_G
+from eyehand.vision.resolved_rate import rotation_log
+from eyehand.vision.stereo import StereoError, triangulate_normalized
 from eyehand.vision.visual_servo import (
     INTERACTION_CHOICES,
     ServoError,
@@ -24,7 +27,7 @@ _STATE = {"V": slice(0, 6), "error_px": slice(6, 8), "converged": 8, "holding": 
 _SIZE = 44
 SETTLE_SAMPLES = 3
 _SMOOTHING = 0.2  # weight of the newest sample in the running mean of the correction still to make
-PLACE_MODE, PROBE_MODE = 1, 3  # values of the enable input (the Supervisor's servo_enable)
+PLACE_MODE, PICK_MODE, PROBE_MODE = 1, 2, 3  # values of the enable input (the Supervisor's servo_enable)
 
 
 class IbvsEyeInHandController(LeafSystem):
@@ -38,6 +41,14 @@ class IbvsEyeInHandController(LeafSystem):
         - left_sight_visible
         - right_sight_uv_px
         - right_sight_visible
+        - left_holes_uv_px
+        - left_holes_visible
+        - right_holes_uv_px
+        - right_holes_visible
+        - left_cup_uv_px
+        - left_cup_visible
+        - right_cup_uv_px
+        - right_cup_visible
         - X_WG
         - enable
         output_ports:
@@ -64,12 +75,20 @@ class IbvsEyeInHandController(LeafSystem):
     nearly unseen, and the seat's contact sets the tilt), saturated (direction kept) and moved to the tool through
     the believed X_GL. Before the probe the goal is ``probe_m`` higher and the parallax is modelled (the world's
     vertical in each camera through the believed X_GL; the depths of the rims through the nominal grasp). Probe
-    (``enable`` 3): the Supervisor moves the tool straight down by ``probe_m``; each dot's image motion then is the
-    parallax itself, with no calibration in it, and the second servo, at ``hover_m``, uses it (``probe_m`` = shell
-    thickness + ``hover_m`` makes it exact). ``stage`` is 1 while fewer than all four (dot, camera) features are
-    seen (a far hole's dot hides behind its wall when high), 2 with all four. ``converged`` is 1 once, for
-    SETTLE_SAMPLES samples in a row, all four are seen, their RMS error is below ``tol_px`` and the correction still
-    to make at the shell (twist / k, a running mean) is below ``settle_m`` and ``settle_rad``.
+    (``enable`` 3): the Supervisor moves the tool straight down by ``probe_m``; the parallax then is minus each
+    dot's image motion over it, scaled by a ratio of depths near 1, with no calibration in its direction (see
+    sight_goal), and the second servo, at ``hover_m``, uses it. ``stage`` is 1 while fewer than all four (dot,
+    camera) features are seen (a far hole's dot hides behind its wall when high), 2 with all four. ``converged`` is
+    1 once, for SETTLE_SAMPLES samples in a row, all four are seen, their RMS error is below ``tol_px`` and the
+    correction still to make at the shell (twist / k, a running mean) is below ``settle_m`` and ``settle_rad``.
+
+    Pick (``enable`` 2): the cup's green bellows and the shell's two holes on the table (FeatureExtractor
+    targets "cup" and "holes"), each triangulated from both images, give the bellows and the point
+    ``approach_m`` above the shell's centre in L, with the shell's x along the holes and its z along the world's
+    vertical as believed: v_L = k (p* - p) (m/s) moves the cameras (and the cup) there, mapped to W through the
+    believed X_GL, while the tool turns towards the grasp orientation they imply; ``converged`` once within
+    ``pick_tol_m``. Both points are seen by the same cameras, so the hand-eye error moves neither; ``error_px``
+    then holds the position error in mm.
 
     Feature loss: without both dots seen by some camera (yaw needs two), the output is zero (the arm holds),
     ``holding`` is 1, and servoing resumes when they return. While ``enable`` is 0 the output is zero. Outputs
@@ -79,7 +98,8 @@ class IbvsEyeInHandController(LeafSystem):
 
     def __init__(self, *, rig, X_GL: RigidTransform, period_s: float, offset_s: float = 0.0, gain: float = 2.0,
                  interaction: str = "desired", hover_m: float = 0.002, probe_m: float = 0.005, tol_px: float = 0.5,
-                 v_max: float = 0.05, w_max: float = 0.3, settle_m: float = 1e-4, settle_rad: float = 2e-3):
+                 v_max: float = 0.05, w_max: float = 0.3, settle_m: float = 1e-4, settle_rad: float = 2e-3,
+                 approach_m: float = 0.05, pick_tol_m: float = 0.001):
         super().__init__()
         if interaction not in INTERACTION_CHOICES:
             raise ValueError(f"interaction: must be one of {', '.join(INTERACTION_CHOICES)} (got {interaction!r})")
@@ -94,6 +114,7 @@ class IbvsEyeInHandController(LeafSystem):
         self._X_GL = X_GL.GetAsMatrix4()
         self._hover, self._probe_m, self._tol = hover_m, probe_m, tol_px
         self._v_max, self._w_max, self._settle_m, self._settle_rad = v_max, w_max, settle_m, settle_rad
+        self._approach, self._pick_tol = approach_m, pick_tol_m
         # The rims' centres in each camera with the shell at the nominal grasp (depths of the goal only).
         X_GS = X_SG_GRASP.inverse().GetAsMatrix4()
         p_GH = transform_points(X_GS, parts.sight_centers())
@@ -102,6 +123,11 @@ class IbvsEyeInHandController(LeafSystem):
         for side in SIDES:
             self._ports[f"{side}_uv"] = self.DeclareVectorInputPort(f"{side}_sight_uv_px", 8)
             self._ports[f"{side}_visible"] = self.DeclareVectorInputPort(f"{side}_sight_visible", 4)
+        for side in SIDES:
+            self._ports[f"{side}_holes_uv"] = self.DeclareVectorInputPort(f"{side}_holes_uv_px", 4)
+            self._ports[f"{side}_holes_visible"] = self.DeclareVectorInputPort(f"{side}_holes_visible", 2)
+            self._ports[f"{side}_cup_uv"] = self.DeclareVectorInputPort(f"{side}_cup_uv_px", 2)
+            self._ports[f"{side}_cup_visible"] = self.DeclareVectorInputPort(f"{side}_cup_visible", 1)
         self._X_WG_port = self.DeclareAbstractInputPort("X_WG", AbstractValue.Make(RigidTransform()))
         self._enable_port = self.DeclareVectorInputPort("enable", 1)
         self._state = self.DeclareDiscreteState(_SIZE)
@@ -117,6 +143,18 @@ class IbvsEyeInHandController(LeafSystem):
 
     def sight_visible_input_port(self, side: str):
         return self._ports[f"{side}_visible"]
+
+    def holes_uv_px_input_port(self, side: str):
+        return self._ports[f"{side}_holes_uv"]
+
+    def holes_visible_input_port(self, side: str):
+        return self._ports[f"{side}_holes_visible"]
+
+    def cup_uv_px_input_port(self, side: str):
+        return self._ports[f"{side}_cup_uv"]
+
+    def cup_visible_input_port(self, side: str):
+        return self._ports[f"{side}_cup_visible"]
 
     def X_WG_input_port(self):
         return self._X_WG_port
@@ -168,6 +206,8 @@ class IbvsEyeInHandController(LeafSystem):
         if mode == PROBE_MODE:
             x[_STATE["converged"]], x[_STATE["settled"]], x[_STATE["remaining"]] = 0, 0, 0.0
             self._probe(context, x)
+        elif mode == PICK_MODE:
+            self._pick(context, x)
         elif mode != PLACE_MODE:
             x[_STATE["stage"]], x[_STATE["converged"]], x[_STATE["error_px"]], x[_STATE["settled"]] = 0, 0, 0, 0
             x[_STATE["remaining"]] = 0.0
@@ -177,6 +217,42 @@ class IbvsEyeInHandController(LeafSystem):
             except ServoError:
                 x[_STATE["V"]], x[_STATE["holding"]] = 0.0, 1.0  # a degenerate view: hold
         discrete_state.get_mutable_vector(self._state).SetFromVector(x)
+
+    def _pick(self, context, x):
+        x[_STATE["stage"]] = 0.0
+        xy, seen = {}, True
+        for side in SIDES:
+            K, dist = self._intrinsics(side)
+            seen &= bool(self._ports[f"{side}_cup_visible"].Eval(context)[0] > 0.5)
+            seen &= bool((self._ports[f"{side}_holes_visible"].Eval(context) > 0.5).all())
+            uv = np.vstack([self._ports[f"{side}_cup_uv"].Eval(context)[None],
+                            self._ports[f"{side}_holes_uv"].Eval(context).reshape(2, 2)])
+            xy[side] = pixels_to_normalized(uv, K, dist)
+        if not seen:
+            x[_STATE["holding"]], x[_STATE["converged"]] = 1.0, 0.0  # cup or holes not in both images: hold
+            return
+        try:
+            p_cup, p_H0, p_H1 = triangulate_normalized(xy["left"], xy["right"], np.asarray(self._rig.X_LR, float))
+        except StereoError:  # rays that do not meet in front of both cameras: hold
+            x[_STATE["holding"]], x[_STATE["converged"]] = 1.0, 0.0
+            return
+        X_WG = self._X_WG_port.Eval(context).GetAsMatrix4()
+        R_WL = X_WG[:3, :3] @ self._X_GL[:3, :3]
+        # The shell in L: x from hole 1 to hole 0 (-x to +x), z the world's up as believed, centre off the holes'
+        # midpoint by their y in S.
+        z_S = R_WL.T @ [0.0, 0.0, 1.0]
+        x_S = p_H0 - p_H1
+        y_S = np.cross(z_S, x_S)
+        y_S /= np.linalg.norm(y_S)
+        R_LS = np.column_stack([np.cross(y_S, z_S), y_S, z_S])
+        p_LS = 0.5 * (p_H0 + p_H1) - parts.SIGHT_CENTERS[0][1] * y_S
+        e_L = p_LS + (self._approach - CUP_MARK_Z_G) * z_S - p_cup
+        R_WGd = R_WL @ R_LS @ X_SG_GRASP.rotation().matrix()
+        w_W = self.gain * rotation_log(R_WGd @ X_WG[:3, :3].T)
+        V_vw = saturate_twist(np.concatenate([R_WL @ (self.gain * e_L), w_W]), self._v_max, self._w_max)
+        x[_STATE["V"]] = np.concatenate([V_vw[3:], V_vw[:3]])
+        x[_STATE["error_px"]] = [1e3 * np.linalg.norm(e_L), 0.0]
+        x[_STATE["converged"]] = float(np.linalg.norm(e_L) < self._pick_tol)
 
     def _probe(self, context, x):
         """The tool goes straight down by probe_m (the Supervisor's kinematic move): each dot's image motion
@@ -214,11 +290,13 @@ class IbvsEyeInHandController(LeafSystem):
                 continue
             R_CW = (X_WL @ np.linalg.inv(self._X_CL[side]))[:3, :3].T
             Z_rim = self._p_CH[side][k, 2]
-            desired = sight_goal(rim_xy[k], drop, down_C=R_CW @ down_W, Z_rim=Z_rim)
+            down_C = R_CW @ down_W
+            desired = sight_goal(rim_xy[k], drop, down_C=down_C, Z_rim=Z_rim)
             measured = probed[c, k]
             if measured.any():
                 shift = x[_STATE["shift"]].reshape(2, 2, 2)[c, k[measured]]
-                desired[measured] = sight_goal(rim_xy[k[measured]], drop, probe_shift=shift, probe_m=self._probe_m)
+                desired[measured] = sight_goal(rim_xy[k[measured]], drop, down_C=down_C, Z_rim=Z_rim[measured],
+                                               probe_shift=shift, probe_m=self._probe_m)
             Z = Z_rim + drop * (R_CW @ down_W)[2]
             blocks.append({"xy": dot_xy[k], "xy_desired": desired, "Z": Z, "Z_desired": Z,
                            "X_CL": self._X_CL[side]})

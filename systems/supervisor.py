@@ -46,9 +46,6 @@ class SupervisorParams:
     # Closed-loop pick: the approach phase is a visual servo too (servo_enable 2), and the descent, seal and lift
     # move relative to where it left the tool.
     servo_pick: bool = False
-    # Open-loop pick: the descent goes straight down from where the approach left the tool until the cup seals
-    # (as after the pick's servo), rather than to the believed shell's face, which a calibration error moves.
-    descend_to_seal: bool = False
     servo_overtravel: float = 0.01  # after the pick's servo, descend up to this far past the expected contact (m)
     place_overtravel: float = 0.002  # after the place servo, likewise (small: the shell must not be rammed)
     probe_height: float = 0.008  # servo_place: the first servo hovers this much higher, then a straight probe down
@@ -124,8 +121,7 @@ class Supervisor(LeafSystem):
     the open-loop approach has reached the believed pose (the cup is then in view), is refined by a servo
     (``servo_enable`` 2); the descent then runs straight down until the cup seals, and the seal and lift start
     from that contact pose. The believed poses, wrong by the calibration error, then enter only the coarse
-    moves.  With ``params.descend_to_seal`` (an open-loop approach) the descent, seal and lift do the same
-    from where the approach left the tool.
+    moves.
     """
 
     def __init__(self, *, X_PS_seated: RigidTransform, params: SupervisorParams | None = None):
@@ -220,11 +216,11 @@ class Supervisor(LeafSystem):
         def up(X, h):
             return RigidTransform(X.rotation(), X.translation() + [0.0, 0.0, h])
 
-        if (p.servo_pick or p.descend_to_seal) and s.phase == DESCEND:
+        if p.servo_pick and s.phase == DESCEND:
             # Straight down from where the approach servo left the tool until the cup seals (the servo's depth
             # comes through the believed calibration, so the descent goes up to servo_overtravel further).
             return up(s.X_WG_approached, -(p.approach_height + p.servo_overtravel))
-        if (p.servo_pick or p.descend_to_seal) and s.phase in (SEAL, LIFT):
+        if p.servo_pick and s.phase in (SEAL, LIFT):
             return up(s.X_WG_contact, -p.press_depth if s.phase == SEAL else p.lift_height)
         if s.phase in (APPROACH, DESCEND, SEAL, LIFT):
             X_WG_grasp = X_WS @ X_SG_GRASP

@@ -175,6 +175,53 @@ _MIN_SIGHT_AREA_PX = 12
 _MIN_SIGHT_ROUNDNESS = 0.7  # blob area over its enclosing circle's: a disc seen at 30 deg gives 0.87
 
 
+def _top_face_holes(hsv: np.ndarray):
+    """(labels of the holes in the shell's top face (0 outside them), the face's area in px) or None."""
+    h, s, v = hsv[..., 0], hsv[..., 1], hsv[..., 2]
+    blue = (h >= _HUE_RANGE[0]) & (h <= _HUE_RANGE[1]) & (s >= _MIN_SATURATION)
+    if not blue.any():
+        return None
+    top = (blue & (v >= _TOP_BRIGHTNESS * float(np.percentile(v[blue], 95)))).astype(np.uint8)
+    count, labels, stats, _ = cv2.connectedComponentsWithStats(top, connectivity=8)
+    if count < 2:
+        return None
+    k = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+    if stats[k, cv2.CC_STAT_AREA] < _MIN_TOP_AREA_PX:
+        return None
+    face = (labels == k).astype(np.uint8)
+    contours, _ = cv2.findContours(face, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    filled = np.zeros_like(face)
+    cv2.drawContours(filled, contours, -1, 1, thickness=cv2.FILLED)
+    _, hole_labels = cv2.connectedComponents((filled & (1 - face)).astype(np.uint8), connectivity=8)
+    return hole_labels, float(stats[k, cv2.CC_STAT_AREA])
+
+
+def find_shell_holes(image: np.ndarray | None, *, hsv: np.ndarray | None = None) -> PartFeatures:
+    """The centroids of the rims of the shell's two through-holes (2 rows, pixels as :func:`find_shell_marks`).
+
+    The holes of the shell's top face (as in :func:`find_shell_marks`) whose area is that of a through-hole at
+    the face's apparent scale (0.55 to 1.4 of it: the camera window is 1.65 of it, a mark 0.1); exactly two,
+    else none is reported. Order: hole 0 (S +x) is the one further left in the image (smaller u), as in the
+    eye-in-hand views, whose cameras' x axis runs along the held (or nearly grasped) shell's -x.
+    """
+    hsv = image_hsv(image) if hsv is None else hsv
+    found = _top_face_holes(hsv)
+    if found is None:
+        return PartFeatures.none(2)
+    hole_labels, face_px = found
+    px_per_m2 = face_px / (parts.SHELL_SIZE[0] * parts.SHELL_SIZE[1] - 2 * parts.SHELL_HOLE_SIZE ** 2)
+    expected = px_per_m2 * parts.SHELL_HOLE_SIZE ** 2
+    areas = np.bincount(hole_labels.ravel())
+    chosen = [i for i in range(1, len(areas)) if 0.55 * expected <= areas[i] <= 1.4 * expected]
+    if len(chosen) != 2:
+        return PartFeatures.none(2)
+    centres = []
+    for i in chosen:
+        ys, xs = np.nonzero(hole_labels == i)
+        centres.append((xs.mean(), ys.mean()))
+    return PartFeatures(np.array(sorted(centres)), np.ones(2, bool))
+
+
 def find_sight_dots(image: np.ndarray | None, *, hsv: np.ndarray | None = None) -> PartFeatures:
     """The phone's two sight dots seen through the carried shell's two holes, and the holes' rims.
 
@@ -186,20 +233,12 @@ def find_sight_dots(image: np.ndarray | None, *, hsv: np.ndarray | None = None) 
     Binary centroids: each hole's rim is some 50 px across in the eye-in-hand views, each dot 20 px.
     """
     hsv = image_hsv(image) if hsv is None else hsv
-    h, s, v = hsv[..., 0], hsv[..., 1], hsv[..., 2]
     uv, visible = np.zeros((4, 2)), np.zeros(4, bool)
-    blue = (h >= _HUE_RANGE[0]) & (h <= _HUE_RANGE[1]) & (s >= _MIN_SATURATION)
-    if not blue.any():
+    found = _top_face_holes(hsv)
+    if found is None:
         return PartFeatures(uv, visible)
-    top = (blue & (v >= _TOP_BRIGHTNESS * float(np.percentile(v[blue], 95)))).astype(np.uint8)
-    count, labels, stats, _ = cv2.connectedComponentsWithStats(top, connectivity=8)
-    if count < 2:
-        return PartFeatures(uv, visible)
-    face = (labels == 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))).astype(np.uint8)
-    contours, _ = cv2.findContours(face, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
-    filled = np.zeros_like(face)
-    cv2.drawContours(filled, contours, -1, 1, thickness=cv2.FILLED)
-    _, hole_labels = cv2.connectedComponents((filled & (1 - face)).astype(np.uint8), connectivity=8)
+    hole_labels = found[0]
+    h, s, v = hsv[..., 0], hsv[..., 1], hsv[..., 2]
     for k, (lo, hi) in enumerate(_SIGHT_HUES):
         dot = ((h >= lo) & (h <= hi) & (s >= 100) & (v >= 60) & (hole_labels > 0)).astype(np.uint8)
         n, dot_labels, dot_stats, centroids = cv2.connectedComponentsWithStats(dot, connectivity=8)
@@ -224,4 +263,4 @@ CUP_MARK_Z_G = -0.005  # the bellows' centre on the cup axis, in the tool frame 
 _MIN_CUP_AREA_PX = 20
 
 
-__all__ = ["find_shell_marks", "find_cup", "find_sight_dots", "image_hsv", "FeatureError"]
+__all__ = ["find_shell_marks", "find_cup", "find_shell_holes", "find_sight_dots", "image_hsv", "FeatureError"]

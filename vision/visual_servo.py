@@ -179,21 +179,24 @@ def _stage_jacobian(xy, Z, X_CL, moving: str = "part") -> np.ndarray:
     return sign * point_interaction_matrix(xy, Z) @ twist_transform(X_CL)
 
 
-def sight_goal(rim_xy: np.ndarray, drop_m: float, *, probe_shift=None, probe_m: float | None = None,
-               down_C=None, Z_rim=None) -> np.ndarray:
+def sight_goal(rim_xy: np.ndarray, drop_m: float, *, down_C, Z_rim, probe_shift=None,
+               probe_m: float | None = None) -> np.ndarray:
     """Where a sight dot must be seen (normalised) for its hole's rim seen at ``rim_xy``: the dot ``drop_m``
     straight below the rim's centre C (the shell parallel to the phone, hovering drop_m - thickness above it).
 
-    The dot is C + drop_m d, with d the world's down direction in the camera, seen displaced from C by the
-    parallax q. Measured (``probe_shift``, the dot's image motion, N x 2, while the cameras went straight down
-    by ``probe_m`` towards it): q = (drop_m / probe_m) probe_shift, exact (the image of C is that of the dot
-    from a camera drop_m higher) when probe_m = drop_m and the probe ends at the goal, to first order otherwise.
-    Modelled (``down_C``, d in the camera as the calibration believes it, and ``Z_rim``, the depths of C):
-    q = proj(C + drop_m d) - proj(C), which a hand-eye rotation error tilts.
+    The dot is D = C + drop_m d, with d the world's down direction in the camera (``down_C``) and C at depth
+    ``Z_rim``; it is seen displaced from C by the parallax q. Modelled: q = proj(D) - proj(C), which an error
+    in the believed d (the hand-eye rotation) tilts. Measured (``probe_shift``, the dot's image motion, N x 2,
+    while the cameras went straight down by ``probe_m`` to the goal): C seen from the camera is D seen from a
+    camera drop_m lower, so q is minus the image motion of a further descent by drop_m; the motion's rate goes
+    as 1 / depth^2, so q = -probe_shift (drop_m / probe_m) (Z_rim + (drop_m + probe_m) d_z) / Z_rim. Then d and
+    Z_rim enter only that ratio (a 10 mm depth error moves q by 0.5 % at 0.13 m), not the direction of q.
 
     Args:
         rim_xy: N x 2 normalised image points of the rims' centres.
         drop_m: the dots' depth below the rims, along the vertical (m), > 0.
+        down_C: the world's down direction in the camera (3-vector).
+        Z_rim: depths of the rims' centres in the camera (N, or one for all; m).
 
     Returns:
         N x 2 desired normalised image points of the dots.
@@ -201,18 +204,18 @@ def sight_goal(rim_xy: np.ndarray, drop_m: float, *, probe_shift=None, probe_m: 
     rim_xy = np.asarray(rim_xy, float).reshape(-1, 2)
     if not drop_m > 0:
         raise ServoError(f"drop_m: must be > 0 (got {drop_m})")
+    Z_rim = np.broadcast_to(np.asarray(Z_rim, float), (len(rim_xy),))
+    if (Z_rim <= 0).any():
+        raise ServoError(f"Z_rim: depths must be > 0 (got {Z_rim.tolist()})")
+    d = np.asarray(down_C, float)
     if probe_shift is not None:
         if probe_m is None or not probe_m > 0:
             raise ServoError(f"probe_m: must be > 0 with probe_shift (got {probe_m})")
         shift = np.asarray(probe_shift, float).reshape(rim_xy.shape)
-        return rim_xy + (drop_m / probe_m) * shift
-    if down_C is None or Z_rim is None:
-        raise ServoError("sight_goal: needs probe_shift and probe_m, or down_C and Z_rim")
-    Z_rim = np.broadcast_to(np.asarray(Z_rim, float), (len(rim_xy),))
-    if (Z_rim <= 0).any():
-        raise ServoError(f"Z_rim: depths must be > 0 (got {Z_rim.tolist()})")
+        ratio = (drop_m / probe_m) * (Z_rim + (drop_m + probe_m) * d[2]) / Z_rim
+        return rim_xy - ratio[:, None] * shift
     C = np.column_stack([rim_xy * Z_rim[:, None], Z_rim])
-    D = C + drop_m * np.asarray(down_C, float)
+    D = C + drop_m * d
     if (D[:, 2] <= 0).any():
         raise ServoError("down_C: the dots would lie behind the camera")
     return D[:, :2] / D[:, 2:]

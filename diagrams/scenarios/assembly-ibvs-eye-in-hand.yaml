@@ -37,5 +37,5 @@ supervisor:
 ibvs:
   gain: 3.0
   hover_m: 0.002
-  # The shell's thickness plus the hover: the probe's image motion is then the parallax itself.
+  # The probe: as deep as the dots lie below the rims at the hover (the shell's thickness plus the hover).
   probe_m: 0.005

@@ -8,7 +8,7 @@ from pydrake.systems.analysis import Simulator
 from eyehand.systems.ibvs_eye_in_hand_controller import IbvsEyeInHandController
 from eyehand.systems.supervisor import X_SG_GRASP
 from eyehand.vision import parts
-from eyehand.vision.camera_model import project_points, transform_points
+from eyehand.vision.camera_model import transform_points
 from eyehand.vision.stereo import StereoRig
 from eyehand.vision.visual_servo import sight_goal
 

@@ -72,11 +72,20 @@ def test_the_kinematic_rig_converges_to_the_rims_over_the_dots(interaction):
     np.testing.assert_allclose(rims_W, DOTS_W + [0, 0, DROP], atol=1e-6)
 
 
-def test_measured_parallax_is_the_probe_motion_scaled():
-    rim = np.array([[0.1, -0.05]])
-    shift = np.array([[0.02, 0.01]])
-    np.testing.assert_allclose(sight_goal(rim, 0.005, probe_shift=shift, probe_m=0.005), rim + shift)
-    np.testing.assert_allclose(sight_goal(rim, 0.0025, probe_shift=shift, probe_m=0.005), rim + shift / 2)
+def test_measured_parallax_is_the_modelled_one_from_the_probe_motion():
+    # A camera 30 deg off the vertical: the dot 5 mm below the rim, seen after a 5 mm probe straight down that
+    # ends at the goal. The measured goal (from the dot's image motion) is the modelled one to 1e-5 (0.006 px).
+    tilt = np.radians(30.0)
+    down_C = np.array([0.0, np.sin(tilt), np.cos(tilt)])
+    C = np.array([0.01, -0.02, 0.13])
+    D = C + 0.005 * down_C
+    higher = D + 0.005 * down_C  # the dot in the camera 5 mm higher, before the probe
+    shift = D[:2] / D[2] - higher[:2] / higher[2]
+    rim = (C[:2] / C[2])[None]
+    modelled = sight_goal(rim, 0.005, down_C=down_C, Z_rim=C[2])
+    measured = sight_goal(rim, 0.005, down_C=down_C, Z_rim=C[2], probe_shift=shift[None], probe_m=0.005)
+    np.testing.assert_allclose(measured, modelled, atol=1e-5)
+    np.testing.assert_allclose(modelled, (D[:2] / D[2])[None], atol=1e-12)
 
 
 def test_bad_input_is_named():
@@ -85,6 +94,6 @@ def test_bad_input_is_named():
     with pytest.raises(ServoError, match="drop_m"):
         sight_goal(np.zeros((1, 2)), 0.0, down_C=[0, 0, 1], Z_rim=0.1)
     with pytest.raises(ServoError, match="probe_m"):
-        sight_goal(np.zeros((1, 2)), 0.005, probe_shift=np.zeros((1, 2)))
+        sight_goal(np.zeros((1, 2)), 0.005, down_C=[0, 0, 1], Z_rim=0.1, probe_shift=np.zeros((1, 2)))
     with pytest.raises(ServoError, match="Z_rim"):
         sight_goal(np.zeros((1, 2)), 0.005, down_C=[0, 0, 1], Z_rim=-0.1)
