@@ -199,27 +199,30 @@ def _top_face_holes(hsv: np.ndarray):
 def find_shell_holes(image: np.ndarray | None, *, hsv: np.ndarray | None = None) -> PartFeatures:
     """The centroids of the rims of the shell's two through-holes (2 rows, pixels as :func:`find_shell_marks`).
 
-    The holes of the shell's top face (as in :func:`find_shell_marks`) whose area is that of a through-hole at
-    the face's apparent scale (0.55 to 1.4 of it: the camera window is 1.65 of it, a mark 0.1); exactly two,
-    else none is reported. Order: hole 0 (S +x) is the one further left in the image (smaller u), as in the
-    eye-in-hand views, whose cameras' x axis runs along the held (or nearly grasped) shell's -x.
+    Candidates are the holes of the shell's top face (as in :func:`find_shell_marks`) that fill at least 0.6
+    of their bounding box (squares, seen in perspective; not the cup's outline where it covers the face) and
+    have at least a quarter of the largest one's area (not the marks, a tenth of a through-hole); of those, the
+    two through-holes are the pair of most nearly equal area, within 30 % (the camera window has 1.65 times
+    their area). Order: hole 0 (S +x) is the one further left in the image (smaller u), as in the eye-in-hand
+    views, whose cameras' x axis runs along the held (or nearly grasped) shell's -x. No such pair: none.
     """
     hsv = image_hsv(image) if hsv is None else hsv
     found = _top_face_holes(hsv)
     if found is None:
         return PartFeatures.none(2)
-    hole_labels, face_px = found
-    px_per_m2 = face_px / (parts.SHELL_SIZE[0] * parts.SHELL_SIZE[1] - 2 * parts.SHELL_HOLE_SIZE ** 2)
-    expected = px_per_m2 * parts.SHELL_HOLE_SIZE ** 2
-    areas = np.bincount(hole_labels.ravel())
-    chosen = [i for i in range(1, len(areas)) if 0.55 * expected <= areas[i] <= 1.4 * expected]
-    if len(chosen) != 2:
+    n, _, stats, centroids = cv2.connectedComponentsWithStats((found[0] > 0).astype(np.uint8), connectivity=8)
+    area = stats[1:, cv2.CC_STAT_AREA].astype(float)
+    box = (stats[1:, cv2.CC_STAT_WIDTH] * stats[1:, cv2.CC_STAT_HEIGHT]).astype(float)
+    keep = np.flatnonzero((area >= 0.6 * box) & (area >= 0.25 * area.max())) if n > 1 else []
+    best = None
+    for a, b in itertools.combinations(keep, 2):
+        ratio = max(area[a], area[b]) / min(area[a], area[b])
+        if ratio < 1.3 and (best is None or ratio < best[0]):
+            best = (ratio, a, b)
+    if best is None:
         return PartFeatures.none(2)
-    centres = []
-    for i in chosen:
-        ys, xs = np.nonzero(hole_labels == i)
-        centres.append((xs.mean(), ys.mean()))
-    return PartFeatures(np.array(sorted(centres)), np.ones(2, bool))
+    uv = centroids[1 + np.array(best[1:])]
+    return PartFeatures(uv[np.argsort(uv[:, 0])], np.ones(2, bool))
 
 
 def find_sight_dots(image: np.ndarray | None, *, hsv: np.ndarray | None = None) -> PartFeatures:
