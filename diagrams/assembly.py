@@ -85,7 +85,7 @@ def make_assembly_diagram(scenario: Scenario, *, meshcat: Meshcat | None = None,
                 interaction=o.interaction, hover_m=o.hover_m, probe_m=o.probe_m, tol_px=o.tol_px, v_max=o.v_max,
                 w_max=o.w_max, approach_m=scenario.supervisor.approach_height))
             for side, extractor in (("left", perception.left_features), ("right", perception.right_features)):
-                for target in ("sight", "holes", "cup"):
+                for target in ("sight", "glimpses", "holes", "cup"):
                     builder.Connect(extractor.uv_px_output_port(target),
                                     getattr(servo, f"{target}_uv_px_input_port")(side))
                     builder.Connect(extractor.visible_output_port(target),

@@ -11,10 +11,11 @@ from eyehand.vision.features import USED_DOTS, PartFeatures, find_features
 from eyehand.vision.marks import find_cup, find_shell_holes, find_shell_marks, find_sight_dots, image_hsv
 
 # Features per target: 4 top-face corners for a part, the 8 used dots for the target, the shell's 4 servo marks.
-# "sight": the phone's 2 sight dots seen through the carried shell's holes, then the 2 holes' rims; "holes": the
-# rims of the shell's 2 holes wherever it lies.
-TARGET_SIZES = {"shell": 4, "phone": 4, "dots": len(USED_DOTS), "marks": 4, "cup": 1, "sight": 4, "holes": 2}
-_HSV_TARGETS = {"marks", "cup", "sight", "holes"}
+# "sight": the phone's 2 sight dots seen whole through the carried shell's holes, then the 2 holes' rims;
+# "glimpses": the same with dots partly hidden too; "holes": the rims of the shell's 2 holes wherever it lies.
+TARGET_SIZES = {"shell": 4, "phone": 4, "dots": len(USED_DOTS), "marks": 4, "cup": 1, "sight": 4, "glimpses": 4,
+                "holes": 2}
+_HSV_TARGETS = {"marks", "cup", "sight", "glimpses", "holes"}
 
 
 class FeatureExtractor(LeafSystem):
@@ -45,7 +46,8 @@ class FeatureExtractor(LeafSystem):
     "marks" N = 4, the shell's servo marks in the order of ``eyehand.vision.parts.shell_marks`` (see
     ``eyehand.vision.marks``); for "cup" N = 1, the suction cup's green bellows; for "sight" N = 4, the phone's
     two sight dots seen through the carried shell's holes and the holes' rims
-    (``eyehand.vision.marks.find_sight_dots``); for "holes" N = 2, the rims of the shell's two holes
+    (``eyehand.vision.marks.find_sight_dots``), and for "glimpses" the same with dots partly hidden by their
+    hole counted too; for "holes" N = 2, the rims of the shell's two holes
     (``eyehand.vision.marks.find_shell_holes``).
 
     Frames: none; pixels of the camera whose image comes in, with intrinsics K (pixels) and radial
@@ -152,6 +154,8 @@ class FeatureExtractor(LeafSystem):
                 found["cup"] = PartFeatures.none(1) if uv is None else PartFeatures(uv[None], np.ones(1, bool))
             if "sight" in self.targets:
                 found["sight"] = find_sight_dots(None, hsv=hsv)
+            if "glimpses" in self.targets:
+                found["glimpses"] = find_sight_dots(None, hsv=hsv, whole=False)
             if "holes" in self.targets:
                 found["holes"] = find_shell_holes(None, hsv=hsv)
             for t, (start, n) in self._layout.items():

@@ -41,6 +41,10 @@ class IbvsEyeInHandController(LeafSystem):
         - left_sight_visible
         - right_sight_uv_px
         - right_sight_visible
+        - left_glimpses_uv_px
+        - left_glimpses_visible
+        - right_glimpses_uv_px
+        - right_glimpses_visible
         - left_holes_uv_px
         - left_holes_visible
         - right_holes_uv_px
@@ -77,10 +81,13 @@ class IbvsEyeInHandController(LeafSystem):
     vertical in each camera through the believed X_GL; the depths of the rims through the nominal grasp). Probe
     (``enable`` 3): the Supervisor moves the tool straight down by ``probe_m``; the parallax then is minus each
     dot's image motion over it, scaled by a ratio of depths near 1, with no calibration in its direction (see
-    sight_goal), and the second servo, at ``hover_m``, uses it. ``stage`` is 1 while fewer than all four (dot,
-    camera) features are seen (a far hole's dot hides behind its wall when high), 2 with all four. ``converged`` is
-    1 once, for SETTLE_SAMPLES samples in a row, all four are seen, their RMS error is below ``tol_px`` and the
-    correction still to make at the shell (twist / k, a running mean) is below ``settle_m`` and ``settle_rad``.
+    sight_goal), and the second servo, at ``hover_m``, uses it. Until all four (dot, camera) features show whole,
+    dots partly hidden by their holes' rims or walls steer as well (target "glimpses": their visible part's
+    centroid, biased but on the right side: a coarse capture of some 10 mm after the open-loop transfer). ``stage``
+    is 1 while fewer than all four (dot, camera) features are seen (a far hole's dot hides behind its wall when
+    high), 2 with all four. ``converged`` is 1 once, for SETTLE_SAMPLES samples in a row, all four are seen, their
+    RMS error is below ``tol_px`` and the correction still to make at the shell (twist / k, a running mean) is below
+    ``settle_m`` and ``settle_rad``.
 
     Pick (``enable`` 2): the cup's green bellows and the shell's two holes on the table (FeatureExtractor
     targets "cup" and "holes"), each triangulated from both images, give the bellows and the point
@@ -124,6 +131,9 @@ class IbvsEyeInHandController(LeafSystem):
             self._ports[f"{side}_uv"] = self.DeclareVectorInputPort(f"{side}_sight_uv_px", 8)
             self._ports[f"{side}_visible"] = self.DeclareVectorInputPort(f"{side}_sight_visible", 4)
         for side in SIDES:
+            self._ports[f"{side}_glimpses_uv"] = self.DeclareVectorInputPort(f"{side}_glimpses_uv_px", 8)
+            self._ports[f"{side}_glimpses_visible"] = self.DeclareVectorInputPort(f"{side}_glimpses_visible", 4)
+        for side in SIDES:
             self._ports[f"{side}_holes_uv"] = self.DeclareVectorInputPort(f"{side}_holes_uv_px", 4)
             self._ports[f"{side}_holes_visible"] = self.DeclareVectorInputPort(f"{side}_holes_visible", 2)
             self._ports[f"{side}_cup_uv"] = self.DeclareVectorInputPort(f"{side}_cup_uv_px", 2)
@@ -143,6 +153,12 @@ class IbvsEyeInHandController(LeafSystem):
 
     def sight_visible_input_port(self, side: str):
         return self._ports[f"{side}_visible"]
+
+    def glimpses_uv_px_input_port(self, side: str):
+        return self._ports[f"{side}_glimpses_uv"]
+
+    def glimpses_visible_input_port(self, side: str):
+        return self._ports[f"{side}_glimpses_visible"]
 
     def holes_uv_px_input_port(self, side: str):
         return self._ports[f"{side}_holes_uv"]
@@ -188,15 +204,23 @@ class IbvsEyeInHandController(LeafSystem):
         r = self._rig
         return (r.K_left, r.dist_left) if side == "left" else (r.K_right, r.dist_right)
 
-    def _sight(self, context):
-        """Each camera's dots and rims as normalised points (2 x 2 each) and which dots it sees (2)."""
+    def _sight(self, context, *, glimpses: bool = False):
+        """Each camera's dots and rims as normalised points (2 x 2 each) and which dots it sees (2): whole, or
+        with ``glimpses`` any part of them where none is whole."""
         out = {}
         for side in SIDES:
             K, dist = self._intrinsics(side)
             uv = self._ports[f"{side}_uv"].Eval(context).reshape(4, 2)
-            seen = self._ports[f"{side}_visible"].Eval(context)
+            flags = self._ports[f"{side}_visible"].Eval(context)
+            seen = (flags[:2] > 0.5) & (flags[2:] > 0.5)
+            if glimpses:
+                g_uv = self._ports[f"{side}_glimpses_uv"].Eval(context).reshape(4, 2)
+                g_flags = self._ports[f"{side}_glimpses_visible"].Eval(context)
+                part = ~seen & (g_flags[:2] > 0.5) & (g_flags[2:] > 0.5)
+                uv = np.where(np.concatenate([part, part])[:, None], g_uv, uv)
+                seen = seen | part
             xy = pixels_to_normalized(uv, K, dist)
-            out[side] = (xy[:2], xy[2:], (seen[:2] > 0.5) & (seen[2:] > 0.5))
+            out[side] = (xy[:2], xy[2:], seen)
         return out
 
     def _update(self, context, discrete_state):
@@ -275,7 +299,10 @@ class IbvsEyeInHandController(LeafSystem):
             x[_STATE["shift_ok"]] = ok
 
     def _servo(self, context, x):
-        sight = self._sight(context)
+        whole = self._sight(context)
+        # Until every dot shows whole in both cameras, the dots partly hidden by their holes steer too (coarse).
+        full = all(whole[side][2].all() for side in SIDES)
+        sight = whole if full else self._sight(context, glimpses=True)
         probed = x[_STATE["shift_ok"]].reshape(2, 2) > 0.5
         thickness = parts.SHELL_SIZE[2]
         drop = thickness + self._hover + (0.0 if probed.any() else self._probe_m)
@@ -314,7 +341,6 @@ class IbvsEyeInHandController(LeafSystem):
         V_L, _ = binocular_ibvs_twist([blocks], gain=self.gain, interaction=self.interaction, moving="cameras",
                                       basis=basis)
         V_L = saturate_twist(V_L, self._v_max, self._w_max)
-        full = sum(len(b["xy"]) for b in blocks) == 4
         x[_STATE["error_px"]], x[_STATE["stage"]] = rms, 2.0 if full else 1.0
         # The correction at the shell's centre (the twist is about L's origin, where a small turn reads as a big
         # shift), as a running mean over about 0.25 s of samples: image noise makes each sample's twist jitter.

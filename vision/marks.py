@@ -225,7 +225,7 @@ def find_shell_holes(image: np.ndarray | None, *, hsv: np.ndarray | None = None)
     return PartFeatures(uv[np.argsort(uv[:, 0])], np.ones(2, bool))
 
 
-def find_sight_dots(image: np.ndarray | None, *, hsv: np.ndarray | None = None) -> PartFeatures:
+def find_sight_dots(image: np.ndarray | None, *, hsv: np.ndarray | None = None, whole: bool = True) -> PartFeatures:
     """The phone's two sight dots seen through the carried shell's two holes, and the holes' rims.
 
     Returns PartFeatures with 4 rows (pixels, as :func:`find_shell_marks`): rows 0 and 1 the centroids of the
@@ -233,6 +233,8 @@ def find_sight_dots(image: np.ndarray | None, *, hsv: np.ndarray | None = None) 
     of the holes that frame them (the image of each hole's rim on the shell's top face). A dot counts only
     inside a hole of the shell's top face (found as in :func:`find_shell_marks`), whole (round: a dot cut by
     the hole's wall would bias its centroid), and then its hole counts too; else both rows are not visible.
+    With ``whole`` False, a dot partly hidden by its hole's rim or wall counts as well, by the centroid of what
+    shows: biased towards the hole's centre, but on the dot's side of it (a coarse feature).
     Binary centroids: each hole's rim is some 50 px across in the eye-in-hand views, each dot 20 px.
     """
     hsv = image_hsv(image) if hsv is None else hsv
@@ -251,7 +253,7 @@ def find_sight_dots(image: np.ndarray | None, *, hsv: np.ndarray | None = None) 
         area = dot_stats[j, cv2.CC_STAT_AREA]
         points = np.column_stack(np.nonzero(dot_labels == j)[::-1]).astype(np.float32)
         _, radius = cv2.minEnclosingCircle(points)
-        if area < _MIN_SIGHT_AREA_PX or area < _MIN_SIGHT_ROUNDNESS * np.pi * (radius + 0.5) ** 2:
+        if area < _MIN_SIGHT_AREA_PX or (whole and area < _MIN_SIGHT_ROUNDNESS * np.pi * (radius + 0.5) ** 2):
             continue
         hole = hole_labels[int(round(centroids[j][1])), int(round(centroids[j][0]))]
         if hole == 0:

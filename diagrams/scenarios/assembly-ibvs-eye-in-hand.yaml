@@ -30,9 +30,9 @@ X_WP:
   translation: [0.45, -0.06, 0.007]
   rotation: !Rpy { deg: [0, 0, -5] }
 supervisor:
-  # The transfer ends 10 mm above the believed seat, where the dots show through the holes; the servoed
-  # align converges exponentially: give it time under error.
-  transfer_height: 0.01
+  # The transfer ends 20 mm above the believed seat, where the dots show (at least in part) through the holes
+  # within some 10 mm of the seat; the servoed align converges exponentially: give it time under error.
+  transfer_height: 0.02
   timeout: 10.0
 ibvs:
   gain: 3.0

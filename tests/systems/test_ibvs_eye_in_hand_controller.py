@@ -48,8 +48,9 @@ def _set_sight(controller, context, offset_px, visible):
         dots = np.column_stack([goal, np.ones(2)]) @ K.T
         rims = np.column_stack([rim_xy, np.ones(2)]) @ K.T
         uv = np.vstack([dots[:, :2] + offset_px, rims[:, :2]])
-        controller.sight_uv_px_input_port(side).FixValue(context, uv.ravel())
-        controller.sight_visible_input_port(side).FixValue(context, np.asarray(visible * 2, float))
+        for name in ("sight", "glimpses"):  # whole dots, and the same as glimpses (no dot partly hidden)
+            getattr(controller, f"{name}_uv_px_input_port")(side).FixValue(context, uv.ravel())
+            getattr(controller, f"{name}_visible_input_port")(side).FixValue(context, np.asarray(visible * 2, float))
 
 
 def _step(controller, simulator, context):
