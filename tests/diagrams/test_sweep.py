@@ -152,7 +152,7 @@ def test_builtin_specs_fit_the_scenarios_that_exist():
         assert len(spec.scenarios) * len(spec.parameters) > 0
         if all(s in builtin_scenarios() for s in spec.scenarios):
             base_scenarios(spec, scenario_texts(spec))  # every parameter names a field of every scenario
-    assert len(load_spec("calibration-robustness").scenarios) == 4
+    assert len(load_spec("calibration-robustness").scenarios) == 5
 
 
 def test_sweep_list_names_the_builtin_specs():
