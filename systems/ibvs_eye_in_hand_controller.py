@@ -324,7 +324,7 @@ class IbvsEyeInHandController(LeafSystem):
                 shift = x[_STATE["shift"]].reshape(2, 2, 2)[c, k[measured]]
                 desired[measured] = sight_goal(rim_xy[k[measured]], drop, down_C=down_C, Z_rim=Z_rim[measured],
                                                probe_shift=shift, probe_m=self._probe_m)
-            Z = Z_rim + drop * (R_CW @ down_W)[2]
+            Z = Z_rim + drop * down_C[2]
             blocks.append({"xy": dot_xy[k], "xy_desired": desired, "Z": Z, "Z_desired": Z,
                            "X_CL": self._X_CL[side]})
             Kc, _ = self._intrinsics(side)
