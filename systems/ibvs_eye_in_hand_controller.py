@@ -76,18 +76,20 @@ class IbvsEyeInHandController(LeafSystem):
     While ``enable`` is 1, every ``period_s`` (at ``offset_s``): e = s - s* over the dots seen, and the cameras'
     twist about L from :func:`eyehand.vision.visual_servo.binocular_ibvs_twist` (moving "cameras", one stacked task,
     on translation and the turn about the world's vertical: two dots leave the turn about the line through them
-    nearly unseen, and the seat's contact sets the tilt), saturated (direction kept) and moved to the tool through
-    the believed X_GL. Before the probe the goal is ``probe_m`` higher and the parallax is modelled (the world's
-    vertical in each camera through the believed X_GL; the depths of the rims through the nominal grasp). Probe
-    (``enable`` 3): the Supervisor moves the tool straight down by ``probe_m``; the parallax then is minus each
-    dot's image motion over it, scaled by a ratio of depths near 1, with no calibration in its direction (see
-    sight_goal), and the second servo, at ``hover_m``, uses it. Until all four (dot, camera) features show whole,
-    dots partly hidden by their holes' rims or walls steer as well (target "glimpses": their visible part's
-    centroid, biased but on the right side: a coarse capture of some 10 mm after the open-loop transfer). ``stage``
-    is 1 while fewer than all four (dot, camera) features are seen (a far hole's dot hides behind its wall when
-    high), 2 with all four. ``converged`` is 1 once, for SETTLE_SAMPLES samples in a row, all four are seen, their
-    RMS error is below ``tol_px`` and the correction still to make at the shell (twist / k, a running mean) is below
-    ``settle_m`` and ``settle_rad``.
+    nearly unseen), saturated (direction kept) and moved to the tool through the believed X_GL; the tilt is the
+    arm's own, by kinematics: the cup face turns level at the same rate (the phone lies flat, its normal the arm's
+    vertical, and the seal holds the shell flat on the cup face), since a transfer to the believed phone tilts the
+    shell against it by the hand-eye error, which translation and yaw cannot undo. Before the probe the goal is
+    ``probe_m`` higher and the parallax is modelled (the world's vertical in each camera through the believed X_GL;
+    the depths of the rims through the nominal grasp). Probe (``enable`` 3): the Supervisor moves the tool straight
+    down by ``probe_m``; the parallax then is minus each dot's image motion over it, scaled by a ratio of depths
+    near 1, with no calibration in its direction (see sight_goal), and the second servo, at ``hover_m``, uses it.
+    Until all four (dot, camera) features show whole, dots partly hidden by their holes' rims or walls steer as well
+    (target "glimpses": their visible part's centroid, biased but on the right side: a coarse capture of some 10 mm
+    after the open-loop transfer). ``stage`` is 1 while fewer than all four (dot, camera) features are seen (a far
+    hole's dot hides behind its wall when high), 2 with all four. ``converged`` is 1 once, for SETTLE_SAMPLES
+    samples in a row, all four are seen, their RMS error is below ``tol_px`` and the correction still to make at the
+    shell (twist / k, a running mean) is below ``settle_m`` and ``settle_rad``.
 
     Pick (``enable`` 2): the cup's green bellows and the shell's two holes on the table (FeatureExtractor
     targets "cup" and "holes"), each triangulated from both images, give the bellows and the point
@@ -335,7 +337,7 @@ class IbvsEyeInHandController(LeafSystem):
             x[_STATE["settled"]], x[_STATE["converged"]] = 0, 0
             return
         # Four degrees of freedom: translation, and the turn about the world's vertical (as the calibration
-        # believes it; the seat's contact sets the tilt).
+        # believes it); the tilt is levelled by kinematics below.
         basis = np.zeros((6, 4))
         basis[:3, :3], basis[3:, 3] = np.eye(3), X_WL[:3, :3].T @ [0.0, 0.0, 1.0]
         V_L, _ = binocular_ibvs_twist([blocks], gain=self.gain, interaction=self.interaction, moving="cameras",
@@ -352,5 +354,13 @@ class IbvsEyeInHandController(LeafSystem):
                   and np.linalg.norm(remaining[3:]) < self._settle_rad)
         x[_STATE["settled"]] = x[_STATE["settled"]] + 1 if within else 0
         x[_STATE["converged"]] = float(x[_STATE["settled"]] >= SETTLE_SAMPLES)
-        # The cameras, the tool and the shell: one rigid body; move the twist from L's origin to G.
-        x[_STATE["V"]] = camera_to_tool_twist(V_L, X_WL[:3, :3], X_WG[:3, 3] - X_WL[:3, 3])
+        # The cameras, the tool and the shell: one rigid body; move the twist from L's origin to G. The tilt is
+        # the arm's own: the cup face turns level (the phone lies flat; the seal holds the shell on the cup face),
+        # by kinematics, about G.
+        V_WG = camera_to_tool_twist(V_L, X_WL[:3, :3], X_WG[:3, 3] - X_WL[:3, 3])
+        z_G = X_WG[:3, 2]
+        level = np.cross(z_G, down_W)
+        angle = np.arctan2(np.linalg.norm(level), z_G @ down_W)
+        if angle > 0:
+            V_WG[:3] += self.gain * angle * level / np.linalg.norm(level)
+        x[_STATE["V"]] = V_WG
