@@ -100,7 +100,9 @@ class CalibrationError:
 
 @dc.dataclass
 class IbvsOptions:
-    """Task look_and_move: seed 000's binocular look-and-move place (eyehand.systems.ibvs_controller)."""
+    """Task look_and_move: seed 000's binocular look-and-move place (eyehand.systems.ibvs_controller, or
+    eyehand.systems.ibvs_eye_in_hand_controller with the cameras on the tool; there scheme and stage_px do not
+    apply: one stacked task on the sight dots)."""
 
     gain: float = 2.0  # k of u = -k L+ e (1/s)
     interaction: str = "desired"  # the interaction matrix at the "current", "desired" or "mean" features
@@ -214,8 +216,6 @@ class Scenario:
             raise ScenarioError(f"task: {self.task} needs the dot target (X_WO) and eye_in_hand cameras")
         if self.task in ("look_then_move", "look_and_move") + TARGET_TASKS and not c.enabled:
             raise ScenarioError(f"cameras.enabled: {self.task} needs the cameras")
-        if self.task == "look_and_move" and c.mounting != "eye_to_hand":
-            raise ScenarioError("task: look_and_move servos the carried shell in static cameras (eye_to_hand)")
         _check_choice("ibvs.interaction", self.ibvs.interaction, ("current", "desired", "mean"))
         _check_choice("ibvs.scheme", self.ibvs.scheme, ("staged", "stacked"))
         for name in ("gain", "hover_m", "probe_m", "tol_px", "stage_px", "v_max", "w_max"):

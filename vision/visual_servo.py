@@ -14,6 +14,7 @@ import numpy as np
 from eyehand.vision.resolved_rate import rotation_log
 
 INTERACTION_CHOICES = ("current", "desired", "mean")
+MOVING_CHOICES = ("part", "cameras")
 _NULL_SPACE_DAMPING = 0.1  # of the largest singular value, for the second task of a staged scheme
 
 
@@ -165,32 +166,87 @@ def twist_transform(X_BA: np.ndarray) -> np.ndarray:
     return T
 
 
-def _stage_jacobian(xy, Z, X_CL) -> np.ndarray:
-    """d(s)/dt of points on a body seen by a static camera C, for the body's twist [v; w] about L in L.
+def _stage_jacobian(xy, Z, X_CL, moving: str = "part") -> np.ndarray:
+    """d(s)/dt of points seen by camera C for a twist [v; w] about L in L: of the body that carries the points
+    in front of static cameras (``moving`` "part"), or of the rig that carries the cameras past static points
+    ("cameras").
 
-    A body point moving with twist V_C (about C's origin, in C) is seen as if the camera moved by -V_C, so
-    ds/dt = -L(s, Z) V_C, and V_C = T(X_CL) V_L.
+    A static point seen by a camera moving with twist V_C (about C's origin, in C) moves as ds/dt = L(s, Z) V_C;
+    a body point moving with V_C is seen as if the camera moved by -V_C, so ds/dt = -L(s, Z) V_C; and
+    V_C = T(X_CL) V_L.
     """
-    return -point_interaction_matrix(xy, Z) @ twist_transform(X_CL)
+    sign = -1.0 if moving == "part" else 1.0
+    return sign * point_interaction_matrix(xy, Z) @ twist_transform(X_CL)
 
 
-def binocular_ibvs_twist(tasks, *, gain: float, interaction: str = "current") -> tuple[np.ndarray, list]:
-    """Seed 000 eq 24-28 for a part carried in front of static cameras: the part's twist from point features.
+def sight_goal(rim_xy: np.ndarray, drop_m: float, *, down_C, Z_rim, probe_shift=None,
+               probe_m: float | None = None) -> np.ndarray:
+    """Where a sight dot must be seen (normalised) for its hole's rim seen at ``rim_xy``: the dot ``drop_m``
+    straight below the rim's centre C (the shell parallel to the phone, hovering drop_m - thickness above it).
+
+    The dot is D = C + drop_m d, with d the world's down direction in the camera (``down_C``) and C at depth
+    ``Z_rim``; it is seen displaced from C by the parallax q. Modelled: q = proj(D) - proj(C), which an error
+    in the believed d (the hand-eye rotation) tilts. Measured (``probe_shift``, the dot's image motion, N x 2,
+    while the cameras went straight down by ``probe_m`` to the goal): C seen from the camera is D seen from a
+    camera drop_m lower, so q is minus the image motion of a further descent by drop_m; the motion's rate goes
+    as 1 / depth^2, so q = -probe_shift (drop_m / probe_m) (Z_rim + (drop_m + probe_m) d_z) / Z_rim. Then d and
+    Z_rim enter only that ratio (a 10 mm depth error moves q by 0.5 % at 0.13 m), not the direction of q.
+
+    Args:
+        rim_xy: N x 2 normalised image points of the rims' centres.
+        drop_m: the dots' depth below the rims, along the vertical (m), > 0.
+        down_C: the world's down direction in the camera (3-vector).
+        Z_rim: depths of the rims' centres in the camera (N, or one for all; m).
+
+    Returns:
+        N x 2 desired normalised image points of the dots.
+    """
+    rim_xy = np.asarray(rim_xy, float).reshape(-1, 2)
+    if not drop_m > 0:
+        raise ServoError(f"drop_m: must be > 0 (got {drop_m})")
+    Z_rim = np.broadcast_to(np.asarray(Z_rim, float), (len(rim_xy),))
+    if (Z_rim <= 0).any():
+        raise ServoError(f"Z_rim: depths must be > 0 (got {Z_rim.tolist()})")
+    d = np.asarray(down_C, float)
+    if probe_shift is not None:
+        if probe_m is None or not probe_m > 0:
+            raise ServoError(f"probe_m: must be > 0 with probe_shift (got {probe_m})")
+        shift = np.asarray(probe_shift, float).reshape(rim_xy.shape)
+        ratio = (drop_m / probe_m) * (Z_rim + (drop_m + probe_m) * d[2]) / Z_rim
+        return rim_xy - ratio[:, None] * shift
+    C = np.column_stack([rim_xy * Z_rim[:, None], Z_rim])
+    D = C + drop_m * d
+    if (D[:, 2] <= 0).any():
+        raise ServoError("down_C: the dots would lie behind the camera")
+    return D[:, :2] / D[:, 2:]
+
+
+def binocular_ibvs_twist(tasks, *, gain: float, interaction: str = "current", moving: str = "part",
+                         basis=None) -> tuple[np.ndarray, list]:
+    """Seed 000 eq 24-28 on point features of two cameras: the twist of the part carried in front of static
+    cameras (``moving`` "part", eye-to-hand) or of the cameras carried past static points ("cameras",
+    eye-in-hand; the rig and the tool are one rigid body).
 
     Each task is a list of camera blocks; a block is a dict with ``xy``, ``xy_desired`` (N x 2 normalised
     points in its camera C), ``Z``, ``Z_desired`` (N depths, m) and ``X_CL`` (4 x 4, the reference camera L in
-    C; identity for L itself). A task's rows stack its blocks' J = -L T(X_CL) (see :func:`_stage_jacobian`) and
-    errors e = s - s*. One task: V = -k J+ e. Two tasks: the second runs in the first's null space (task
-    priority, Siciliano & Slotine), V = J1+ (-k e1) + (J2 P1)# (-k e2 - J2 J1+ (-k e1)), P1 = I - J1+ J1, with
-    the damped pseudo-inverse (damping 0.1 of the largest singular value):
+    C; identity for L itself). A task's rows stack its blocks' J = -L T(X_CL) (part) or +L T(X_CL) (cameras)
+    (see :func:`_stage_jacobian`) and errors e = s - s*. One task: V = -k J+ e. Two tasks: the second runs in
+    the first's null space (task priority, Siciliano & Slotine), V = J1+ (-k e1) + (J2 P1)# (-k e2 - J2 J1+
+    (-k e1)), P1 = I - J1+ J1, with the damped pseudo-inverse (damping 0.1 of the largest singular value):
     seed 000's staged scheme keeps the left side on target while the right side is servoed. ``interaction``
-    picks L at the current features, the desired ones or their mean.
+    picks L at the current features, the desired ones or their mean. ``basis`` (6 x m, one task only) restricts
+    the twist to the span of its columns, V = B (J B)+ (-k e): the law on the m degrees of freedom it names
+    (eye-in-hand, two dots leave the turn about the line through them nearly unseen, and a plain
+    pseudo-inverse answers a residual with a fast spin about it; the seat's contact sets that turn).
 
     Returns:
-        (V_L = [v; w] of the part about L's origin, in L (m/s, rad/s); [e_1, e_2] the tasks' errors).
+        (V_L = [v; w] of the part (or of the cameras) about L's origin, in L (m/s, rad/s); [e_1, e_2] the
+        tasks' errors).
     """
     if interaction not in INTERACTION_CHOICES:
         raise ServoError(f"interaction: must be one of {', '.join(INTERACTION_CHOICES)} (got {interaction!r})")
+    if moving not in MOVING_CHOICES:
+        raise ServoError(f"moving: must be one of {', '.join(MOVING_CHOICES)} (got {moving!r})")
     if not gain > 0:
         raise ServoError(f"gain: must be > 0 (got {gain})")
     if not 1 <= len(tasks) <= 2:
@@ -205,15 +261,24 @@ def binocular_ibvs_twist(tasks, *, gain: float, interaction: str = "current") ->
                 raise ServoError(f"tasks[{i}][{j}].xy_desired: shape {xy_d.shape} differs from xy's {xy.shape}")
             X_CL = np.asarray(block["X_CL"], float)
             if interaction == "current":
-                J = _stage_jacobian(xy, block["Z"], X_CL)
+                J = _stage_jacobian(xy, block["Z"], X_CL, moving)
             elif interaction == "desired":
-                J = _stage_jacobian(xy_d, block["Z_desired"], X_CL)
+                J = _stage_jacobian(xy_d, block["Z_desired"], X_CL, moving)
             else:
-                J = 0.5 * (_stage_jacobian(xy, block["Z"], X_CL) + _stage_jacobian(xy_d, block["Z_desired"], X_CL))
+                J = 0.5 * (_stage_jacobian(xy, block["Z"], X_CL, moving)
+                           + _stage_jacobian(xy_d, block["Z_desired"], X_CL, moving))
             J_rows.append(J)
             e_rows.append((xy - xy_d).ravel())
         Js.append(np.vstack(J_rows))
         es.append(np.concatenate(e_rows))
+    if basis is not None:
+        B = np.asarray(basis, float)
+        if len(tasks) != 1 or B.ndim != 2 or B.shape[0] != 6:
+            raise ServoError(f"basis: expected a 6 x m matrix and one task (got shape {B.shape}, {len(tasks)} tasks)")
+        V = B @ np.linalg.pinv(Js[0] @ B) @ (-gain * es[0])
+        if not np.isfinite(V).all():
+            raise ServoError("the interaction matrix is singular for these features")
+        return V, es
     J1_pinv = np.linalg.pinv(Js[0])
     V = J1_pinv @ (-gain * es[0])
     if len(tasks) == 2:
