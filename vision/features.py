@@ -1,7 +1,8 @@
 """Image features: ordered outline corners of the back shell and the phone body, and the nine-dot target.
 
-Pure numpy/OpenCV; no Drake. Pixels follow OpenCV (the centre of the top-left pixel is (0, 0)); the images
-are RGB (or RGBA) uint8 as the cameras render them, lens-distorted by (q1, q2). Part frames and corner order
+Pure numpy/OpenCV, with the loops over edge points compiled by Numba (``cache=True``: compiled once per
+installation, on first use); no Drake. Pixels follow OpenCV (the centre of the top-left pixel is (0, 0)); the
+images are RGB (or RGBA) uint8 as the cameras render them, lens-distorted by (q1, q2). Part frames and corner order
 are those of :mod:`eyehand.vision.parts`: corners (+x, +y), (-x, +y), (-x, -y), (+x, -y) of the top face.
 
 How a part is found (:func:`find_part_corners`)
@@ -16,8 +17,7 @@ How a part is found (:func:`find_part_corners`)
        where the silhouette signal crosses half-way between its inner and outer levels; the outer level must
        be the table's. Mixed pixels at an edge read in proportion to coverage, so that crossing is the edge.
     4. Lines are fitted to the undistorted edge points (distortion bends straight edges), with points further
-       than 0.8 px trimmed, and intersected. (:func:`find_features` runs steps 3-4 for all the parts of one
-       image at once, which costs little more than for one; the results are those of each part alone.)
+       than 0.8 px trimmed, and intersected.
     5. Order: the corners are put counter-clockwise as seen from the part's top side, then the cyclic shift
        that puts the asymmetric feature where the part's geometry does is chosen (one plane homography
        predicts the feature for all four shifts).
@@ -70,6 +70,7 @@ import functools
 import math
 
 import cv2
+import numba
 import numpy as np
 
 from eyehand.vision import parts
@@ -298,43 +299,14 @@ class _Image:
         return np.column_stack((x, y))
 
     def undistort(self, u: np.ndarray, v: np.ndarray):
-        """Undistorted normalised coordinates (x, y) of pixels (u, v), by vectorised Newton steps on the radius.
-
-        From r = r_d, Newton's method on r (1 + q1 r^2 + q2 r^4) = r_d reaches 1e-12 in 3 steps for the lenses
-        of the scenarios (checked; 2 more where it has not); anything not converged then (strong distortion,
-        points near the fold of the radial map) goes to the safeguarded solver of the camera model.
-        """
-        K = self.K
-        x = (u - K[0, 2]) * (1.0 / K[0, 0])
-        y = (v - K[1, 2]) * (1.0 / K[1, 1])
-        q1, q2 = self.dist
-        if q1 == 0.0 and q2 == 0.0:
+        """Undistorted normalised coordinates (x, y) of pixels (u, v), by Newton steps on the radius
+        (:func:`_undistort_newton`); anything not converged (strong distortion, points near the fold of the
+        radial map) goes to the safeguarded solver of the camera model."""
+        fx, fy, cx, cy = self._fxy
+        x, y, converged = _undistort_newton(np.asarray(u, float), np.asarray(v, float), fx, fy, cx, cy, *self.dist)
+        if converged:
             return x, y
-        r_d = np.sqrt(x * x + y * y)
-        r = r_d.copy()
-        s, a, b = np.empty_like(r), np.empty_like(r), np.empty_like(r)
-        c1, c2 = 3.0 * q1, 5.0 * q2
-        for steps in (3, 2):
-            for _ in range(steps):
-                # r -= (r (1 + s (q1 + q2 s)) - r_d) / (1 + s (3 q1 + 5 q2 s)), s = r^2, in place
-                np.multiply(r, r, out=s)
-                np.multiply(s, q2, out=a)
-                a += q1
-                a *= s
-                a += 1.0
-                a *= r
-                a -= r_d
-                np.multiply(s, c2, out=b)
-                b += c1
-                b *= s
-                b += 1.0
-                a /= b
-                r -= a
-            np.multiply(r, r, out=s)
-            f = 1.0 + s * (q1 + q2 * s)
-            if np.abs(r * f - r_d).max(initial=0.0) <= 1e-12 and (1.0 + s * (c1 + c2 * s)).min(initial=1.0) > 0:
-                return x / f, y / f
-        xy = pixels_to_normalized(np.column_stack((u, v)), K, self.dist)
+        xy = pixels_to_normalized(np.column_stack((u, v)), self.K, self.dist)
         return xy[:, 0], xy[:, 1]
 
     def normalized_point(self, u: float, v: float) -> np.ndarray:
@@ -395,45 +367,105 @@ def _intersect(l1: np.ndarray, l2: np.ndarray) -> np.ndarray:
     return np.linalg.solve(A, [l1[2], l2[2]])
 
 
+@numba.njit(cache=True)
+def _undistort_newton(u, v, fx, fy, cx, cy, q1, q2):
+    """Undistorted normalised coordinates (x, y) of pixels (u, v) by Newton steps on the radius, and whether
+    they converged for every point.
+
+    From r = r_d, Newton's method on r (1 + q1 r^2 + q2 r^4) = r_d reaches 1e-12 in 3 steps for the lenses of
+    the scenarios (checked; 2 more where it has not).
+    """
+    x = (u - cx) * (1.0 / fx)
+    y = (v - cy) * (1.0 / fy)
+    if q1 == 0.0 and q2 == 0.0:
+        return x, y, True
+    r_d = np.sqrt(x * x + y * y)
+    r = r_d.copy()
+    f = np.empty_like(r)
+    c1, c2 = 3.0 * q1, 5.0 * q2
+    converged = False
+    for steps in (3, 2):
+        converged = True
+        for i in range(len(r)):
+            ri = r[i]
+            for _ in range(steps):
+                s = ri * ri
+                ri -= (((s * q2 + q1) * s + 1.0) * ri - r_d[i]) / ((s * c2 + c1) * s + 1.0)
+            r[i] = ri
+            s = ri * ri
+            f[i] = 1.0 + s * (q1 + q2 * s)
+            converged = converged and abs(ri * f[i] - r_d[i]) <= 1e-12 and 1.0 + s * (c1 + c2 * s) > 0.0
+        if converged:
+            break
+    return x / f, y / f, converged
+
+
+@dc.dataclass
 class _Edges:
-    """Edge points of the 4 sides of a quadrilateral, stored side after side (``starts`` indexes the blocks),
-    with total least squares line fits of each side done in one pass over all of them."""
+    """Edge points (normalised coordinates) of the 4 sides of a quadrilateral, stored side after side
+    (``counts`` points each), and their weights in the line fits (1 kept, 0 trimmed)."""
 
-    def __init__(self, x: np.ndarray, y: np.ndarray, counts: np.ndarray):
-        self.x, self.y, self.counts = x, y, counts
-        self.starts = np.concatenate(([0], np.cumsum(counts)[:-1]))
-        self.keep = np.ones(len(x))
+    x: np.ndarray
+    y: np.ndarray
+    counts: np.ndarray
+    keep: np.ndarray
 
-    def fit(self, x=None, y=None) -> np.ndarray:
-        """Lines (4, 3) = (nx, ny, c), |n| = 1, of the kept points of each block: the normal is the minor axis
-        of each block's 2x2 scatter matrix."""
-        x = self.x if x is None else x
-        y = self.y if y is None else y
-        w = self.keep
-        s = np.empty((6, len(x)))
-        np.multiply(w, x, out=s[1])
-        np.multiply(w, y, out=s[2])
-        s[0] = w
-        np.multiply(s[1], x, out=s[3])
-        np.multiply(s[1], y, out=s[4])
-        np.multiply(s[2], y, out=s[5])
-        out = []
-        for w0, sx, sy, sxx, sxy, syy in np.add.reduceat(s, self.starts, axis=1).T.tolist():
-            n = max(w0, 1e-300)
-            mx, my = sx / n, sy / n
-            theta = 0.5 * math.atan2(2.0 * (sxy / n - mx * my), (sxx / n - mx * mx) - (syy / n - my * my))
-            nx, ny = -math.sin(theta), math.cos(theta)  # theta is the direction of the major axis
-            out.append((nx, ny, nx * mx + ny * my))
-        return np.array(out)
 
-    def residuals(self, lines: np.ndarray, x=None, y=None) -> np.ndarray:
-        x = self.x if x is None else x
-        y = self.y if y is None else y
-        L = np.repeat(lines, self.counts, axis=0)
-        return x * L[:, 0] + y * L[:, 1] - L[:, 2]
+@numba.njit(cache=True)
+def _fit_lines(x, y, w, counts):
+    """Total least squares lines (nx, ny, c), |n| = 1, of consecutive blocks of points (``counts`` each),
+    weighted by ``w``: the normal is the minor axis of each block's 2x2 scatter matrix."""
+    out = np.empty((len(counts), 3))
+    i = 0
+    for k in range(len(counts)):
+        w0 = sx = sy = sxx = sxy = syy = 0.0
+        for _ in range(counts[k]):
+            wx, wy = w[i] * x[i], w[i] * y[i]
+            w0 += w[i]
+            sx += wx
+            sy += wy
+            sxx += wx * x[i]
+            sxy += wx * y[i]
+            syy += wy * y[i]
+            i += 1
+        n = max(w0, 1e-300)
+        mx, my = sx / n, sy / n
+        theta = 0.5 * math.atan2(2.0 * (sxy / n - mx * my), (sxx / n - mx * mx) - (syy / n - my * my))
+        nx, ny = -math.sin(theta), math.cos(theta)  # theta is the direction of the major axis
+        out[k] = nx, ny, nx * mx + ny * my
+    return out
 
-    def trim(self, lines: np.ndarray, limit: float, x=None, y=None) -> None:
-        self.keep = (np.abs(self.residuals(lines, x, y)) <= limit).astype(float)
+
+@numba.njit(cache=True)
+def _fit_trimmed(x, y, counts, limit):
+    """:func:`_fit_lines` of every point, then refitted to the points within ``limit`` of their block's line;
+    returns the lines and the points' weights (1 kept, 0 trimmed)."""
+    lines = _fit_lines(x, y, np.ones(len(x)), counts)
+    keep = np.empty(len(x))
+    i = 0
+    for k in range(len(counts)):
+        nx, ny, c = lines[k]
+        for _ in range(counts[k]):
+            keep[i] = 1.0 if abs(x[i] * nx + y[i] * ny - c) <= limit else 0.0
+            i += 1
+    return _fit_lines(x, y, keep, counts), keep
+
+
+@numba.njit(cache=True)
+def _straightness(lines, x, y, w, counts):
+    """Per block of points: the weight kept (the number of inliers) and the RMS distance of the kept points
+    from the block's line."""
+    kept, rms = np.zeros(len(counts)), np.zeros(len(counts))
+    i = 0
+    for k in range(len(counts)):
+        nx, ny, c = lines[k]
+        for _ in range(counts[k]):
+            d = x[i] * nx + y[i] * ny - c
+            kept[k] += w[i]
+            rms[k] += w[i] * d * d
+            i += 1
+        rms[k] = math.sqrt(rms[k] / max(kept[k], 1.0))
+    return kept, rms
 
 
 def _corners_from_lines(lines: np.ndarray) -> np.ndarray:
@@ -525,6 +557,45 @@ def _model_constants(model: PartModel):
     return out
 
 
+@numba.njit(cache=True)
+def _outline_sides(outline, hull_idx, vertices):
+    """The lines (4, 3) of the sides of a 4-vertex polygon of an outline's convex hull, each fitted to the
+    middle 70 % of the outline between its two vertices, and a status: 0, or 1 when a vertex is not a hull
+    point, or 2 when a side has fewer than 4 outline points.
+
+    The vertices are hull points, so outline points: each is found as the first hull point (of ``hull_idx``,
+    indices into ``outline``) at its position, and the vertices are put in the outline's direction (it may
+    run either way round).
+    """
+    m = len(outline)
+    idx = np.empty(4, np.int64)
+    for k in range(4):
+        idx[k] = -1
+        for i in hull_idx:
+            if outline[i, 0] == vertices[k, 0] and outline[i, 1] == vertices[k, 1]:
+                idx[k] = i
+                break
+        if idx[k] < 0:
+            return np.zeros((4, 3)), 1
+    if sum([(idx[(k + 1) % 4] - idx[k]) % m for k in range(4)]) != m:  # the vertices run against the outline
+        idx = idx[::-1].copy()
+    first, counts = np.empty(4, np.int64), np.empty(4, np.int64)
+    for k in range(4):
+        span = (idx[(k + 1) % 4] - idx[k]) % m
+        first[k] = idx[k] + math.ceil(0.15 * span)
+        counts[k] = idx[k] + math.floor(0.85 * span) - first[k] + 1
+    if counts.min() < 4:
+        return np.zeros((4, 3)), 2
+    n = counts.sum()
+    x, y = np.empty(n), np.empty(n)
+    i = 0
+    for k in range(4):
+        for j in range(first[k], first[k] + counts[k]):
+            x[i], y[i] = outline[j % m, 0], outline[j % m, 1]
+            i += 1
+    return _fit_lines(x, y, np.ones(n), counts), 0
+
+
 def _quad_polygon(mask_roi: np.ndarray, origin: np.ndarray):
     """The 4-sided polygon (full-res pixels) of the largest blob in a mask, its bounding box (x0, y0, x1, y1)
     and its area.
@@ -548,90 +619,107 @@ def _quad_polygon(mask_roi: np.ndarray, origin: np.ndarray):
             break
     if len(approx) != 4:
         raise FeatureError(f"image: the part's outline has {len(approx)} sides, not 4 (occluded?)")
-    # The 4 vertices are hull points, so outline points: find them along the outline (which may run either way
-    # round), and fit each side to the middle 70 % of the outline between its two vertices. (Each (x, y) pair
-    # of int32 read as one int64 key, looked up among the hull's.)
-    keys = hull.reshape(-1, 2).view(np.int64).ravel().tolist()
-    vertices = np.ascontiguousarray(approx, np.int32).reshape(-1, 2).view(np.int64).ravel().tolist()
-    hull_list = hull_idx.tolist()
-    try:
-        idx = [hull_list[keys.index(k)] for k in vertices]
-    except ValueError:
-        raise FeatureError("image: the part's outline polygon does not lie on its outline") from None
-    m = len(contour)
-    if sum((idx[_NEXT[k]] - idx[k]) % m for k in range(4)) != m:  # the vertices run against the outline
-        idx = idx[::-1]
-    first, counts = [], []
-    for k in range(4):
-        span = (idx[_NEXT[k]] - idx[k]) % m
-        first.append(idx[k] + math.ceil(0.15 * span))
-        counts.append(idx[k] + math.floor(0.85 * span) - first[-1] + 1)
-    if min(counts) < 4:
+    lines, status = _outline_sides(contour.reshape(-1, 2), hull_idx, approx.reshape(-1, 2))
+    if status == 1:
+        raise FeatureError("image: the part's outline polygon does not lie on its outline")
+    if status == 2:
         raise FeatureError("image: a side of the part's outline is too short")
-    ids = np.concatenate([np.arange(f, f + c) for f, c in zip(first, counts, strict=True)]) % m
-    xy = contour[ids, 0].astype(float)
-    quad = _corners_from_lines(_Edges(xy[:, 0], xy[:, 1], np.array(counts)).fit()) + origin
+    quad = _corners_from_lines(lines) + origin
     x, y, w, h = cv2.boundingRect(contour)
     box = (x + origin[0], y + origin[1], x + w - 1 + origin[0], y + h - 1 + origin[1])
     return quad, box, area
 
 
-def _profile_rows(quad: np.ndarray, origin: np.ndarray) -> tuple[list, list]:
-    """The 4 sides' profile constants on plain floats: for each side its start corner (u, v), direction, outward
-    normal, the offset of its first profile along it, the ROI's origin, and the number of profiles (one every
-    _PROFILE_SPACING_PX along the side but its ends)."""
-    q = quad.tolist()
-    cu, cv = 0.25 * (q[0][0] + q[1][0] + q[2][0] + q[3][0]), 0.25 * (q[0][1] + q[1][1] + q[2][1] + q[3][1])
-    ou_, ov_ = origin.tolist()
-    rows, counts = [], []
+@numba.njit(cache=True)
+def _profile_samples(quad, origin):
+    """The edge profiles across the 4 sides of a quadrilateral (full-resolution pixels): one every
+    _PROFILE_SPACING_PX along each side but its ends, _OFFSETS across it, outwards.
+
+    Returns the number of profiles of each side (all 0 when a side is too short to locate), each profile's base
+    point and outward normal (n, 2), and the sample positions in the ROI at ``origin``, u and v (n, m) in single
+    precision (cv2.remap's maps).
+    """
+    cu, cv = 0.25 * (quad[0, 0] + quad[1, 0] + quad[2, 0] + quad[3, 0]), 0.25 * (
+        quad[0, 1] + quad[1, 1] + quad[2, 1] + quad[3, 1])
+    counts = np.zeros(4, np.int64)
+    sides = np.empty((4, 7))  # start corner, direction, outward normal, first profile's offset along the side
     for k in range(4):
-        (au, av), (bu_, bv_) = q[k], q[_NEXT[k]]
-        eu, ev = bu_ - au, bv_ - av
+        au, av = quad[k]
+        eu, ev = quad[(k + 1) % 4, 0] - au, quad[(k + 1) % 4, 1] - av
         length = math.hypot(eu, ev)
+        margin = max(_PROFILE_REACH_PX + 3.0, 0.06 * length)
+        count = (length - 2 * margin) / _PROFILE_SPACING_PX
+        if not count >= 6:
+            return np.zeros(4, np.int64), np.empty((0, 2)), np.empty((0, 2)), np.empty((0, 1), np.float32), \
+                np.empty((0, 1), np.float32)
+        counts[k] = int(count)
         ku, kv = eu / length, ev / length
         mu, mv = au + 0.5 * eu - cu, av + 0.5 * ev - cv
         ou, ov = (kv, -ku) if mu * kv + mv * -ku >= 0 else (-kv, ku)
-        margin = max(_PROFILE_REACH_PX + 3.0, 0.06 * length)
-        count = int((length - 2 * margin) / _PROFILE_SPACING_PX)
-        if count < 6:
-            raise FeatureError("image: a side of the part is too short to locate")
-        start = margin + 0.5 * (length - 2 * margin - (count - 1) * _PROFILE_SPACING_PX)
-        rows.append((au, av, ku, kv, ou, ov, start, ou_, ov_))
-        counts.append(count)
-    return rows, counts
+        sides[k] = au, av, ku, kv, ou, ov, margin + 0.5 * (length - 2 * margin - (counts[k] - 1) * _PROFILE_SPACING_PX)
+    n, m = counts.sum(), len(_OFFSETS32)
+    base, normal = np.empty((n, 2)), np.empty((n, 2))
+    map_u, map_v = np.empty((n, m), np.float32), np.empty((n, m), np.float32)
+    i = 0
+    for k in range(4):
+        au, av, ku, kv, ou, ov, start = sides[k]
+        nu, nv = np.float32(ou), np.float32(ov)
+        for c in range(counts[k]):
+            t = c * _PROFILE_SPACING_PX + start
+            base[i] = au + t * ku, av + t * kv
+            normal[i] = ou, ov
+            bu, bv = np.float32(base[i, 0] - origin[0]), np.float32(base[i, 1] - origin[1])
+            for j in range(m):
+                map_u[i, j] = bu + _OFFSETS32[j] * nu
+                map_v[i, j] = bv + _OFFSETS32[j] * nv
+            i += 1
+    return counts, base, normal, map_u, map_v
 
 
-def _crossings(signal: np.ndarray, inner: np.ndarray | None = None, table_level: np.ndarray | None = None):
-    """Per profile (rows of ``signal``, rising outwards), the offset where it first crosses half-way between
-    its inner and outer levels, and which profiles show a clean edge.
+@numba.njit(cache=True)
+def _edge_crossings(profile, base, normal, counts, inner, table_level):
+    """The edge points of the profiles that show a clean edge, side after side, and how many each side has.
 
-    Where ``inner`` (one flag a row) is set the inner level is then re-read _INNER_PX inside the first crossing
-    and the crossing found again: the phone's silhouette has the dark side face (not the brighter top) just
-    inside it. With ``table_level`` (one a row) the outer level must be within 20 % of it: the edge must be
-    against the table (not against an occluder or a neighbour, and not still short of the edge at the end of
-    the profile).
+    A profile (a row of ``profile``, rising outwards) locates the edge where it first crosses half-way between
+    its inner and outer levels (the means of its 3 samples at each end). With ``inner`` the inner level is then
+    re-read _INNER_PX inside the first crossing and the crossing found again: the phone's silhouette has the
+    dark side face (not the brighter top) just inside it. A clean edge has the contrast, the crossing inside the
+    profile with the signal above half from there outwards, and the outer level within 20 % of
+    ``table_level``: the edge must be against the table (not against an occluder or a neighbour, and not still
+    short of the edge at the end of the profile). The levels are single precision, as the profile.
     """
-    m = signal.shape[1]
-    rows = np.arange(len(signal))
-    inside = (signal[:, 0] + signal[:, 1] + signal[:, 2]) * (1.0 / 3.0)
-    outside = (signal[:, m - 1] + signal[:, m - 2] + signal[:, m - 3]) * (1.0 / 3.0)
-    half = 0.5 * (inside + outside)
-    above = signal >= half[:, None]
-    j = above.argmax(axis=1)
-    if inner is not None and inner.any():
-        reread = np.minimum(inside, signal[rows, np.maximum(j - int(round(_INNER_PX / _PROFILE_STEP_PX)), 0)])
-        inside = np.where(inner, reread, inside)
-        half = 0.5 * (inside + outside)
-        above = signal >= half[:, None]
-        j = above.argmax(axis=1)
-    # A clean step: the crossing inside the profile, and the signal above half from there outwards.
-    ok = (outside - inside >= _MIN_CONTRAST) & (j > 0) & (np.add.reduce(above, axis=1) == m - j)
-    if table_level is not None:
-        ok &= np.abs(outside - table_level) <= 0.2 * table_level
-    j = np.maximum(j, 1)
-    f0, f1 = signal[rows, j - 1], signal[rows, j]
-    frac = (half - f0) / np.where(f1 > f0, f1 - f0, 1.0)
-    return _OFFSETS[j - 1] + _PROFILE_STEP_PX * np.minimum(np.maximum(frac, 0.0), 1.0), ok
+    n, m = profile.shape
+    third, half_, step = np.float32(1.0 / 3.0), np.float32(0.5), np.float32(_PROFILE_STEP_PX)
+    back = int(round(_INNER_PX / _PROFILE_STEP_PX))
+    points = np.empty((n, 2))
+    kept = np.zeros(len(counts), np.int64)
+    i = e = 0
+    for k in range(len(counts)):
+        for _ in range(counts[k]):
+            p = profile[i]
+            inside = (p[0] + p[1] + p[2]) * third
+            outside = (p[m - 1] + p[m - 2] + p[m - 3]) * third
+            half, j, above = np.float32(0.0), 0, 0
+            for attempt in range(2 if inner else 1):
+                if attempt == 1:
+                    inside = min(inside, p[max(j - back, 0)])
+                half = half_ * (inside + outside)
+                j, above = m, 0
+                for q in range(m - 1, -1, -1):
+                    if p[q] >= half:
+                        j, above = q, above + 1
+                if above == 0:
+                    j = 0
+            ok = outside - inside >= _MIN_CONTRAST and j > 0 and above == m - j
+            if ok and abs(outside - table_level) <= 0.2 * table_level:
+                f0, f1 = p[j - 1], p[j]
+                frac = (half - f0) / (f1 - f0 if f1 > f0 else np.float32(1.0))
+                s = _OFFSETS[j - 1] + step * min(max(frac, np.float32(0.0)), np.float32(1.0))
+                points[e] = base[i, 0] + s * normal[i, 0], base[i, 1] + s * normal[i, 1]
+                kept[k] += 1
+                e += 1
+            i += 1
+    return points[:e], kept
 
 
 def _corner_visibility(part_mask: np.ndarray, origin: np.ndarray, corners_px: np.ndarray, w: int,
@@ -820,84 +908,70 @@ def _part_outline(img: _Image, model: PartModel) -> _Part:
     return _Part(model, feature_px, origin, signal, mask, table_level, quad)
 
 
-def _edge_points(img: _Image, found: list[_Part]) -> None:
-    """Steps 3-4 for every part of one image at once: the profiles across all their sides (each part's sampled
-    from its own silhouette signal), their crossings, the undistorted edge points and the trimmed line fits.
-    Sets each part's ``edges`` and ``corners_n``, or leaves them None where the part fails."""
-    rows, counts, owners = [], [], []
-    for part in found:
-        try:
-            r, c = _profile_rows(part.quad, part.origin)
-        except FeatureError:
-            continue
-        rows += r
-        counts += c
-        owners.append(part)
-    if not owners:
-        return
-    counts = np.array(counts)
-    block = np.repeat(np.arange(len(counts)), counts)
-    au, av, du, dv, nu, nv, start, ou, ov = np.repeat(np.array(rows).T, counts, axis=1)
-    t = (np.arange(len(block)) - np.repeat(np.cumsum(counts) - counts, counts)) * _PROFILE_SPACING_PX + start
-    bu = au + t * du
-    bv = av + t * dv
-    map_u = (bu - ou).astype(np.float32)[:, None] + _OFFSETS32 * nu.astype(np.float32)[:, None]
-    map_v = (bv - ov).astype(np.float32)[:, None] + _OFFSETS32 * nv.astype(np.float32)[:, None]
-    sizes = counts.reshape(-1, 4).sum(axis=1).tolist()
+def _part_edges(img: _Image, part: _Part) -> None:
+    """Steps 3-4 of one part: the profiles across its sides sampled from its silhouette signal, their
+    crossings, the undistorted edge points and the trimmed line fits. Sets the part's ``edges`` and
+    ``corners_n``."""
+    counts, base, normal, map_u, map_v = _profile_samples(part.quad, part.origin)
+    if counts[0] == 0:
+        raise FeatureError("image: a side of the part is too short to locate")
     profile = np.empty(map_u.shape, np.float32)
-    a = 0
-    for part, n in zip(owners, sizes, strict=True):
-        # cv2.remap takes at most 32767 rows: a degenerate outline (a vertex far outside the image) can ask for
-        # more, and the straightness and metric checks then refuse it, so sample it in pieces.
-        for b in range(a, a + n, _REMAP_MAX_ROWS):
-            e = min(a + n, b + _REMAP_MAX_ROWS)
-            profile[b:e] = cv2.remap(part.signal, map_u[b:e], map_v[b:e], cv2.INTER_LINEAR,
-                                     borderMode=cv2.BORDER_REPLICATE)
-        a += n
-    levels = np.array([part.table_level for part in owners])
-    phone = np.array([part.model.colour != "blue" for part in owners])
-    per_part = np.repeat(np.arange(len(owners)), sizes)
-    s, ok = _crossings(profile, phone[per_part] if phone.any() else None, levels[per_part])
-    kept = np.add.reduceat(ok, np.concatenate(([0], np.cumsum(counts)[:-1]))).reshape(-1, 4)
-    alive = kept.min(axis=1) >= 6
-    if not alive.any():
-        return
-    ok &= alive[per_part]
-    x, y = img.undistort((bu + s * nu)[ok], (bv + s * nv)[ok])
-    kept = kept[alive]
-    edges = _Edges(x, y, kept.ravel())
-    limit = _TRIM_PX / float(img.K[0, 0])
-    edges.trim(edges.fit(), limit)
-    lines = edges.fit()
-    stops = np.cumsum(kept.sum(axis=1))
-    for i, (part, a, b) in enumerate(zip([p for p, live in zip(owners, alive, strict=True) if live],
-                                         np.concatenate(([0], stops[:-1])), stops, strict=True)):
-        try:
-            part.corners_n = _corners_from_lines(lines[4 * i:4 * i + 4])
-        except FeatureError:
-            continue
-        part.edges = _Edges(x[a:b], y[a:b], kept[i])
-        part.edges.keep = edges.keep[a:b]
+    # cv2.remap takes at most 32767 rows: a degenerate outline (a vertex far outside the image) can ask for more,
+    # and the straightness and metric checks then refuse it, so sample it in pieces.
+    for b in range(0, len(profile), _REMAP_MAX_ROWS):
+        e = b + _REMAP_MAX_ROWS
+        profile[b:e] = cv2.remap(part.signal, map_u[b:e], map_v[b:e], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    points, kept = _edge_crossings(profile, base, normal, counts, part.model.colour != "blue", part.table_level)
+    if kept.min() < 6:
+        raise FeatureError(f"image: a side of the {part.model.name} shows too few clean edge profiles")
+    x, y = img.undistort(points[:, 0], points[:, 1])
+    lines, keep = _fit_trimmed(x, y, kept, _TRIM_PX / float(img.K[0, 0]))
+    part.corners_n = _corners_from_lines(lines)
+    part.edges = _Edges(x, y, kept, keep)
 
 
 def _find_parts(img: _Image, models) -> list[PartFeatures]:
-    """Every part of ``models`` in one image: the outline stage part by part, the edge points of all of them
-    at once, then ordering, side faces and checks part by part."""
-    found = []
+    """Every part of ``models`` in one image, one after the other (they share the image's coarse
+    classification)."""
+    out = []
     for model in models:
         try:
-            found.append(_part_outline(img, model))
-        except FeatureError:
-            found.append(None)
-    _edge_points(img, [part for part in found if part is not None])
-    out = []
-    for part in found:
-        try:
-            if part is None or part.edges is None:
-                raise FeatureError("image: the part was not found")
+            part = _part_outline(img, model)
+            _part_edges(img, part)
             out.append(_finish_part(img, part))
         except FeatureError:
             out.append(PartFeatures.none(4))
+    return out
+
+
+@numba.njit(cache=True)
+def _bottom_to_top(x, y, counts, k_block, r3):
+    """Edge points carried from the image of a box's bottom plane onto that of its top plane, T = I + k r3 r3^T
+    on homogeneous normalised coordinates (see :func:`_finish_part`), with one k per block of points."""
+    n0, n1, n2 = r3
+    tx, ty = np.empty_like(x), np.empty_like(y)
+    i = 0
+    for b in range(len(counts)):
+        for _ in range(counts[b]):
+            ks = (n0 * x[i] + n1 * y[i] + n2) * k_block[b]
+            pw = 1.0 + n2 * ks
+            tx[i], ty[i] = (x[i] + n0 * ks) / pw, (y[i] + n1 * ks) / pw
+            i += 1
+    return tx, ty
+
+
+@numba.njit(cache=True)
+def _within_stretch(x, y, counts, stretch):
+    """1 for the points whose distance along their block's side lies within its stretch, else 0; ``stretch``
+    has a row (u, v, du, dv, lo, hi) per block: the side's start, unit direction, and the stretch's ends."""
+    out = np.empty(len(x))
+    i = 0
+    for b in range(len(counts)):
+        u, v, du, dv, lo, hi = stretch[b]
+        for _ in range(counts[b]):
+            along = (x[i] - u) * du + (y[i] - v) * dv
+            out[i] = 1.0 if lo < along < hi else 0.0
+            i += 1
     return out
 
 
@@ -924,7 +998,6 @@ def _finish_part(img: _Image, part: _Part) -> PartFeatures:
     shift = [(k + r) % 4 for k in range(4)]
     corners_n, perm = corners_n[shift], perm[shift]
     block_side = np.argsort(perm)  # the model side of each edge block
-    side = np.repeat(block_side, edges.counts)  # the model side of each edge point
     step_limit = _TRANSFER_TOL_PX / float(img.K[0, 0])
     thick = model.size[2]
     first = True
@@ -942,16 +1015,13 @@ def _finish_part(img: _Image, part: _Part) -> PartFeatures:
         sees = [py > half[0], -px > half[1], -py > half[2], px > half[3]]
         if not any(sees):
             tx, ty = edges.x, edges.y
-            lines = edges.fit()[perm]
+            lines = _fit_lines(tx, ty, edges.keep, edges.counts)[perm]
             corners_n = _corners_from_lines(lines)
             break
         n0, n1, n2 = r3
         k = thick / (n0 * t[0] + n1 * t[1] + n2 * t[2] - thick)
-        ex, ey = edges.x, edges.y
-        # k r3 . (x, y, 1) on the points of the sides seen, 0 (no move) on the others.
-        ks = (n0 * ex + n1 * ey + n2) * (np.array([k if seen else 0.0 for seen in sees]))[side]
-        pw = 1.0 + n2 * ks
-        tx, ty = (ex + n0 * ks) / pw, (ey + n1 * ks) / pw
+        # The points of the sides seen move by k, the others not at all.
+        tx, ty = _bottom_to_top(edges.x, edges.y, edges.counts, np.where(sees, k, 0.0)[block_side], np.array(r3))
         if first:
             first = False
             # Near a corner the silhouette may turn along the box's vertical edge, whose image is as long as
@@ -968,19 +1038,16 @@ def _finish_part(img: _Image, part: _Part) -> PartFeatures:
                 (au, av), (bu, bv) = c[j], c[_NEXT[j]]
                 length = math.hypot(bu - au, bv - av)
                 rows.append((au, av, (bu - au) / length, (bv - av) / length, rise[j], length - rise[_NEXT[j]]))
-            a = np.array(rows)[side]
-            along = (tx - a[:, 0]) * a[:, 2] + (ty - a[:, 1]) * a[:, 3]
-            edges.keep = edges.keep * ((along > a[:, 4]) & (along < a[:, 5]))
-        lines = edges.fit(tx, ty)[perm]
+            edges.keep = edges.keep * _within_stretch(tx, ty, edges.counts, np.array(rows)[block_side])
+        lines = _fit_lines(tx, ty, edges.keep, edges.counts)[perm]
         corners_n, previous = _corners_from_lines(lines), corners_n
         if not np.isfinite(corners_n).all():
             raise FeatureError(f"image: the {model.name}'s sides do not meet in four corners")
         if np.abs(corners_n - previous).max() < step_limit:
             break
     _check_metric(cv2.getPerspectiveTransform(model_xy32, corners_n.astype(np.float32)), model)
-    residual = edges.residuals(lines[block_side], tx, ty) / limit * _TRIM_PX
-    kept = np.add.reduceat(edges.keep, edges.starts)
-    rms = np.sqrt(np.add.reduceat(edges.keep * residual * residual, edges.starts) / np.maximum(kept, 1.0))
+    kept, rms = _straightness(lines[block_side], tx, ty, edges.keep, edges.counts)
+    rms *= _TRIM_PX / limit  # in pixels
     if (kept < _MIN_INLIER_FRACTION * edges.counts).any() or (rms > _MAX_LINE_RMS_PX).any():
         raise FeatureError(f"image: a side of the {model.name} is not straight (RMS {rms.max():.2f} px)")
     corners_px = img.pixels(corners_n)
@@ -1123,8 +1190,7 @@ def _identify_dots(img: _Image, uv: np.ndarray, size: np.ndarray) -> PartFeature
 
 
 def find_features(image, K, dist=(0.0, 0.0), targets=("shell", "phone")) -> dict[str, PartFeatures]:
-    """Every requested target in one image, sharing the coarse classification (and the parts their edge
-    profiles, see the module docstring).
+    """Every requested target in one image, sharing the coarse classification.
 
     Args:
         image: H x W x 3 (or 4) uint8 RGB image.

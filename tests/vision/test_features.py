@@ -310,7 +310,7 @@ def test_feature_candidates_rotate_the_rectangle_onto_itself():
 
 
 def test_block_line_fits_match_total_least_squares_per_side():
-    # The one-pass fit of the 4 edge blocks (plain-float moments) is the SVD line fit of each block's kept points.
+    # The one-pass fit of the 4 edge blocks (compiled moments) is the SVD line fit of each block's kept points.
     rng = np.random.default_rng(7)
     counts = np.array([40, 25, 37, 19])
     angles = [0.3, 1.9, 3.4, 4.9]
@@ -319,12 +319,11 @@ def test_block_line_fits_match_total_least_squares_per_side():
         t = rng.uniform(-50, 50, n)
         xs.append(100 + t * math.cos(a) + rng.normal(0, 0.3, n))
         ys.append(80 + t * math.sin(a) + rng.normal(0, 0.3, n))
-    edges = features._Edges(np.concatenate(xs), np.concatenate(ys), counts)
-    edges.keep = (rng.random(counts.sum()) > 0.2).astype(float)
-    lines = edges.fit()
+    keep = (rng.random(counts.sum()) > 0.2).astype(float)
+    lines = features._fit_lines(np.concatenate(xs), np.concatenate(ys), keep, counts)
     start = 0
     for k, n in enumerate(counts):
-        kept = edges.keep[start:start + n] > 0
+        kept = keep[start:start + n] > 0
         ref = features._fit_line(np.column_stack((xs[k][kept], ys[k][kept])))
         sign = 1.0 if ref[:2] @ lines[k, :2] > 0 else -1.0
         np.testing.assert_allclose(lines[k], sign * ref, atol=1e-9)
