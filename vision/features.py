@@ -468,17 +468,27 @@ def _straightness(lines, x, y, w, counts):
     return kept, rms
 
 
-def _corners_from_lines(lines: np.ndarray) -> np.ndarray:
-    """Corner k is where side k-1 (ending at it) meets side k (starting at it), by Cramer's rule."""
-    L = lines.tolist()
-    out = []
+@numba.njit(cache=True)
+def _line_corners(lines):
+    """Corner k (4, 2) is where side k-1 (ending at it) meets side k (starting at it), by Cramer's rule; and
+    whether no two adjacent sides are parallel."""
+    out = np.zeros((4, 2))
     for k in range(4):
-        (a0, a1, a2), (b0, b1, b2) = L[k - 1], L[k]
+        a0, a1, a2 = lines[k - 1]
+        b0, b1, b2 = lines[k]
         det = a0 * b1 - a1 * b0
         if abs(det) < 1e-9:
-            raise FeatureError("image: two adjacent sides are parallel")
-        out.append(((a2 * b1 - a1 * b2) / det, (a0 * b2 - a2 * b0) / det))
-    return np.array(out)
+            return out, False
+        out[k] = (a2 * b1 - a1 * b2) / det, (a0 * b2 - a2 * b0) / det
+    return out, True
+
+
+def _corners_from_lines(lines: np.ndarray) -> np.ndarray:
+    """:func:`_line_corners`, raising when two adjacent sides are parallel."""
+    corners, ok = _line_corners(lines)
+    if not ok:
+        raise FeatureError("image: two adjacent sides are parallel")
+    return corners
 
 
 _NEXT = [1, 2, 3, 0]  # index of the next of 4 corners
@@ -494,26 +504,62 @@ def _apply(H: np.ndarray, xy: np.ndarray) -> np.ndarray:
     return p[:, :2] / p[:, 2:3]
 
 
-def _plane_pose(H: np.ndarray):
-    """For the homography H of a plane z = 0 to normalised image coordinates: the columns r1, r2, r3 of the
-    plane's rotation in the camera (by Gram-Schmidt, good enough for the side-face test and transfer) and its
-    translation t, as lists of plain floats."""
-    h = H.tolist()
-    h1, h2, h3 = [h[0][0], h[1][0], h[2][0]], [h[0][1], h[1][1], h[2][1]], [h[0][2], h[1][2], h[2][2]]
-    n1, n2 = math.sqrt(sum(a * a for a in h1)), math.sqrt(sum(a * a for a in h2))
+@numba.njit(cache=True)
+def _homography(src, dst):
+    """The homography H (3x3, H[2, 2] = 1) that takes the 4 points ``src`` (4, 2) to ``dst`` (4, 2): the 8x8
+    linear system of cv2.getPerspectiveTransform, by Gaussian elimination with partial pivoting; zeros when it
+    is singular."""
+    A = np.zeros((8, 9))  # the system's matrix, augmented with its right-hand side
+    for i in range(4):
+        x, y = src[i]
+        u, v = dst[i]
+        A[i, 0], A[i, 1], A[i, 2], A[i, 6], A[i, 7], A[i, 8] = x, y, 1.0, -x * u, -y * u, u
+        A[i + 4, 3], A[i + 4, 4], A[i + 4, 5], A[i + 4, 6], A[i + 4, 7], A[i + 4, 8] = x, y, 1.0, -x * v, -y * v, v
+    for c in range(8):
+        p = c
+        for r in range(c + 1, 8):
+            if abs(A[r, c]) > abs(A[p, c]):
+                p = r
+        if A[p, c] == 0.0:
+            return np.zeros((3, 3))
+        for j in range(c, 9):
+            A[c, j], A[p, j] = A[p, j], A[c, j]
+        for r in range(c + 1, 8):
+            f = A[r, c] / A[c, c]
+            for j in range(c, 9):
+                A[r, j] -= f * A[c, j]
+    h = np.ones(9)
+    for c in range(7, -1, -1):
+        acc = A[c, 8]
+        for j in range(c + 1, 8):
+            acc -= A[c, j] * h[j]
+        h[c] = acc / A[c, c]
+    return h.reshape(3, 3)
+
+
+@numba.njit(cache=True)
+def _plane_pose(H):
+    """For the homography H of a plane z = 0 to normalised image coordinates: the plane's rotation R = [r1 r2 r3]
+    in the camera (by Gram-Schmidt, good enough for the side-face test and transfer), its translation t, and
+    False where H is degenerate (coincident, collinear or infinite corners)."""
+    R, t = np.zeros((3, 3)), np.zeros(3)
+    h1, h2, h3 = H[:, 0], H[:, 1], H[:, 2]
+    n1 = math.sqrt(h1[0] * h1[0] + h1[1] * h1[1] + h1[2] * h1[2])
+    n2 = math.sqrt(h2[0] * h2[0] + h2[1] * h2[1] + h2[2] * h2[2])
     if not (n1 > 1e-12 and n2 > 1e-12 and math.isfinite(n1 + n2) and h3[2] != 0.0):
-        raise FeatureError("image: the outline's corners are degenerate (coincident, collinear or at infinity)")
+        return R, t, False
     lam = 2.0 / (n1 + n2) * (1.0 if h3[2] > 0 else -1.0)
-    r1 = [a / n1 * (1.0 if lam > 0 else -1.0) for a in h1]
-    r2 = [lam * a for a in h2]
-    d = sum(a * b for a, b in zip(r1, r2, strict=True))
-    r2 = [b - d * a for a, b in zip(r1, r2, strict=True)]
-    n = math.sqrt(sum(a * a for a in r2))
+    r1 = h1 / n1 * (1.0 if lam > 0 else -1.0)
+    r2 = lam * h2
+    d = r1[0] * r2[0] + r1[1] * r2[1] + r1[2] * r2[2]
+    r2 = r2 - d * r1
+    n = math.sqrt(r2[0] * r2[0] + r2[1] * r2[1] + r2[2] * r2[2])
     if not n > 1e-12:
-        raise FeatureError("image: the outline's corners are degenerate (coincident, collinear or at infinity)")
-    r2 = [a / n for a in r2]
-    r3 = [r1[1] * r2[2] - r1[2] * r2[1], r1[2] * r2[0] - r1[0] * r2[2], r1[0] * r2[1] - r1[1] * r2[0]]
-    return r1, r2, r3, [lam * a for a in h3]
+        return R, t, False
+    r2 = r2 / n
+    R[:, 0], R[:, 1] = r1, r2
+    R[:, 2] = r1[1] * r2[2] - r1[2] * r2[1], r1[2] * r2[0] - r1[0] * r2[2], r1[0] * r2[1] - r1[1] * r2[0]
+    return R, lam * h3, True
 
 
 # --------------------------------------------------------------------------
@@ -522,8 +568,6 @@ def _plane_pose(H: np.ndarray):
 
 # Side k of a part joins corner k to corner k + 1: the +y, -x, -y and +x faces, by their outward normals.
 _FACE_NORMALS = np.array([[0.0, 1.0], [-1.0, 0.0], [0.0, -1.0], [1.0, 0.0]])
-_PROBE_ST = np.array([(s, t) for s in _CORNER_PROBE_PX for t in _CORNER_PROBE_PX])
-_PROBE_ST_LIST = _PROBE_ST.tolist()
 _OFFSETS = np.arange(-_PROFILE_REACH_PX, _PROFILE_REACH_PX + 1e-9, _PROFILE_STEP_PX)
 _OFFSETS32 = _OFFSETS.astype(np.float32)
 
@@ -546,12 +590,11 @@ def _feature_candidates(model: PartModel) -> np.ndarray:
 
 @functools.cache
 def _model_constants(model: PartModel):
-    """What the detector uses of a model on every call, computed once: the top corners (x, y) in single
-    precision (as the 4-point homography takes them), the feature's four candidate positions, the faces'
-    distances from the centre, and the corners (x, y) in double precision."""
+    """What the detector uses of a model on every call, computed once: the feature's four candidate positions,
+    the faces' distances from the centre, and the top corners (x, y)."""
     corners_xy = np.ascontiguousarray(model.corners[:, :2])
     half = np.abs(_FACE_NORMALS) @ (0.5 * np.array(model.size[:2]))
-    out = (corners_xy.astype(np.float32), _feature_candidates(model), half, corners_xy)
+    out = (_feature_candidates(model), half, corners_xy)
     for a in out:
         a.setflags(write=False)  # shared by every call
     return out
@@ -722,33 +765,26 @@ def _edge_crossings(profile, base, normal, counts, inner, table_level):
     return points[:e], kept
 
 
-def _corner_visibility(part_mask: np.ndarray, origin: np.ndarray, corners_px: np.ndarray, w: int,
-                       h: int) -> np.ndarray:
-    """Corner k is visible when it lies inside the image and probes just inside it, along both of its sides,
-    fall on the part (on plain floats: 4 corners of 9 probes each)."""
-    q = corners_px.tolist()
-    ox, oy = origin.tolist()
+@numba.njit(cache=True)
+def _corner_visibility(part_mask, origin, corners_px, w, h):
+    """Corner k is visible when it lies inside the image and probes just inside it, along both of its sides
+    (_CORNER_PROBE_PX along each, rounded half to even), fall on the part's mask (whose pixel (0, 0) is at
+    ``origin``)."""
     mh, mw = part_mask.shape
-    out = []
+    out = np.zeros(4, np.bool_)
     for k in range(4):
-        u, v = q[k]
-        (au, av), (bu, bv) = q[_NEXT[k]], q[k - 1]
-        e1u, e1v = au - u, av - v
-        n1 = math.hypot(e1u, e1v)
-        e1u, e1v = e1u / n1, e1v / n1
-        e2u, e2v = bu - u, bv - v
-        n2 = math.hypot(e2u, e2v)
-        e2u, e2v = e2u / n2, e2v / n2
+        u, v = corners_px[k]
+        (au, av), (bu, bv) = corners_px[(k + 1) % 4], corners_px[k - 1]
+        n1, n2 = math.hypot(au - u, av - v), math.hypot(bu - u, bv - v)
+        e1u, e1v, e2u, e2v = (au - u) / n1, (av - v) / n1, (bu - u) / n2, (bv - v) / n2
         ok = _BORDER_PX <= u <= w - 1 - _BORDER_PX and _BORDER_PX <= v <= h - 1 - _BORDER_PX
-        cu, cv = u - ox, v - oy
-        for s, t in _PROBE_ST_LIST:
-            if not ok:
-                break
-            i = round(cu + s * e1u + t * e2u)  # half to even, as np.rint
-            j = round(cv + s * e1v + t * e2v)
-            ok = 0 <= i < mw and 0 <= j < mh and bool(part_mask[j, i])
-        out.append(ok)
-    return np.array(out)
+        cu, cv = u - origin[0], v - origin[1]
+        for s in _CORNER_PROBE_PX:
+            for t in _CORNER_PROBE_PX:
+                i, j = np.rint(cu + s * e1u + t * e2u), np.rint(cv + s * e1v + t * e2v)
+                ok = ok and 0 <= i < mw and 0 <= j < mh and part_mask[int(j), int(i)] != 0
+        out[k] = ok
+    return out
 
 
 def _centroid(mask: np.ndarray):
@@ -985,9 +1021,9 @@ def _finish_part(img: _Image, part: _Part) -> PartFeatures:
         # Seen from the top side the model's corners run counter-clockwise, which image axes (v down) show
         # with a negative signed area: reverse (corner 0 stays; side k becomes side 3 - k).
         corners_n, perm = corners_n[[0, 3, 2, 1]], perm[[3, 2, 1, 0]]
-    model_xy32, candidates, half, model_xy = _model_constants(model)
+    candidates, half, model_xy = _model_constants(model)
     fu, fv = img.normalized_point(float(part.feature_px[0]), float(part.feature_px[1])).tolist()
-    predictions = _apply(cv2.getPerspectiveTransform(model_xy32, corners_n.astype(np.float32)), candidates).tolist()
+    predictions = _apply(_homography(model_xy, corners_n), candidates).tolist()
     errors = [math.hypot(pu - fu, pv - fv) for pu, pv in predictions]
     r = errors.index(min(errors))
     ru, rv = predictions[r]
@@ -997,62 +1033,92 @@ def _finish_part(img: _Image, part: _Part) -> PartFeatures:
     # Label shift r: the image corner found at k + r is model corner k (and likewise for sides).
     shift = [(k + r) % 4 for k in range(4)]
     corners_n, perm = corners_n[shift], perm[shift]
-    block_side = np.argsort(perm)  # the model side of each edge block
-    step_limit = _TRANSFER_TOL_PX / float(img.K[0, 0])
-    thick = model.size[2]
-    first = True
-    tx, ty = edges.x, edges.y
-    for _ in range(_TRANSFER_MAX_ITER):
-        # The silhouette is the bottom edge (z = -thickness) along every side whose side face the camera sees
-        # (it is outside that face's plane). For the plane pose (r1 r2 r3, t) of a monocular homography, a
-        # point p on the bottom plane (r3 . p = r3 . t - thick) lies below p + thick r3 on the top plane, so
-        # the bottom plane's image maps onto the top plane's by T = I + k r3 r3^T, k = thick / (r3 . t - thick)
-        # (on homogeneous normalised coordinates).
-        r1, r2, r3, t = _plane_pose(cv2.getPerspectiveTransform(model_xy32, corners_n.astype(np.float32)))
-        # The camera's position in the part's plane frame is -R^T t: which side faces does it see?
-        px = -(r1[0] * t[0] + r1[1] * t[1] + r1[2] * t[2])
-        py = -(r2[0] * t[0] + r2[1] * t[1] + r2[2] * t[2])
-        sees = [py > half[0], -px > half[1], -py > half[2], px > half[3]]
-        if not any(sees):
-            tx, ty = edges.x, edges.y
-            lines = _fit_lines(tx, ty, edges.keep, edges.counts)[perm]
-            corners_n = _corners_from_lines(lines)
-            break
-        n0, n1, n2 = r3
-        k = thick / (n0 * t[0] + n1 * t[1] + n2 * t[2] - thick)
-        # The points of the sides seen move by k, the others not at all.
-        tx, ty = _bottom_to_top(edges.x, edges.y, edges.counts, np.where(sees, k, 0.0)[block_side], np.array(r3))
-        if first:
-            first = False
-            # Near a corner the silhouette may turn along the box's vertical edge, whose image is as long as
-            # the top and bottom corners are apart: leave out the points that close to the corners. Per model
-            # side: its start corner, unit direction, and the clear stretch along it.
-            c = corners_n.tolist()
-            rise = []
-            for (mx, my), (cu, cv) in zip(model_xy.tolist(), c, strict=True):
-                bx, by, bz = (mx * r1[0] + my * r2[0] + t[0] - thick * n0, mx * r1[1] + my * r2[1] + t[1] - thick * n1,
-                              mx * r1[2] + my * r2[2] + t[2] - thick * n2)
-                rise.append(math.hypot(bx / bz - cu, by / bz - cv) + _CORNER_CLEARANCE_PX * limit / _TRIM_PX)
-            rows = []
-            for j in range(4):
-                (au, av), (bu, bv) = c[j], c[_NEXT[j]]
-                length = math.hypot(bu - au, bv - av)
-                rows.append((au, av, (bu - au) / length, (bv - av) / length, rise[j], length - rise[_NEXT[j]]))
-            edges.keep = edges.keep * _within_stretch(tx, ty, edges.counts, np.array(rows)[block_side])
-        lines = _fit_lines(tx, ty, edges.keep, edges.counts)[perm]
-        corners_n, previous = _corners_from_lines(lines), corners_n
-        if not np.isfinite(corners_n).all():
-            raise FeatureError(f"image: the {model.name}'s sides do not meet in four corners")
-        if np.abs(corners_n - previous).max() < step_limit:
-            break
-    _check_metric(cv2.getPerspectiveTransform(model_xy32, corners_n.astype(np.float32)), model)
-    kept, rms = _straightness(lines[block_side], tx, ty, edges.keep, edges.counts)
+    corners_n, lines, tx, ty, keep, status = _side_faces(
+        edges.x, edges.y, edges.counts, edges.keep, perm, corners_n, model_xy, half, model.size[2],
+        _CORNER_CLEARANCE_PX * limit / _TRIM_PX, _TRANSFER_TOL_PX / float(img.K[0, 0]))
+    if status == 1:
+        raise FeatureError("image: the outline's corners are degenerate (coincident, collinear or at infinity)")
+    if status == 2:
+        raise FeatureError("image: two adjacent sides are parallel")
+    if status == 3:
+        raise FeatureError(f"image: the {model.name}'s sides do not meet in four corners")
+    _check_metric(_homography(model_xy, corners_n), model)
+    kept, rms = _straightness(lines[np.argsort(perm)], tx, ty, keep, edges.counts)
     rms *= _TRIM_PX / limit  # in pixels
     if (kept < _MIN_INLIER_FRACTION * edges.counts).any() or (rms > _MAX_LINE_RMS_PX).any():
         raise FeatureError(f"image: a side of the {model.name} is not straight (RMS {rms.max():.2f} px)")
     corners_px = img.pixels(corners_n)
     visible = _corner_visibility(part.mask, part.origin, corners_px, img.w, img.h)
     return PartFeatures(np.where(visible[:, None], corners_px, 0.0), visible)
+
+
+@numba.njit(cache=True)
+def _side_faces(x, y, counts, keep, perm, corners_n, model_xy, half, thick, clearance, step_limit):
+    """The side-face correction of the module docstring: the edge points of the sides whose side face the camera
+    sees moved from the bottom edge onto the top edge, the lines refitted, until the corners settle.
+
+    Args:
+        x, y, counts, keep: the edge points (normalised), by block of the polygon, and their fit weights.
+        perm: the block that is model side k, for each k.
+        corners_n: (4, 2) the corners (normalised) in the model's order.
+        model_xy, half, thick: the model's corners (x, y), its faces' distances from the centre, its thickness.
+        clearance: how far (normalised) beyond the image of a vertical edge points are left out.
+        step_limit: the corners have settled when none moves more than this (normalised).
+
+    Returns:
+        The corners, the lines (by model side), the points moved (tx, ty), their weights (points near the
+        corners left out) and a status: 0, or 1 for a degenerate plane pose, 2 for parallel adjacent sides, 3
+        for corners that are not finite.
+    """
+    block_side = np.argsort(perm)  # the model side of each block
+    tx, ty = x.copy(), y.copy()
+    lines = np.zeros((4, 3))
+    for iteration in range(_TRANSFER_MAX_ITER):
+        # The silhouette is the bottom edge (z = -thickness) along every side whose side face the camera sees
+        # (it is outside that face's plane). For the plane pose (r1 r2 r3, t) of a monocular homography, a
+        # point p on the bottom plane (r3 . p = r3 . t - thick) lies below p + thick r3 on the top plane, so
+        # the bottom plane's image maps onto the top plane's by T = I + k r3 r3^T, k = thick / (r3 . t - thick)
+        # (on homogeneous normalised coordinates).
+        R, t, ok = _plane_pose(_homography(model_xy, corners_n))
+        if not ok:
+            return corners_n, lines, tx, ty, keep, 1
+        r1, r2, r3 = R[:, 0], R[:, 1], R[:, 2]
+        # The camera's position in the part's plane frame is -R^T t: which side faces does it see?
+        px = -(r1[0] * t[0] + r1[1] * t[1] + r1[2] * t[2])
+        py = -(r2[0] * t[0] + r2[1] * t[1] + r2[2] * t[2])
+        sees = np.array([py > half[0], -px > half[1], -py > half[2], px > half[3]])
+        if not sees.any():
+            tx, ty = x.copy(), y.copy()
+            lines = _fit_lines(tx, ty, keep, counts)[perm]
+            corners_n, ok = _line_corners(lines)
+            return corners_n, lines, tx, ty, keep, 0 if ok else 2
+        k = thick / (r3[0] * t[0] + r3[1] * t[1] + r3[2] * t[2] - thick)
+        # The points of the sides seen move by k, the others not at all.
+        tx, ty = _bottom_to_top(x, y, counts, np.where(sees, k, 0.0)[block_side], r3)
+        if iteration == 0:
+            # Near a corner the silhouette may turn along the box's vertical edge, whose image is as long as
+            # the top and bottom corners are apart: leave out the points that close to the corners. Per model
+            # side: its start corner, unit direction, and the clear stretch along it.
+            rise = np.empty(4)
+            for j in range(4):
+                b = model_xy[j, 0] * r1 + model_xy[j, 1] * r2 + t - thick * r3  # the corner's bottom vertex
+                rise[j] = math.hypot(b[0] / b[2] - corners_n[j, 0], b[1] / b[2] - corners_n[j, 1]) + clearance
+            stretch = np.empty((4, 6))
+            for j in range(4):
+                (au, av), (bu, bv) = corners_n[j], corners_n[(j + 1) % 4]
+                length = math.hypot(bu - au, bv - av)
+                stretch[j] = au, av, (bu - au) / length, (bv - av) / length, rise[j], length - rise[(j + 1) % 4]
+            keep = keep * _within_stretch(tx, ty, counts, stretch[block_side])
+        lines = _fit_lines(tx, ty, keep, counts)[perm]
+        previous = corners_n
+        corners_n, ok = _line_corners(lines)
+        if not ok:
+            return corners_n, lines, tx, ty, keep, 2
+        if not np.isfinite(corners_n).all():
+            return corners_n, lines, tx, ty, keep, 3
+        if np.abs(corners_n - previous).max() < step_limit:
+            break
+    return corners_n, lines, tx, ty, keep, 0
 
 
 # --------------------------------------------------------------------------
