@@ -1,10 +1,11 @@
 """Stereo reconstruction and the look-then-move pose of a rectangular part (seed 000, steps 1-6).
 
-Pure numpy; no Drake. Frames (Drake monogram notation): L and R are the left and right camera optical frames
-(+z forward, +x right, +y down), ``X_LR`` the pose of R in L, so ``p_LQ = X_LR p_RQ``; S is the part's frame
-at the centre of its top face, +x along its long side, +z out of the top face (the shell S or the phone P of
-:mod:`eyehand.vision.parts`). Lengths in metres, angles in radians, pixels in OpenCV's convention (the centre
-of the top-left pixel is (0, 0)).
+Pure numpy, with the per-point loops of triangulation and Gauss-Newton compiled by Numba; no Drake. Frames
+(Drake monogram notation): L and R are the left and right camera optical frames (+z forward, +x right, +y
+down), ``X_LR`` the pose of R in L, so ``p_LQ = X_LR p_RQ``; S is the part's frame at the centre of its top
+face, +x along its long side, +z out of the top face (the shell S or the phone P of :mod:`eyehand.vision.parts`).
+Lengths in metres, angles in radians, pixels in OpenCV's convention (the centre of the top-left pixel is
+(0, 0)).
 
 The part's pose follows seed 000's look-then-move procedure:
 
@@ -36,7 +37,7 @@ from __future__ import annotations
 import dataclasses as dc
 import math
 
-import cv2
+import numba
 import numpy as np
 
 from eyehand.vision.camera_model import pixels_to_normalized
@@ -300,31 +301,12 @@ def triangulate_normalized(xy_L, xy_R, X_LR) -> np.ndarray:
 
 def _dlt(xy_L: np.ndarray, xy_R: np.ndarray, X_LR: np.ndarray) -> np.ndarray:
     """The DLT of :func:`triangulate_normalized` on checked input."""
-    R_RL = X_LR[:3, :3].T
-    P_R = np.empty((3, 4))
-    P_R[:, :3] = R_RL
-    P_R[:, 3] = -(R_RL @ X_LR[:3, 3])
-    P_L = np.eye(3, 4)
-    n = xy_L.shape[0]
-    A = np.empty((n, 4, 4))
-    A[:, 0] = xy_L[:, :1] * P_L[2] - P_L[0]
-    A[:, 1] = xy_L[:, 1:] * P_L[2] - P_L[1]
-    A[:, 2] = xy_R[:, :1] * P_R[2] - P_R[0]
-    A[:, 3] = xy_R[:, 1:] * P_R[2] - P_R[1]
-    if n == 0:
-        return np.zeros((0, 3))
-    # Rows of unit scale make the smallest singular vector well defined whatever the units. It is the
-    # eigenvector of A^T A of the smallest eigenvalue (a symmetric 4x4 eigenproblem, cheaper than the SVD; the
-    # gap to the next eigenvalue, about (baseline / depth)^2, keeps it as accurate).
-    A /= np.sqrt(np.einsum("nij,nij->ni", A, A))[:, :, None]
-    h = np.linalg.eigh(np.einsum("nki,nkj->nij", A, A))[1][:, :, 0]
-    w = h[:, 3]
-    far = np.abs(w) <= _PARALLEL_RATIO * np.sqrt(np.maximum(1.0 - w * w, 0.0))  # |h| = 1
+    R_RL = np.ascontiguousarray(X_LR[:3, :3].T)
+    p_LQ, far, z_R = _dlt_points(np.ascontiguousarray(xy_L), np.ascontiguousarray(xy_R), R_RL,
+                                 -(R_RL @ X_LR[:3, 3]))
     if far.any():
         raise StereoError(
             f"xy_L, xy_R: the two rays of point {int(np.flatnonzero(far)[0])} are parallel (point at infinity)")
-    p_LQ = h[:, :3] / w[:, None]
-    z_R = p_LQ @ R_RL[2] + P_R[2, 3]
     behind = (p_LQ[:, 2] <= 0) | (z_R <= 0)
     if behind.any():
         i = int(np.flatnonzero(behind)[0])
@@ -332,6 +314,38 @@ def _dlt(xy_L: np.ndarray, xy_R: np.ndarray, X_LR: np.ndarray) -> np.ndarray:
             f"xy_L, xy_R: point {i} triangulates behind a camera (Z_L = {p_LQ[i, 2]:.4g} m, "
             f"Z_R = {z_R[i]:.4g} m): the left and right pixels do not see the same point")
     return p_LQ
+
+
+@numba.njit(cache=True)
+def _dlt_points(xy_L, xy_R, R_RL, p_RL):
+    """The DLT, point by point: the positions in L, whether the rays are parallel, and the depths in R.
+
+    The projection matrices are P_L = [I | 0] and P_R = [R_RL | p_RL]. The rows of each point's 4x4 system are
+    scaled to unit length, which makes the smallest singular vector well defined whatever the units; it is the
+    eigenvector of A^T A of the smallest eigenvalue (a symmetric 4x4 eigenproblem, cheaper than the SVD; the gap
+    to the next eigenvalue, about (baseline / depth)^2, keeps it as accurate).
+    """
+    n = len(xy_L)
+    P_R = np.empty((3, 4))
+    P_R[:, :3], P_R[:, 3] = R_RL, p_RL
+    p_LQ, far, z_R = np.empty((n, 3)), np.zeros(n, np.bool_), np.empty(n)
+    A, AtA = np.empty((4, 4)), np.empty((4, 4))
+    for i in range(n):
+        A[0] = -1.0, 0.0, xy_L[i, 0], 0.0  # x P_L[2] - P_L[0]
+        A[1] = 0.0, -1.0, xy_L[i, 1], 0.0
+        A[2] = xy_R[i, 0] * P_R[2] - P_R[0]
+        A[3] = xy_R[i, 1] * P_R[2] - P_R[1]
+        for k in range(4):
+            A[k] /= math.sqrt(A[k, 0] ** 2 + A[k, 1] ** 2 + A[k, 2] ** 2 + A[k, 3] ** 2)
+        for r in range(4):
+            for c in range(4):
+                AtA[r, c] = A[0, r] * A[0, c] + A[1, r] * A[1, c] + A[2, r] * A[2, c] + A[3, r] * A[3, c]
+        h = np.linalg.eigh(AtA)[1][:, 0]
+        w = h[3]
+        far[i] = abs(w) <= _PARALLEL_RATIO * math.sqrt(max(1.0 - w * w, 0.0))  # |h| = 1
+        p_LQ[i] = h[:3] / w if w != 0.0 else np.zeros(3)
+        z_R[i] = p_LQ[i, 0] * R_RL[2, 0] + p_LQ[i, 1] * R_RL[2, 1] + p_LQ[i, 2] * R_RL[2, 2] + p_RL[2]
+    return p_LQ, far, z_R
 
 
 def triangulate(uv_L, uv_R, calibration) -> np.ndarray:
@@ -519,8 +533,26 @@ def _stereo_residuals(R, t, p_SQ, xy_L, xy_R, f_L, f_R, X_RL):
     return np.concatenate((r_L, r_R)), np.vstack((J_L, J_R))
 
 
-def _exp_so3(w0: float, w1: float, w2: float) -> np.ndarray:
-    """exp([w]x) by Rodrigues' formula, on plain floats (as planar_pose.exp_so3)."""
+@numba.njit(cache=True)
+def _mv(A, x):
+    """A x for a 3x3 A and a 3-vector x (written out: no BLAS call for so little)."""
+    return np.array([A[0, 0] * x[0] + A[0, 1] * x[1] + A[0, 2] * x[2], A[1, 0] * x[0] + A[1, 1] * x[1] + A[1, 2] * x[2],
+                     A[2, 0] * x[0] + A[2, 1] * x[1] + A[2, 2] * x[2]])
+
+
+@numba.njit(cache=True)
+def _mm(A, B):
+    """A B for 3x3 matrices (written out, as :func:`_mv`)."""
+    out = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            out[i, j] = A[i, 0] * B[0, j] + A[i, 1] * B[1, j] + A[i, 2] * B[2, j]
+    return out
+
+
+@numba.njit(cache=True)
+def _exp_so3(w0, w1, w2):
+    """exp([w]x) by Rodrigues' formula (as planar_pose.exp_so3)."""
     theta = math.sqrt(w0 * w0 + w1 * w1 + w2 * w2)
     if theta < 1e-12:
         a, b = 1.0, 0.0
@@ -533,65 +565,90 @@ def _exp_so3(w0: float, w1: float, w2: float) -> np.ndarray:
     ])
 
 
-_CROSS = [1, 2, 0, 1]
+@numba.njit(cache=True)
+def _in_front(R, t, p_SQ, R_RL, t_RL):
+    """Whether the model points of the pose (R, t) of S in L lie in front of both cameras."""
+    for i in range(len(p_SQ)):
+        p_L = _mv(R, p_SQ[i]) + t
+        if not (p_L[2] > 0 and R_RL[2, 0] * p_L[0] + R_RL[2, 1] * p_L[1] + R_RL[2, 2] * p_L[2] + t_RL[2] > 0):
+            return False
+    return True
 
 
-def _gauss_newton(R, t, p_SQ, xy_L, xy_R, f_L, f_R, X_RL, max_iter: int = 12):
-    """Gauss-Newton from a start near the optimum, both images stacked in one lean residual: (R, t, cost) once
-    the step is below _GN_STEP_TOL (rad, m), or None if the cost rises or it does not settle (then LM takes
-    over). With residuals of a few tenths of a pixel it converges linearly, about 100 times per step, so the
-    step that would follow the last one moves the corners by about 1e-6 px.
+@numba.njit(cache=True)
+def _normal_equations(R, t, p_SQ, xy_L, xy_R, f_L, f_R, R_RL, t_RL):
+    """J^T J, J^T r and the cost r . r of the reprojection residuals r (pixels) in both images.
 
     For the perturbation R <- exp([w]x) R, t <- t + v of X_LS, a model point a = R p_SQ moves by w x a + v in
     L and by R_RL (w x a + v) in R, so a residual row g . dp (g the projection's gradient in the camera's frame,
     h = g M with M = I or R_RL) has the Jacobian [a x h, h].
     """
-    n = len(p_SQ)
-    R_RL, t_RL = X_RL[:3, :3], X_RL[:3, 3]
-    # Rows: u of the left points, u of the right ones, v of the left, v of the right (4n).
-    f = np.repeat([f_L[0], f_R[0], f_L[1], f_R[1]], n)
-    m = np.concatenate((xy_L[:, 0], xy_R[:, 0], xy_L[:, 1], xy_R[:, 1]))
-    # h = g M row by row with M = I for the left rows and R_RL for the right ones: g = f / z (e_k - w e_2).
-    r0, r1, r2 = R_RL.tolist()
-    M_k = np.repeat(np.array(((1.0, 0.0, 0.0), r0, (0.0, 1.0, 0.0), r1)), n, axis=0)
-    M_2 = np.repeat(np.array(((0.0, 0.0, 1.0), r2, (0.0, 0.0, 1.0), r2)), n, axis=0)
-    f2 = f.reshape(2, 2 * n)  # the u rows' and the v rows' focal lengths, each over the 2n points
-    J = np.empty((4 * n, 6))
-    J_w = J[:, :3].reshape(4, n, 3)  # a view: the rotation columns, block by block (uL, uR, vL, vR)
-    p = np.empty((2 * n, 3))
-    cost0 = None
+    JtJ, Jtr = np.zeros((6, 6)), np.zeros(6)
+    cost = 0.0
+    I3 = np.eye(3)
+    row = np.empty(6)
+    for i in range(len(p_SQ)):
+        a = _mv(R, p_SQ[i])
+        p_L = a + t
+        for camera in range(2):
+            M, (fx, fy), xy = (I3, f_L, xy_L[i]) if camera == 0 else (R_RL, f_R, xy_R[i])
+            p = p_L if camera == 0 else _mv(R_RL, p_L) + t_RL
+            iz = 1.0 / p[2]
+            for k in range(2):  # u, then v
+                f, w = (fx, p[0] * iz) if k == 0 else (fy, p[1] * iz)
+                r = f * (w - xy[k])
+                h = f * iz * (M[k] - w * M[2])
+                row[0], row[1], row[2] = a[1] * h[2] - a[2] * h[1], a[2] * h[0] - a[0] * h[2], a[0] * h[1] - a[1] * h[0]
+                row[3:] = h
+                for c in range(6):
+                    Jtr[c] += row[c] * r
+                    for d in range(6):
+                        JtJ[c, d] += row[c] * row[d]
+                cost += r * r
+    return JtJ, Jtr, cost
+
+
+@numba.njit(cache=True)
+def _cholesky_solve(A, b):
+    """x with A x = b for a symmetric positive definite A, by Cholesky's factorisation; and False when A is
+    not positive definite."""
+    n = len(b)
+    L = np.zeros((n, n))
+    for j in range(n):
+        d = A[j, j] - np.sum(L[j, :j] ** 2)
+        if not d > 0.0:
+            return np.zeros(n), False
+        L[j, j] = math.sqrt(d)
+        for i in range(j + 1, n):
+            L[i, j] = (A[i, j] - np.sum(L[i, :j] * L[j, :j])) / L[j, j]
+    x = np.empty(n)
+    for i in range(n):  # L y = b
+        x[i] = (b[i] - np.sum(L[i, :i] * x[:i])) / L[i, i]
+    for i in range(n - 1, -1, -1):  # L^T x = y
+        x[i] = (x[i] - np.sum(L[i + 1:, i] * x[i + 1:])) / L[i, i]
+    return x, True
+
+
+@numba.njit(cache=True)
+def _gauss_newton(R, t, p_SQ, xy_L, xy_R, f_L, f_R, R_RL, t_RL, max_iter):
+    """Gauss-Newton from a start near the optimum on the residuals of both images: (R, t, cost, True) once the
+    step is below _GN_STEP_TOL (rad, m), or False as the last if the cost rises or it does not settle (then LM
+    takes over). With residuals of a few tenths of a pixel it converges linearly, about 100 times per step, so
+    the step that would follow the last one moves the corners by about 1e-6 px."""
+    cost0 = -1.0
     for _ in range(max_iter):
-        a = p_SQ @ R.T
-        np.add(a, t, out=p[:n])
-        np.add(p[:n] @ R_RL.T, t_RL, out=p[n:])
-        iz = 1.0 / p[:, 2]
-        w = (p[:, :2] * iz[:, None]).T.ravel()
-        r = f * (w - m)
-        cost = float(r @ r)
-        if cost0 is None:
+        JtJ, Jtr, cost = _normal_equations(R, t, p_SQ, xy_L, xy_R, f_L, f_R, R_RL, t_RL)
+        if cost0 < 0.0:
             cost0 = cost
         elif cost > cost0 * (1.0 + 1e-9) + 1e-24:
-            return None
-        h = J[:, 3:]
-        np.multiply((f2 * iz).reshape(-1, 1), M_k - w[:, None] * M_2, out=h)
-        # a x h row by row, from the columns (1, 2, 0, 1) of each: a1 h2 - a2 h1, a2 h0 - a0 h2, a0 h1 - a1 h0
-        # (every block of n rows has the same model points a).
-        ae = a[:, _CROSS]
-        he = h[:, _CROSS].reshape(4, n, 4)
-        np.subtract(ae[:, :3] * he[..., 1:], ae[:, 1:] * he[..., :3], out=J_w)
-        ok, step = cv2.solve(J.T @ J, (J.T @ r)[:, None], flags=cv2.DECOMP_CHOLESKY)
-        if not ok:
-            return None
-        s0, s1, s2, s3, s4, s5 = (-step[:, 0]).tolist()
-        if not all(map(math.isfinite, (s0, s1, s2, s3, s4, s5))):
-            return None
-        R, t = _exp_so3(s0, s1, s2) @ R, t + (s3, s4, s5)
-        if max(abs(s0), abs(s1), abs(s2), abs(s3), abs(s4), abs(s5)) < _GN_STEP_TOL:
-            np.add(p_SQ @ R.T, t, out=p[:n])
-            np.add(p[:n] @ R_RL.T, t_RL, out=p[n:])
-            r = f * (np.concatenate((p[:, 0] / p[:, 2], p[:, 1] / p[:, 2])) - m)
-            return R, t, float(r @ r)
-    return None
+            break
+        step, ok = _cholesky_solve(JtJ, Jtr)
+        if not (ok and np.isfinite(step).all()):
+            break
+        R, t = _mm(_exp_so3(-step[0], -step[1], -step[2]), R), t - step[3:]
+        if np.abs(step).max() < _GN_STEP_TOL:
+            return R, t, _normal_equations(R, t, p_SQ, xy_L, xy_R, f_L, f_R, R_RL, t_RL)[2], True
+    return R, t, 0.0, False
 
 
 def refine_stereo_pose(X_LS, p_SQ, uv_L, uv_R, calibration, *, max_iter: int = 30) -> tuple[np.ndarray, float]:
@@ -637,20 +694,22 @@ def _refine(X0, p_SQ, xy_L, xy_R, K_L, K_R, X_LR, max_iter: int = 30, *, rotatio
     X_RL = np.eye(4)
     X_RL[:3, :3] = X_LR[:3, :3].T
     X_RL[:3, 3] = -(X_RL[:3, :3] @ X_LR[:3, 3])
-    f_L, f_R = (K_L[0, 0], K_L[1, 1]), (K_R[0, 0], K_R[1, 1])
+    f_L, f_R = (float(K_L[0, 0]), float(K_L[1, 1])), (float(K_R[0, 0]), float(K_R[1, 1]))
+    R_RL, t_RL = X_RL[:3, :3].copy(), X_RL[:3, 3].copy()
 
     def in_front(R, t):
-        p_L = p_SQ @ R.T + t
-        return (p_L[:, 2] > 0).all() and ((p_L @ X_RL[:3, :3].T + X_RL[:3, 3])[:, 2] > 0).all()
+        return _in_front(R, t, p_SQ, R_RL, t_RL)
 
     R, t = (X0[:3, :3].copy() if rotation else orthonormalize(X0[:3, :3])), X0[:3, 3].copy()
     if not in_front(R, t):
         raise StereoError("X_LS: the starting pose puts model points behind a camera")
-    fast = _gauss_newton(R, t, p_SQ, xy_L, xy_R, f_L, f_R, X_RL)
-    if fast is not None and in_front(*fast[:2]):
+    R_fast, t_fast, cost_fast, settled = _gauss_newton(
+        R, t, np.ascontiguousarray(p_SQ), np.ascontiguousarray(xy_L), np.ascontiguousarray(xy_R), f_L, f_R, R_RL,
+        t_RL, 12)
+    if settled and in_front(R_fast, t_fast):
         X = np.eye(4)
-        X[:3, :3], X[:3, 3] = fast[0], fast[1]
-        return X, float(math.sqrt(fast[2] / (2 * len(p_SQ))))
+        X[:3, :3], X[:3, 3] = R_fast, t_fast
+        return X, float(math.sqrt(cost_fast / (2 * len(p_SQ))))
     # Levenberg-Marquardt, for starts far from the optimum.
     r, J = _stereo_residuals(R, t, p_SQ, xy_L, xy_R, f_L, f_R, X_RL)
     cost, lam = float(r @ r), 1e-3
