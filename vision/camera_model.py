@@ -59,6 +59,7 @@ from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
 
 __all__ = [
@@ -67,6 +68,7 @@ __all__ = [
     "undistort_normalized",
     "project_points",
     "pixels_to_normalized",
+    "pixels_to_normalized_newton",
     "transform_points",
     "distortion_remap",
     "apply_distortion",
@@ -474,6 +476,40 @@ def pixels_to_normalized(uv, K, dist=(0.0, 0.0)) -> np.ndarray:
     q1, q2 = _distortion(dist)
     xy_d = np.column_stack(((uv[:, 0] - cx) / fx, (uv[:, 1] - cy) / fy))
     return _undistort(xy_d, q1, q2, 1e-12, 50, "uv")
+
+
+@numba.njit(cache=True)
+def pixels_to_normalized_newton(u, v, fx, fy, cx, cy, q1, q2):
+    """:func:`pixels_to_normalized` of pixels (u, v) by plain Newton steps, for the lenses where they suffice:
+    the undistorted normalised coordinates (x, y) and whether Newton's method converged for every point (if not,
+    use :func:`pixels_to_normalized`, which is safeguarded and says where the distortion is not invertible).
+
+    From r = r_d, Newton's method on r (1 + q1 r^2 + q2 r^4) = r_d converges to 1e-15 within 3 steps for the
+    lenses of the scenarios; a point counts as converged when the residual is below 1e-13 and the radial map
+    is still increasing there, after 3 steps or 3 more. Compiled by Numba, on arrays u, v of any length.
+    """
+    x = (u - cx) / fx
+    y = (v - cy) / fy
+    if q1 == 0.0 and q2 == 0.0:
+        return x, y, True
+    r_d = np.sqrt(x * x + y * y)
+    r = r_d.copy()
+    f = np.ones_like(r)
+    converged = False
+    for steps in (3, 3):
+        converged = True
+        for i in range(len(r)):
+            ri = r[i]
+            for _ in range(steps):
+                s = ri * ri
+                ri = ri - (ri * (1.0 + s * (q1 + q2 * s)) - r_d[i]) / (1.0 + s * (3.0 * q1 + 5.0 * q2 * s))
+            r[i] = ri
+            s = ri * ri
+            f[i] = 1.0 + s * (q1 + q2 * s)
+            converged = converged and abs(ri * f[i] - r_d[i]) <= 1e-13 and 1.0 + s * (3.0 * q1 + 5.0 * q2 * s) > 0
+        if converged:
+            break
+    return x / f, y / f, converged
 
 
 def transform_points(X_AB, p_BQ) -> np.ndarray:

@@ -75,7 +75,7 @@ import numpy as np
 
 from eyehand.vision import parts
 from eyehand.vision.calibration import CalibrationError, estimate_homography
-from eyehand.vision.camera_model import distort_normalized, pixels_to_normalized
+from eyehand.vision.camera_model import distort_normalized, pixels_to_normalized, pixels_to_normalized_newton
 
 __all__ = [
     "FeatureError",
@@ -299,15 +299,16 @@ class _Image:
         return np.column_stack((x, y))
 
     def undistort(self, u: np.ndarray, v: np.ndarray):
-        """Undistorted normalised coordinates (x, y) of pixels (u, v), by Newton steps on the radius
-        (:func:`_undistort_newton`); anything not converged (strong distortion, points near the fold of the
-        radial map) goes to the safeguarded solver of the camera model."""
+        """Undistorted normalised coordinates (x, y) of pixels (u, v), by Newton steps on the radius; anything
+        not converged (strong distortion, points near the fold of the radial map) goes to the safeguarded solver
+        of the camera model."""
         fx, fy, cx, cy = self._fxy
-        x, y, converged = _undistort_newton(np.asarray(u, float), np.asarray(v, float), fx, fy, cx, cy, *self.dist)
+        x, y, converged = pixels_to_normalized_newton(np.asarray(u, float), np.asarray(v, float), fx, fy, cx, cy,
+                                                      *self.dist)
         if converged:
             return x, y
         xy = pixels_to_normalized(np.column_stack((u, v)), self.K, self.dist)
-        return xy[:, 0], xy[:, 1]
+        return xy[:, 0].copy(), xy[:, 1].copy()
 
     def normalized_point(self, u: float, v: float) -> np.ndarray:
         """Undistorted normalised coordinates of one pixel (as :meth:`undistort`, in plain floats)."""
@@ -365,39 +366,6 @@ def _intersect(l1: np.ndarray, l2: np.ndarray) -> np.ndarray:
     if abs(np.linalg.det(A)) < 1e-9:
         raise FeatureError("image: two adjacent sides are parallel")
     return np.linalg.solve(A, [l1[2], l2[2]])
-
-
-@numba.njit(cache=True)
-def _undistort_newton(u, v, fx, fy, cx, cy, q1, q2):
-    """Undistorted normalised coordinates (x, y) of pixels (u, v) by Newton steps on the radius, and whether
-    they converged for every point.
-
-    From r = r_d, Newton's method on r (1 + q1 r^2 + q2 r^4) = r_d reaches 1e-12 in 3 steps for the lenses of
-    the scenarios (checked; 2 more where it has not).
-    """
-    x = (u - cx) * (1.0 / fx)
-    y = (v - cy) * (1.0 / fy)
-    if q1 == 0.0 and q2 == 0.0:
-        return x, y, True
-    r_d = np.sqrt(x * x + y * y)
-    r = r_d.copy()
-    f = np.empty_like(r)
-    c1, c2 = 3.0 * q1, 5.0 * q2
-    converged = False
-    for steps in (3, 2):
-        converged = True
-        for i in range(len(r)):
-            ri = r[i]
-            for _ in range(steps):
-                s = ri * ri
-                ri -= (((s * q2 + q1) * s + 1.0) * ri - r_d[i]) / ((s * c2 + c1) * s + 1.0)
-            r[i] = ri
-            s = ri * ri
-            f[i] = 1.0 + s * (q1 + q2 * s)
-            converged = converged and abs(ri * f[i] - r_d[i]) <= 1e-12 and 1.0 + s * (c1 + c2 * s) > 0.0
-        if converged:
-            break
-    return x / f, y / f, converged
 
 
 @dc.dataclass

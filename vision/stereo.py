@@ -40,7 +40,7 @@ import math
 import numba
 import numpy as np
 
-from eyehand.vision.camera_model import pixels_to_normalized
+from eyehand.vision.camera_model import pixels_to_normalized, pixels_to_normalized_newton
 from eyehand.vision.planar_pose import exp_so3, residuals_and_jacobian
 
 __all__ = [
@@ -203,60 +203,14 @@ def _intrinsics(K, name: str) -> np.ndarray:
     return K
 
 
-def _normalized_few(uv: np.ndarray, K, dist):
-    """:func:`_normalized` of a few points on plain floats (the same steps and checks), or None where the
-    vectorised path or the camera model's solver must decide."""
-    (fx, _, cx), (_, fy, cy), _ = K.tolist()
-    q1, q2 = dist
-    pts = [((u - cx) / fx, (v - cy) / fy) for u, v in uv.tolist()]
-    if q1 == 0.0 and q2 == 0.0:
-        return np.array(pts)
-    r_d = [math.sqrt(x * x + y * y) for x, y in pts]
-    r = list(r_d)
-    for steps in (3, 3):
-        for i, rd in enumerate(r_d):
-            ri = r[i]
-            for _ in range(steps):
-                s = ri * ri
-                ri = ri - (ri * (1.0 + s * (q1 + q2 * s)) - rd) / (1.0 + s * (3.0 * q1 + 5.0 * q2 * s))
-            r[i] = ri
-        out, ok = [], True
-        for (x, y), ri, rd in zip(pts, r, r_d, strict=True):
-            s = ri * ri
-            f = 1.0 + s * (q1 + q2 * s)
-            ok = ok and abs(ri * f - rd) <= 1e-13 and 1.0 + s * (3.0 * q1 + 5.0 * q2 * s) > 0
-            out.append((x / f, y / f))
-        if ok:
-            return np.array(out)
-    return None
-
-
 def _normalized(uv: np.ndarray, K, dist, name: str) -> np.ndarray:
     """Undistorted normalised coordinates of pixels: Newton's method on the radius (converged to 1e-15 within
     a few steps for the usual lenses), else the camera model's safeguarded solver (which also reports pixels
     where the distortion is not invertible)."""
-    if len(uv) <= 8:
-        out = _normalized_few(uv, K, dist)
-        if out is not None:
-            return out
-    x = (uv[:, 0] - K[0, 2]) / K[0, 0]
-    y = (uv[:, 1] - K[1, 2]) / K[1, 1]
-    q1, q2 = dist
-    if q1 == 0.0 and q2 == 0.0:
+    (fx, _, cx), (_, fy, cy), _ = K.tolist()
+    x, y, converged = pixels_to_normalized_newton(uv[:, 0].copy(), uv[:, 1].copy(), fx, fy, cx, cy, *dist)
+    if converged:
         return np.column_stack((x, y))
-    r_d = np.sqrt(x * x + y * y)
-    r = r_d
-    # Three steps, checked; three more when that did not converge.
-    for steps in (3, 3):
-        for _ in range(steps):
-            s = r * r
-            r = r - (r * (1.0 + s * (q1 + q2 * s)) - r_d) / (1.0 + s * (3.0 * q1 + 5.0 * q2 * s))
-        s = r * r
-        f = 1.0 + s * (q1 + q2 * s)
-        if (np.abs(r * f - r_d) <= 1e-13).all() and (1.0 + s * (3.0 * q1 + 5.0 * q2 * s) > 0).all():
-            out = np.empty((len(uv), 2))
-            out[:, 0], out[:, 1] = x / f, y / f
-            return out
     try:
         return pixels_to_normalized(uv, K, dist)
     except ValueError as exc:
@@ -403,16 +357,6 @@ def diagonal_intersection(xy, name: str = "xy") -> np.ndarray:
     return q[0] + s * d1
 
 
-def _polar(M: np.ndarray) -> np.ndarray:
-    """:func:`orthonormalize` of a float 3x3 array (the determinant's sign on plain floats)."""
-    U, _, Vt = np.linalg.svd(M)
-    R = U @ Vt
-    (a, b, c), (d, e, f), (g, h, i) = R.tolist()
-    if a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g) < 0:
-        R = R - 2.0 * np.outer(U[:, 2], Vt[2])
-    return R
-
-
 def orthonormalize(M) -> np.ndarray:
     """The rotation matrix nearest to M in the Frobenius norm (polar factor by SVD, determinant +1)."""
     U, _, Vt = np.linalg.svd(np.asarray(M, float))
@@ -497,6 +441,28 @@ def _diagonals(q: np.ndarray, name: str) -> np.ndarray:
     return diagonal_intersection(q, name)
 
 
+@numba.njit(cache=True)
+def _seed_frame(p_LQ, r0):
+    """Steps 3-5 from the triangulated corners and centre: X_LS, the axes x*, y*, z*, and False when x* and y*
+    are parallel (no rectangle)."""
+    X_LS = np.eye(4)
+    x_star = 0.5 * (p_LQ[0] + p_LQ[3]) - r0  # step 3: to the midpoint of the shorter edge (+x end)
+    y_star = 0.5 * (p_LQ[0] + p_LQ[1]) - r0  # ... and of the longer edge (+y side)
+    z_star = np.cross(x_star, y_star)  # step 4
+    nx, ny, nz = np.linalg.norm(x_star), np.linalg.norm(y_star), np.linalg.norm(z_star)
+    if min(nx, ny) == 0.0 or nz <= 1e-9 * nx * ny:
+        return X_LS, x_star, y_star, z_star, False
+    M = np.empty((3, 3))
+    M[:, 0], M[:, 1], M[:, 2] = x_star / nx, y_star / ny, z_star / nz
+    # Step 5: the nearest rotation, U V^T of the SVD M = U S V^T, with the determinant's sign made +1.
+    U, _, Vt = np.linalg.svd(M)
+    if np.linalg.det(U) * np.linalg.det(Vt) < 0:
+        U[:, 2] = -U[:, 2]
+    X_LS[:3, :3] = U @ Vt
+    X_LS[:3, 3] = r0
+    return X_LS, x_star, y_star, z_star, True
+
+
 def _seed_pose(xy_L: np.ndarray, xy_R: np.ndarray, X_LR: np.ndarray) -> StereoPose:
     """Seed 000 steps 1-6 on undistorted normalised corners."""
     c_L = _diagonals(xy_L, "uv_L")  # step 2, in each image
@@ -506,20 +472,10 @@ def _seed_pose(xy_L: np.ndarray, xy_R: np.ndarray, X_LR: np.ndarray) -> StereoPo
     except StereoError as exc:
         raise StereoError(str(exc).replace("xy_L, xy_R", "uv_L, uv_R")) from None
     p_LQ, r0 = p[:4], p[4]
-    x_star = 0.5 * (p_LQ[0] + p_LQ[3]) - r0  # step 3: to the midpoint of the shorter edge (+x end)
-    y_star = 0.5 * (p_LQ[0] + p_LQ[1]) - r0  # ... and of the longer edge (+y side)
-    (x0, x1, x2), (y0, y1, y2) = x_star.tolist(), y_star.tolist()
-    z_star = np.array([x1 * y2 - x2 * y1, x2 * y0 - x0 * y2, x0 * y1 - x1 * y0])  # step 4
-    nx, ny = math.sqrt(x0 * x0 + x1 * x1 + x2 * x2), math.sqrt(y0 * y0 + y1 * y1 + y2 * y2)
-    nz = math.sqrt(float(z_star @ z_star))
-    if min(nx, ny) == 0.0 or nz <= 1e-9 * nx * ny:
+    X_LS, x_star, y_star, z_star, ok = _seed_frame(p_LQ, r0)  # steps 3-5
+    if not ok:
         raise StereoError("uv_L, uv_R: the triangulated corners do not span a rectangle (x* and y* are parallel)")
-    M = np.empty((3, 3))
-    M[:, 0], M[:, 1], M[:, 2] = x_star / nx, y_star / ny, z_star / nz
-    R_LS = _polar(M)  # step 5
-    X_LS = np.eye(4)
-    X_LS[:3, :3] = R_LS
-    X_LS[:3, 3] = r0
+    R_LS = X_LS[:3, :3]
     return StereoPose(X_LS, fixed_angles_xyz(R_LS), p_LQ, r0, x_star, y_star, z_star)
 
 
