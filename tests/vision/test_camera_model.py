@@ -73,7 +73,7 @@ def test_module_does_not_import_drake():
         elif isinstance(node, ast.ImportFrom):
             names.append(node.module or "")
     assert not [n for n in names if "drake" in n.lower()], names
-    assert set(n.split(".")[0] for n in names) <= {"__future__", "math", "numpy", "cv2"}
+    assert set(n.split(".")[0] for n in names) <= {"__future__", "math", "numba", "numpy", "cv2"}
 
 
 @pytest.mark.parametrize(
