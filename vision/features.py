@@ -259,20 +259,17 @@ class _Image:
             raise ValueError(f"dist: must be (q1, q2), got {dist!r}")
         self.f = f = max(1, self.w // _COARSE_WIDTH)
         # Nearest-pixel subsampling that keeps the centre pixel of each f x f block (offset f // 2).
-        # (Slicing whole rows and columns keeps every row contiguous, so OpenCV reads the image in place; an
-        # RGBA image loses its alpha only on the small copies.)
+        # (Slicing whole rows and columns keeps every row contiguous, so OpenCV reads the image in place; the
+        # colour conversions read RGB or RGBA alike, so an RGBA image keeps its alpha.)
         self.small = cv2.resize(self.image[: self.h // f * f, : self.w // f * f], (self.w // f, self.h // f),
                                 interpolation=cv2.INTER_NEAREST_EXACT)
-        if self.small.shape[2] == 4:
-            self.small = cv2.cvtColor(self.small, cv2.COLOR_RGBA2RGB)
         self.small_hsv = cv2.cvtColor(self.small, cv2.COLOR_RGB2HSV)
         self._offset = f // 2
         self._masks = {}
 
     def crop(self, x0: int, y0: int, x1: int, y1: int) -> np.ndarray:
-        """The RGB pixels of a box of the image (a contiguous copy)."""
-        box = self.image[y0:y1, x0:x1]
-        return cv2.cvtColor(box, cv2.COLOR_RGBA2RGB) if box.shape[2] == 4 else np.ascontiguousarray(box)
+        """The pixels of a box of the image, RGB or RGBA as the image (a view: OpenCV reads it in place)."""
+        return self.image[y0:y1, x0:x1]
 
     def mask(self, colour: str) -> np.ndarray:
         """The coarse mask of a colour class ("blue", "red" or "dark"), computed once."""
@@ -842,20 +839,27 @@ def find_part_corners(image, model: PartModel | str, K, dist=(0.0, 0.0), *, _img
     return _find_parts(img, [model])[0]
 
 
-_DARK_LO = np.zeros(3, np.uint8)
+@numba.njit(cache=True)
+def _border_colour(roi):
+    """The median colour (R, G, B) of every third pixel along the border of an RGB or RGBA box."""
+    h, w = roi.shape[:2]
+    rows, cols = np.arange(0, h, 3), np.arange(0, w, 3)
+    n = 2 * (len(rows) + len(cols))
+    out = np.empty(3)
+    for c in range(3):
+        samples = np.empty(n)
+        samples[:len(cols)] = roi[0, cols, c]
+        samples[len(cols):2 * len(cols)] = roi[h - 1, cols, c]
+        samples[2 * len(cols):2 * len(cols) + len(rows)] = roi[rows, 0, c]
+        samples[2 * len(cols) + len(rows):] = roi[rows, w - 1, c]
+        out[c] = np.median(samples)
+    return out
 
 
-def _median_rows(a: np.ndarray) -> np.ndarray:
-    """np.median(a, axis=0) of a 2-D array, by one sort (np.median's own steps cost more than the sort here)."""
-    s = np.sort(a.T, axis=1)
-    n = s.shape[1]
-    return s[:, n // 2].astype(float) if n % 2 else 0.5 * (s[:, n // 2 - 1].astype(float) + s[:, n // 2])
-
-
-def _silhouette_signal(roi_rgb: np.ndarray, model: PartModel, coarse, img: _Image):
-    """The silhouette signal on the ROI (uint8: about 0 on the part, rising to the table), the part's mask and
-    the signal's level on the table."""
-    table = _median_rows(np.concatenate((roi_rgb[0, ::3], roi_rgb[-1, ::3], roi_rgb[::3, 0], roi_rgb[::3, -1])))
+def _silhouette_signal(roi: np.ndarray, model: PartModel, coarse, img: _Image):
+    """The silhouette signal on the ROI (RGB or RGBA; the signal uint8: about 0 on the part, rising to the
+    table), the part's mask and the signal's level on the table."""
+    table = _border_colour(roi)
     if model.colour == "blue":
         # A linear signal that is 0 on the top colour and on every darker shade of it (the side faces, lit by
         # the headlight's cosine) and equal to its contrast on the table: mixtures at the silhouette read in
@@ -871,13 +875,15 @@ def _silhouette_signal(roi_rgb: np.ndarray, model: PartModel, coarse, img: _Imag
         # As the first row of a 3 x 3 transform (OpenCV's fixed-point path, twice as fast as a 1 x 3 one).
         weights = np.zeros((3, 3))
         weights[0] = perp / contrast
-        signal = cv2.extractChannel(cv2.transform(roi_rgb, weights), 0)
+        rgb = cv2.cvtColor(roi, cv2.COLOR_RGBA2RGB) if roi.shape[2] == 4 else np.ascontiguousarray(roi)
+        signal = cv2.extractChannel(cv2.transform(rgb, weights), 0)
         return signal, cv2.threshold(signal, 0.5 * contrast, 255, cv2.THRESH_BINARY_INV)[1], contrast
     # The phone's top and sides are dark neutral (grey 30 and 5): its silhouette is the grey level. Its mask
     # is dark in every channel (V < 120), which leaves out the saturated shell (V 214) and marker (V 200).
-    signal = cv2.cvtColor(roi_rgb, cv2.COLOR_RGB2GRAY)
+    signal = cv2.cvtColor(roi, cv2.COLOR_RGB2GRAY)
     level = min(0.5 * (float(table.max()) + 35.0), 120.0)
-    return signal, cv2.inRange(roi_rgb, _DARK_LO, np.full(3, level, np.uint8)), float(table @ [0.299, 0.587, 0.114])
+    high = np.array([level, level, level, 255][:roi.shape[2]], np.uint8)  # any alpha
+    return signal, cv2.inRange(roi, np.zeros(roi.shape[2], np.uint8), high), float(table @ [0.299, 0.587, 0.114])
 
 
 @dc.dataclass
