@@ -459,11 +459,6 @@ def _corners_from_lines(lines: np.ndarray) -> np.ndarray:
 _NEXT = [1, 2, 3, 0]  # index of the next of 4 corners
 
 
-def _signed_area(q: np.ndarray) -> float:
-    (x0, y0), (x1, y1), (x2, y2), (x3, y3) = q.tolist()
-    return 0.5 * ((x0 * y1 + x1 * y2 + x2 * y3 + x3 * y0) - (x1 * y0 + x2 * y1 + x3 * y2 + x0 * y3))
-
-
 def _apply(H: np.ndarray, xy: np.ndarray) -> np.ndarray:
     p = xy @ H[:, :2].T + H[:, 2]
     return p[:, :2] / p[:, 2:3]
@@ -985,28 +980,48 @@ def _within_stretch(x, y, counts, stretch):
     return out
 
 
+@numba.njit(cache=True)
+def _model_order(corners_n, model_xy, candidates, fu, fv):
+    """Step 5: the polygon's corners (4, 2) in the model's order, ``perm`` (the polygon side that is model side
+    k, for each k), and whether the asymmetric feature, seen at (fu, fv), picks the order clearly.
+
+    Seen from the top side the model's corners run counter-clockwise, which image axes (v down) show with a
+    negative signed area; then the cyclic shift r whose homography predicts the feature nearest is chosen: the
+    image corner at k + r is model corner k (and likewise for sides). The feature must lie within
+    _FEATURE_MATCH_RATIO of the distance to the nearest other prediction.
+    """
+    q = corners_n
+    area2 = (q[0, 0] * q[1, 1] + q[1, 0] * q[2, 1] + q[2, 0] * q[3, 1] + q[3, 0] * q[0, 1]) - (
+        q[1, 0] * q[0, 1] + q[2, 0] * q[1, 1] + q[3, 0] * q[2, 1] + q[0, 0] * q[3, 1])
+    # Reversed (corner 0 stays; side k becomes side 3 - k) when clockwise.
+    order, perm = (np.array([0, 3, 2, 1]), np.array([3, 2, 1, 0])) if area2 > 0 else (np.arange(4), np.arange(4))
+    q = q[order]
+    H = _homography(model_xy, q)
+    predictions = np.empty((4, 2))
+    for i in range(4):
+        x, y = candidates[i]
+        w = H[2, 0] * x + H[2, 1] * y + H[2, 2]
+        predictions[i] = (H[0, 0] * x + H[0, 1] * y + H[0, 2]) / w, (H[1, 0] * x + H[1, 1] * y + H[1, 2]) / w
+    errors = np.sqrt((predictions[:, 0] - fu) ** 2 + (predictions[:, 1] - fv) ** 2)
+    r = np.argmin(errors)
+    nearest = np.inf
+    for i in range(4):
+        if i != r:
+            du, dv = predictions[i] - predictions[r]
+            nearest = min(nearest, math.hypot(du, dv))
+    shift = (np.arange(4) + r) % 4
+    return q[shift], perm[shift], not errors[r] > _FEATURE_MATCH_RATIO * nearest
+
+
 def _finish_part(img: _Image, part: _Part) -> PartFeatures:
     """Steps 5-6 of one part: order, side faces, metric check and visibility."""
-    model, edges, corners_n = part.model, part.edges, part.corners_n
+    model, edges = part.model, part.edges
     limit = _TRIM_PX / float(img.K[0, 0])
-    # perm[k] is the polygon side (edge block) that is model side k.
-    perm = np.arange(4)
-    if _signed_area(corners_n) > 0:
-        # Seen from the top side the model's corners run counter-clockwise, which image axes (v down) show
-        # with a negative signed area: reverse (corner 0 stays; side k becomes side 3 - k).
-        corners_n, perm = corners_n[[0, 3, 2, 1]], perm[[3, 2, 1, 0]]
     candidates, half, model_xy = _model_constants(model)
     fu, fv = img.normalized_point(float(part.feature_px[0]), float(part.feature_px[1])).tolist()
-    predictions = _apply(_homography(model_xy, corners_n), candidates).tolist()
-    errors = [math.hypot(pu - fu, pv - fv) for pu, pv in predictions]
-    r = errors.index(min(errors))
-    ru, rv = predictions[r]
-    nearest = min(math.hypot(pu - ru, pv - rv) for i, (pu, pv) in enumerate(predictions) if i != r)
-    if errors[r] > _FEATURE_MATCH_RATIO * nearest:
+    corners_n, perm, ok = _model_order(part.corners_n, model_xy, candidates, fu, fv)
+    if not ok:
         raise FeatureError(f"image: the {model.name}'s asymmetric feature is not where its geometry puts it")
-    # Label shift r: the image corner found at k + r is model corner k (and likewise for sides).
-    shift = [(k + r) % 4 for k in range(4)]
-    corners_n, perm = corners_n[shift], perm[shift]
     corners_n, lines, tx, ty, keep, status = _side_faces(
         edges.x, edges.y, edges.counts, edges.keep, perm, corners_n, model_xy, half, model.size[2],
         _CORNER_CLEARANCE_PX * limit / _TRIM_PX, _TRANSFER_TOL_PX / float(img.K[0, 0]))
