@@ -136,7 +136,7 @@ _TRANSFER_TOL_PX = 0.01
 _TRANSFER_MAX_ITER = 2
 # Edge points closer than this (px) beyond the image of a box's vertical edge to a corner are left out.
 _CORNER_CLEARANCE_PX = 2.0
-# Metric test of a part's quadrilateral (see _check_metric): the relative length difference and the cosine of
+# Metric test of a part's quadrilateral (see _corners_from_edges): the relative length difference and the cosine of
 # its homography's first two columns. Rendered parts give below 0.01 and 0.01 with the exact intrinsics, and up
 # to about 0.06 when the believed fx, fy, cx, cy are 3 % off (the calibration-error scenarios), which the
 # tolerance admits; a 150 mm part shortened by 8 mm gives 0.05, so smaller occlusions than about 12 mm are left
@@ -254,9 +254,10 @@ class _Image:
         if self.K.shape != (3, 3):
             raise ValueError(f"K: must be 3x3, got shape {self.K.shape}")
         self.dist = tuple(float(q) for q in dist)
-        self._fxy = (float(self.K[0, 0]), float(self.K[1, 1]), float(self.K[0, 2]), float(self.K[1, 2]))
         if len(self.dist) != 2:
             raise ValueError(f"dist: must be (q1, q2), got {dist!r}")
+        # (fx, fy, cx, cy, q1, q2) as plain floats.
+        self.camera = (float(self.K[0, 0]), float(self.K[1, 1]), float(self.K[0, 2]), float(self.K[1, 2])) + self.dist
         self.f = f = max(1, self.w // _COARSE_WIDTH)
         # Nearest-pixel subsampling that keeps the centre pixel of each f x f block (offset f // 2).
         # (Slicing whole rows and columns keeps every row contiguous, so OpenCV reads the image in place; the
@@ -299,7 +300,7 @@ class _Image:
         """Undistorted normalised coordinates (x, y) of pixels (u, v), by Newton steps on the radius; anything
         not converged (strong distortion, points near the fold of the radial map) goes to the safeguarded solver
         of the camera model."""
-        fx, fy, cx, cy = self._fxy
+        fx, fy, cx, cy = self.camera[:4]
         x, y, converged = pixels_to_normalized_newton(np.asarray(u, float), np.asarray(v, float), fx, fy, cx, cy,
                                                       *self.dist)
         if converged:
@@ -309,7 +310,7 @@ class _Image:
 
     def normalized_point(self, u: float, v: float) -> np.ndarray:
         """Undistorted normalised coordinates of one pixel (as :meth:`undistort`, in plain floats)."""
-        fx, fy, cx, cy = self._fxy
+        fx, fy, cx, cy = self.camera[:4]
         x, y = (u - cx) / fx, (v - cy) / fy
         q1, q2 = self.dist
         r_d = math.hypot(x, y)
@@ -326,18 +327,6 @@ class _Image:
         if not (abs(r * f - r_d) <= 1e-12 and f > 0):
             return self.normalized(np.array([[u, v]]))[0]
         return np.array([x / f, y / f])
-
-    def pixels(self, xy: np.ndarray) -> np.ndarray:
-        """(N, 2) pixels of (N, 2) undistorted normalised coordinates (lens distortion applied; on plain floats:
-        N is a part's 4 corners)."""
-        fx, fy, cx, cy = self._fxy
-        q1, q2 = self.dist
-        out = []
-        for x, y in xy.tolist():
-            s = x * x + y * y
-            f = 1.0 + s * (q1 + q2 * s)
-            out.append((fx * f * x + cx, fy * f * y + cy))
-        return np.array(out).reshape(-1, 2)
 
 
 def _contours(mask: np.ndarray):
@@ -363,17 +352,6 @@ def _intersect(l1: np.ndarray, l2: np.ndarray) -> np.ndarray:
     if abs(np.linalg.det(A)) < 1e-9:
         raise FeatureError("image: two adjacent sides are parallel")
     return np.linalg.solve(A, [l1[2], l2[2]])
-
-
-@dc.dataclass
-class _Edges:
-    """Edge points (normalised coordinates) of the 4 sides of a quadrilateral, stored side after side
-    (``counts`` points each), and their weights in the line fits (1 kept, 0 trimmed)."""
-
-    x: np.ndarray
-    y: np.ndarray
-    counts: np.ndarray
-    keep: np.ndarray
 
 
 @numba.njit(cache=True)
@@ -748,8 +726,22 @@ def _corner_visibility(part_mask, origin, corners_px, w, h):
 
 
 def _centroid(mask: np.ndarray):
-    m = cv2.moments(mask, binaryImage=True)
-    return None if m["m00"] == 0 else np.array([m["m10"] / m["m00"], m["m01"] / m["m00"]])
+    """The centroid (x, y) of a mask's nonzero pixels, or None when there are none."""
+    sx, sy, n = _pixel_sums(mask)
+    return None if n == 0 else np.array([sx / n, sy / n])
+
+
+@numba.njit(cache=True)
+def _pixel_sums(mask):
+    """The sums of x and of y over a mask's nonzero pixels, and their number."""
+    sx = sy = n = 0
+    for y in range(mask.shape[0]):
+        for x in range(mask.shape[1]):
+            if mask[y, x]:
+                sx += x
+                sy += y
+                n += 1
+    return sx, sy, n
 
 
 def _coarse_part_blob(img: _Image, model: PartModel):
@@ -788,23 +780,6 @@ def _coarse_part_blob(img: _Image, model: PartModel):
                 marker = _centroid(img.mask("red")[y:y + h, x:x + w])
                 return contour, img.to_full(marker + [x, y])
     return None
-
-
-def _check_metric(H: np.ndarray, model: PartModel) -> None:
-    """Refuses a quadrilateral that is not the image of the part's rectangle.
-
-    The homography of the plane z = 0 into normalised image coordinates is lambda [r1 r2 t], so its first two
-    columns have equal lengths and are orthogonal for the true correspondence, however oblique the view. A
-    quadrilateral of another shape (the part cut by an occluder, merged with a neighbour, or the wrong corners)
-    breaks both.
-    """
-    (a0, b0, _), (a1, b1, _), (a2, b2, _) = H.tolist()
-    n1, n2 = math.sqrt(a0 * a0 + a1 * a1 + a2 * a2), math.sqrt(b0 * b0 + b1 * b1 + b2 * b2)
-    ratio, cosine = n1 / n2, (a0 * b0 + a1 * b1 + a2 * b2) / (n1 * n2)
-    if abs(ratio - 1.0) > _METRIC_RATIO_TOL or abs(cosine) > _METRIC_COS_TOL:
-        raise FeatureError(
-            f"image: the {model.name}'s outline is not the image of a {model.size[0] * 1e3:.0f} x "
-            f"{model.size[1] * 1e3:.0f} mm rectangle (column ratio {ratio:.3f}, cosine {cosine:.3f}): occluded?")
 
 
 def find_part_corners(image, model: PartModel | str, K, dist=(0.0, 0.0), *, _img: _Image | None = None
@@ -892,8 +867,6 @@ class _Part:
     mask: np.ndarray
     table_level: float
     quad: np.ndarray
-    edges: _Edges | None = None
-    corners_n: np.ndarray | None = None
 
 
 def _part_outline(img: _Image, model: PartModel) -> _Part:
@@ -913,10 +886,10 @@ def _part_outline(img: _Image, model: PartModel) -> _Part:
     return _Part(model, feature_px, origin, signal, mask, table_level, quad)
 
 
-def _part_edges(img: _Image, part: _Part) -> None:
-    """Steps 3-4 of one part: the profiles across its sides sampled from its silhouette signal, their
-    crossings, the undistorted edge points and the trimmed line fits. Sets the part's ``edges`` and
-    ``corners_n``."""
+def _part_corners(img: _Image, part: _Part) -> PartFeatures:
+    """Steps 3-6 of one part: the profiles across its sides sampled from its silhouette signal, their crossings
+    and the undistorted edge points; then the compiled rest (:func:`_corners_from_edges`)."""
+    model = part.model
     counts, base, normal, map_u, map_v = _profile_samples(part.quad, part.origin)
     if counts[0] == 0:
         raise FeatureError("image: a side of the part is too short to locate")
@@ -926,13 +899,90 @@ def _part_edges(img: _Image, part: _Part) -> None:
     for b in range(0, len(profile), _REMAP_MAX_ROWS):
         e = b + _REMAP_MAX_ROWS
         profile[b:e] = cv2.remap(part.signal, map_u[b:e], map_v[b:e], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-    points, kept = _edge_crossings(profile, base, normal, counts, part.model.colour != "blue", part.table_level)
+    points, kept = _edge_crossings(profile, base, normal, counts, model.colour != "blue", part.table_level)
     if kept.min() < 6:
-        raise FeatureError(f"image: a side of the {part.model.name} shows too few clean edge profiles")
+        raise FeatureError(f"image: a side of the {model.name} shows too few clean edge profiles")
     x, y = img.undistort(points[:, 0], points[:, 1])
-    lines, keep = _fit_trimmed(x, y, kept, _TRIM_PX / float(img.K[0, 0]))
-    part.corners_n = _corners_from_lines(lines)
-    part.edges = _Edges(x, y, kept, keep)
+    candidates, half, model_xy = _model_constants(model)
+    feature = img.normalized_point(float(part.feature_px[0]), float(part.feature_px[1]))
+    status, (a, b), corners_px, visible = _corners_from_edges(
+        x, y, kept, model_xy, candidates, half, model.size[2], feature, img.camera, part.mask, part.origin, img.w,
+        img.h)
+    if status:
+        raise FeatureError("image: " + _CORNER_ERRORS[status].format(
+            name=model.name, a=a, b=b, length=model.size[0] * 1e3, width=model.size[1] * 1e3))
+    return PartFeatures(corners_px, visible)
+
+
+# What each failed check of :func:`_corners_from_edges` means (a and b: the values it measured).
+_CORNER_ERRORS = {
+    1: "two adjacent sides are parallel",
+    2: "the {name}'s asymmetric feature is not where its geometry puts it",
+    3: "the outline's corners are degenerate (coincident, collinear or at infinity)",
+    4: "two adjacent sides are parallel",
+    5: "the {name}'s sides do not meet in four corners",
+    6: "the {name}'s outline is not the image of a {length:.0f} x {width:.0f} mm rectangle (column ratio {a:.3f}, "
+       "cosine {b:.3f}): occluded?",
+    7: "a side of the {name} is not straight (RMS {a:.2f} px)",
+}
+
+
+@numba.njit(cache=True)
+def _corners_from_edges(x, y, counts, model_xy, candidates, half, thick, feature, camera, mask, origin, w, h):
+    """Steps 4-6 of one part from its undistorted edge points (normalised, by side of its polygon): the trimmed
+    line fits and their corners, the order, the side faces, the metric and straightness checks, and the corners'
+    visibility.
+
+    Args:
+        x, y, counts: the edge points, side after side, ``counts`` on each.
+        model_xy, candidates, half, thick: the model's (see :func:`_model_constants`) and its thickness.
+        feature: the asymmetric feature's position (normalised).
+        camera: (fx, fy, cx, cy, q1, q2) of the image.
+        mask, origin, w, h: the part's mask, the image position of its pixel (0, 0), the image's size.
+
+    Returns:
+        (status, (a, b), corners_px, visible): status 0, or the key in _CORNER_ERRORS of the first check that
+        failed, with the values it measured; the corners (4, 2) in pixels (0 where not visible) and whether
+        each is visible.
+    """
+    fx, fy, cx, cy, q1, q2 = camera
+    limit = _TRIM_PX / fx
+    corners_px, visible = np.zeros((4, 2)), np.zeros(4, np.bool_)
+    lines, keep = _fit_trimmed(x, y, counts, limit)
+    corners_n, ok = _line_corners(lines)
+    if not ok:
+        return 1, (0.0, 0.0), corners_px, visible
+    corners_n, perm, ok = _model_order(corners_n, model_xy, candidates, feature[0], feature[1])
+    if not ok:
+        return 2, (0.0, 0.0), corners_px, visible
+    corners_n, lines, tx, ty, keep, status = _side_faces(
+        x, y, counts, keep, perm, corners_n, model_xy, half, thick, _CORNER_CLEARANCE_PX * limit / _TRIM_PX,
+        _TRANSFER_TOL_PX / fx)
+    if status:
+        return 2 + status, (0.0, 0.0), corners_px, visible
+    # The metric test: the homography of the plane z = 0 into normalised image coordinates is lambda [r1 r2 t],
+    # so its first two columns have equal lengths and are orthogonal for the true correspondence, however
+    # oblique the view. A quadrilateral of another shape (the part cut by an occluder, merged with a
+    # neighbour, or the wrong corners) breaks both.
+    H = _homography(model_xy, corners_n)
+    n1, n2 = np.linalg.norm(H[:, 0]), np.linalg.norm(H[:, 1])
+    ratio, cosine = n1 / n2, (H[0, 0] * H[0, 1] + H[1, 0] * H[1, 1] + H[2, 0] * H[2, 1]) / (n1 * n2)
+    if abs(ratio - 1.0) > _METRIC_RATIO_TOL or abs(cosine) > _METRIC_COS_TOL:
+        return 6, (ratio, cosine), corners_px, visible
+    kept, rms = _straightness(lines[np.argsort(perm)], tx, ty, keep, counts)
+    rms_px = rms.max() * (_TRIM_PX / limit)
+    if (kept < _MIN_INLIER_FRACTION * counts).any() or rms_px > _MAX_LINE_RMS_PX:
+        return 7, (rms_px, 0.0), corners_px, visible
+    for k in range(4):  # lens distortion applied
+        xn, yn = corners_n[k]
+        s = xn * xn + yn * yn
+        f = 1.0 + s * (q1 + q2 * s)
+        corners_px[k] = fx * f * xn + cx, fy * f * yn + cy
+    visible = _corner_visibility(mask, origin, corners_px, w, h)
+    for k in range(4):
+        if not visible[k]:
+            corners_px[k] = 0.0, 0.0
+    return 0, (0.0, 0.0), corners_px, visible
 
 
 def _find_parts(img: _Image, models) -> list[PartFeatures]:
@@ -941,9 +991,7 @@ def _find_parts(img: _Image, models) -> list[PartFeatures]:
     out = []
     for model in models:
         try:
-            part = _part_outline(img, model)
-            _part_edges(img, part)
-            out.append(_finish_part(img, part))
+            out.append(_part_corners(img, _part_outline(img, model)))
         except FeatureError:
             out.append(PartFeatures.none(4))
     return out
@@ -952,7 +1000,7 @@ def _find_parts(img: _Image, models) -> list[PartFeatures]:
 @numba.njit(cache=True)
 def _bottom_to_top(x, y, counts, k_block, r3):
     """Edge points carried from the image of a box's bottom plane onto that of its top plane, T = I + k r3 r3^T
-    on homogeneous normalised coordinates (see :func:`_finish_part`), with one k per block of points."""
+    on homogeneous normalised coordinates (see :func:`_side_faces`), with one k per block of points."""
     n0, n1, n2 = r3
     tx, ty = np.empty_like(x), np.empty_like(y)
     i = 0
@@ -1011,34 +1059,6 @@ def _model_order(corners_n, model_xy, candidates, fu, fv):
             nearest = min(nearest, math.hypot(du, dv))
     shift = (np.arange(4) + r) % 4
     return q[shift], perm[shift], not errors[r] > _FEATURE_MATCH_RATIO * nearest
-
-
-def _finish_part(img: _Image, part: _Part) -> PartFeatures:
-    """Steps 5-6 of one part: order, side faces, metric check and visibility."""
-    model, edges = part.model, part.edges
-    limit = _TRIM_PX / float(img.K[0, 0])
-    candidates, half, model_xy = _model_constants(model)
-    fu, fv = img.normalized_point(float(part.feature_px[0]), float(part.feature_px[1])).tolist()
-    corners_n, perm, ok = _model_order(part.corners_n, model_xy, candidates, fu, fv)
-    if not ok:
-        raise FeatureError(f"image: the {model.name}'s asymmetric feature is not where its geometry puts it")
-    corners_n, lines, tx, ty, keep, status = _side_faces(
-        edges.x, edges.y, edges.counts, edges.keep, perm, corners_n, model_xy, half, model.size[2],
-        _CORNER_CLEARANCE_PX * limit / _TRIM_PX, _TRANSFER_TOL_PX / float(img.K[0, 0]))
-    if status == 1:
-        raise FeatureError("image: the outline's corners are degenerate (coincident, collinear or at infinity)")
-    if status == 2:
-        raise FeatureError("image: two adjacent sides are parallel")
-    if status == 3:
-        raise FeatureError(f"image: the {model.name}'s sides do not meet in four corners")
-    _check_metric(_homography(model_xy, corners_n), model)
-    kept, rms = _straightness(lines[np.argsort(perm)], tx, ty, keep, edges.counts)
-    rms *= _TRIM_PX / limit  # in pixels
-    if (kept < _MIN_INLIER_FRACTION * edges.counts).any() or (rms > _MAX_LINE_RMS_PX).any():
-        raise FeatureError(f"image: a side of the {model.name} is not straight (RMS {rms.max():.2f} px)")
-    corners_px = img.pixels(corners_n)
-    visible = _corner_visibility(part.mask, part.origin, corners_px, img.w, img.h)
-    return PartFeatures(np.where(visible[:, None], corners_px, 0.0), visible)
 
 
 @numba.njit(cache=True)
