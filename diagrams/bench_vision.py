@@ -127,6 +127,25 @@ def _planar(p_OQ, uv, K, dist, X_true, errors) -> None:
         errors[method].append(_error(X, X_true))
 
 
+def _timed_vision(left, right, rig, corners):
+    """The timed pipeline: features in both images, then the refined stereo pose of both parts (what the
+    StereoPoseEstimator runs). Returns both images' features, the refined poses X_LS by part, and the seconds
+    taken by the features and by the whole."""
+    start = time.perf_counter()
+    f_L = find_features(left, rig.K_left, rig.dist_left, ("shell", "phone"))
+    f_R = find_features(right, rig.K_right, rig.dist_right, ("shell", "phone"))
+    middle = time.perf_counter()
+    refined = {}
+    for key in ("shell", "phone"):
+        if f_L[key].all_visible and f_R[key].all_visible:
+            try:
+                refined[key] = stereo_part_pose(f_L[key].uv_px, f_R[key].uv_px, rig, corners[key]).X_LS
+            except StereoError:
+                pass
+    end = time.perf_counter()
+    return f_L, f_R, refined, (middle - start, end - start)
+
+
 def _run_configuration(scenario: Scenario, trials: int, rng: np.random.Generator) -> dict:
     diagram = make_cell_diagram(scenario)
     rig = true_stereo_calibration(diagram, scenario)
@@ -145,6 +164,9 @@ def _run_configuration(scenario: Scenario, trials: int, rng: np.random.Generator
     q0 = plant.GetPositions(plant_context, models.arm).copy()
     camera._capture(camera_context, camera_context.get_mutable_state())  # warm up the renderer
     corners = {"shell": parts.shell_corners(), "phone": parts.phone_corners()}
+    # ... and the vision pipeline, whose compiled kernels load (or compile) on first use.
+    _timed_vision(camera.left_image_output_port().Eval(camera_context).data,
+                  camera.right_image_output_port().Eval(camera_context).data, rig, corners)
     K, dist = rig.K_left, rig.dist_left
     errors = {m: [] for m in METHODS}
     render_ms, vision_ms, features_ms = [], [], []
@@ -164,22 +186,9 @@ def _run_configuration(scenario: Scenario, trials: int, rng: np.random.Generator
         right = camera.right_image_output_port().Eval(camera_context).data
         X_LW = camera.X_WL_output_port().Eval(camera_context).inverse()
         truth = {k: (X_LW @ plant.EvalBodyPoseInWorld(plant_context, b)).GetAsMatrix4() for k, b in bodies.items()}
-
-        # The timed pipeline: features in both images, then the refined stereo pose of both parts.
-        start = time.perf_counter()
-        f_L = find_features(left, rig.K_left, rig.dist_left, ("shell", "phone"))
-        f_R = find_features(right, rig.K_right, rig.dist_right, ("shell", "phone"))
-        middle = time.perf_counter()
-        refined = {}
-        for key in ("shell", "phone"):
-            if f_L[key].all_visible and f_R[key].all_visible:
-                try:  # what the StereoPoseEstimator runs
-                    refined[key] = stereo_part_pose(f_L[key].uv_px, f_R[key].uv_px, rig, corners[key]).X_LS
-                except StereoError:
-                    pass
-        end = time.perf_counter()
-        features_ms.append(1e3 * (middle - start))
-        vision_ms.append(1e3 * (end - start))
+        f_L, f_R, refined, seconds = _timed_vision(left, right, rig, corners)
+        features_ms.append(1e3 * seconds[0])
+        vision_ms.append(1e3 * seconds[1])
         # The seed method's own pose (untimed: stereo_part_pose refines it and keeps only the refined pose).
         stereo = {key: (stereo_rectangle_pose(f_L[key].uv_px, f_R[key].uv_px, rig).X_LS, X)
                   for key, X in refined.items()}

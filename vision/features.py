@@ -809,6 +809,9 @@ def find_part_corners(image, model: PartModel | str, K, dist=(0.0, 0.0), *, _img
     return _find_parts(img, [model])[0]
 
 
+_DARK_LO = np.zeros(3, np.uint8)
+
+
 @numba.njit(cache=True)
 def _border_colour(roi):
     """The median colour (R, G, B) of every third pixel along the border of an RGB or RGBA box."""
@@ -830,6 +833,8 @@ def _silhouette_signal(roi: np.ndarray, model: PartModel, coarse, img: _Image):
     """The silhouette signal on the ROI (RGB or RGBA; the signal uint8: about 0 on the part, rising to the
     table), the part's mask and the signal's level on the table."""
     table = _border_colour(roi)
+    # A contiguous RGB copy (of a box, cheap): OpenCV's 3-channel paths are the fast ones.
+    rgb = cv2.cvtColor(roi, cv2.COLOR_RGBA2RGB) if roi.shape[2] == 4 else np.ascontiguousarray(roi)
     if model.colour == "blue":
         # A linear signal that is 0 on the top colour and on every darker shade of it (the side faces, lit by
         # the headlight's cosine) and equal to its contrast on the table: mixtures at the silhouette read in
@@ -839,21 +844,19 @@ def _silhouette_signal(roi: np.ndarray, model: PartModel, coarse, img: _Image):
         if not top @ top > 0:
             raise FeatureError("image: the shell's top colour is black")
         perp = table - (table @ top) / (top @ top) * top
-        contrast = float(np.linalg.norm(perp))
+        contrast = math.sqrt(float(perp @ perp))
         if contrast < _MIN_CONTRAST:
             raise FeatureError("image: the shell does not stand out from its surroundings")
         # As the first row of a 3 x 3 transform (OpenCV's fixed-point path, twice as fast as a 1 x 3 one).
         weights = np.zeros((3, 3))
         weights[0] = perp / contrast
-        rgb = cv2.cvtColor(roi, cv2.COLOR_RGBA2RGB) if roi.shape[2] == 4 else np.ascontiguousarray(roi)
         signal = cv2.extractChannel(cv2.transform(rgb, weights), 0)
         return signal, cv2.threshold(signal, 0.5 * contrast, 255, cv2.THRESH_BINARY_INV)[1], contrast
     # The phone's top and sides are dark neutral (grey 30 and 5): its silhouette is the grey level. Its mask
     # is dark in every channel (V < 120), which leaves out the saturated shell (V 214) and marker (V 200).
-    signal = cv2.cvtColor(roi, cv2.COLOR_RGB2GRAY)
+    signal = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY)
     level = min(0.5 * (float(table.max()) + 35.0), 120.0)
-    high = np.array([level, level, level, 255][:roi.shape[2]], np.uint8)  # any alpha
-    return signal, cv2.inRange(roi, np.zeros(roi.shape[2], np.uint8), high), float(table @ [0.299, 0.587, 0.114])
+    return signal, cv2.inRange(rgb, _DARK_LO, np.full(3, level, np.uint8)), float(table @ [0.299, 0.587, 0.114])
 
 
 @dc.dataclass
