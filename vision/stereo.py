@@ -256,8 +256,13 @@ def triangulate_normalized(xy_L, xy_R, X_LR) -> np.ndarray:
 def _dlt(xy_L: np.ndarray, xy_R: np.ndarray, X_LR: np.ndarray) -> np.ndarray:
     """The DLT of :func:`triangulate_normalized` on checked input."""
     R_RL = np.ascontiguousarray(X_LR[:3, :3].T)
-    p_LQ, far, z_R = _dlt_points(np.ascontiguousarray(xy_L), np.ascontiguousarray(xy_R), R_RL,
-                                 -(R_RL @ X_LR[:3, 3]))
+    return _checked_points(*_dlt_points(np.ascontiguousarray(xy_L), np.ascontiguousarray(xy_R), R_RL,
+                                        -(R_RL @ X_LR[:3, 3])))
+
+
+def _checked_points(p_LQ: np.ndarray, far: np.ndarray, z_R: np.ndarray) -> np.ndarray:
+    """The points of :func:`_dlt_points`, or the error for the first whose rays are parallel or that lies behind
+    a camera."""
     if far.any():
         raise StereoError(
             f"xy_L, xy_R: the two rays of point {int(np.flatnonzero(far)[0])} are parallel (point at infinity)")
@@ -467,16 +472,25 @@ def _seed_pose(xy_L: np.ndarray, xy_R: np.ndarray, X_LR: np.ndarray) -> StereoPo
     """Seed 000 steps 1-6 on undistorted normalised corners."""
     c_L = _diagonals(xy_L, "uv_L")  # step 2, in each image
     c_R = _diagonals(xy_R, "uv_R")
+    R_RL = np.ascontiguousarray(X_LR[:3, :3].T)
+    p, far, z_R, X_LS, x_star, y_star, z_star, ok = _seed_kernel(xy_L, c_L, xy_R, c_R, R_RL, -(R_RL @ X_LR[:3, 3]))
     try:
-        p = _dlt(np.vstack((xy_L, c_L)), np.vstack((xy_R, c_R)), X_LR)  # steps 1 and 2
+        _checked_points(p, far, z_R)  # steps 1 and 2
     except StereoError as exc:
         raise StereoError(str(exc).replace("xy_L, xy_R", "uv_L, uv_R")) from None
-    p_LQ, r0 = p[:4], p[4]
-    X_LS, x_star, y_star, z_star, ok = _seed_frame(p_LQ, r0)  # steps 3-5
     if not ok:
         raise StereoError("uv_L, uv_R: the triangulated corners do not span a rectangle (x* and y* are parallel)")
-    R_LS = X_LS[:3, :3]
-    return StereoPose(X_LS, fixed_angles_xyz(R_LS), p_LQ, r0, x_star, y_star, z_star)
+    return StereoPose(X_LS, fixed_angles_xyz(X_LS[:3, :3]), p[:4], p[4], x_star, y_star, z_star)
+
+
+@numba.njit(cache=True)
+def _seed_kernel(xy_L, c_L, xy_R, c_R, R_RL, p_RL):
+    """Steps 1-5 from the corners and diagonal intersections in both images: the DLT of the four corners and
+    the centre (see :func:`_dlt_points`), then :func:`_seed_frame` (meaningful when the points pass
+    :func:`_checked_points`)."""
+    p, far, z_R = _dlt_points(np.vstack((xy_L, c_L.reshape(1, 2))), np.vstack((xy_R, c_R.reshape(1, 2))), R_RL, p_RL)
+    X_LS, x_star, y_star, z_star, ok = _seed_frame(p[:4], p[4])
+    return p, far, z_R, X_LS, x_star, y_star, z_star, ok
 
 
 def _stereo_residuals(R, t, p_SQ, xy_L, xy_R, f_L, f_R, X_RL):
@@ -587,7 +601,7 @@ def _cholesky_solve(A, b):
 
 @numba.njit(cache=True)
 def _gauss_newton(R, t, p_SQ, xy_L, xy_R, f_L, f_R, R_RL, t_RL, max_iter):
-    """Gauss-Newton from a start near the optimum on the residuals of both images: (R, t, cost, True) once the
+    """Gauss-Newton from a start near the optimum on the residuals of both images: (X_LS, cost, True) once the
     step is below _GN_STEP_TOL (rad, m), or False as the last if the cost rises or it does not settle (then LM
     takes over). With residuals of a few tenths of a pixel it converges linearly, about 100 times per step, so
     the step that would follow the last one moves the corners by about 1e-6 px."""
@@ -603,8 +617,10 @@ def _gauss_newton(R, t, p_SQ, xy_L, xy_R, f_L, f_R, R_RL, t_RL, max_iter):
             break
         R, t = _mm(_exp_so3(-step[0], -step[1], -step[2]), R), t - step[3:]
         if np.abs(step).max() < _GN_STEP_TOL:
-            return R, t, _normal_equations(R, t, p_SQ, xy_L, xy_R, f_L, f_R, R_RL, t_RL)[2], True
-    return R, t, 0.0, False
+            X = np.eye(4)
+            X[:3, :3], X[:3, 3] = R, t
+            return X, _normal_equations(R, t, p_SQ, xy_L, xy_R, f_L, f_R, R_RL, t_RL)[2], True
+    return np.eye(4), 0.0, False
 
 
 def refine_stereo_pose(X_LS, p_SQ, uv_L, uv_R, calibration, *, max_iter: int = 30) -> tuple[np.ndarray, float]:
@@ -647,11 +663,10 @@ def _refine(X0, p_SQ, xy_L, xy_R, K_L, K_R, X_LR, max_iter: int = 30, *, rotatio
             ) -> tuple[np.ndarray, float]:
     """:func:`refine_stereo_pose` on checked, undistorted input (``rotation``: X0's 3x3 block is already a
     rotation, e.g. the seed pose's)."""
-    X_RL = np.eye(4)
-    X_RL[:3, :3] = X_LR[:3, :3].T
-    X_RL[:3, 3] = -(X_RL[:3, :3] @ X_LR[:3, 3])
     f_L, f_R = (float(K_L[0, 0]), float(K_L[1, 1])), (float(K_R[0, 0]), float(K_R[1, 1]))
-    R_RL, t_RL = X_RL[:3, :3].copy(), X_RL[:3, 3].copy()
+    R_RL = np.ascontiguousarray(X_LR[:3, :3].T)
+    t_RL = -(R_RL @ X_LR[:3, 3])
+    p_SQ, xy_L, xy_R = np.ascontiguousarray(p_SQ), np.ascontiguousarray(xy_L), np.ascontiguousarray(xy_R)
 
     def in_front(R, t):
         return _in_front(R, t, p_SQ, R_RL, t_RL)
@@ -659,13 +674,11 @@ def _refine(X0, p_SQ, xy_L, xy_R, K_L, K_R, X_LR, max_iter: int = 30, *, rotatio
     R, t = (X0[:3, :3].copy() if rotation else orthonormalize(X0[:3, :3])), X0[:3, 3].copy()
     if not in_front(R, t):
         raise StereoError("X_LS: the starting pose puts model points behind a camera")
-    R_fast, t_fast, cost_fast, settled = _gauss_newton(
-        R, t, np.ascontiguousarray(p_SQ), np.ascontiguousarray(xy_L), np.ascontiguousarray(xy_R), f_L, f_R, R_RL,
-        t_RL, 12)
-    if settled and in_front(R_fast, t_fast):
-        X = np.eye(4)
-        X[:3, :3], X[:3, 3] = R_fast, t_fast
-        return X, float(math.sqrt(cost_fast / (2 * len(p_SQ))))
+    X, cost, settled = _gauss_newton(R, t, p_SQ, xy_L, xy_R, f_L, f_R, R_RL, t_RL, 12)
+    if settled and in_front(X[:3, :3], X[:3, 3]):
+        return X, float(math.sqrt(cost / (2 * len(p_SQ))))
+    X_RL = np.eye(4)
+    X_RL[:3, :3], X_RL[:3, 3] = R_RL, t_RL
     # Levenberg-Marquardt, for starts far from the optimum.
     r, J = _stereo_residuals(R, t, p_SQ, xy_L, xy_R, f_L, f_R, X_RL)
     cost, lam = float(r @ r), 1e-3
