@@ -725,19 +725,20 @@ def _corner_visibility(part_mask, origin, corners_px, w, h):
     return out
 
 
-def _centroid(mask: np.ndarray):
-    """The centroid (x, y) of a mask's nonzero pixels, or None when there are none."""
-    sx, sy, n = _pixel_sums(mask)
+def _centroid(mask: np.ndarray, *masks: np.ndarray):
+    """The centroid (x, y) of the pixels nonzero in a mask (and in every one of ``masks``, of the same size), or
+    None when there are none."""
+    sx, sy, n = _pixel_sums(mask, *masks) if masks else _pixel_sums(mask, mask, mask)
     return None if n == 0 else np.array([sx / n, sy / n])
 
 
 @numba.njit(cache=True)
-def _pixel_sums(mask):
-    """The sums of x and of y over a mask's nonzero pixels, and their number."""
+def _pixel_sums(a, b, c):
+    """The sums of x and of y over the pixels nonzero in all three masks, and their number."""
     sx = sy = n = 0
-    for y in range(mask.shape[0]):
-        for x in range(mask.shape[1]):
-            if mask[y, x]:
+    for y in range(a.shape[0]):
+        for x in range(a.shape[1]):
+            if a[y, x] and b[y, x] and c[y, x]:
                 sx += x
                 sy += y
                 n += 1
@@ -757,7 +758,7 @@ def _coarse_part_blob(img: _Image, model: PartModel):
         x, y, w, h = cv2.boundingRect(best)
         inside = np.zeros((h, w), np.uint8)
         cv2.drawContours(inside, [best], -1, 255, cv2.FILLED, offset=(-x, -y))
-        window = _centroid(inside & img.mask("dark")[y:y + h, x:x + w] & ~img.mask("blue")[y:y + h, x:x + w])
+        window = _centroid(inside, img.mask("dark")[y:y + h, x:x + w], ~img.mask("blue")[y:y + h, x:x + w])
         return None if window is None else (best, img.to_full(window + [x, y]))
     reds, _ = cv2.findContours(img.mask("red"), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
     if not reds:
@@ -841,9 +842,10 @@ def _silhouette_signal(roi: np.ndarray, model: PartModel, coarse, img: _Image):
         # proportion to the part's coverage, whatever the side faces' brightness.
         x, y, w, h = cv2.boundingRect(coarse)
         top = np.array(cv2.mean(img.small[y:y + h, x:x + w], img.mask("blue")[y:y + h, x:x + w])[:3])
-        if not top @ top > 0:
+        top2 = float(top @ top)
+        if not top2 > 0:
             raise FeatureError("image: the shell's top colour is black")
-        perp = table - (table @ top) / (top @ top) * top
+        perp = table - float(table @ top) / top2 * top
         contrast = math.sqrt(float(perp @ perp))
         if contrast < _MIN_CONTRAST:
             raise FeatureError("image: the shell does not stand out from its surroundings")
