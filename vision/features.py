@@ -1,9 +1,10 @@
 """Image features: ordered outline corners of the back shell and the phone body, and the nine-dot target.
 
-Pure numpy/OpenCV, with the loops over edge points compiled by Numba (``cache=True``: compiled once per
-installation, on first use); no Drake. Pixels follow OpenCV (the centre of the top-left pixel is (0, 0)); the
-images are RGB (or RGBA) uint8 as the cameras render them, lens-distorted by (q1, q2). Part frames and corner order
-are those of :mod:`eyehand.vision.parts`: corners (+x, +y), (-x, +y), (-x, -y), (+x, -y) of the top face.
+Pure numpy/OpenCV, with the per-point work (edge profiles and crossings, line fits, order, side faces, checks)
+compiled by Numba (``cache=True``: compiled once per installation, on first use); no Drake. Pixels follow
+OpenCV (the centre of the top-left pixel is (0, 0)); the images are RGB (or RGBA) uint8 as the cameras render
+them, lens-distorted by (q1, q2). Part frames and corner order are those of :mod:`eyehand.vision.parts`:
+corners (+x, +y), (-x, +y), (-x, -y), (+x, -y) of the top face.
 
 How a part is found (:func:`find_part_corners`)
     1. Coarse: the image is subsampled (to about 160 px wide) and classified by hue, saturation and value,
@@ -434,9 +435,6 @@ def _corners_from_lines(lines: np.ndarray) -> np.ndarray:
     return corners
 
 
-_NEXT = [1, 2, 3, 0]  # index of the next of 4 corners
-
-
 def _apply(H: np.ndarray, xy: np.ndarray) -> np.ndarray:
     p = xy @ H[:, :2].T + H[:, 2]
     return p[:, :2] / p[:, 2:3]
@@ -725,10 +723,10 @@ def _corner_visibility(part_mask, origin, corners_px, w, h):
     return out
 
 
-def _centroid(mask: np.ndarray, *masks: np.ndarray):
-    """The centroid (x, y) of the pixels nonzero in a mask (and in every one of ``masks``, of the same size), or
-    None when there are none."""
-    sx, sy, n = _pixel_sums(mask, *masks) if masks else _pixel_sums(mask, mask, mask)
+def _centroid(*masks: np.ndarray):
+    """The centroid (x, y) of the pixels nonzero in every one of one or three masks of the same size, or None
+    when there are none."""
+    sx, sy, n = _pixel_sums(*(masks if len(masks) == 3 else masks * 3))
     return None if n == 0 else np.array([sx / n, sy / n])
 
 
