@@ -478,16 +478,31 @@ def pixels_to_normalized(uv, K, dist=(0.0, 0.0)) -> np.ndarray:
     return _undistort(xy_d, q1, q2, 1e-12, 50, "uv")
 
 
-@numba.njit(cache=True)
-def pixels_to_normalized_newton(u, v, fx, fy, cx, cy, q1, q2):
+def pixels_to_normalized_newton(u, v, fx: float, fy: float, cx: float, cy: float, q1: float, q2: float):
     """:func:`pixels_to_normalized` of pixels (u, v) by plain Newton steps, for the lenses where they suffice:
     the undistorted normalised coordinates (x, y) and whether Newton's method converged for every point (if not,
     use :func:`pixels_to_normalized`, which is safeguarded and says where the distortion is not invertible).
 
     From r = r_d, Newton's method on r (1 + q1 r^2 + q2 r^4) = r_d converges to 1e-15 within 3 steps for the
     lenses of the scenarios; a point counts as converged when the residual is below 1e-13 and the radial map
-    is still increasing there, after 3 steps or 3 more. Compiled by Numba, on arrays u, v of any length.
+    is still increasing there, after 3 steps or 3 more. Compiled by Numba.
+
+    Args:
+        u, v: (N,) pixel coordinates.
+        fx, fy, cx, cy: the intrinsics (pixels); q1, q2: the radial distortion.
+
+    Raises:
+        ValueError: u and v of different shapes or not 1-D.
     """
+    u, v = np.asarray(u, float), np.asarray(v, float)
+    if u.ndim != 1 or u.shape != v.shape:
+        raise ValueError(f"u, v: must be 1-D of the same length (got shapes {u.shape} and {v.shape})")
+    return _newton_undistort(u, v, float(fx), float(fy), float(cx), float(cy), float(q1), float(q2))
+
+
+@numba.njit(cache=True)
+def _newton_undistort(u, v, fx, fy, cx, cy, q1, q2):
+    """:func:`pixels_to_normalized_newton` on checked input."""
     x = (u - cx) / fx
     y = (v - cy) / fy
     if q1 == 0.0 and q2 == 0.0:

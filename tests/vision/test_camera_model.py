@@ -14,6 +14,7 @@ from eyehand.vision.camera_model import (
     distortion_remap,
     intrinsic_matrix,
     pixels_to_normalized,
+    pixels_to_normalized_newton,
     project_points,
     transform_points,
     undistort_normalized,
@@ -180,6 +181,22 @@ def test_pixels_to_normalized_inverts_project_points():
         back = pixels_to_normalized(project_points(p_CP, K, q), K, q)
         # 1e-10 normalised: same reasoning as the round-trip test.
         np.testing.assert_allclose(back, xy, rtol=0, atol=1e-10)
+
+
+def test_newton_undistortion_matches_the_safeguarded_solver_where_it_converges():
+    # Plain Newton steps (the detectors' fast path) agree with the safeguarded solver wherever they report
+    # convergence, which is everywhere in the image for the scenarios' mild lenses; strong barrel distortion near
+    # the fold of the radial map is left to the safeguarded solver.
+    uv = _random_pixels(np.random.default_rng(9), 300)
+    for q in Q_PAIRS:
+        x, y, converged = pixels_to_normalized_newton(uv[:, 0], uv[:, 1], FX, FY, CX, CY, *q)
+        if converged:
+            np.testing.assert_allclose(np.column_stack((x, y)), pixels_to_normalized(uv, K, q), rtol=0, atol=1e-12)
+    assert pixels_to_normalized_newton(uv[:, 0], uv[:, 1], FX, FY, CX, CY, -0.1, 0.03)[2]
+    x, y, converged = pixels_to_normalized_newton([], [], FX, FY, CX, CY, -0.1, 0.03)
+    assert converged and x.shape == y.shape == (0,)
+    with pytest.raises(ValueError, match="same length"):
+        pixels_to_normalized_newton(uv[:, 0], uv[:5, 1], FX, FY, CX, CY, -0.1, 0.03)
 
 
 def test_empty_input():
