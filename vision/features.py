@@ -220,19 +220,24 @@ def dot_target_points() -> np.ndarray:
 # --------------------------------------------------------------------------
 
 
-def _blue(hsv: np.ndarray) -> np.ndarray:
-    # The shell renders at (38, 101, 214): H 109, S 210. Its side faces are as blue but dark (V < 60 head-on).
-    return cv2.inRange(hsv, (95, 90, 60), (130, 255, 255))
+@numba.njit(cache=True)
+def _colour_classes(hsv):
+    """The masks (255 in, 0 out) of the blue, red and dark colour classes of an HSV image, in one pass.
 
-
-def _red(hsv: np.ndarray) -> np.ndarray:
-    # The marker renders at (200, 25, 25): H 0, S 222. The arm's orange (237, 115, 13) has H 13.
-    return cv2.inRange(hsv, (0, 150, 80), (8, 255, 255)) | cv2.inRange(hsv, (172, 150, 80), (180, 255, 255))
-
-
-def _dark(hsv: np.ndarray) -> np.ndarray:
-    # The phone's top renders at V 35 and its sides at V 6; the table at V 206.
-    return cv2.inRange(hsv, (0, 0, 0), (180, 255, 100))
+    Blue: the shell renders at (38, 101, 214), H 109, S 210; its side faces are as blue but dark (V < 60
+    head-on). Red: the marker renders at (200, 25, 25), H 0, S 222; the arm's orange (237, 115, 13) has H 13.
+    Dark: the phone's top renders at V 35 and its sides at V 6; the table at V 206.
+    """
+    rows, cols = hsv.shape[:2]
+    flat = np.ascontiguousarray(hsv).reshape(-1)
+    blue, red, dark = np.empty(rows * cols, np.uint8), np.empty(rows * cols, np.uint8), np.empty(rows * cols, np.uint8)
+    on = np.uint8(255)
+    for i in range(rows * cols):  # branch-free, so that the loop vectorises
+        h, s, v = flat[3 * i], flat[3 * i + 1], flat[3 * i + 2]
+        blue[i] = on * np.uint8((h >= 95) & (h <= 130) & (s >= 90) & (v >= 60))
+        red[i] = on * np.uint8(((h <= 8) | (h >= 172)) & (s >= 150) & (v >= 80))
+        dark[i] = on * np.uint8(v <= 100)
+    return blue.reshape(rows, cols), red.reshape(rows, cols), dark.reshape(rows, cols)
 
 
 def _checked_image(image: np.ndarray, name: str = "image") -> np.ndarray:
@@ -274,9 +279,10 @@ class _Image:
         return self.image[y0:y1, x0:x1]
 
     def mask(self, colour: str) -> np.ndarray:
-        """The coarse mask of a colour class ("blue", "red" or "dark"), computed once."""
-        if colour not in self._masks:
-            self._masks[colour] = {"blue": _blue, "red": _red, "dark": _dark}[colour](self.small_hsv)
+        """The coarse mask of a colour class ("blue", "red" or "dark"), computed (all three at once) on first
+        use."""
+        if not self._masks:
+            self._masks = dict(zip(("blue", "red", "dark"), _colour_classes(self.small_hsv), strict=True))
         return self._masks[colour]
 
     def to_full(self, xy_small: np.ndarray) -> np.ndarray:
