@@ -814,9 +814,6 @@ def find_part_corners(image, model: PartModel | str, K, dist=(0.0, 0.0), *, _img
     return _find_parts(img, [model])[0]
 
 
-_DARK_LO = np.zeros(3, np.uint8)
-
-
 @numba.njit(cache=True)
 def _border_colour(roi):
     """The median colour (R, G, B) of every third pixel along the border of an RGB or RGBA box."""
@@ -853,16 +850,45 @@ def _silhouette_signal(roi: np.ndarray, model: PartModel, coarse, img: _Image):
         contrast = math.sqrt(float(perp @ perp))
         if contrast < _MIN_CONTRAST:
             raise FeatureError("image: the shell does not stand out from its surroundings")
-        # As the first row of a 3 x 3 transform (OpenCV's fixed-point path, twice as fast as a 1 x 3 one).
-        weights = np.zeros((3, 3))
-        weights[0] = perp / contrast
-        signal = cv2.extractChannel(cv2.transform(rgb, weights), 0)
-        return signal, cv2.threshold(signal, 0.5 * contrast, 255, cv2.THRESH_BINARY_INV)[1], contrast
+        # The weights in 10-bit fixed point, as OpenCV's cv2.transform of 8-bit images rounds them.
+        weights = np.clip(np.rint(perp / contrast * 1024.0), -32768, 32767).astype(np.int32)
+        signal, mask = _shell_signal(rgb, weights, math.floor(0.5 * contrast))
+        return signal, mask, contrast
     # The phone's top and sides are dark neutral (grey 30 and 5): its silhouette is the grey level. Its mask
     # is dark in every channel (V < 120), which leaves out the saturated shell (V 214) and marker (V 200).
     signal = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY)
     level = min(0.5 * (float(table.max()) + 35.0), 120.0)
-    return signal, cv2.inRange(rgb, _DARK_LO, np.full(3, level, np.uint8)), float(table @ [0.299, 0.587, 0.114])
+    return signal, _dark_mask(rgb, int(level)), float(table @ [0.299, 0.587, 0.114])
+
+
+@numba.njit(cache=True)
+def _shell_signal(rgb, weights, threshold):
+    """The shell's signal on a contiguous RGB box, w . (r, g, b) with the weights in 10-bit fixed point, rounded
+    and saturated to 0..255 (as cv2.transform computes it on 8-bit images), and its mask: 255 where the signal
+    is at most ``threshold``. One branch-free pass, so that the loop vectorises."""
+    rows, cols = rgb.shape[:2]
+    flat = rgb.reshape(-1)
+    signal, mask = np.empty(rows * cols, np.uint8), np.empty(rows * cols, np.uint8)
+    w0, w1, w2 = weights
+    for i in range(rows * cols):
+        acc = (np.int32(flat[3 * i]) * w0 + np.int32(flat[3 * i + 1]) * w1 + np.int32(flat[3 * i + 2]) * w2
+               + np.int32(512)) >> 10
+        value = min(max(acc, 0), 255)
+        signal[i] = np.uint8(value)
+        mask[i] = np.uint8(255) * np.uint8(value <= threshold)
+    return signal.reshape(rows, cols), mask.reshape(rows, cols)
+
+
+@numba.njit(cache=True)
+def _dark_mask(rgb, level):
+    """255 where every channel of a contiguous RGB box is at most ``level``, else 0 (one vectorised pass)."""
+    rows, cols = rgb.shape[:2]
+    flat = rgb.reshape(-1)
+    out = np.empty(rows * cols, np.uint8)
+    for i in range(rows * cols):
+        r, g, b = flat[3 * i], flat[3 * i + 1], flat[3 * i + 2]
+        out[i] = np.uint8(255) * np.uint8((r <= level) & (g <= level) & (b <= level))
+    return out.reshape(rows, cols)
 
 
 @dc.dataclass
