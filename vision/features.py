@@ -869,25 +869,29 @@ def _shell_signal(rgb, weights, threshold):
     rows, cols = rgb.shape[:2]
     flat = rgb.reshape(-1)
     signal, mask = np.empty(rows * cols, np.uint8), np.empty(rows * cols, np.uint8)
+    # All in 32-bit integers (a wider type would halve the vector lanes).
     w0, w1, w2 = weights
+    half, shift, low, high, limit = np.int32(512), np.int32(10), np.int32(0), np.int32(255), np.int32(threshold)
     for i in range(rows * cols):
         acc = (np.int32(flat[3 * i]) * w0 + np.int32(flat[3 * i + 1]) * w1 + np.int32(flat[3 * i + 2]) * w2
-               + np.int32(512)) >> 10
-        value = min(max(acc, 0), 255)
+               + half) >> shift
+        value = min(max(acc, low), high)
         signal[i] = np.uint8(value)
-        mask[i] = np.uint8(255) * np.uint8(value <= threshold)
+        mask[i] = np.uint8(255) * np.uint8(value <= limit)
     return signal.reshape(rows, cols), mask.reshape(rows, cols)
 
 
 @numba.njit(cache=True)
 def _dark_mask(rgb, level):
-    """255 where every channel of a contiguous RGB box is at most ``level``, else 0 (one vectorised pass)."""
+    """255 where every channel of a contiguous RGB box is at most ``level`` (0..255), else 0 (one vectorised
+    pass)."""
     rows, cols = rgb.shape[:2]
     flat = rgb.reshape(-1)
     out = np.empty(rows * cols, np.uint8)
+    limit = np.uint8(level)  # compared as bytes (a wider type would cut the vector lanes)
     for i in range(rows * cols):
         r, g, b = flat[3 * i], flat[3 * i + 1], flat[3 * i + 2]
-        out[i] = np.uint8(255) * np.uint8((r <= level) & (g <= level) & (b <= level))
+        out[i] = np.uint8(255) * np.uint8((r <= limit) & (g <= limit) & (b <= limit))
     return out.reshape(rows, cols)
 
 
