@@ -1,8 +1,10 @@
 """Image features: ordered outline corners of the back shell and the phone body, and the nine-dot target.
 
-Pure numpy/OpenCV; no Drake. Pixels follow OpenCV (the centre of the top-left pixel is (0, 0)); the images
-are RGB (or RGBA) uint8 as the cameras render them, lens-distorted by (q1, q2). Part frames and corner order
-are those of :mod:`eyehand.vision.parts`: corners (+x, +y), (-x, +y), (-x, -y), (+x, -y) of the top face.
+Pure numpy/OpenCV, with the per-point work (edge profiles and crossings, line fits, order, side faces, checks)
+compiled by Numba (``cache=True``: compiled once per installation, on first use); no Drake. Pixels follow
+OpenCV (the centre of the top-left pixel is (0, 0)); the images are RGB (or RGBA) uint8 as the cameras render
+them, lens-distorted by (q1, q2). Part frames and corner order are those of :mod:`eyehand.vision.parts`:
+corners (+x, +y), (-x, +y), (-x, -y), (+x, -y) of the top face.
 
 How a part is found (:func:`find_part_corners`)
     1. Coarse: the image is subsampled (to about 160 px wide) and classified by hue, saturation and value,
@@ -16,8 +18,7 @@ How a part is found (:func:`find_part_corners`)
        where the silhouette signal crosses half-way between its inner and outer levels; the outer level must
        be the table's. Mixed pixels at an edge read in proportion to coverage, so that crossing is the edge.
     4. Lines are fitted to the undistorted edge points (distortion bends straight edges), with points further
-       than 0.8 px trimmed, and intersected. (:func:`find_features` runs steps 3-4 for all the parts of one
-       image at once, which costs little more than for one; the results are those of each part alone.)
+       than 0.8 px trimmed, and intersected.
     5. Order: the corners are put counter-clockwise as seen from the part's top side, then the cyclic shift
        that puts the asymmetric feature where the part's geometry does is chosen (one plane homography
        predicts the feature for all four shifts).
@@ -70,11 +71,12 @@ import functools
 import math
 
 import cv2
+import numba
 import numpy as np
 
 from eyehand.vision import parts
 from eyehand.vision.calibration import CalibrationError, estimate_homography
-from eyehand.vision.camera_model import distort_normalized, pixels_to_normalized
+from eyehand.vision.camera_model import distort_normalized, pixels_to_normalized, pixels_to_normalized_newton
 
 __all__ = [
     "FeatureError",
@@ -135,7 +137,7 @@ _TRANSFER_TOL_PX = 0.01
 _TRANSFER_MAX_ITER = 2
 # Edge points closer than this (px) beyond the image of a box's vertical edge to a corner are left out.
 _CORNER_CLEARANCE_PX = 2.0
-# Metric test of a part's quadrilateral (see _check_metric): the relative length difference and the cosine of
+# Metric test of a part's quadrilateral (see _corners_from_edges): the relative length difference and the cosine of
 # its homography's first two columns. Rendered parts give below 0.01 and 0.01 with the exact intrinsics, and up
 # to about 0.06 when the believed fx, fy, cx, cy are 3 % off (the calibration-error scenarios), which the
 # tolerance admits; a 150 mm part shortened by 8 mm gives 0.05, so smaller occlusions than about 12 mm are left
@@ -218,19 +220,24 @@ def dot_target_points() -> np.ndarray:
 # --------------------------------------------------------------------------
 
 
-def _blue(hsv: np.ndarray) -> np.ndarray:
-    # The shell renders at (38, 101, 214): H 109, S 210. Its side faces are as blue but dark (V < 60 head-on).
-    return cv2.inRange(hsv, (95, 90, 60), (130, 255, 255))
+@numba.njit(cache=True)
+def _colour_classes(hsv):
+    """The masks (255 in, 0 out) of the blue, red and dark colour classes of an HSV image, in one pass.
 
-
-def _red(hsv: np.ndarray) -> np.ndarray:
-    # The marker renders at (200, 25, 25): H 0, S 222. The arm's orange (237, 115, 13) has H 13.
-    return cv2.inRange(hsv, (0, 150, 80), (8, 255, 255)) | cv2.inRange(hsv, (172, 150, 80), (180, 255, 255))
-
-
-def _dark(hsv: np.ndarray) -> np.ndarray:
-    # The phone's top renders at V 35 and its sides at V 6; the table at V 206.
-    return cv2.inRange(hsv, (0, 0, 0), (180, 255, 100))
+    Blue: the shell renders at (38, 101, 214), H 109, S 210; its side faces are as blue but dark (V < 60
+    head-on). Red: the marker renders at (200, 25, 25), H 0, S 222; the arm's orange (237, 115, 13) has H 13.
+    Dark: the phone's top renders at V 35 and its sides at V 6; the table at V 206.
+    """
+    rows, cols = hsv.shape[:2]
+    flat = np.ascontiguousarray(hsv).reshape(-1)
+    blue, red, dark = np.empty(rows * cols, np.uint8), np.empty(rows * cols, np.uint8), np.empty(rows * cols, np.uint8)
+    on = np.uint8(255)
+    for i in range(rows * cols):  # branch-free, so that the loop vectorises
+        h, s, v = flat[3 * i], flat[3 * i + 1], flat[3 * i + 2]
+        blue[i] = on * np.uint8((h >= 95) & (h <= 130) & (s >= 90) & (v >= 60))
+        red[i] = on * np.uint8(((h <= 8) | (h >= 172)) & (s >= 150) & (v >= 80))
+        dark[i] = on * np.uint8(v <= 100)
+    return blue.reshape(rows, cols), red.reshape(rows, cols), dark.reshape(rows, cols)
 
 
 def _checked_image(image: np.ndarray, name: str = "image") -> np.ndarray:
@@ -253,30 +260,29 @@ class _Image:
         if self.K.shape != (3, 3):
             raise ValueError(f"K: must be 3x3, got shape {self.K.shape}")
         self.dist = tuple(float(q) for q in dist)
-        self._fxy = (float(self.K[0, 0]), float(self.K[1, 1]), float(self.K[0, 2]), float(self.K[1, 2]))
         if len(self.dist) != 2:
             raise ValueError(f"dist: must be (q1, q2), got {dist!r}")
+        # (fx, fy, cx, cy, q1, q2) as plain floats.
+        self.camera = (float(self.K[0, 0]), float(self.K[1, 1]), float(self.K[0, 2]), float(self.K[1, 2])) + self.dist
         self.f = f = max(1, self.w // _COARSE_WIDTH)
         # Nearest-pixel subsampling that keeps the centre pixel of each f x f block (offset f // 2).
-        # (Slicing whole rows and columns keeps every row contiguous, so OpenCV reads the image in place; an
-        # RGBA image loses its alpha only on the small copies.)
+        # (Slicing whole rows and columns keeps every row contiguous, so OpenCV reads the image in place; the
+        # colour conversions read RGB or RGBA alike, so an RGBA image keeps its alpha.)
         self.small = cv2.resize(self.image[: self.h // f * f, : self.w // f * f], (self.w // f, self.h // f),
                                 interpolation=cv2.INTER_NEAREST_EXACT)
-        if self.small.shape[2] == 4:
-            self.small = cv2.cvtColor(self.small, cv2.COLOR_RGBA2RGB)
         self.small_hsv = cv2.cvtColor(self.small, cv2.COLOR_RGB2HSV)
         self._offset = f // 2
         self._masks = {}
 
     def crop(self, x0: int, y0: int, x1: int, y1: int) -> np.ndarray:
-        """The RGB pixels of a box of the image (a contiguous copy)."""
-        box = self.image[y0:y1, x0:x1]
-        return cv2.cvtColor(box, cv2.COLOR_RGBA2RGB) if box.shape[2] == 4 else np.ascontiguousarray(box)
+        """The pixels of a box of the image, RGB or RGBA as the image (a view: OpenCV reads it in place)."""
+        return self.image[y0:y1, x0:x1]
 
     def mask(self, colour: str) -> np.ndarray:
-        """The coarse mask of a colour class ("blue", "red" or "dark"), computed once."""
-        if colour not in self._masks:
-            self._masks[colour] = {"blue": _blue, "red": _red, "dark": _dark}[colour](self.small_hsv)
+        """The coarse mask of a colour class ("blue", "red" or "dark"), computed (all three at once) on first
+        use."""
+        if not self._masks:
+            self._masks = dict(zip(("blue", "red", "dark"), _colour_classes(self.small_hsv), strict=True))
         return self._masks[colour]
 
     def to_full(self, xy_small: np.ndarray) -> np.ndarray:
@@ -298,48 +304,20 @@ class _Image:
         return np.column_stack((x, y))
 
     def undistort(self, u: np.ndarray, v: np.ndarray):
-        """Undistorted normalised coordinates (x, y) of pixels (u, v), by vectorised Newton steps on the radius.
-
-        From r = r_d, Newton's method on r (1 + q1 r^2 + q2 r^4) = r_d reaches 1e-12 in 3 steps for the lenses
-        of the scenarios (checked; 2 more where it has not); anything not converged then (strong distortion,
-        points near the fold of the radial map) goes to the safeguarded solver of the camera model.
-        """
-        K = self.K
-        x = (u - K[0, 2]) * (1.0 / K[0, 0])
-        y = (v - K[1, 2]) * (1.0 / K[1, 1])
-        q1, q2 = self.dist
-        if q1 == 0.0 and q2 == 0.0:
+        """Undistorted normalised coordinates (x, y) of pixels (u, v), by Newton steps on the radius; anything
+        not converged (strong distortion, points near the fold of the radial map) goes to the safeguarded solver
+        of the camera model."""
+        fx, fy, cx, cy = self.camera[:4]
+        x, y, converged = pixels_to_normalized_newton(np.asarray(u, float), np.asarray(v, float), fx, fy, cx, cy,
+                                                      *self.dist)
+        if converged:
             return x, y
-        r_d = np.sqrt(x * x + y * y)
-        r = r_d.copy()
-        s, a, b = np.empty_like(r), np.empty_like(r), np.empty_like(r)
-        c1, c2 = 3.0 * q1, 5.0 * q2
-        for steps in (3, 2):
-            for _ in range(steps):
-                # r -= (r (1 + s (q1 + q2 s)) - r_d) / (1 + s (3 q1 + 5 q2 s)), s = r^2, in place
-                np.multiply(r, r, out=s)
-                np.multiply(s, q2, out=a)
-                a += q1
-                a *= s
-                a += 1.0
-                a *= r
-                a -= r_d
-                np.multiply(s, c2, out=b)
-                b += c1
-                b *= s
-                b += 1.0
-                a /= b
-                r -= a
-            np.multiply(r, r, out=s)
-            f = 1.0 + s * (q1 + q2 * s)
-            if np.abs(r * f - r_d).max(initial=0.0) <= 1e-12 and (1.0 + s * (c1 + c2 * s)).min(initial=1.0) > 0:
-                return x / f, y / f
-        xy = pixels_to_normalized(np.column_stack((u, v)), K, self.dist)
-        return xy[:, 0], xy[:, 1]
+        xy = pixels_to_normalized(np.column_stack((u, v)), self.K, self.dist)
+        return xy[:, 0].copy(), xy[:, 1].copy()
 
     def normalized_point(self, u: float, v: float) -> np.ndarray:
         """Undistorted normalised coordinates of one pixel (as :meth:`undistort`, in plain floats)."""
-        fx, fy, cx, cy = self._fxy
+        fx, fy, cx, cy = self.camera[:4]
         x, y = (u - cx) / fx, (v - cy) / fy
         q1, q2 = self.dist
         r_d = math.hypot(x, y)
@@ -356,18 +334,6 @@ class _Image:
         if not (abs(r * f - r_d) <= 1e-12 and f > 0):
             return self.normalized(np.array([[u, v]]))[0]
         return np.array([x / f, y / f])
-
-    def pixels(self, xy: np.ndarray) -> np.ndarray:
-        """(N, 2) pixels of (N, 2) undistorted normalised coordinates (lens distortion applied; on plain floats:
-        N is a part's 4 corners)."""
-        fx, fy, cx, cy = self._fxy
-        q1, q2 = self.dist
-        out = []
-        for x, y in xy.tolist():
-            s = x * x + y * y
-            f = 1.0 + s * (q1 + q2 * s)
-            out.append((fx * f * x + cx, fy * f * y + cy))
-        return np.array(out).reshape(-1, 2)
 
 
 def _contours(mask: np.ndarray):
@@ -395,66 +361,84 @@ def _intersect(l1: np.ndarray, l2: np.ndarray) -> np.ndarray:
     return np.linalg.solve(A, [l1[2], l2[2]])
 
 
-class _Edges:
-    """Edge points of the 4 sides of a quadrilateral, stored side after side (``starts`` indexes the blocks),
-    with total least squares line fits of each side done in one pass over all of them."""
+@numba.njit(cache=True)
+def _fit_lines(x, y, w, counts):
+    """Total least squares lines (nx, ny, c), |n| = 1, of consecutive blocks of points (``counts`` each),
+    weighted by ``w``: the normal is the minor axis of each block's 2x2 scatter matrix."""
+    out = np.empty((len(counts), 3))
+    i = 0
+    for k in range(len(counts)):
+        w0 = sx = sy = sxx = sxy = syy = 0.0
+        for _ in range(counts[k]):
+            wx, wy = w[i] * x[i], w[i] * y[i]
+            w0 += w[i]
+            sx += wx
+            sy += wy
+            sxx += wx * x[i]
+            sxy += wx * y[i]
+            syy += wy * y[i]
+            i += 1
+        n = max(w0, 1e-300)
+        mx, my = sx / n, sy / n
+        theta = 0.5 * math.atan2(2.0 * (sxy / n - mx * my), (sxx / n - mx * mx) - (syy / n - my * my))
+        nx, ny = -math.sin(theta), math.cos(theta)  # theta is the direction of the major axis
+        out[k] = nx, ny, nx * mx + ny * my
+    return out
 
-    def __init__(self, x: np.ndarray, y: np.ndarray, counts: np.ndarray):
-        self.x, self.y, self.counts = x, y, counts
-        self.starts = np.concatenate(([0], np.cumsum(counts)[:-1]))
-        self.keep = np.ones(len(x))
 
-    def fit(self, x=None, y=None) -> np.ndarray:
-        """Lines (4, 3) = (nx, ny, c), |n| = 1, of the kept points of each block: the normal is the minor axis
-        of each block's 2x2 scatter matrix."""
-        x = self.x if x is None else x
-        y = self.y if y is None else y
-        w = self.keep
-        s = np.empty((6, len(x)))
-        np.multiply(w, x, out=s[1])
-        np.multiply(w, y, out=s[2])
-        s[0] = w
-        np.multiply(s[1], x, out=s[3])
-        np.multiply(s[1], y, out=s[4])
-        np.multiply(s[2], y, out=s[5])
-        out = []
-        for w0, sx, sy, sxx, sxy, syy in np.add.reduceat(s, self.starts, axis=1).T.tolist():
-            n = max(w0, 1e-300)
-            mx, my = sx / n, sy / n
-            theta = 0.5 * math.atan2(2.0 * (sxy / n - mx * my), (sxx / n - mx * mx) - (syy / n - my * my))
-            nx, ny = -math.sin(theta), math.cos(theta)  # theta is the direction of the major axis
-            out.append((nx, ny, nx * mx + ny * my))
-        return np.array(out)
+@numba.njit(cache=True)
+def _fit_trimmed(x, y, counts, limit):
+    """:func:`_fit_lines` of every point, then refitted to the points within ``limit`` of their block's line;
+    returns the lines and the points' weights (1 kept, 0 trimmed)."""
+    lines = _fit_lines(x, y, np.ones(len(x)), counts)
+    keep = np.empty(len(x))
+    i = 0
+    for k in range(len(counts)):
+        nx, ny, c = lines[k]
+        for _ in range(counts[k]):
+            keep[i] = 1.0 if abs(x[i] * nx + y[i] * ny - c) <= limit else 0.0
+            i += 1
+    return _fit_lines(x, y, keep, counts), keep
 
-    def residuals(self, lines: np.ndarray, x=None, y=None) -> np.ndarray:
-        x = self.x if x is None else x
-        y = self.y if y is None else y
-        L = np.repeat(lines, self.counts, axis=0)
-        return x * L[:, 0] + y * L[:, 1] - L[:, 2]
 
-    def trim(self, lines: np.ndarray, limit: float, x=None, y=None) -> None:
-        self.keep = (np.abs(self.residuals(lines, x, y)) <= limit).astype(float)
+@numba.njit(cache=True)
+def _straightness(lines, x, y, w, counts):
+    """Per block of points: the weight kept (the number of inliers) and the RMS distance of the kept points
+    from the block's line."""
+    kept, rms = np.zeros(len(counts)), np.zeros(len(counts))
+    i = 0
+    for k in range(len(counts)):
+        nx, ny, c = lines[k]
+        for _ in range(counts[k]):
+            d = x[i] * nx + y[i] * ny - c
+            kept[k] += w[i]
+            rms[k] += w[i] * d * d
+            i += 1
+        rms[k] = math.sqrt(rms[k] / max(kept[k], 1.0))
+    return kept, rms
+
+
+@numba.njit(cache=True)
+def _line_corners(lines):
+    """Corner k (4, 2) is where side k-1 (ending at it) meets side k (starting at it), by Cramer's rule; and
+    whether no two adjacent sides are parallel."""
+    out = np.zeros((4, 2))
+    for k in range(4):
+        a0, a1, a2 = lines[k - 1]
+        b0, b1, b2 = lines[k]
+        det = a0 * b1 - a1 * b0
+        if abs(det) < 1e-9:
+            return out, False
+        out[k] = (a2 * b1 - a1 * b2) / det, (a0 * b2 - a2 * b0) / det
+    return out, True
 
 
 def _corners_from_lines(lines: np.ndarray) -> np.ndarray:
-    """Corner k is where side k-1 (ending at it) meets side k (starting at it), by Cramer's rule."""
-    L = lines.tolist()
-    out = []
-    for k in range(4):
-        (a0, a1, a2), (b0, b1, b2) = L[k - 1], L[k]
-        det = a0 * b1 - a1 * b0
-        if abs(det) < 1e-9:
-            raise FeatureError("image: two adjacent sides are parallel")
-        out.append(((a2 * b1 - a1 * b2) / det, (a0 * b2 - a2 * b0) / det))
-    return np.array(out)
-
-
-_NEXT = [1, 2, 3, 0]  # index of the next of 4 corners
-
-
-def _signed_area(q: np.ndarray) -> float:
-    (x0, y0), (x1, y1), (x2, y2), (x3, y3) = q.tolist()
-    return 0.5 * ((x0 * y1 + x1 * y2 + x2 * y3 + x3 * y0) - (x1 * y0 + x2 * y1 + x3 * y2 + x0 * y3))
+    """:func:`_line_corners`, raising when two adjacent sides are parallel."""
+    corners, ok = _line_corners(lines)
+    if not ok:
+        raise FeatureError("image: two adjacent sides are parallel")
+    return corners
 
 
 def _apply(H: np.ndarray, xy: np.ndarray) -> np.ndarray:
@@ -462,26 +446,62 @@ def _apply(H: np.ndarray, xy: np.ndarray) -> np.ndarray:
     return p[:, :2] / p[:, 2:3]
 
 
-def _plane_pose(H: np.ndarray):
-    """For the homography H of a plane z = 0 to normalised image coordinates: the columns r1, r2, r3 of the
-    plane's rotation in the camera (by Gram-Schmidt, good enough for the side-face test and transfer) and its
-    translation t, as lists of plain floats."""
-    h = H.tolist()
-    h1, h2, h3 = [h[0][0], h[1][0], h[2][0]], [h[0][1], h[1][1], h[2][1]], [h[0][2], h[1][2], h[2][2]]
-    n1, n2 = math.sqrt(sum(a * a for a in h1)), math.sqrt(sum(a * a for a in h2))
+@numba.njit(cache=True)
+def _homography(src, dst):
+    """The homography H (3x3, H[2, 2] = 1) that takes the 4 points ``src`` (4, 2) to ``dst`` (4, 2): the 8x8
+    linear system of cv2.getPerspectiveTransform, by Gaussian elimination with partial pivoting; zeros when it
+    is singular."""
+    A = np.zeros((8, 9))  # the system's matrix, augmented with its right-hand side
+    for i in range(4):
+        x, y = src[i]
+        u, v = dst[i]
+        A[i, 0], A[i, 1], A[i, 2], A[i, 6], A[i, 7], A[i, 8] = x, y, 1.0, -x * u, -y * u, u
+        A[i + 4, 3], A[i + 4, 4], A[i + 4, 5], A[i + 4, 6], A[i + 4, 7], A[i + 4, 8] = x, y, 1.0, -x * v, -y * v, v
+    for c in range(8):
+        p = c
+        for r in range(c + 1, 8):
+            if abs(A[r, c]) > abs(A[p, c]):
+                p = r
+        if A[p, c] == 0.0:
+            return np.zeros((3, 3))
+        for j in range(c, 9):
+            A[c, j], A[p, j] = A[p, j], A[c, j]
+        for r in range(c + 1, 8):
+            f = A[r, c] / A[c, c]
+            for j in range(c, 9):
+                A[r, j] -= f * A[c, j]
+    h = np.ones(9)
+    for c in range(7, -1, -1):
+        acc = A[c, 8]
+        for j in range(c + 1, 8):
+            acc -= A[c, j] * h[j]
+        h[c] = acc / A[c, c]
+    return h.reshape(3, 3)
+
+
+@numba.njit(cache=True)
+def _plane_pose(H):
+    """For the homography H of a plane z = 0 to normalised image coordinates: the plane's rotation R = [r1 r2 r3]
+    in the camera (by Gram-Schmidt, good enough for the side-face test and transfer), its translation t, and
+    False where H is degenerate (coincident, collinear or infinite corners)."""
+    R, t = np.zeros((3, 3)), np.zeros(3)
+    h1, h2, h3 = H[:, 0], H[:, 1], H[:, 2]
+    n1 = math.sqrt(h1[0] * h1[0] + h1[1] * h1[1] + h1[2] * h1[2])
+    n2 = math.sqrt(h2[0] * h2[0] + h2[1] * h2[1] + h2[2] * h2[2])
     if not (n1 > 1e-12 and n2 > 1e-12 and math.isfinite(n1 + n2) and h3[2] != 0.0):
-        raise FeatureError("image: the outline's corners are degenerate (coincident, collinear or at infinity)")
+        return R, t, False
     lam = 2.0 / (n1 + n2) * (1.0 if h3[2] > 0 else -1.0)
-    r1 = [a / n1 * (1.0 if lam > 0 else -1.0) for a in h1]
-    r2 = [lam * a for a in h2]
-    d = sum(a * b for a, b in zip(r1, r2, strict=True))
-    r2 = [b - d * a for a, b in zip(r1, r2, strict=True)]
-    n = math.sqrt(sum(a * a for a in r2))
+    r1 = h1 / n1 * (1.0 if lam > 0 else -1.0)
+    r2 = lam * h2
+    d = r1[0] * r2[0] + r1[1] * r2[1] + r1[2] * r2[2]
+    r2 = r2 - d * r1
+    n = math.sqrt(r2[0] * r2[0] + r2[1] * r2[1] + r2[2] * r2[2])
     if not n > 1e-12:
-        raise FeatureError("image: the outline's corners are degenerate (coincident, collinear or at infinity)")
-    r2 = [a / n for a in r2]
-    r3 = [r1[1] * r2[2] - r1[2] * r2[1], r1[2] * r2[0] - r1[0] * r2[2], r1[0] * r2[1] - r1[1] * r2[0]]
-    return r1, r2, r3, [lam * a for a in h3]
+        return R, t, False
+    r2 = r2 / n
+    R[:, 0], R[:, 1] = r1, r2
+    R[:, 2] = r1[1] * r2[2] - r1[2] * r2[1], r1[2] * r2[0] - r1[0] * r2[2], r1[0] * r2[1] - r1[1] * r2[0]
+    return R, lam * h3, True
 
 
 # --------------------------------------------------------------------------
@@ -490,8 +510,6 @@ def _plane_pose(H: np.ndarray):
 
 # Side k of a part joins corner k to corner k + 1: the +y, -x, -y and +x faces, by their outward normals.
 _FACE_NORMALS = np.array([[0.0, 1.0], [-1.0, 0.0], [0.0, -1.0], [1.0, 0.0]])
-_PROBE_ST = np.array([(s, t) for s in _CORNER_PROBE_PX for t in _CORNER_PROBE_PX])
-_PROBE_ST_LIST = _PROBE_ST.tolist()
 _OFFSETS = np.arange(-_PROFILE_REACH_PX, _PROFILE_REACH_PX + 1e-9, _PROFILE_STEP_PX)
 _OFFSETS32 = _OFFSETS.astype(np.float32)
 
@@ -514,15 +532,53 @@ def _feature_candidates(model: PartModel) -> np.ndarray:
 
 @functools.cache
 def _model_constants(model: PartModel):
-    """What the detector uses of a model on every call, computed once: the top corners (x, y) in single
-    precision (as the 4-point homography takes them), the feature's four candidate positions, the faces'
-    distances from the centre, and the corners (x, y) in double precision."""
+    """What the detector uses of a model on every call, computed once: the feature's four candidate positions,
+    the faces' distances from the centre, and the top corners (x, y)."""
     corners_xy = np.ascontiguousarray(model.corners[:, :2])
     half = np.abs(_FACE_NORMALS) @ (0.5 * np.array(model.size[:2]))
-    out = (corners_xy.astype(np.float32), _feature_candidates(model), half, corners_xy)
+    out = (_feature_candidates(model), half, corners_xy)
     for a in out:
         a.setflags(write=False)  # shared by every call
     return out
+
+
+@numba.njit(cache=True)
+def _outline_sides(outline, hull_idx, vertices):
+    """The lines (4, 3) of the sides of a 4-vertex polygon of an outline's convex hull, each fitted to the
+    middle 70 % of the outline between its two vertices, and a status: 0, or 1 when a vertex is not a hull
+    point, or 2 when a side has fewer than 4 outline points.
+
+    The vertices are hull points, so outline points: each is found as the first hull point (of ``hull_idx``,
+    indices into ``outline``) at its position, and the vertices are put in the outline's direction (it may
+    run either way round).
+    """
+    m = len(outline)
+    idx = np.empty(4, np.int64)
+    for k in range(4):
+        idx[k] = -1
+        for i in hull_idx:
+            if outline[i, 0] == vertices[k, 0] and outline[i, 1] == vertices[k, 1]:
+                idx[k] = i
+                break
+        if idx[k] < 0:
+            return np.zeros((4, 3)), 1
+    if sum([(idx[(k + 1) % 4] - idx[k]) % m for k in range(4)]) != m:  # the vertices run against the outline
+        idx = idx[::-1].copy()
+    first, counts = np.empty(4, np.int64), np.empty(4, np.int64)
+    for k in range(4):
+        span = (idx[(k + 1) % 4] - idx[k]) % m
+        first[k] = idx[k] + math.ceil(0.15 * span)
+        counts[k] = idx[k] + math.floor(0.85 * span) - first[k] + 1
+    if counts.min() < 4:
+        return np.zeros((4, 3)), 2
+    n = counts.sum()
+    x, y = np.empty(n), np.empty(n)
+    i = 0
+    for k in range(4):
+        for j in range(first[k], first[k] + counts[k]):
+            x[i], y[i] = outline[j % m, 0], outline[j % m, 1]
+            i += 1
+    return _fit_lines(x, y, np.ones(n), counts), 0
 
 
 def _quad_polygon(mask_roi: np.ndarray, origin: np.ndarray):
@@ -548,124 +604,149 @@ def _quad_polygon(mask_roi: np.ndarray, origin: np.ndarray):
             break
     if len(approx) != 4:
         raise FeatureError(f"image: the part's outline has {len(approx)} sides, not 4 (occluded?)")
-    # The 4 vertices are hull points, so outline points: find them along the outline (which may run either way
-    # round), and fit each side to the middle 70 % of the outline between its two vertices. (Each (x, y) pair
-    # of int32 read as one int64 key, looked up among the hull's.)
-    keys = hull.reshape(-1, 2).view(np.int64).ravel().tolist()
-    vertices = np.ascontiguousarray(approx, np.int32).reshape(-1, 2).view(np.int64).ravel().tolist()
-    hull_list = hull_idx.tolist()
-    try:
-        idx = [hull_list[keys.index(k)] for k in vertices]
-    except ValueError:
-        raise FeatureError("image: the part's outline polygon does not lie on its outline") from None
-    m = len(contour)
-    if sum((idx[_NEXT[k]] - idx[k]) % m for k in range(4)) != m:  # the vertices run against the outline
-        idx = idx[::-1]
-    first, counts = [], []
-    for k in range(4):
-        span = (idx[_NEXT[k]] - idx[k]) % m
-        first.append(idx[k] + math.ceil(0.15 * span))
-        counts.append(idx[k] + math.floor(0.85 * span) - first[-1] + 1)
-    if min(counts) < 4:
+    lines, status = _outline_sides(contour.reshape(-1, 2), hull_idx, approx.reshape(-1, 2))
+    if status == 1:
+        raise FeatureError("image: the part's outline polygon does not lie on its outline")
+    if status == 2:
         raise FeatureError("image: a side of the part's outline is too short")
-    ids = np.concatenate([np.arange(f, f + c) for f, c in zip(first, counts, strict=True)]) % m
-    xy = contour[ids, 0].astype(float)
-    quad = _corners_from_lines(_Edges(xy[:, 0], xy[:, 1], np.array(counts)).fit()) + origin
+    quad = _corners_from_lines(lines) + origin
     x, y, w, h = cv2.boundingRect(contour)
     box = (x + origin[0], y + origin[1], x + w - 1 + origin[0], y + h - 1 + origin[1])
     return quad, box, area
 
 
-def _profile_rows(quad: np.ndarray, origin: np.ndarray) -> tuple[list, list]:
-    """The 4 sides' profile constants on plain floats: for each side its start corner (u, v), direction, outward
-    normal, the offset of its first profile along it, the ROI's origin, and the number of profiles (one every
-    _PROFILE_SPACING_PX along the side but its ends)."""
-    q = quad.tolist()
-    cu, cv = 0.25 * (q[0][0] + q[1][0] + q[2][0] + q[3][0]), 0.25 * (q[0][1] + q[1][1] + q[2][1] + q[3][1])
-    ou_, ov_ = origin.tolist()
-    rows, counts = [], []
+@numba.njit(cache=True)
+def _profile_samples(quad, origin):
+    """The edge profiles across the 4 sides of a quadrilateral (full-resolution pixels): one every
+    _PROFILE_SPACING_PX along each side but its ends, _OFFSETS across it, outwards.
+
+    Returns the number of profiles of each side (all 0 when a side is too short to locate), each profile's base
+    point and outward normal (n, 2), and the sample positions in the ROI at ``origin``, u and v (n, m) in single
+    precision (cv2.remap's maps).
+    """
+    cu, cv = 0.25 * (quad[0, 0] + quad[1, 0] + quad[2, 0] + quad[3, 0]), 0.25 * (
+        quad[0, 1] + quad[1, 1] + quad[2, 1] + quad[3, 1])
+    counts = np.zeros(4, np.int64)
+    sides = np.empty((4, 7))  # start corner, direction, outward normal, first profile's offset along the side
     for k in range(4):
-        (au, av), (bu_, bv_) = q[k], q[_NEXT[k]]
-        eu, ev = bu_ - au, bv_ - av
+        au, av = quad[k]
+        eu, ev = quad[(k + 1) % 4, 0] - au, quad[(k + 1) % 4, 1] - av
         length = math.hypot(eu, ev)
+        margin = max(_PROFILE_REACH_PX + 3.0, 0.06 * length)
+        count = (length - 2 * margin) / _PROFILE_SPACING_PX
+        if not count >= 6:
+            return np.zeros(4, np.int64), np.empty((0, 2)), np.empty((0, 2)), np.empty((0, 1), np.float32), \
+                np.empty((0, 1), np.float32)
+        counts[k] = int(count)
         ku, kv = eu / length, ev / length
         mu, mv = au + 0.5 * eu - cu, av + 0.5 * ev - cv
         ou, ov = (kv, -ku) if mu * kv + mv * -ku >= 0 else (-kv, ku)
-        margin = max(_PROFILE_REACH_PX + 3.0, 0.06 * length)
-        count = int((length - 2 * margin) / _PROFILE_SPACING_PX)
-        if count < 6:
-            raise FeatureError("image: a side of the part is too short to locate")
-        start = margin + 0.5 * (length - 2 * margin - (count - 1) * _PROFILE_SPACING_PX)
-        rows.append((au, av, ku, kv, ou, ov, start, ou_, ov_))
-        counts.append(count)
-    return rows, counts
-
-
-def _crossings(signal: np.ndarray, inner: np.ndarray | None = None, table_level: np.ndarray | None = None):
-    """Per profile (rows of ``signal``, rising outwards), the offset where it first crosses half-way between
-    its inner and outer levels, and which profiles show a clean edge.
-
-    Where ``inner`` (one flag a row) is set the inner level is then re-read _INNER_PX inside the first crossing
-    and the crossing found again: the phone's silhouette has the dark side face (not the brighter top) just
-    inside it. With ``table_level`` (one a row) the outer level must be within 20 % of it: the edge must be
-    against the table (not against an occluder or a neighbour, and not still short of the edge at the end of
-    the profile).
-    """
-    m = signal.shape[1]
-    rows = np.arange(len(signal))
-    inside = (signal[:, 0] + signal[:, 1] + signal[:, 2]) * (1.0 / 3.0)
-    outside = (signal[:, m - 1] + signal[:, m - 2] + signal[:, m - 3]) * (1.0 / 3.0)
-    half = 0.5 * (inside + outside)
-    above = signal >= half[:, None]
-    j = above.argmax(axis=1)
-    if inner is not None and inner.any():
-        reread = np.minimum(inside, signal[rows, np.maximum(j - int(round(_INNER_PX / _PROFILE_STEP_PX)), 0)])
-        inside = np.where(inner, reread, inside)
-        half = 0.5 * (inside + outside)
-        above = signal >= half[:, None]
-        j = above.argmax(axis=1)
-    # A clean step: the crossing inside the profile, and the signal above half from there outwards.
-    ok = (outside - inside >= _MIN_CONTRAST) & (j > 0) & (np.add.reduce(above, axis=1) == m - j)
-    if table_level is not None:
-        ok &= np.abs(outside - table_level) <= 0.2 * table_level
-    j = np.maximum(j, 1)
-    f0, f1 = signal[rows, j - 1], signal[rows, j]
-    frac = (half - f0) / np.where(f1 > f0, f1 - f0, 1.0)
-    return _OFFSETS[j - 1] + _PROFILE_STEP_PX * np.minimum(np.maximum(frac, 0.0), 1.0), ok
-
-
-def _corner_visibility(part_mask: np.ndarray, origin: np.ndarray, corners_px: np.ndarray, w: int,
-                       h: int) -> np.ndarray:
-    """Corner k is visible when it lies inside the image and probes just inside it, along both of its sides,
-    fall on the part (on plain floats: 4 corners of 9 probes each)."""
-    q = corners_px.tolist()
-    ox, oy = origin.tolist()
-    mh, mw = part_mask.shape
-    out = []
+        sides[k] = au, av, ku, kv, ou, ov, margin + 0.5 * (length - 2 * margin - (counts[k] - 1) * _PROFILE_SPACING_PX)
+    n, m = counts.sum(), len(_OFFSETS32)
+    base, normal = np.empty((n, 2)), np.empty((n, 2))
+    map_u, map_v = np.empty((n, m), np.float32), np.empty((n, m), np.float32)
+    i = 0
     for k in range(4):
-        u, v = q[k]
-        (au, av), (bu, bv) = q[_NEXT[k]], q[k - 1]
-        e1u, e1v = au - u, av - v
-        n1 = math.hypot(e1u, e1v)
-        e1u, e1v = e1u / n1, e1v / n1
-        e2u, e2v = bu - u, bv - v
-        n2 = math.hypot(e2u, e2v)
-        e2u, e2v = e2u / n2, e2v / n2
+        au, av, ku, kv, ou, ov, start = sides[k]
+        nu, nv = np.float32(ou), np.float32(ov)
+        for c in range(counts[k]):
+            t = c * _PROFILE_SPACING_PX + start
+            base[i] = au + t * ku, av + t * kv
+            normal[i] = ou, ov
+            bu, bv = np.float32(base[i, 0] - origin[0]), np.float32(base[i, 1] - origin[1])
+            for j in range(m):
+                map_u[i, j] = bu + _OFFSETS32[j] * nu
+                map_v[i, j] = bv + _OFFSETS32[j] * nv
+            i += 1
+    return counts, base, normal, map_u, map_v
+
+
+@numba.njit(cache=True)
+def _edge_crossings(profile, base, normal, counts, inner, table_level):
+    """The edge points of the profiles that show a clean edge, side after side, and how many each side has.
+
+    A profile (a row of ``profile``, rising outwards) locates the edge where it first crosses half-way between
+    its inner and outer levels (the means of its 3 samples at each end). With ``inner`` the inner level is then
+    re-read _INNER_PX inside the first crossing and the crossing found again: the phone's silhouette has the
+    dark side face (not the brighter top) just inside it. A clean edge has the contrast, the crossing inside the
+    profile with the signal above half from there outwards, and the outer level within 20 % of
+    ``table_level``: the edge must be against the table (not against an occluder or a neighbour, and not still
+    short of the edge at the end of the profile). The levels are single precision, as the profile.
+    """
+    n, m = profile.shape
+    third, half_, step = np.float32(1.0 / 3.0), np.float32(0.5), np.float32(_PROFILE_STEP_PX)
+    back = int(round(_INNER_PX / _PROFILE_STEP_PX))
+    points = np.empty((n, 2))
+    kept = np.zeros(len(counts), np.int64)
+    i = e = 0
+    for k in range(len(counts)):
+        for _ in range(counts[k]):
+            p = profile[i]
+            inside = (p[0] + p[1] + p[2]) * third
+            outside = (p[m - 1] + p[m - 2] + p[m - 3]) * third
+            half, j, above = np.float32(0.0), 0, 0
+            for attempt in range(2 if inner else 1):
+                if attempt == 1:
+                    inside = min(inside, p[max(j - back, 0)])
+                half = half_ * (inside + outside)
+                j, above = m, 0
+                for q in range(m - 1, -1, -1):
+                    if p[q] >= half:
+                        j, above = q, above + 1
+                if above == 0:
+                    j = 0
+            ok = outside - inside >= _MIN_CONTRAST and j > 0 and above == m - j
+            if ok and abs(outside - table_level) <= 0.2 * table_level:
+                f0, f1 = p[j - 1], p[j]
+                frac = (half - f0) / (f1 - f0 if f1 > f0 else np.float32(1.0))
+                s = _OFFSETS[j - 1] + step * min(max(frac, np.float32(0.0)), np.float32(1.0))
+                points[e] = base[i, 0] + s * normal[i, 0], base[i, 1] + s * normal[i, 1]
+                kept[k] += 1
+                e += 1
+            i += 1
+    return points[:e], kept
+
+
+@numba.njit(cache=True)
+def _corner_visibility(part_mask, origin, corners_px, w, h):
+    """Corner k is visible when it lies inside the image and probes just inside it, along both of its sides
+    (_CORNER_PROBE_PX along each, rounded half to even), fall on the part's mask (whose pixel (0, 0) is at
+    ``origin``)."""
+    mh, mw = part_mask.shape
+    out = np.zeros(4, np.bool_)
+    for k in range(4):
+        u, v = corners_px[k]
+        (au, av), (bu, bv) = corners_px[(k + 1) % 4], corners_px[k - 1]
+        n1, n2 = math.hypot(au - u, av - v), math.hypot(bu - u, bv - v)
+        e1u, e1v, e2u, e2v = (au - u) / n1, (av - v) / n1, (bu - u) / n2, (bv - v) / n2
         ok = _BORDER_PX <= u <= w - 1 - _BORDER_PX and _BORDER_PX <= v <= h - 1 - _BORDER_PX
-        cu, cv = u - ox, v - oy
-        for s, t in _PROBE_ST_LIST:
-            if not ok:
-                break
-            i = round(cu + s * e1u + t * e2u)  # half to even, as np.rint
-            j = round(cv + s * e1v + t * e2v)
-            ok = 0 <= i < mw and 0 <= j < mh and bool(part_mask[j, i])
-        out.append(ok)
-    return np.array(out)
+        cu, cv = u - origin[0], v - origin[1]
+        for s in _CORNER_PROBE_PX:
+            for t in _CORNER_PROBE_PX:
+                i, j = np.rint(cu + s * e1u + t * e2u), np.rint(cv + s * e1v + t * e2v)
+                ok = ok and 0 <= i < mw and 0 <= j < mh and part_mask[int(j), int(i)] != 0
+        out[k] = ok
+    return out
 
 
-def _centroid(mask: np.ndarray):
-    m = cv2.moments(mask, binaryImage=True)
-    return None if m["m00"] == 0 else np.array([m["m10"] / m["m00"], m["m01"] / m["m00"]])
+def _centroid(*masks: np.ndarray):
+    """The centroid (x, y) of the pixels nonzero in every one of one or three masks of the same size, or None
+    when there are none."""
+    sx, sy, n = _pixel_sums(*(masks if len(masks) == 3 else masks * 3))
+    return None if n == 0 else np.array([sx / n, sy / n])
+
+
+@numba.njit(cache=True)
+def _pixel_sums(a, b, c):
+    """The sums of x and of y over the pixels nonzero in all three masks, and their number."""
+    sx = sy = n = 0
+    for y in range(a.shape[0]):
+        for x in range(a.shape[1]):
+            if a[y, x] and b[y, x] and c[y, x]:
+                sx += x
+                sy += y
+                n += 1
+    return sx, sy, n
 
 
 def _coarse_part_blob(img: _Image, model: PartModel):
@@ -681,7 +762,7 @@ def _coarse_part_blob(img: _Image, model: PartModel):
         x, y, w, h = cv2.boundingRect(best)
         inside = np.zeros((h, w), np.uint8)
         cv2.drawContours(inside, [best], -1, 255, cv2.FILLED, offset=(-x, -y))
-        window = _centroid(inside & img.mask("dark")[y:y + h, x:x + w] & ~img.mask("blue")[y:y + h, x:x + w])
+        window = _centroid(inside, img.mask("dark")[y:y + h, x:x + w], ~img.mask("blue")[y:y + h, x:x + w])
         return None if window is None else (best, img.to_full(window + [x, y]))
     reds, _ = cv2.findContours(img.mask("red"), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
     if not reds:
@@ -704,23 +785,6 @@ def _coarse_part_blob(img: _Image, model: PartModel):
                 marker = _centroid(img.mask("red")[y:y + h, x:x + w])
                 return contour, img.to_full(marker + [x, y])
     return None
-
-
-def _check_metric(H: np.ndarray, model: PartModel) -> None:
-    """Refuses a quadrilateral that is not the image of the part's rectangle.
-
-    The homography of the plane z = 0 into normalised image coordinates is lambda [r1 r2 t], so its first two
-    columns have equal lengths and are orthogonal for the true correspondence, however oblique the view. A
-    quadrilateral of another shape (the part cut by an occluder, merged with a neighbour, or the wrong corners)
-    breaks both.
-    """
-    (a0, b0, _), (a1, b1, _), (a2, b2, _) = H.tolist()
-    n1, n2 = math.sqrt(a0 * a0 + a1 * a1 + a2 * a2), math.sqrt(b0 * b0 + b1 * b1 + b2 * b2)
-    ratio, cosine = n1 / n2, (a0 * b0 + a1 * b1 + a2 * b2) / (n1 * n2)
-    if abs(ratio - 1.0) > _METRIC_RATIO_TOL or abs(cosine) > _METRIC_COS_TOL:
-        raise FeatureError(
-            f"image: the {model.name}'s outline is not the image of a {model.size[0] * 1e3:.0f} x "
-            f"{model.size[1] * 1e3:.0f} mm rectangle (column ratio {ratio:.3f}, cosine {cosine:.3f}): occluded?")
 
 
 def find_part_corners(image, model: PartModel | str, K, dist=(0.0, 0.0), *, _img: _Image | None = None
@@ -750,42 +814,85 @@ def find_part_corners(image, model: PartModel | str, K, dist=(0.0, 0.0), *, _img
     return _find_parts(img, [model])[0]
 
 
-_DARK_LO = np.zeros(3, np.uint8)
+@numba.njit(cache=True)
+def _border_colour(roi):
+    """The median colour (R, G, B) of every third pixel along the border of an RGB or RGBA box."""
+    h, w = roi.shape[:2]
+    rows, cols = np.arange(0, h, 3), np.arange(0, w, 3)
+    n = 2 * (len(rows) + len(cols))
+    out = np.empty(3)
+    for c in range(3):
+        samples = np.empty(n)
+        samples[:len(cols)] = roi[0, cols, c]
+        samples[len(cols):2 * len(cols)] = roi[h - 1, cols, c]
+        samples[2 * len(cols):2 * len(cols) + len(rows)] = roi[rows, 0, c]
+        samples[2 * len(cols) + len(rows):] = roi[rows, w - 1, c]
+        out[c] = np.median(samples)
+    return out
 
 
-def _median_rows(a: np.ndarray) -> np.ndarray:
-    """np.median(a, axis=0) of a 2-D array, by one sort (np.median's own steps cost more than the sort here)."""
-    s = np.sort(a.T, axis=1)
-    n = s.shape[1]
-    return s[:, n // 2].astype(float) if n % 2 else 0.5 * (s[:, n // 2 - 1].astype(float) + s[:, n // 2])
-
-
-def _silhouette_signal(roi_rgb: np.ndarray, model: PartModel, coarse, img: _Image):
-    """The silhouette signal on the ROI (uint8: about 0 on the part, rising to the table), the part's mask and
-    the signal's level on the table."""
-    table = _median_rows(np.concatenate((roi_rgb[0, ::3], roi_rgb[-1, ::3], roi_rgb[::3, 0], roi_rgb[::3, -1])))
+def _silhouette_signal(roi: np.ndarray, model: PartModel, coarse, img: _Image):
+    """The silhouette signal on the ROI (RGB or RGBA; the signal uint8: about 0 on the part, rising to the
+    table), the part's mask and the signal's level on the table."""
+    table = _border_colour(roi)
+    # A contiguous RGB copy (of a box, cheap): OpenCV's 3-channel paths are the fast ones.
+    rgb = cv2.cvtColor(roi, cv2.COLOR_RGBA2RGB) if roi.shape[2] == 4 else np.ascontiguousarray(roi)
     if model.colour == "blue":
         # A linear signal that is 0 on the top colour and on every darker shade of it (the side faces, lit by
         # the headlight's cosine) and equal to its contrast on the table: mixtures at the silhouette read in
         # proportion to the part's coverage, whatever the side faces' brightness.
         x, y, w, h = cv2.boundingRect(coarse)
         top = np.array(cv2.mean(img.small[y:y + h, x:x + w], img.mask("blue")[y:y + h, x:x + w])[:3])
-        if not top @ top > 0:
+        top2 = float(top @ top)
+        if not top2 > 0:
             raise FeatureError("image: the shell's top colour is black")
-        perp = table - (table @ top) / (top @ top) * top
-        contrast = float(np.linalg.norm(perp))
+        perp = table - float(table @ top) / top2 * top
+        contrast = math.sqrt(float(perp @ perp))
         if contrast < _MIN_CONTRAST:
             raise FeatureError("image: the shell does not stand out from its surroundings")
-        # As the first row of a 3 x 3 transform (OpenCV's fixed-point path, twice as fast as a 1 x 3 one).
-        weights = np.zeros((3, 3))
-        weights[0] = perp / contrast
-        signal = cv2.extractChannel(cv2.transform(roi_rgb, weights), 0)
-        return signal, cv2.threshold(signal, 0.5 * contrast, 255, cv2.THRESH_BINARY_INV)[1], contrast
+        # The weights in 10-bit fixed point, as OpenCV's cv2.transform of 8-bit images rounds them.
+        weights = np.clip(np.rint(perp / contrast * 1024.0), -32768, 32767).astype(np.int32)
+        signal, mask = _shell_signal(rgb, weights, math.floor(0.5 * contrast))
+        return signal, mask, contrast
     # The phone's top and sides are dark neutral (grey 30 and 5): its silhouette is the grey level. Its mask
     # is dark in every channel (V < 120), which leaves out the saturated shell (V 214) and marker (V 200).
-    signal = cv2.cvtColor(roi_rgb, cv2.COLOR_RGB2GRAY)
+    signal = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY)
     level = min(0.5 * (float(table.max()) + 35.0), 120.0)
-    return signal, cv2.inRange(roi_rgb, _DARK_LO, np.full(3, level, np.uint8)), float(table @ [0.299, 0.587, 0.114])
+    return signal, _dark_mask(rgb, int(level)), float(table @ [0.299, 0.587, 0.114])
+
+
+@numba.njit(cache=True)
+def _shell_signal(rgb, weights, threshold):
+    """The shell's signal on a contiguous RGB box, w . (r, g, b) with the weights in 10-bit fixed point, rounded
+    and saturated to 0..255 (as cv2.transform computes it on 8-bit images), and its mask: 255 where the signal
+    is at most ``threshold``. One branch-free pass, so that the loop vectorises."""
+    rows, cols = rgb.shape[:2]
+    flat = rgb.reshape(-1)
+    signal, mask = np.empty(rows * cols, np.uint8), np.empty(rows * cols, np.uint8)
+    # All in 32-bit integers (a wider type would halve the vector lanes).
+    w0, w1, w2 = weights
+    half, shift, low, high, limit = np.int32(512), np.int32(10), np.int32(0), np.int32(255), np.int32(threshold)
+    for i in range(rows * cols):
+        acc = (np.int32(flat[3 * i]) * w0 + np.int32(flat[3 * i + 1]) * w1 + np.int32(flat[3 * i + 2]) * w2
+               + half) >> shift
+        value = min(max(acc, low), high)
+        signal[i] = np.uint8(value)
+        mask[i] = np.uint8(255) * np.uint8(value <= limit)
+    return signal.reshape(rows, cols), mask.reshape(rows, cols)
+
+
+@numba.njit(cache=True)
+def _dark_mask(rgb, level):
+    """255 where every channel of a contiguous RGB box is at most ``level`` (0..255), else 0 (one vectorised
+    pass)."""
+    rows, cols = rgb.shape[:2]
+    flat = rgb.reshape(-1)
+    out = np.empty(rows * cols, np.uint8)
+    limit = np.uint8(level)  # compared as bytes (a wider type would cut the vector lanes)
+    for i in range(rows * cols):
+        r, g, b = flat[3 * i], flat[3 * i + 1], flat[3 * i + 2]
+        out[i] = np.uint8(255) * np.uint8((r <= limit) & (g <= limit) & (b <= limit))
+    return out.reshape(rows, cols)
 
 
 @dc.dataclass
@@ -799,8 +906,6 @@ class _Part:
     mask: np.ndarray
     table_level: float
     quad: np.ndarray
-    edges: _Edges | None = None
-    corners_n: np.ndarray | None = None
 
 
 def _part_outline(img: _Image, model: PartModel) -> _Part:
@@ -820,172 +925,248 @@ def _part_outline(img: _Image, model: PartModel) -> _Part:
     return _Part(model, feature_px, origin, signal, mask, table_level, quad)
 
 
-def _edge_points(img: _Image, found: list[_Part]) -> None:
-    """Steps 3-4 for every part of one image at once: the profiles across all their sides (each part's sampled
-    from its own silhouette signal), their crossings, the undistorted edge points and the trimmed line fits.
-    Sets each part's ``edges`` and ``corners_n``, or leaves them None where the part fails."""
-    rows, counts, owners = [], [], []
-    for part in found:
-        try:
-            r, c = _profile_rows(part.quad, part.origin)
-        except FeatureError:
-            continue
-        rows += r
-        counts += c
-        owners.append(part)
-    if not owners:
-        return
-    counts = np.array(counts)
-    block = np.repeat(np.arange(len(counts)), counts)
-    au, av, du, dv, nu, nv, start, ou, ov = np.repeat(np.array(rows).T, counts, axis=1)
-    t = (np.arange(len(block)) - np.repeat(np.cumsum(counts) - counts, counts)) * _PROFILE_SPACING_PX + start
-    bu = au + t * du
-    bv = av + t * dv
-    map_u = (bu - ou).astype(np.float32)[:, None] + _OFFSETS32 * nu.astype(np.float32)[:, None]
-    map_v = (bv - ov).astype(np.float32)[:, None] + _OFFSETS32 * nv.astype(np.float32)[:, None]
-    sizes = counts.reshape(-1, 4).sum(axis=1).tolist()
+def _part_corners(img: _Image, part: _Part) -> PartFeatures:
+    """Steps 3-6 of one part: the profiles across its sides sampled from its silhouette signal, their crossings
+    and the undistorted edge points; then the compiled rest (:func:`_corners_from_edges`)."""
+    model = part.model
+    counts, base, normal, map_u, map_v = _profile_samples(part.quad, part.origin)
+    if counts[0] == 0:
+        raise FeatureError("image: a side of the part is too short to locate")
     profile = np.empty(map_u.shape, np.float32)
-    a = 0
-    for part, n in zip(owners, sizes, strict=True):
-        # cv2.remap takes at most 32767 rows: a degenerate outline (a vertex far outside the image) can ask for
-        # more, and the straightness and metric checks then refuse it, so sample it in pieces.
-        for b in range(a, a + n, _REMAP_MAX_ROWS):
-            e = min(a + n, b + _REMAP_MAX_ROWS)
-            profile[b:e] = cv2.remap(part.signal, map_u[b:e], map_v[b:e], cv2.INTER_LINEAR,
-                                     borderMode=cv2.BORDER_REPLICATE)
-        a += n
-    levels = np.array([part.table_level for part in owners])
-    phone = np.array([part.model.colour != "blue" for part in owners])
-    per_part = np.repeat(np.arange(len(owners)), sizes)
-    s, ok = _crossings(profile, phone[per_part] if phone.any() else None, levels[per_part])
-    kept = np.add.reduceat(ok, np.concatenate(([0], np.cumsum(counts)[:-1]))).reshape(-1, 4)
-    alive = kept.min(axis=1) >= 6
-    if not alive.any():
-        return
-    ok &= alive[per_part]
-    x, y = img.undistort((bu + s * nu)[ok], (bv + s * nv)[ok])
-    kept = kept[alive]
-    edges = _Edges(x, y, kept.ravel())
-    limit = _TRIM_PX / float(img.K[0, 0])
-    edges.trim(edges.fit(), limit)
-    lines = edges.fit()
-    stops = np.cumsum(kept.sum(axis=1))
-    for i, (part, a, b) in enumerate(zip([p for p, live in zip(owners, alive, strict=True) if live],
-                                         np.concatenate(([0], stops[:-1])), stops, strict=True)):
-        try:
-            part.corners_n = _corners_from_lines(lines[4 * i:4 * i + 4])
-        except FeatureError:
-            continue
-        part.edges = _Edges(x[a:b], y[a:b], kept[i])
-        part.edges.keep = edges.keep[a:b]
+    # cv2.remap takes at most 32767 rows: a degenerate outline (a vertex far outside the image) can ask for more,
+    # and the straightness and metric checks then refuse it, so sample it in pieces.
+    for b in range(0, len(profile), _REMAP_MAX_ROWS):
+        e = b + _REMAP_MAX_ROWS
+        profile[b:e] = cv2.remap(part.signal, map_u[b:e], map_v[b:e], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    points, kept = _edge_crossings(profile, base, normal, counts, model.colour != "blue", part.table_level)
+    if kept.min() < 6:
+        raise FeatureError(f"image: a side of the {model.name} shows too few clean edge profiles")
+    x, y = img.undistort(points[:, 0], points[:, 1])
+    candidates, half, model_xy = _model_constants(model)
+    feature = img.normalized_point(float(part.feature_px[0]), float(part.feature_px[1]))
+    status, (a, b), corners_px, visible = _corners_from_edges(
+        x, y, kept, model_xy, candidates, half, model.size[2], feature, img.camera, part.mask, part.origin, img.w,
+        img.h)
+    if status:
+        raise FeatureError("image: " + _CORNER_ERRORS[status].format(
+            name=model.name, a=a, b=b, length=model.size[0] * 1e3, width=model.size[1] * 1e3))
+    return PartFeatures(corners_px, visible)
+
+
+# What each failed check of :func:`_corners_from_edges` means (a and b: the values it measured).
+_CORNER_ERRORS = {
+    1: "two adjacent sides are parallel",
+    2: "the {name}'s asymmetric feature is not where its geometry puts it",
+    3: "the outline's corners are degenerate (coincident, collinear or at infinity)",
+    4: "two adjacent sides are parallel",
+    5: "the {name}'s sides do not meet in four corners",
+    6: "the {name}'s outline is not the image of a {length:.0f} x {width:.0f} mm rectangle (column ratio {a:.3f}, "
+       "cosine {b:.3f}): occluded?",
+    7: "a side of the {name} is not straight (RMS {a:.2f} px)",
+}
+
+
+@numba.njit(cache=True)
+def _corners_from_edges(x, y, counts, model_xy, candidates, half, thick, feature, camera, mask, origin, w, h):
+    """Steps 4-6 of one part from its undistorted edge points (normalised, by side of its polygon): the trimmed
+    line fits and their corners, the order, the side faces, the metric and straightness checks, and the corners'
+    visibility.
+
+    Args:
+        x, y, counts: the edge points, side after side, ``counts`` on each.
+        model_xy, candidates, half, thick: the model's (see :func:`_model_constants`) and its thickness.
+        feature: the asymmetric feature's position (normalised).
+        camera: (fx, fy, cx, cy, q1, q2) of the image.
+        mask, origin, w, h: the part's mask, the image position of its pixel (0, 0), the image's size.
+
+    Returns:
+        (status, (a, b), corners_px, visible): status 0, or the key in _CORNER_ERRORS of the first check that
+        failed, with the values it measured; the corners (4, 2) in pixels (0 where not visible) and whether
+        each is visible.
+    """
+    fx, fy, cx, cy, q1, q2 = camera
+    limit = _TRIM_PX / fx
+    corners_px, visible = np.zeros((4, 2)), np.zeros(4, np.bool_)
+    lines, keep = _fit_trimmed(x, y, counts, limit)
+    corners_n, ok = _line_corners(lines)
+    if not ok:
+        return 1, (0.0, 0.0), corners_px, visible
+    corners_n, perm, ok = _model_order(corners_n, model_xy, candidates, feature[0], feature[1])
+    if not ok:
+        return 2, (0.0, 0.0), corners_px, visible
+    corners_n, lines, tx, ty, keep, status = _side_faces(
+        x, y, counts, keep, perm, corners_n, model_xy, half, thick, _CORNER_CLEARANCE_PX * limit / _TRIM_PX,
+        _TRANSFER_TOL_PX / fx)
+    if status:
+        return 2 + status, (0.0, 0.0), corners_px, visible
+    # The metric test: the homography of the plane z = 0 into normalised image coordinates is lambda [r1 r2 t],
+    # so its first two columns have equal lengths and are orthogonal for the true correspondence, however
+    # oblique the view. A quadrilateral of another shape (the part cut by an occluder, merged with a
+    # neighbour, or the wrong corners) breaks both.
+    H = _homography(model_xy, corners_n)
+    n1, n2 = np.linalg.norm(H[:, 0]), np.linalg.norm(H[:, 1])
+    ratio, cosine = n1 / n2, (H[0, 0] * H[0, 1] + H[1, 0] * H[1, 1] + H[2, 0] * H[2, 1]) / (n1 * n2)
+    if abs(ratio - 1.0) > _METRIC_RATIO_TOL or abs(cosine) > _METRIC_COS_TOL:
+        return 6, (ratio, cosine), corners_px, visible
+    kept, rms = _straightness(lines[np.argsort(perm)], tx, ty, keep, counts)
+    rms_px = rms.max() * (_TRIM_PX / limit)
+    if (kept < _MIN_INLIER_FRACTION * counts).any() or rms_px > _MAX_LINE_RMS_PX:
+        return 7, (rms_px, 0.0), corners_px, visible
+    for k in range(4):  # lens distortion applied
+        xn, yn = corners_n[k]
+        s = xn * xn + yn * yn
+        f = 1.0 + s * (q1 + q2 * s)
+        corners_px[k] = fx * f * xn + cx, fy * f * yn + cy
+    visible = _corner_visibility(mask, origin, corners_px, w, h)
+    for k in range(4):
+        if not visible[k]:
+            corners_px[k] = 0.0, 0.0
+    return 0, (0.0, 0.0), corners_px, visible
 
 
 def _find_parts(img: _Image, models) -> list[PartFeatures]:
-    """Every part of ``models`` in one image: the outline stage part by part, the edge points of all of them
-    at once, then ordering, side faces and checks part by part."""
-    found = []
+    """Every part of ``models`` in one image, one after the other (they share the image's coarse
+    classification)."""
+    out = []
     for model in models:
         try:
-            found.append(_part_outline(img, model))
-        except FeatureError:
-            found.append(None)
-    _edge_points(img, [part for part in found if part is not None])
-    out = []
-    for part in found:
-        try:
-            if part is None or part.edges is None:
-                raise FeatureError("image: the part was not found")
-            out.append(_finish_part(img, part))
+            out.append(_part_corners(img, _part_outline(img, model)))
         except FeatureError:
             out.append(PartFeatures.none(4))
     return out
 
 
-def _finish_part(img: _Image, part: _Part) -> PartFeatures:
-    """Steps 5-6 of one part: order, side faces, metric check and visibility."""
-    model, edges, corners_n = part.model, part.edges, part.corners_n
-    limit = _TRIM_PX / float(img.K[0, 0])
-    # perm[k] is the polygon side (edge block) that is model side k.
-    perm = np.arange(4)
-    if _signed_area(corners_n) > 0:
-        # Seen from the top side the model's corners run counter-clockwise, which image axes (v down) show
-        # with a negative signed area: reverse (corner 0 stays; side k becomes side 3 - k).
-        corners_n, perm = corners_n[[0, 3, 2, 1]], perm[[3, 2, 1, 0]]
-    model_xy32, candidates, half, model_xy = _model_constants(model)
-    fu, fv = img.normalized_point(float(part.feature_px[0]), float(part.feature_px[1])).tolist()
-    predictions = _apply(cv2.getPerspectiveTransform(model_xy32, corners_n.astype(np.float32)), candidates).tolist()
-    errors = [math.hypot(pu - fu, pv - fv) for pu, pv in predictions]
-    r = errors.index(min(errors))
-    ru, rv = predictions[r]
-    nearest = min(math.hypot(pu - ru, pv - rv) for i, (pu, pv) in enumerate(predictions) if i != r)
-    if errors[r] > _FEATURE_MATCH_RATIO * nearest:
-        raise FeatureError(f"image: the {model.name}'s asymmetric feature is not where its geometry puts it")
-    # Label shift r: the image corner found at k + r is model corner k (and likewise for sides).
-    shift = [(k + r) % 4 for k in range(4)]
-    corners_n, perm = corners_n[shift], perm[shift]
-    block_side = np.argsort(perm)  # the model side of each edge block
-    side = np.repeat(block_side, edges.counts)  # the model side of each edge point
-    step_limit = _TRANSFER_TOL_PX / float(img.K[0, 0])
-    thick = model.size[2]
-    first = True
-    tx, ty = edges.x, edges.y
-    for _ in range(_TRANSFER_MAX_ITER):
+@numba.njit(cache=True)
+def _bottom_to_top(x, y, counts, k_block, r3):
+    """Edge points carried from the image of a box's bottom plane onto that of its top plane, T = I + k r3 r3^T
+    on homogeneous normalised coordinates (see :func:`_side_faces`), with one k per block of points."""
+    n0, n1, n2 = r3
+    tx, ty = np.empty_like(x), np.empty_like(y)
+    i = 0
+    for b in range(len(counts)):
+        for _ in range(counts[b]):
+            ks = (n0 * x[i] + n1 * y[i] + n2) * k_block[b]
+            pw = 1.0 + n2 * ks
+            tx[i], ty[i] = (x[i] + n0 * ks) / pw, (y[i] + n1 * ks) / pw
+            i += 1
+    return tx, ty
+
+
+@numba.njit(cache=True)
+def _within_stretch(x, y, counts, stretch):
+    """1 for the points whose distance along their block's side lies within its stretch, else 0; ``stretch``
+    has a row (u, v, du, dv, lo, hi) per block: the side's start, unit direction, and the stretch's ends."""
+    out = np.empty(len(x))
+    i = 0
+    for b in range(len(counts)):
+        u, v, du, dv, lo, hi = stretch[b]
+        for _ in range(counts[b]):
+            along = (x[i] - u) * du + (y[i] - v) * dv
+            out[i] = 1.0 if lo < along < hi else 0.0
+            i += 1
+    return out
+
+
+@numba.njit(cache=True)
+def _model_order(corners_n, model_xy, candidates, fu, fv):
+    """Step 5: the polygon's corners (4, 2) in the model's order, ``perm`` (the polygon side that is model side
+    k, for each k), and whether the asymmetric feature, seen at (fu, fv), picks the order clearly.
+
+    Seen from the top side the model's corners run counter-clockwise, which image axes (v down) show with a
+    negative signed area; then the cyclic shift r whose homography predicts the feature nearest is chosen: the
+    image corner at k + r is model corner k (and likewise for sides). The feature must lie within
+    _FEATURE_MATCH_RATIO of the distance to the nearest other prediction.
+    """
+    q = corners_n
+    area2 = (q[0, 0] * q[1, 1] + q[1, 0] * q[2, 1] + q[2, 0] * q[3, 1] + q[3, 0] * q[0, 1]) - (
+        q[1, 0] * q[0, 1] + q[2, 0] * q[1, 1] + q[3, 0] * q[2, 1] + q[0, 0] * q[3, 1])
+    # Reversed (corner 0 stays; side k becomes side 3 - k) when clockwise.
+    order, perm = (np.array([0, 3, 2, 1]), np.array([3, 2, 1, 0])) if area2 > 0 else (np.arange(4), np.arange(4))
+    q = q[order]
+    H = _homography(model_xy, q)
+    predictions = np.empty((4, 2))
+    for i in range(4):
+        x, y = candidates[i]
+        w = H[2, 0] * x + H[2, 1] * y + H[2, 2]
+        predictions[i] = (H[0, 0] * x + H[0, 1] * y + H[0, 2]) / w, (H[1, 0] * x + H[1, 1] * y + H[1, 2]) / w
+    errors = np.sqrt((predictions[:, 0] - fu) ** 2 + (predictions[:, 1] - fv) ** 2)
+    r = np.argmin(errors)
+    nearest = np.inf
+    for i in range(4):
+        if i != r:
+            du, dv = predictions[i] - predictions[r]
+            nearest = min(nearest, math.hypot(du, dv))
+    shift = (np.arange(4) + r) % 4
+    return q[shift], perm[shift], not errors[r] > _FEATURE_MATCH_RATIO * nearest
+
+
+@numba.njit(cache=True)
+def _side_faces(x, y, counts, keep, perm, corners_n, model_xy, half, thick, clearance, step_limit):
+    """The side-face correction of the module docstring: the edge points of the sides whose side face the camera
+    sees moved from the bottom edge onto the top edge, the lines refitted, until the corners settle.
+
+    Args:
+        x, y, counts, keep: the edge points (normalised), by block of the polygon, and their fit weights.
+        perm: the block that is model side k, for each k.
+        corners_n: (4, 2) the corners (normalised) in the model's order.
+        model_xy, half, thick: the model's corners (x, y), its faces' distances from the centre, its thickness.
+        clearance: how far (normalised) beyond the image of a vertical edge points are left out.
+        step_limit: the corners have settled when none moves more than this (normalised).
+
+    Returns:
+        The corners, the lines (by model side), the points moved (tx, ty), their weights (points near the
+        corners left out) and a status: 0, or 1 for a degenerate plane pose, 2 for parallel adjacent sides, 3
+        for corners that are not finite.
+    """
+    block_side = np.argsort(perm)  # the model side of each block
+    tx, ty = x.copy(), y.copy()
+    lines = np.zeros((4, 3))
+    for iteration in range(_TRANSFER_MAX_ITER):
         # The silhouette is the bottom edge (z = -thickness) along every side whose side face the camera sees
         # (it is outside that face's plane). For the plane pose (r1 r2 r3, t) of a monocular homography, a
         # point p on the bottom plane (r3 . p = r3 . t - thick) lies below p + thick r3 on the top plane, so
         # the bottom plane's image maps onto the top plane's by T = I + k r3 r3^T, k = thick / (r3 . t - thick)
         # (on homogeneous normalised coordinates).
-        r1, r2, r3, t = _plane_pose(cv2.getPerspectiveTransform(model_xy32, corners_n.astype(np.float32)))
+        R, t, ok = _plane_pose(_homography(model_xy, corners_n))
+        if not ok:
+            return corners_n, lines, tx, ty, keep, 1
+        r1, r2, r3 = R[:, 0], R[:, 1], R[:, 2]
         # The camera's position in the part's plane frame is -R^T t: which side faces does it see?
         px = -(r1[0] * t[0] + r1[1] * t[1] + r1[2] * t[2])
         py = -(r2[0] * t[0] + r2[1] * t[1] + r2[2] * t[2])
-        sees = [py > half[0], -px > half[1], -py > half[2], px > half[3]]
-        if not any(sees):
-            tx, ty = edges.x, edges.y
-            lines = edges.fit()[perm]
-            corners_n = _corners_from_lines(lines)
-            break
-        n0, n1, n2 = r3
-        k = thick / (n0 * t[0] + n1 * t[1] + n2 * t[2] - thick)
-        ex, ey = edges.x, edges.y
-        # k r3 . (x, y, 1) on the points of the sides seen, 0 (no move) on the others.
-        ks = (n0 * ex + n1 * ey + n2) * (np.array([k if seen else 0.0 for seen in sees]))[side]
-        pw = 1.0 + n2 * ks
-        tx, ty = (ex + n0 * ks) / pw, (ey + n1 * ks) / pw
-        if first:
-            first = False
+        sees = np.array([py > half[0], -px > half[1], -py > half[2], px > half[3]])
+        if not sees.any():
+            tx, ty = x.copy(), y.copy()
+            lines = _fit_lines(tx, ty, keep, counts)[perm]
+            corners_n, ok = _line_corners(lines)
+            return corners_n, lines, tx, ty, keep, 0 if ok else 2
+        k = thick / (r3[0] * t[0] + r3[1] * t[1] + r3[2] * t[2] - thick)
+        # The points of the sides seen move by k, the others not at all.
+        tx, ty = _bottom_to_top(x, y, counts, np.where(sees, k, 0.0)[block_side], r3)
+        if iteration == 0:
             # Near a corner the silhouette may turn along the box's vertical edge, whose image is as long as
             # the top and bottom corners are apart: leave out the points that close to the corners. Per model
             # side: its start corner, unit direction, and the clear stretch along it.
-            c = corners_n.tolist()
-            rise = []
-            for (mx, my), (cu, cv) in zip(model_xy.tolist(), c, strict=True):
-                bx, by, bz = (mx * r1[0] + my * r2[0] + t[0] - thick * n0, mx * r1[1] + my * r2[1] + t[1] - thick * n1,
-                              mx * r1[2] + my * r2[2] + t[2] - thick * n2)
-                rise.append(math.hypot(bx / bz - cu, by / bz - cv) + _CORNER_CLEARANCE_PX * limit / _TRIM_PX)
-            rows = []
+            rise = np.empty(4)
             for j in range(4):
-                (au, av), (bu, bv) = c[j], c[_NEXT[j]]
+                b = model_xy[j, 0] * r1 + model_xy[j, 1] * r2 + t - thick * r3  # the corner's bottom vertex
+                rise[j] = math.hypot(b[0] / b[2] - corners_n[j, 0], b[1] / b[2] - corners_n[j, 1]) + clearance
+            stretch = np.empty((4, 6))
+            for j in range(4):
+                (au, av), (bu, bv) = corners_n[j], corners_n[(j + 1) % 4]
                 length = math.hypot(bu - au, bv - av)
-                rows.append((au, av, (bu - au) / length, (bv - av) / length, rise[j], length - rise[_NEXT[j]]))
-            a = np.array(rows)[side]
-            along = (tx - a[:, 0]) * a[:, 2] + (ty - a[:, 1]) * a[:, 3]
-            edges.keep = edges.keep * ((along > a[:, 4]) & (along < a[:, 5]))
-        lines = edges.fit(tx, ty)[perm]
-        corners_n, previous = _corners_from_lines(lines), corners_n
+                stretch[j] = au, av, (bu - au) / length, (bv - av) / length, rise[j], length - rise[(j + 1) % 4]
+            keep = keep * _within_stretch(tx, ty, counts, stretch[block_side])
+        lines = _fit_lines(tx, ty, keep, counts)[perm]
+        previous = corners_n
+        corners_n, ok = _line_corners(lines)
+        if not ok:
+            return corners_n, lines, tx, ty, keep, 2
         if not np.isfinite(corners_n).all():
-            raise FeatureError(f"image: the {model.name}'s sides do not meet in four corners")
+            return corners_n, lines, tx, ty, keep, 3
         if np.abs(corners_n - previous).max() < step_limit:
             break
-    _check_metric(cv2.getPerspectiveTransform(model_xy32, corners_n.astype(np.float32)), model)
-    residual = edges.residuals(lines[block_side], tx, ty) / limit * _TRIM_PX
-    kept = np.add.reduceat(edges.keep, edges.starts)
-    rms = np.sqrt(np.add.reduceat(edges.keep * residual * residual, edges.starts) / np.maximum(kept, 1.0))
-    if (kept < _MIN_INLIER_FRACTION * edges.counts).any() or (rms > _MAX_LINE_RMS_PX).any():
-        raise FeatureError(f"image: a side of the {model.name} is not straight (RMS {rms.max():.2f} px)")
-    corners_px = img.pixels(corners_n)
-    visible = _corner_visibility(part.mask, part.origin, corners_px, img.w, img.h)
-    return PartFeatures(np.where(visible[:, None], corners_px, 0.0), visible)
+    return corners_n, lines, tx, ty, keep, 0
 
 
 # --------------------------------------------------------------------------
@@ -1123,8 +1304,7 @@ def _identify_dots(img: _Image, uv: np.ndarray, size: np.ndarray) -> PartFeature
 
 
 def find_features(image, K, dist=(0.0, 0.0), targets=("shell", "phone")) -> dict[str, PartFeatures]:
-    """Every requested target in one image, sharing the coarse classification (and the parts their edge
-    profiles, see the module docstring).
+    """Every requested target in one image, sharing the coarse classification.
 
     Args:
         image: H x W x 3 (or 4) uint8 RGB image.
