@@ -7,7 +7,7 @@ suction_mode: force
 plant_time_step: 0.001
 # The look: the tool 0.40 m above the parts, both in view of the pair.
 X_WG_start:
-  translation: [0.45, -0.02, 0.40]
+  translation: [0.45, -0.03, 0.40]
   rotation: !Rpy { deg: [180, 0, 180] }
 cameras:
   mounting: eye_in_hand
