@@ -290,7 +290,7 @@ def test_suction_cup_frames():
     np.testing.assert_allclose(X_CG.GetAsMatrix4(), RigidTransform([0, 0, 0.08]).GetAsMatrix4(), atol=1e-12)
 
 
-@pytest.mark.parametrize("name", [n for n in FLAT_PARTS if n != "back_shell"])  # the shell: five boxes, below
+@pytest.mark.parametrize("name", [n for n in FLAT_PARTS if n != "back_shell"])  # the shell: seven boxes, below
 def test_flat_part_top_face_at_origin(name):
     size, modulus, mu = FLAT_PARTS[name]
     _, plant, scene_graph, model = _load(name)
@@ -311,10 +311,10 @@ def test_flat_part_top_face_at_origin(name):
 
 
 def test_back_shell_boxes_are_rigid_with_their_tops_on_the_top_face():
-    # The shell is five boxes framing its holes (their layout: tests/models/test_parts_geometry.py).
+    # The shell is seven boxes framing its holes (their layout: tests/models/test_parts_geometry.py).
     _, plant, scene_graph, model = _load("back_shell")
     inspector, geoms = _geometries(plant, scene_graph, model, Role.kProximity)
-    assert len(geoms) == 5
+    assert len(geoms) == 7
     for _, gid in geoms:
         shape = inspector.GetShape(gid)
         # 1e-12: values copied verbatim from the file; round-off only.
@@ -324,7 +324,7 @@ def test_back_shell_boxes_are_rigid_with_their_tops_on_the_top_face():
         assert not props.HasProperty("hydroelastic", "hydroelastic_modulus")  # rigid
         assert props.GetProperty("material", "coulomb_friction").dynamic_friction() == pytest.approx(0.6)
     body = plant.get_body(plant.GetBodyIndices(model)[0])
-    # 1e-9: the file's rounded COM of the five boxes (uniform density), below the top face's centre.
+    # 1e-9: the file's rounded COM of the seven boxes (uniform density), below the top face's centre.
     np.testing.assert_allclose(body.default_com(), [0, 0.000465, -0.0015], atol=1e-9)
 
 
@@ -355,7 +355,7 @@ def test_phone_and_shell_markers():
     np.testing.assert_allclose(p, [0.055, 0.02, 0.0001], atol=1e-9)
     np.testing.assert_allclose([shape.width(), shape.depth()], [0.018, 0.018], atol=1e-9)
     np.testing.assert_allclose(rgb, [0.02, 0.02, 0.02], atol=1e-6)
-    np.testing.assert_allclose(shell["frame_top"][2], [0.15, 0.4, 0.85], atol=1e-6)
+    np.testing.assert_allclose(shell["frame_centre"][2], [0.15, 0.4, 0.85], atol=1e-6)
     for k, (x, y) in enumerate(parts.SIGHT_CENTERS):
         shape, p, rgb = phone[f"sight_dot_{k}"]
         np.testing.assert_allclose(p, [x, y, 0.0001], atol=1e-9)

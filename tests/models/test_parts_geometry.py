@@ -36,7 +36,7 @@ def test_phone_box_matches():
 
 
 def test_shell_boxes_frame_its_outline_and_holes():
-    # The shell is five boxes framing its two through-holes: a 0.5 mm grid over the top face is covered exactly
+    # The shell is seven boxes framing its two through-holes: a 0.5 mm grid over the top face is covered exactly
     # once outside the holes and not at all inside them, and every box spans the thickness below the top face.
     boxes = _collision_boxes("back_shell", "back_shell")
     hx, hy, t = parts.SHELL_SIZE[0] / 2, parts.SHELL_SIZE[1] / 2, parts.SHELL_SIZE[2]
