@@ -115,22 +115,22 @@ def _plot(report: dict, path: Path) -> None:
 
     levels = report["levels"]
     fig, ax = plt.subplots(figsize=(8, 5))
-    for c in report["controllers"]:
+    for k, c in enumerate(report["controllers"]):
         y = []
         for level in levels:
             run = report["settings"][f"all x {level:g}"]["runs"][c["label"]]
-            ok = run["status"] == "ok" and run["success"] and run["placement_error_mm"] is not None
+            ok = run["status"] == "ok" and run["final_phase"] == "done" and run["placement_error_mm"] is not None
             y.append(run["placement_error_mm"] if ok else np.nan)
         style = "-o" if c["closed_loop"] else "--s"
         ax.semilogy(levels, np.maximum(y, 1e-3), style, label=c["label"])
         failed = [lv for lv, v in zip(levels, y, strict=True) if np.isnan(v)]
         if failed:
-            ax.plot(failed, [20.0] * len(failed), "x", color=ax.lines[-1].get_color(), ms=10)
+            ax.plot(failed, [20.0 * 1.25**k] * len(failed), "x", color=ax.lines[-1].get_color(), ms=10)
     for label, bound in report["bounds_mm"].items():
         ax.axhline(bound, color="0.6", lw=0.8, ls=":")
         ax.text(levels[-1], bound, f" {label}: {bound} mm", fontsize=7, va="bottom", ha="right", color="0.4")
     ax.set_xlabel("calibration error, fraction of 10 mm + 3 deg hand-eye and 3 % intrinsics")
-    ax.set_ylabel("final placement error (mm); x at 20 mm: task failed")
+    ax.set_ylabel("placement error (mm); x at the top: task failed")
     ax.set_title("seed 000: open loop against closed loop under calibration error")
     ax.legend(fontsize=8)
     fig.tight_layout()
