@@ -24,12 +24,12 @@ from pydrake.common.schema import Transform
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.systems.framework import DiagramBuilder
 
-from eyehand.diagrams.assembly import tool_to_camera
+from eyehand.diagrams.analysis import goal_tool_pose
+from eyehand.diagrams.assembly import make_pbvs_diagram, tool_to_camera
 from eyehand.diagrams.beliefs import believed_calibration
 from eyehand.diagrams.cell import camera_mounting, cell_models, export_outputs_of, make_cell_diagram, make_simulator
 from eyehand.diagrams.perception import DEFAULT_LATENCY_S, add_perception
 from eyehand.diagrams.scenario import Scenario, load_scenario, pose
-from eyehand.systems.pbvs_pi_controller import PbvsPiController
 from eyehand.systems.point_ibvs_controller import PointIbvsController
 from eyehand.vision import parts
 from eyehand.vision.features import dot_target_points
@@ -48,37 +48,33 @@ def scaled(X_QC_visp: np.ndarray) -> np.ndarray:
     return X
 
 
-def _scenario(X_CQ_start: np.ndarray, t_max: float) -> Scenario:
-    """seed001-pbvs at 25 Hz with the tool placed so that the left camera sees the square at X_CQ_start."""
+def _scenario(X_CQ_start: np.ndarray, X_CQ_goal: np.ndarray, t_max: float) -> Scenario:
+    """seed001-pbvs at 25 Hz with the tool placed so that the left camera sees the square at X_CQ_start, the
+    square's goal X_CQ_goal as its X_CO_desired, and the PBVS gains of the free camera's law (Kp = k, Ki = 0)."""
     base = load_scenario("seed001-pbvs")
-    base = dc.replace(base, cameras=dc.replace(base.cameras, fps=FPS), t_max=t_max)
-    cell = make_cell_diagram(base)
-    plant = cell.GetSubsystemByName("plant")
-    _, X_EL, _ = camera_mounting(plant, cell.GetSubsystemByName("scene_graph"), cell_models(cell), base)
-    X_GL = tool_to_camera(cell, X_EL)
-    X_CO = RigidTransform(X_CQ_start) @ X_OQ.inverse()
-    X_WG = pose(base.X_WO) @ X_CO.inverse() @ X_GL.inverse()
-    return dc.replace(base, X_WG_start=Transform(X_WG)).validate()
+    base = dc.replace(base, cameras=dc.replace(base.cameras, fps=FPS), t_max=t_max, pbvs_kp=GAIN, pbvs_ki=0.0)
+    start = dc.replace(base, X_CO_desired=Transform(RigidTransform(X_CQ_start) @ X_OQ.inverse()))
+    return dc.replace(base, X_WG_start=Transform(goal_tool_pose(start)),
+                      X_CO_desired=Transform(RigidTransform(X_CQ_goal) @ X_OQ.inverse())).validate()
 
 
-def _diagram(scenario: Scenario, X_CQ_goal: np.ndarray, law: str, interaction: str):
+def _diagram(scenario: Scenario, law: str, interaction: str):
+    """(Diagram, prefix of its servo's exported ports, the servo): make_pbvs_diagram for PBVS; for IBVS the same
+    cell and perception with PointIbvsController on the square's dots."""
+    if law == "pbvs":
+        diagram = make_pbvs_diagram(scenario)
+        return diagram, "pbvs", diagram.GetSubsystemByName("pbvs")
     builder = DiagramBuilder()
     cell = builder.AddNamedSystem("cell", make_cell_diagram(scenario))
     rig, X_EL_believed, _ = believed_calibration(cell, scenario)
     perception = add_perception(builder, cell, scenario, calibration=rig)
-    X_GC = tool_to_camera(cell, X_EL_believed)
-    X_CO_goal = RigidTransform(X_CQ_goal) @ X_OQ.inverse()
-    period = 1.0 / scenario.cameras.fps
-    if law == "ibvs":
-        controller = builder.AddNamedSystem("servo", PointIbvsController(
-            K=rig.K_left, dist=rig.dist_left, X_GC=X_GC, num_points=len(dot_target_points()), points=SQUARE_DOTS,
-            p_OQ=dot_target_points()[list(SQUARE_DOTS)], X_CO_desired=X_CO_goal, period_s=period,
-            offset_s=2 * DEFAULT_LATENCY_S, gain=GAIN, interaction=interaction))
-        builder.Connect(perception.left_features.dots_uv_px_output_port(), controller.uv_px_input_port())
-        builder.Connect(perception.left_features.dots_visible_output_port(), controller.visible_input_port())
-    else:
-        controller = builder.AddNamedSystem("servo", PbvsPiController(
-            X_CO_desired=X_CO_goal, X_GC=X_GC, Kp=GAIN, Ki=0.0, period_s=period, offset_s=2 * DEFAULT_LATENCY_S))
+    controller = builder.AddNamedSystem("servo", PointIbvsController(
+        K=rig.K_left, dist=rig.dist_left, X_GC=tool_to_camera(cell, X_EL_believed),
+        num_points=len(dot_target_points()), points=SQUARE_DOTS, p_OQ=dot_target_points()[list(SQUARE_DOTS)],
+        X_CO_desired=pose(scenario.X_CO_desired), period_s=1.0 / scenario.cameras.fps,
+        offset_s=2 * DEFAULT_LATENCY_S, gain=GAIN, interaction=interaction))
+    builder.Connect(perception.left_features.dots_uv_px_output_port(), controller.uv_px_input_port())
+    builder.Connect(perception.left_features.dots_visible_output_port(), controller.visible_input_port())
     builder.Connect(perception.target_pose.X_CO_hat_output_port(), controller.X_CO_hat_input_port())
     builder.Connect(perception.target_pose.valid_output_port(), controller.valid_input_port())
     builder.Connect(cell.GetOutputPort("arm.X_WG"), controller.X_WG_input_port())
@@ -86,8 +82,7 @@ def _diagram(scenario: Scenario, X_CQ_goal: np.ndarray, law: str, interaction: s
     export_outputs_of(builder, cell)
     builder.ExportOutput(controller.error_output_port(), "servo.error")
     builder.ExportOutput(controller.holding_output_port(), "servo.holding")
-    diagram = builder.Build()
-    return diagram, controller
+    return builder.Build(), "servo", controller
 
 
 def servo_on_arm(X_CQ_start, X_CQ_goal, *, law: str = "ibvs", interaction: str = "current",
@@ -97,8 +92,8 @@ def servo_on_arm(X_CQ_start, X_CQ_goal, *, law: str = "ibvs", interaction: str =
     controller's, for IBVS; the true projection for PBVS), the law's error, the commanded camera twist, and the
     first sample with ||e||^2 below the threshold (the run stops there), or None. A run whose controller holds
     for ``lost_s`` (the target out of view, or the arm unable to follow) stops too."""
-    scenario = _scenario(np.asarray(X_CQ_start, float), t_max)
-    diagram, controller = _diagram(scenario, np.asarray(X_CQ_goal, float), law, interaction)
+    scenario = _scenario(np.asarray(X_CQ_start, float), np.asarray(X_CQ_goal, float), t_max)
+    diagram, prefix, controller = _diagram(scenario, law, interaction)
     simulator = make_simulator(diagram)
     context = simulator.get_mutable_context()
     cell = diagram.GetSubsystemByName("cell")
@@ -118,8 +113,8 @@ def servo_on_arm(X_CQ_start, X_CQ_goal, *, law: str = "ibvs", interaction: str =
         plant_context = plant.GetMyContextFromRoot(context)
         X_WC = plant.EvalBodyPoseInWorld(plant_context, flange) @ X_BL
         X_CQ = (X_WC.inverse() @ plant.EvalBodyPoseInWorld(plant_context, target)).GetAsMatrix4() @ X_OQ_m
-        e = diagram.GetOutputPort("servo.error").Eval(context).copy()
-        holding = diagram.GetOutputPort("servo.holding").Eval(context)[0] > 0.5
+        e = diagram.GetOutputPort(f"{prefix}.error").Eval(context).copy()
+        holding = diagram.GetOutputPort(f"{prefix}.holding").Eval(context)[0] > 0.5
         held = held + 1 if holding else 0
         if held * period >= lost_s:
             break

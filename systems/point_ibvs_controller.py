@@ -111,10 +111,6 @@ class PointIbvsController(LeafSystem):
     def holding_output_port(self):
         return self._holding_port
 
-    def desired_features(self) -> tuple[np.ndarray, np.ndarray]:
-        """(xy*, Z*): the desired normalised points (N x 2) and their depths (m)."""
-        return self._xy_desired.copy(), self._Z_desired.copy()
-
     def _slice(self, start, size):
         def calc(context, output: BasicVector):
             output.SetFromVector(context.get_discrete_state(self._state).get_value()[start:start + size])
