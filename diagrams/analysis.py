@@ -30,9 +30,9 @@ from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.multibody.tree import JacobianWrtVariable
 from pydrake.systems.framework import Diagram, DiagramBuilder
-from pydrake.systems.primitives import ConstantValueSource, ConstantVectorSource, ZeroOrderHold
+from pydrake.systems.primitives import ConstantValueSource, ConstantVectorSource
 
-from eyehand.diagrams.assembly import make_pbvs_diagram, tool_to_camera
+from eyehand.diagrams.assembly import add_camera_holds, make_pbvs_diagram, start_camera_holds, tool_to_camera
 from eyehand.diagrams.beliefs import believed_calibration
 from eyehand.diagrams.cell import (
     camera_intrinsics,
@@ -278,12 +278,9 @@ def simulate_pbvs_error(scenario: Scenario, kp: float, *, t_end: float = 3.0, of
     diagram = make_pbvs_diagram(s, exact_feedback=exact_feedback)
     simulator = make_simulator(diagram)
     context = simulator.get_mutable_context()
-    if exact_feedback:  # the holds start with the target as it is, like a camera that has been running
-        X_LO = RigidTransform(diagram.GetSubsystemByName("exact_X_LO").X_CB_output_port().Eval(
-            diagram.GetSubsystemByName("exact_X_LO").GetMyContextFromRoot(context)))
-        for k in range(1 + s.cameras.delay_frames):
-            hold = diagram.GetSubsystemByName(f"exact_hold_{k}")
-            hold.GetMyMutableContextFromRoot(context).get_mutable_abstract_state(0).set_value(X_LO)
+    if exact_feedback:
+        start_camera_holds(diagram, context, diagram.GetSubsystemByName("exact_X_LO").X_CB_output_port(),
+                           name="exact_hold", delay_frames=s.cameras.delay_frames)
     T = 1.0 / s.cameras.fps
     errors = []
     for k in range(1, int(round(t_end / T)) + 1):
@@ -361,11 +358,8 @@ def make_place_servo_diagram(scenario: Scenario, *, gain: float | None = None,
             height=c.height))
         for system in (marks, corners):
             builder.Connect(body_poses, system.body_poses_input_port())
-        held = marks.uv_px_output_port()
-        for k in range(1 + c.delay_frames):  # the capture, then the camera's delay (as make_pbvs_diagram)
-            hold = builder.AddNamedSystem(f"exact_{side}_hold_{k}", ZeroOrderHold(period, 8))
-            builder.Connect(held, hold.get_input_port())
-            held = hold.get_output_port()
+        held = add_camera_holds(builder, marks.uv_px_output_port(), name=f"exact_{side}_hold", period=period,
+                                delay_frames=c.delay_frames)
         builder.Connect(held, servo.marks_uv_px_input_port(side))
         builder.Connect(marks.visible_output_port(), servo.marks_visible_input_port(side))
         builder.Connect(corners.uv_px_output_port(), servo.phone_uv_px_input_port(side))
@@ -401,12 +395,9 @@ def simulate_place_servo_error(scenario: Scenario, gain: float, *, t_end: float 
     diagram = make_place_servo_diagram(scenario, gain=gain, X_WG_start=X_start)
     simulator = make_simulator(diagram)
     context = simulator.get_mutable_context()
-    for side in ("left", "right"):  # the holds start with the marks as they are, like a camera that has been running
-        marks = diagram.GetSubsystemByName(f"exact_{side}_marks")
-        uv = marks.uv_px_output_port().Eval(marks.GetMyContextFromRoot(context))
-        for k in range(1 + scenario.cameras.delay_frames):
-            hold = diagram.GetSubsystemByName(f"exact_{side}_hold_{k}")
-            hold.GetMyMutableContextFromRoot(context).get_mutable_discrete_state_vector().SetFromVector(uv)
+    for side in ("left", "right"):
+        start_camera_holds(diagram, context, diagram.GetSubsystemByName(f"exact_{side}_marks").uv_px_output_port(),
+                           name=f"exact_{side}_hold", delay_frames=scenario.cameras.delay_frames)
     T = 1.0 / scenario.cameras.fps
     errors = []
     for k in range(1, int(round(t_end / T)) + 1):

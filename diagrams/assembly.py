@@ -18,7 +18,7 @@ from __future__ import annotations
 from pydrake.common.value import AbstractValue
 from pydrake.geometry import Meshcat
 from pydrake.math import RigidTransform
-from pydrake.systems.framework import Diagram, DiagramBuilder
+from pydrake.systems.framework import Diagram, DiagramBuilder, PortDataType
 from pydrake.systems.primitives import ConstantValueSource, ConstantVectorSource, ZeroOrderHold
 
 from eyehand.diagrams.beliefs import believed_calibration
@@ -167,12 +167,8 @@ def make_pbvs_diagram(scenario: Scenario, *, meshcat: Meshcat | None = None, exa
         builder.Connect(cell.GetOutputPort("plant.body_poses"), truth.body_poses_input_port())
         # Sampled at the capture instants, then held back by the camera's delay (a chain of holds at the camera
         # period: each samples the one before it, as it was, one frame later).
-        held = truth.X_CB_output_port()
-        for k in range(1 + scenario.cameras.delay_frames):
-            hold = builder.AddNamedSystem(f"exact_hold_{k}",
-                                          ZeroOrderHold(period, AbstractValue.Make(RigidTransform())))
-            builder.Connect(held, hold.get_input_port())
-            held = hold.get_output_port()
+        held = add_camera_holds(builder, truth.X_CB_output_port(), name="exact_hold", period=period,
+                                delay_frames=scenario.cameras.delay_frames)
         one = builder.AddNamedSystem("exact_valid", ConstantVectorSource([1.0]))
         builder.Connect(held, controller.X_CO_hat_input_port())
         builder.Connect(one.get_output_port(), controller.valid_input_port())
@@ -224,6 +220,36 @@ def make_target_look_then_move_diagram(scenario: Scenario, *, meshcat: Meshcat |
     diagram = builder.Build()
     diagram.set_name("target_look_then_move")
     return diagram
+
+
+def add_camera_holds(builder: DiagramBuilder, port, *, name: str, period: float, delay_frames: int):
+    """``port``'s value as an exact measurement would reach a controller through the camera: sampled at the
+    captures (k T) by a zero-order hold, then held back ``delay_frames`` more frames by one hold per frame (each
+    samples the one before it, as it was, one frame later). The holds are named ``{name}_0``, ``{name}_1``, ...;
+    returns the last one's output port. (See :func:`start_camera_holds`.)"""
+    held = port
+    for k in range(1 + delay_frames):
+        if port.get_data_type() == PortDataType.kVectorValued:
+            hold = ZeroOrderHold(period, port.size())
+        else:
+            hold = ZeroOrderHold(period, port.Allocate())
+        builder.AddNamedSystem(f"{name}_{k}", hold)
+        builder.Connect(held, hold.get_input_port())
+        held = hold.get_output_port()
+    return held
+
+
+def start_camera_holds(diagram: Diagram, context, port, *, name: str, delay_frames: int) -> None:
+    """Fills the holds of :func:`add_camera_holds` with ``port``'s present value (``context`` the root context),
+    like a camera that has been running, so that the first samples are not zeros."""
+    value = port.Eval(port.get_system().GetMyContextFromRoot(context))
+    for k in range(1 + delay_frames):
+        hold = diagram.GetSubsystemByName(f"{name}_{k}")
+        hold_context = hold.GetMyMutableContextFromRoot(context)
+        if hold.get_input_port().get_data_type() == PortDataType.kVectorValued:
+            hold_context.get_mutable_discrete_state_vector().SetFromVector(value)
+        else:
+            hold_context.get_mutable_abstract_state(0).set_value(value)
 
 
 def tool_to_camera(cell: Diagram, X_BL: RigidTransform) -> RigidTransform:
