@@ -44,7 +44,8 @@ def test_one_step_reduces_the_error_and_the_twist_is_the_cameras_moved_to_the_to
     w, v_G = V_WG[:3], V_WG[3:]
     v_C = np.concatenate([R_CW @ (v_G + np.cross(w, X_WC.translation() - X_WG.translation())), R_CW @ w])
     # de/dt = L v_C = -k L L+ e with the exact depths and features (L is 8 x 6: the part of e in L's range),
-    # so the error falls: e . de/dt < 0.
+    # so the error falls: e . de/dt < 0. Here e lies almost wholly in L's range (e . L L+ e = 0.99998 |e|^2,
+    # measured), so the rate is nearly -k |e|^2; 0.4 of that still leaves room for other displacements.
     p = transform_points(X_CO.GetAsMatrix4(), P_OQ)
     L = point_interaction_matrix(p[:, :2] / p[:, 2:], p[:, 2])
     np.testing.assert_allclose(L @ v_C, -0.5 * L @ np.linalg.pinv(L) @ e, atol=1e-9)
