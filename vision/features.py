@@ -121,7 +121,7 @@ _PROFILE_STEP_PX = 0.25
 # Profiles are this far apart along a side (px): not a whole number, so that they sample every phase of the
 # staircase that point-sampled rendering makes of a slanted edge.
 _PROFILE_SPACING_PX = 1.5
-_REMAP_MAX_ROWS = 32000  # below cv2.remap's SHRT_MAX limit on the map's rows
+_MAX_PROFILES = 4000  # per side: 6 km of side, beyond any image's diagonal
 # A profile needs this contrast (signal units, grey levels) between its two levels to locate an edge.
 _MIN_CONTRAST = 60.0
 # The phone's inner level is re-read this far (px) inside the first crossing (see _crossings).
@@ -526,7 +526,6 @@ def _plane_pose(H):
 # Side k of a part joins corner k to corner k + 1: the +y, -x, -y and +x faces, by their outward normals.
 _FACE_NORMALS = np.array([[0.0, 1.0], [-1.0, 0.0], [0.0, -1.0], [1.0, 0.0]])
 _OFFSETS = np.arange(-_PROFILE_REACH_PX, _PROFILE_REACH_PX + 1e-9, _PROFILE_STEP_PX)
-_OFFSETS32 = _OFFSETS.astype(np.float32)
 
 
 def _feature_candidates(model: PartModel) -> np.ndarray:
@@ -631,13 +630,14 @@ def _quad_polygon(mask_roi: np.ndarray, origin: np.ndarray):
 
 
 @numba.njit(cache=True)
-def _profile_samples(quad, origin):
-    """The edge profiles across the 4 sides of a quadrilateral (full-resolution pixels): one every
-    _PROFILE_SPACING_PX along each side but its ends, _OFFSETS across it, outwards.
+def _profile_samples(quad, signal, origin):
+    """The edge profiles across the 4 sides of a quadrilateral (full-resolution pixels), sampled from the
+    silhouette signal of the ROI at ``origin``: one every _PROFILE_SPACING_PX along each side but its ends,
+    _OFFSETS across it, outwards.
 
     Returns the number of profiles of each side (all 0 when a side is too short to locate), each profile's base
-    point and outward normal (n, 2), and the sample positions in the ROI at ``origin``, u and v (n, m) in single
-    precision (cv2.remap's maps).
+    point and outward normal (n, 2), and the profiles (n, m) in single precision: the signal interpolated
+    bilinearly at each sample, the ROI's border replicated beyond it.
     """
     cu, cv = 0.25 * (quad[0, 0] + quad[1, 0] + quad[2, 0] + quad[3, 0]), 0.25 * (
         quad[0, 1] + quad[1, 1] + quad[2, 1] + quad[3, 1])
@@ -649,31 +649,47 @@ def _profile_samples(quad, origin):
         length = math.hypot(eu, ev)
         margin = max(_PROFILE_REACH_PX + 3.0, 0.06 * length)
         count = (length - 2 * margin) / _PROFILE_SPACING_PX
-        if not count >= 6:
-            return np.zeros(4, np.int64), np.empty((0, 2)), np.empty((0, 2)), np.empty((0, 1), np.float32), \
-                np.empty((0, 1), np.float32)
+        # (Sides longer than the image's diagonal come from degenerate outlines, which the checks refuse.)
+        if not 6 <= count <= _MAX_PROFILES:
+            return np.zeros(4, np.int64), np.empty((0, 2)), np.empty((0, 2)), np.empty((0, 1), np.float32)
         counts[k] = int(count)
         ku, kv = eu / length, ev / length
         mu, mv = au + 0.5 * eu - cu, av + 0.5 * ev - cv
         ou, ov = (kv, -ku) if mu * kv + mv * -ku >= 0 else (-kv, ku)
         sides[k] = au, av, ku, kv, ou, ov, margin + 0.5 * (length - 2 * margin - (counts[k] - 1) * _PROFILE_SPACING_PX)
-    n, m = counts.sum(), len(_OFFSETS32)
+    n, m = counts.sum(), len(_OFFSETS)
+    h, w = signal.shape
     base, normal = np.empty((n, 2)), np.empty((n, 2))
-    map_u, map_v = np.empty((n, m), np.float32), np.empty((n, m), np.float32)
+    profile = np.empty((n, m), np.float32)
     i = 0
     for k in range(4):
         au, av, ku, kv, ou, ov, start = sides[k]
-        nu, nv = np.float32(ou), np.float32(ov)
         for c in range(counts[k]):
             t = c * _PROFILE_SPACING_PX + start
             base[i] = au + t * ku, av + t * kv
             normal[i] = ou, ov
-            bu, bv = np.float32(base[i, 0] - origin[0]), np.float32(base[i, 1] - origin[1])
+            bu, bv = base[i, 0] - origin[0], base[i, 1] - origin[1]
+            u, v = bu + _OFFSETS[0] * ou, bv + _OFFSETS[0] * ov
+            du, dv = _PROFILE_STEP_PX * ou, _PROFILE_STEP_PX * ov
+            inside = 0.0 <= min(u, u + (m - 1) * du) and max(u, u + (m - 1) * du) < w - 1 and \
+                0.0 <= min(v, v + (m - 1) * dv) and max(v, v + (m - 1) * dv) < h - 1
             for j in range(m):
-                map_u[i, j] = bu + _OFFSETS32[j] * nu
-                map_v[i, j] = bv + _OFFSETS32[j] * nv
+                if inside:  # every sample's 4 neighbours in the ROI
+                    iu, iv = int(u), int(v)
+                    u0, v0, u1, v1 = iu, iv, iu + 1, iv + 1
+                else:
+                    iu, iv = int(math.floor(u)), int(math.floor(v))
+                    u0, v0 = min(max(iu, 0), w - 1), min(max(iv, 0), h - 1)
+                    u1, v1 = min(max(iu + 1, 0), w - 1), min(max(iv + 1, 0), h - 1)
+                au_, av_ = u - iu, v - iv
+                s00, s01 = np.float64(signal[v0, u0]), np.float64(signal[v0, u1])
+                s10, s11 = np.float64(signal[v1, u0]), np.float64(signal[v1, u1])
+                top = s00 + au_ * (s01 - s00)
+                profile[i, j] = top + av_ * (s10 + au_ * (s11 - s10) - top)
+                u += du
+                v += dv
             i += 1
-    return counts, base, normal, map_u, map_v
+    return counts, base, normal, profile
 
 
 @numba.njit(cache=True)
@@ -966,15 +982,9 @@ def _part_corners(img: _Image, part: _Part) -> PartFeatures:
     """Steps 3-6 of one part: the profiles across its sides sampled from its silhouette signal, their crossings
     and the undistorted edge points; then the compiled rest (:func:`_corners_from_edges`)."""
     model = part.model
-    counts, base, normal, map_u, map_v = _profile_samples(part.quad, part.origin)
+    counts, base, normal, profile = _profile_samples(part.quad, part.signal, part.origin)
     if counts[0] == 0:
-        raise FeatureError("image: a side of the part is too short to locate")
-    profile = np.empty(map_u.shape, np.float32)
-    # cv2.remap takes at most 32767 rows: a degenerate outline (a vertex far outside the image) can ask for more,
-    # and the straightness and metric checks then refuse it, so sample it in pieces.
-    for b in range(0, len(profile), _REMAP_MAX_ROWS):
-        e = b + _REMAP_MAX_ROWS
-        profile[b:e] = cv2.remap(part.signal, map_u[b:e], map_v[b:e], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        raise FeatureError("image: a side of the part is too short or too long to locate")
     candidates, half, model_xy = _model_constants(model)
     feature = img.normalized_point(float(part.feature_px[0]), float(part.feature_px[1]))
     rest = (model_xy, candidates, half, model.size[2], feature, img.camera, part.mask, part.origin, img.w, img.h)

@@ -346,19 +346,39 @@ def test_corner_visibility_matches_the_probe_rule():
     assert not features._corner_visibility(mask, origin - 300.0, corners - 300.0, W, H).any()
 
 
-def test_edge_profiles_sampled_in_pieces_give_the_same_corners(monkeypatch):
-    # cv2.remap refuses maps of 32767 rows or more, which a degenerate outline (a vertex far outside the image)
-    # once asked for in a sweep trial and raised from deep inside OpenCV. The profiles are sampled in pieces;
-    # pieces of 7 rows give the same corners as one piece, exactly.
-    import eyehand.vision.features as features
+def test_edge_profiles_are_the_signal_interpolated_bilinearly():
+    # The profiles across a quadrilateral's sides are the silhouette signal interpolated bilinearly at each
+    # sample, the ROI's border replicated beyond it: against scipy's order-1 map_coordinates (mode "nearest")
+    # at the same sample positions, to float32 rounding (1e-4 on values up to 255).
+    from scipy.ndimage import map_coordinates
 
-    image, _ = scene(eye=(0.15, 0.20, 0.42), roll_deg=8.0)
-    whole = find_features(image, K, DIST)
-    monkeypatch.setattr(features, "_REMAP_MAX_ROWS", 7)
-    pieces = find_features(image, K, DIST)
-    for name in ("shell", "phone"):
-        assert pieces[name].visible.all()
-        np.testing.assert_array_equal(pieces[name].uv_px, whole[name].uv_px)
+    signal = np.random.default_rng(3).integers(0, 256, (90, 140), dtype=np.uint8)
+    origin = np.array([200.0, 100.0])
+    # A quadrilateral whose far side runs outside the ROI (samples beyond it read the replicated border).
+    quad = np.array([[205.3, 104.1], [345.0, 112.7], [338.2, 196.4], [207.9, 186.0]])
+    counts, base, normal, profile = features._profile_samples(quad, signal, origin)
+    assert (counts >= 6).all() and profile.shape == (counts.sum(), len(features._OFFSETS))
+    u = base[:, :1] - origin[0] + features._OFFSETS * normal[:, :1]
+    v = base[:, 1:] - origin[1] + features._OFFSETS * normal[:, 1:]
+    expected = map_coordinates(signal.astype(float), [v.ravel(), u.ravel()], order=1, mode="nearest")
+    np.testing.assert_allclose(profile.ravel(), expected, rtol=0, atol=1e-4)
+    # Each profile starts inside and ends outside its side (the outward normal points away from the centre).
+    centre = quad.mean(axis=0)
+    assert (np.einsum("ij,ij->i", base - centre, normal) > 0).all()
+
+
+def test_an_outline_with_a_vertex_far_outside_the_image_is_refused_clearly():
+    # A degenerate outline (nearly parallel adjacent sides meeting far away) once asked cv2.remap for more than
+    # 32767 rows of profiles and raised from deep inside OpenCV; now a side longer than any image's diagonal is
+    # refused before sampling, with a message naming it.
+    quad = np.array([[10.0, 10.0], [9.0e4, 30.0], [300.0, 200.0], [12.0, 190.0]])
+    counts, *_ = features._profile_samples(quad, np.zeros((50, 50), np.uint8), np.zeros(2))
+    assert (counts == 0).all()
+    img = features._Image(np.zeros((240, 320, 3), np.uint8), K, DIST)
+    part = features._Part(features.SHELL, np.zeros(2), np.zeros(2), np.zeros((50, 50), np.uint8),
+                          np.zeros((50, 50), np.uint8), 100.0, quad)
+    with pytest.raises(features.FeatureError, match="too short or too long"):
+        features._part_corners(img, part)
 
 
 def test_packed_silhouette_signals_match_their_formulas():
