@@ -18,9 +18,13 @@ How (:func:`find_shell_marks`)
        window, means no marks at all (all not visible): an order that cannot be checked is not reported.
 """
 
+from __future__ import annotations
+
+import dataclasses as dc
 import itertools
 
 import cv2
+import numba
 import numpy as np
 
 from eyehand.vision import parts
@@ -44,7 +48,9 @@ def image_hsv(image: np.ndarray) -> np.ndarray:
     image = np.asarray(image)
     if image.ndim != 3 or image.shape[2] not in (3, 4) or image.dtype != np.uint8:
         raise FeatureError(f"image: expected an H x W x 3 (or 4) uint8 RGB array (got {image.dtype} {image.shape})")
-    return cv2.cvtColor(np.ascontiguousarray(image[..., :3]), cv2.COLOR_RGB2HSV)
+    # (An RGBA image is converted in place: the conversion reads its first three channels.)
+    rgb = image if image.shape[2] == 4 and image.flags.c_contiguous else np.ascontiguousarray(image[..., :3])
+    return cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV)
 
 
 def find_shell_marks(image: np.ndarray | None, *, hsv: np.ndarray | None = None) -> PartFeatures:
@@ -63,51 +69,41 @@ def find_shell_marks(image: np.ndarray | None, *, hsv: np.ndarray | None = None)
         FeatureError: the image is not an H x W x 3/4 uint8 array.
     """
     hsv = image_hsv(image) if hsv is None else hsv
-    h, s, v = hsv[..., 0], hsv[..., 1], hsv[..., 2]
-    blue = (h >= _HUE_RANGE[0]) & (h <= _HUE_RANGE[1]) & (s >= _MIN_SATURATION)
-    if not blue.any():
+    face = _top_face(hsv)
+    if face is None:
         return PartFeatures.none(4)
-    v_top = float(np.percentile(v[blue], 95))
-    top = (blue & (v >= _TOP_BRIGHTNESS * v_top)).astype(np.uint8)
-    count, labels, stats, _ = cv2.connectedComponentsWithStats(top, connectivity=8)
-    if count < 2:
-        return PartFeatures.none(4)
-    k = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
-    if stats[k, cv2.CC_STAT_AREA] < _MIN_TOP_AREA_PX:
-        return PartFeatures.none(4)
-    face = (labels == k).astype(np.uint8)
-    contours, _ = cv2.findContours(face, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
-    filled = np.zeros_like(face)
-    cv2.drawContours(filled, contours, -1, 1, thickness=cv2.FILLED)
-    holes = (filled & (1 - face)).astype(np.uint8)
-    n, hole_labels, hole_stats, _ = cv2.connectedComponentsWithStats(holes, connectivity=8)
+    y, x = face.origin
+    v = hsv[y:y + face.mask.shape[0], x:x + face.mask.shape[1], 2]
+    blue = (_classes(hsv)[0][y:y + face.mask.shape[0], x:x + face.mask.shape[1]] & _BLUE) > 0
     # The disc's expected area at the shell's apparent scale: the face's area in px per m^2 of top face.
-    px_per_m2 = stats[k, cv2.CC_STAT_AREA] / (parts.SHELL_SIZE[0] * parts.SHELL_SIZE[1])
+    px_per_m2 = face.area / (parts.SHELL_SIZE[0] * parts.SHELL_SIZE[1])
     disc_px = px_per_m2 * np.pi * (parts.SHELL_MARK_DIAMETER / 2) ** 2
     marks, window, window_area = [], None, 0
-    for i in range(1, n):
-        x0, y0, w, hh, area = hole_stats[i]
-        member = hole_labels[y0:y0 + hh, x0:x0 + w] == i
+    for i in range(1, len(face.hole_stats)):
+        x0, y0, w, hh, area = face.hole_stats[i]
+        member = face.holes[y0:y0 + hh, x0:x0 + w] == i
         is_blue = np.mean(blue[y0:y0 + hh, x0:x0 + w][member]) > 0.5
         if is_blue and _MARK_AREA_RANGE[0] * disc_px <= area <= _MARK_AREA_RANGE[1] * disc_px:
-            marks.append(_weighted_centre(v, face, x0, y0, w, hh, v_top))
-        elif not is_blue and area > window_area and np.median(v[y0:y0 + hh, x0:x0 + w][member]) < 0.4 * v_top:
-            window, window_area = _weighted_centre(v, face, x0, y0, w, hh, v_top), area
+            marks.append(_weighted_centre(v, face, x0, y0, w, hh))
+        elif not is_blue and area > window_area and np.median(v[y0:y0 + hh, x0:x0 + w][member]) < 0.4 * face.v_top:
+            window, window_area = _weighted_centre(v, face, x0, y0, w, hh), area
     if window is None or len(marks) < 3:
         return PartFeatures.none(4)
     return _order(np.array(marks), window)
 
 
-def _weighted_centre(v: np.ndarray, face: np.ndarray, x0: int, y0: int, w: int, h: int, v_top: float) -> np.ndarray:
-    """Darkness-weighted centroid of a hole, over its box grown by 2 px (rim pixels count by coverage)."""
+def _weighted_centre(v: np.ndarray, face: _TopFace, x0: int, y0: int, w: int, h: int) -> np.ndarray:
+    """Darkness-weighted centroid (image pixels) of a hole of the face, over its box grown by 2 px (rim pixels
+    count by coverage); ``v`` and the box are on the face's crop."""
     H, W = v.shape
     xa, ya, xb, yb = max(0, x0 - 2), max(0, y0 - 2), min(W, x0 + w + 2), min(H, y0 + h + 2)
     patch = v[ya:yb, xa:xb].astype(float)
-    inside = cv2.dilate(1 - face[ya:yb, xa:xb], np.ones((3, 3), np.uint8)) > 0
+    inside = cv2.dilate(1 - face.mask[ya:yb, xa:xb], np.ones((3, 3), np.uint8)) > 0
     # Pixels of the face around the hole (the top's own level) get weight 0; the hole's darkest level 1.
     level = patch[inside].min() if inside.any() else 0.0
-    weight = np.clip((v_top - patch) / max(v_top - level, 1.0), 0.0, 1.0) * inside
-    ys, xs = np.mgrid[ya:yb, xa:xb]
+    weight = np.clip((face.v_top - patch) / max(face.v_top - level, 1.0), 0.0, 1.0) * inside
+    oy, ox = face.origin
+    ys, xs = np.mgrid[oy + ya:oy + yb, ox + xa:ox + xb]
     total = weight.sum()
     return np.array([(weight * xs).sum() / total, (weight * ys).sum() / total])
 
@@ -159,18 +155,15 @@ def find_cup(image: np.ndarray | None, *, hsv: np.ndarray | None = None) -> np.n
     millimetre of the projection of its axis point 5 mm above the cup face G (``CUP_MARK_Z_G``).
     """
     hsv = image_hsv(image) if hsv is None else hsv
-    green = ((hsv[..., 0] >= 45) & (hsv[..., 0] <= 80) & (hsv[..., 1] >= 120) & (hsv[..., 2] >= 40)).astype(np.uint8)
-    count, labels, stats, centroids = cv2.connectedComponentsWithStats(green, connectivity=8)
-    if count < 2:
+    found = _largest_blob(hsv, _GREEN)
+    if found is None or found[1] < _MIN_CUP_AREA_PX:
         return None
-    k = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
-    if stats[k, cv2.CC_STAT_AREA] < _MIN_CUP_AREA_PX:
-        return None
-    return np.array(centroids[k], float)
+    return _blob_centroid(*found[0])
 
 
 # The phone's sight dots: yellow (dot 0) and magenta (dot 1), as OpenCV hue ranges (0..180).
 _SIGHT_HUES = ((18, 35), (140, 165))
+_MIN_SIGHT_SATURATION, _MIN_SIGHT_VALUE = 100, 60
 _MIN_SIGHT_AREA_PX = 12
 _MIN_SIGHT_ROUNDNESS = 0.7  # blob area over its enclosing circle's: a disc seen at 30 deg gives 0.87
 
@@ -189,17 +182,119 @@ def _memo(hsv: np.ndarray, key, compute):
     return _MEMO[1][key]
 
 
-def _top_face_holes(hsv: np.ndarray):
-    """(labels of the holes in the shell's top face (0 outside them), the face's area in px) or None."""
-    return _memo(hsv, "face", lambda: _find_top_face_holes(hsv))
+# Colour classes of :func:`_classify`, one bit each.
+_BLUE, _DOTS, _GREEN = 1, (2, 4), 8
+# The margin (px) of the top face's crop around its box: a hole's weighted centre reads 2 px around the hole.
+_FACE_PAD = 3
 
 
-def _find_top_face_holes(hsv: np.ndarray):
-    h, s, v = hsv[..., 0], hsv[..., 1], hsv[..., 2]
-    blue = (h >= _HUE_RANGE[0]) & (h <= _HUE_RANGE[1]) & (s >= _MIN_SATURATION)
-    if not blue.any():
+@numba.njit(cache=True)
+def _classify(hsv):
+    """One pass over an HSV image: the colour class bits of each pixel (blue: the shell's hue and saturation; the
+    two sight dots' hues; the bellows' green), the histogram of V over the blue pixels, and each class's box
+    (x0, y0, x1, y1), end exclusive (empty: x0 >= x1)."""
+    H, W = hsv.shape[:2]
+    codes = np.zeros((H, W), np.uint8)
+    hist = np.zeros(256, np.int64)
+    box = np.empty((4, 4), np.int64)
+    box[:, 0], box[:, 1], box[:, 2], box[:, 3] = W, H, 0, 0
+    (d0lo, d0hi), (d1lo, d1hi) = _SIGHT_HUES
+    for y in range(H):
+        for x in range(W):
+            h, s, v = hsv[y, x, 0], hsv[y, x, 1], hsv[y, x, 2]
+            c = 0
+            if _HUE_RANGE[0] <= h <= _HUE_RANGE[1] and s >= _MIN_SATURATION:
+                c |= _BLUE
+                hist[v] += 1
+            if s >= _MIN_SIGHT_SATURATION and v >= _MIN_SIGHT_VALUE:
+                if d0lo <= h <= d0hi:
+                    c |= _DOTS[0]
+                if d1lo <= h <= d1hi:
+                    c |= _DOTS[1]
+            if 45 <= h <= 80 and s >= 120 and v >= 40:
+                c |= _GREEN
+            if c:
+                codes[y, x] = c
+                for b in range(4):
+                    if c & (1 << b):
+                        box[b, 0], box[b, 1] = min(box[b, 0], x), min(box[b, 1], y)
+                        box[b, 2], box[b, 3] = max(box[b, 2], x + 1), max(box[b, 3], y + 1)
+    return codes, hist, box
+
+
+def _classes(hsv: np.ndarray):
+    """:func:`_classify` of an HSV image, once per image."""
+    return _memo(hsv, "classes", lambda: _classify(hsv))
+
+
+def _class_box(hsv: np.ndarray, bit: int, pad: int = 0):
+    """(y0, x0, y1, x1) of a class's pixels grown by ``pad`` and clipped to the image, or None if it has none."""
+    x0, y0, x1, y1 = _classes(hsv)[2][bit.bit_length() - 1]
+    if x0 >= x1:
         return None
-    top = (blue & (v >= _TOP_BRIGHTNESS * float(np.percentile(v[blue], 95)))).astype(np.uint8)
+    H, W = hsv.shape[:2]
+    return max(0, y0 - pad), max(0, x0 - pad), min(H, y1 + pad), min(W, x1 + pad)
+
+
+def _largest_blob(hsv: np.ndarray, bit: int, where: _TopFace | None = None):
+    """((ys, xs) image pixels, area) of the largest 8-connected blob of a colour class (within the holes of a
+    top face if given), or None. Blobs are labelled on the class's box (in raster order, as on the whole
+    image), so the first of equal largest blobs is the same."""
+    box = _class_box(hsv, bit)
+    if box is None:
+        return None
+    y0, x0, y1, x1 = box
+    if where is not None:  # the box's part inside the face's crop
+        fy, fx = where.origin
+        y0, x0 = max(y0, fy), max(x0, fx)
+        y1, x1 = min(y1, fy + where.holes.shape[0]), min(x1, fx + where.holes.shape[1])
+        if y0 >= y1 or x0 >= x1:
+            return None
+    mask = (_classes(hsv)[0][y0:y1, x0:x1] & bit) > 0
+    if where is not None:
+        mask &= where.holes[y0 - fy:y1 - fy, x0 - fx:x1 - fx] > 0
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=8)
+    if n < 2:
+        return None
+    j = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+    ys, xs = np.nonzero(labels == j)
+    return (ys + y0, xs + x0), int(stats[j, cv2.CC_STAT_AREA])
+
+
+def _blob_centroid(ys: np.ndarray, xs: np.ndarray) -> np.ndarray:
+    """(u, v) mean of a blob's pixels (integer sums, then one division: as OpenCV's component centroids)."""
+    return np.array([xs.mean(), ys.mean()])
+
+
+@dc.dataclass(frozen=True)
+class _TopFace:
+    """The shell's top face as seen, on a crop of the image at ``origin`` (y, x): its mask (uint8 0/1), its
+    area (px), the holes in it labelled (0 outside them) with their stats (cv2.connectedComponentsWithStats'),
+    and the bright level V of its blue (the 95th percentile)."""
+
+    origin: tuple[int, int]
+    mask: np.ndarray
+    area: float
+    holes: np.ndarray
+    hole_stats: np.ndarray
+    v_top: float
+
+
+def _top_face(hsv: np.ndarray) -> _TopFace | None:
+    """The shell's top face and its holes (once per image), or None: step 1-2 of the module docstring."""
+    return _memo(hsv, "face", lambda: _find_top_face(hsv))
+
+
+def _find_top_face(hsv: np.ndarray) -> _TopFace | None:
+    codes, hist, _ = _classes(hsv)
+    box = _class_box(hsv, _BLUE, _FACE_PAD)
+    if box is None:
+        return None
+    y0, x0, y1, x1 = box
+    # The blue pixels' V values, sorted (the same values as the image's, so the same percentile).
+    v_top = float(np.percentile(np.repeat(np.arange(256, dtype=np.uint8), hist), 95))
+    blue = (codes[y0:y1, x0:x1] & _BLUE) > 0
+    top = (blue & (hsv[y0:y1, x0:x1, 2] >= _TOP_BRIGHTNESS * v_top)).astype(np.uint8)
     count, labels, stats, _ = cv2.connectedComponentsWithStats(top, connectivity=8)
     if count < 2:
         return None
@@ -210,8 +305,9 @@ def _find_top_face_holes(hsv: np.ndarray):
     contours, _ = cv2.findContours(face, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
     filled = np.zeros_like(face)
     cv2.drawContours(filled, contours, -1, 1, thickness=cv2.FILLED)
-    _, hole_labels = cv2.connectedComponents((filled & (1 - face)).astype(np.uint8), connectivity=8)
-    return hole_labels, float(stats[k, cv2.CC_STAT_AREA])
+    _, holes, hole_stats, _ = cv2.connectedComponentsWithStats((filled & (1 - face)).astype(np.uint8),
+                                                               connectivity=8)
+    return _TopFace((y0, x0), face, float(stats[k, cv2.CC_STAT_AREA]), holes, hole_stats, v_top)
 
 
 def find_shell_holes(image: np.ndarray | None, *, hsv: np.ndarray | None = None) -> PartFeatures:
@@ -225,13 +321,13 @@ def find_shell_holes(image: np.ndarray | None, *, hsv: np.ndarray | None = None)
     views, whose cameras' x axis runs along the held (or nearly grasped) shell's -x. No such pair: none.
     """
     hsv = image_hsv(image) if hsv is None else hsv
-    found = _top_face_holes(hsv)
-    if found is None:
+    face = _top_face(hsv)
+    if face is None:
         return PartFeatures.none(2)
-    n, _, stats, centroids = cv2.connectedComponentsWithStats((found[0] > 0).astype(np.uint8), connectivity=8)
+    stats = face.hole_stats
     area = stats[1:, cv2.CC_STAT_AREA].astype(float)
     box = (stats[1:, cv2.CC_STAT_WIDTH] * stats[1:, cv2.CC_STAT_HEIGHT]).astype(float)
-    keep = np.flatnonzero((area >= 0.6 * box) & (area >= 0.25 * area.max())) if n > 1 else []
+    keep = np.flatnonzero((area >= 0.6 * box) & (area >= 0.25 * area.max())) if len(stats) > 1 else []
     best = None
     for a, b in itertools.combinations(keep, 2):
         ratio = max(area[a], area[b]) / min(area[a], area[b])
@@ -239,8 +335,14 @@ def find_shell_holes(image: np.ndarray | None, *, hsv: np.ndarray | None = None)
             best = (ratio, a, b)
     if best is None:
         return PartFeatures.none(2)
-    uv = centroids[1 + np.array(best[1:])]
+    uv = np.array([_hole_centroid(face, 1 + i) for i in best[1:]])
     return PartFeatures(uv[np.argsort(uv[:, 0])], np.ones(2, bool))
+
+
+def _hole_centroid(face: _TopFace, label: int) -> np.ndarray:
+    """The centroid (u, v) (image pixels) of a hole of the face."""
+    ys, xs = np.nonzero(face.holes == label)
+    return _blob_centroid(ys + face.origin[0], xs + face.origin[1])
 
 
 def find_sight_dots(image: np.ndarray | None, *, hsv: np.ndarray | None = None, whole: bool = True) -> PartFeatures:
@@ -257,19 +359,17 @@ def find_sight_dots(image: np.ndarray | None, *, hsv: np.ndarray | None = None, 
     """
     hsv = image_hsv(image) if hsv is None else hsv
     uv, visible = np.zeros((4, 2)), np.zeros(4, bool)
-    found = _top_face_holes(hsv)
-    if found is None:
+    face = _top_face(hsv)
+    if face is None:
         return PartFeatures(uv, visible)
-    hole_labels = found[0]
     for k in range(len(_SIGHT_HUES)):
-        centroid = _sight_dot(hsv, k, hole_labels > 0, whole=whole)
+        centroid = _sight_dot(hsv, k, face, whole=whole)
         if centroid is None:
             continue
-        hole = hole_labels[int(round(centroid[1])), int(round(centroid[0]))]
+        hole = face.holes[int(round(centroid[1])) - face.origin[0], int(round(centroid[0])) - face.origin[1]]
         if hole == 0:
             continue
-        ys, xs = np.nonzero(hole_labels == hole)
-        uv[k], uv[2 + k] = centroid, (xs.mean(), ys.mean())
+        uv[k], uv[2 + k] = centroid, _hole_centroid(face, hole)
         visible[k] = visible[2 + k] = True
     return PartFeatures(uv, visible)
 
@@ -290,27 +390,17 @@ def find_phone_dots(image: np.ndarray | None, *, hsv: np.ndarray | None = None) 
     return PartFeatures(uv, visible)
 
 
-def _sight_dot(hsv: np.ndarray, k: int, where: np.ndarray | None, *, whole: bool) -> np.ndarray | None:
-    """The centroid (px) of the largest blob of sight dot k's hue (inside ``where`` if given), or None when it
-    is smaller than _MIN_SIGHT_AREA_PX or, with ``whole``, not round."""
-    def hue_mask():
-        lo, hi = _SIGHT_HUES[k]
-        h, s, v = hsv[..., 0], hsv[..., 1], hsv[..., 2]
-        return (h >= lo) & (h <= hi) & (s >= 100) & (v >= 60)
-
-    dot = _memo(hsv, ("dot", k), hue_mask)
-    if where is not None:
-        dot = dot & where
-    n, dot_labels, dot_stats, centroids = cv2.connectedComponentsWithStats(dot.astype(np.uint8), connectivity=8)
-    if n < 2:
+def _sight_dot(hsv: np.ndarray, k: int, where: _TopFace | None, *, whole: bool) -> np.ndarray | None:
+    """The centroid (px) of the largest blob of sight dot k's hue (inside the holes of ``where`` if given), or
+    None when it is smaller than _MIN_SIGHT_AREA_PX or, with ``whole``, not round."""
+    found = _largest_blob(hsv, _DOTS[k], where)
+    if found is None:
         return None
-    j = 1 + int(np.argmax(dot_stats[1:, cv2.CC_STAT_AREA]))
-    area = dot_stats[j, cv2.CC_STAT_AREA]
-    points = np.column_stack(np.nonzero(dot_labels == j)[::-1]).astype(np.float32)
-    _, radius = cv2.minEnclosingCircle(points)
+    (ys, xs), area = found
+    _, radius = cv2.minEnclosingCircle(np.column_stack((xs, ys)).astype(np.float32))
     if area < _MIN_SIGHT_AREA_PX or (whole and area < _MIN_SIGHT_ROUNDNESS * np.pi * (radius + 0.5) ** 2):
         return None
-    return centroids[j]
+    return _blob_centroid(ys, xs)
 
 
 CUP_MARK_Z_G = -0.005  # the bellows' centre on the cup axis, in the tool frame G (m; G's +z points out of the cup)

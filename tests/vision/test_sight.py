@@ -137,3 +137,41 @@ def test_the_targets_of_one_image_share_its_face_but_never_another_images(seated
     hsv = image_hsv(seated["left"][0])
     assert find_sight_dots(None, hsv=hsv).visible.all() and not find_phone_dots(None, hsv=image_hsv(
         np.full((480, 640, 3), 200, np.uint8))).visible.any()
+
+
+def test_the_colour_classes_and_the_cropped_blobs_match_the_whole_image_formulas(seated, beside):
+    # marks classifies each pixel once (compiled) and labels blobs on their class's box only. On 2^18 seeded
+    # random HSV pixels the class bits must equal the numpy formulas exactly; on rendered views each dot's
+    # largest blob (pixels, area, centroid) and the face's bright level must equal what the whole image gives
+    # (cv2.connectedComponentsWithStats on the full mask, np.percentile over every blue pixel), bit for bit.
+    import cv2
+
+    from eyehand.vision import marks
+
+    hsv = np.random.default_rng(1).integers(0, 256, (512, 512, 3), dtype=np.uint8)
+    hsv[..., 0] %= 181
+    codes, hist, _ = marks._classify(hsv)
+    h, s, v = hsv[..., 0], hsv[..., 1], hsv[..., 2]
+    blue = (h >= 95) & (h <= 130) & (s >= 110)
+    np.testing.assert_array_equal((codes & marks._BLUE) > 0, blue)
+    for bit, (lo, hi) in zip(marks._DOTS, marks._SIGHT_HUES, strict=True):
+        np.testing.assert_array_equal((codes & bit) > 0, (h >= lo) & (h <= hi) & (s >= 100) & (v >= 60))
+    np.testing.assert_array_equal((codes & marks._GREEN) > 0, (h >= 45) & (h <= 80) & (s >= 120) & (v >= 40))
+    np.testing.assert_array_equal(hist, np.bincount(v[blue], minlength=256))
+
+    for views in (seated, beside):
+        hsv = marks.image_hsv(views["left"][0])
+        h, s, v = hsv[..., 0], hsv[..., 1], hsv[..., 2]
+        face = marks._top_face(hsv)
+        assert face.v_top == float(np.percentile(v[(h >= 95) & (h <= 130) & (s >= 110)], 95))
+        for bit, (lo, hi) in zip(marks._DOTS, marks._SIGHT_HUES, strict=True):
+            mask = ((h >= lo) & (h <= hi) & (s >= 100) & (v >= 60)).astype(np.uint8)
+            n, labels, stats, centroids = cv2.connectedComponentsWithStats(mask, connectivity=8)
+            assert n >= 2
+            j = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+            (ys, xs), area = marks._largest_blob(hsv, bit)
+            ys_full, xs_full = np.nonzero(labels == j)
+            np.testing.assert_array_equal(ys, ys_full)
+            np.testing.assert_array_equal(xs, xs_full)
+            assert area == stats[j, cv2.CC_STAT_AREA]
+            np.testing.assert_array_equal(marks._blob_centroid(ys, xs), centroids[j])
