@@ -19,7 +19,9 @@ Errors are against the exact poses of the plant: position (mm) and rotation angl
 left camera frame. Statistics are over detected parts only; ``detection_rate`` is the fraction of parts (two per
 trial; the target in its configuration) found in both images (the left one for the target). Times are medians
 over the trials (ms): ``vision_ms_per_stereo_frame`` is features in both images plus the refined stereo pose of
-both parts, ``render_ms_per_stereo_frame`` the capture of both images.
+both parts, run right after the frame's capture (as in the closed loop), ``render_ms_per_stereo_frame`` the
+capture of both images, and ``vision_ms_per_stereo_frame_warm`` the same pipeline run again at once on the same
+frame (its memory and the pipeline's code then in cache: what a loop over stored frames would measure).
 """
 
 from __future__ import annotations
@@ -169,7 +171,7 @@ def _run_configuration(scenario: Scenario, trials: int, rng: np.random.Generator
                   camera.right_image_output_port().Eval(camera_context).data, rig, corners)
     K, dist = rig.K_left, rig.dist_left
     errors = {m: [] for m in METHODS}
-    render_ms, vision_ms, features_ms = [], [], []
+    render_ms, vision_ms, features_ms, warm_ms = [], [], [], []
     found, attempts = 0, 0
     for _ in range(trials):
         for key, body in bodies.items():
@@ -189,6 +191,8 @@ def _run_configuration(scenario: Scenario, trials: int, rng: np.random.Generator
         f_L, f_R, refined, seconds = _timed_vision(left, right, rig, corners)
         features_ms.append(1e3 * seconds[0])
         vision_ms.append(1e3 * seconds[1])
+        # The same frame again at once: its memory and the pipeline's code now in cache.
+        warm_ms.append(1e3 * _timed_vision(left, right, rig, corners)[3][1])
         # The seed method's own pose (untimed: stereo_part_pose refines it and keeps only the refined pose).
         stereo = {key: (stereo_rectangle_pose(f_L[key].uv_px, f_R[key].uv_px, rig).X_LS, X)
                   for key, X in refined.items()}
@@ -214,6 +218,7 @@ def _run_configuration(scenario: Scenario, trials: int, rng: np.random.Generator
         "vision_ms_per_stereo_frame": float(np.median(vision_ms)),
         "render_ms_per_stereo_frame": float(np.median(render_ms)),
         "features_ms_per_stereo_frame": float(np.median(features_ms)),
+        "vision_ms_per_stereo_frame_warm": float(np.median(warm_ms)),
     }
     for method in METHODS:
         e = np.array(errors[method]).reshape(-1, 2)
@@ -229,11 +234,12 @@ def format_table(results: dict) -> str:
     def number(v, fmt):
         return "-" if v is None else format(v, fmt)
 
-    lines = [f"{'configuration':22s} {'trials':>6s} {'detect':>7s} {'vision ms':>9s} {'render ms':>9s}",
+    lines = [f"{'configuration':22s} {'trials':>6s} {'detect':>7s} {'vision ms':>9s} {'(warm)':>7s} {'render ms':>9s}",
              f"  {'method':20s} {'pos mm mean':>11s} {'max':>8s} {'rot deg mean':>12s} {'max':>8s}"]
     for name, row in results.items():
         lines.append(f"{name:22s} {row['trials']:6d} {row['detection_rate']:7.1%} "
-                     f"{row['vision_ms_per_stereo_frame']:9.2f} {row['render_ms_per_stereo_frame']:9.2f}")
+                     f"{row['vision_ms_per_stereo_frame']:9.2f} {row['vision_ms_per_stereo_frame_warm']:7.2f} "
+                     f"{row['render_ms_per_stereo_frame']:9.2f}")
         for method in METHODS:
             if row[f"{method}_pos_err_mm_mean"] is None:
                 continue

@@ -193,7 +193,8 @@ def test_bench_vision_writes_every_key(tmp_path, capsys):
     assert set(written) == set(CONFIGURATIONS)
     for name, row in written.items():
         assert row["trials"] == 2
-        for key in ("detection_rate", "vision_ms_per_stereo_frame", "render_ms_per_stereo_frame"):
+        for key in ("detection_rate", "vision_ms_per_stereo_frame", "vision_ms_per_stereo_frame_warm",
+                    "render_ms_per_stereo_frame"):
             assert isinstance(row[key], float), (name, key)
         for method in METHODS:
             for what in ("pos_err_mm", "rot_err_deg"):
