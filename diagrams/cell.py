@@ -161,7 +161,10 @@ def add_cell_models(plant: MultibodyPlant, scenario: Scenario) -> CellModels:
         plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("phone_body", phone), pose(scenario.X_WP))
     else:
         plant.SetDefaultFloatingBaseBodyPose(plant.GetBodyByName("phone_body", phone), pose(scenario.X_WP))
-    plant.SetDefaultFloatingBaseBodyPose(plant.GetBodyByName("back_shell", shell), pose(scenario.X_WS))
+    if scenario.shell_fixed:
+        plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("back_shell", shell), pose(scenario.X_WS))
+    else:
+        plant.SetDefaultFloatingBaseBodyPose(plant.GetBodyByName("back_shell", shell), pose(scenario.X_WS))
     target = board = None
     if scenario.X_WO is not None and scenario.target_motion is None:  # a moving target is drawn by MovingTarget
         target = parser.AddModels(url="package://eyehand/dot_target.sdf")[0]

@@ -32,6 +32,7 @@ TASKS = ("hold", "pick_place_truth", "calibrate", "look_then_move", "look_and_mo
          "target_look_then_move")
 SERVO_LAWS = ("ibvs", "pbvs_pi")  # the closed loop of task look_and_move eye-in-hand
 TARGET_TASKS = ("pbvs_track", "target_look_then_move")  # seed 001: eye-in-hand, the dot target O
+PICK_TASKS = ("pick_place_truth", "look_then_move", "look_and_move")  # the tasks that pick the shell
 SUCTION_MODES = ("force", "weld")
 MOUNTINGS = ("eye_to_hand", "eye_in_hand")
 RENDERERS = ("auto", "vtk", "gl")
@@ -170,6 +171,9 @@ class Scenario:
     )
     # The phone lies in a fixture (welded to the table at X_WP); false makes it a free body on the table.
     phone_fixed: bool = True
+    # The shell welded to the table at X_WS, for tasks that never pick it (seed 001's target tasks, calibration):
+    # the free shell resting on the compliant mat costs most of the plant's step.
+    shell_fixed: bool = False
     # Optional dot target O (seed 001) and chessboard K, welded to the table when given (m, rad).
     X_WO: Transform | None = None
     # With a target: none keeps it welded at X_WO; a motion moves it from X_WO as a hand would (see TargetMotion).
@@ -220,6 +224,8 @@ class Scenario:
         _check_choice("suction_mode", self.suction_mode, SUCTION_MODES)
         if self.task in TARGET_TASKS and (self.X_WO is None or c.mounting != "eye_in_hand"):
             raise ScenarioError(f"task: {self.task} needs the dot target (X_WO) and eye_in_hand cameras")
+        if self.shell_fixed and self.task in PICK_TASKS:
+            raise ScenarioError(f"shell_fixed: task {self.task} picks the shell, which must be free")
         if self.task in ("look_then_move", "look_and_move") + TARGET_TASKS and not c.enabled:
             raise ScenarioError(f"cameras.enabled: {self.task} needs the cameras")
         _check_choice("ibvs.interaction", self.ibvs.interaction, ("current", "desired", "mean"))

@@ -36,6 +36,8 @@ cameras:
   fps: 4.0
   # Sensor noise (grey levels of 255), so that corner detection is not noise-free.
   noise_std: 2.0
+# The shell is never picked here: welded where it lies (its contact with the mat would cost most of the step).
+shell_fixed: true
 X_WS:
   translation: [0.45, 0.06, 0.003]
 X_WP:

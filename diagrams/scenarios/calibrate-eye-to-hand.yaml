@@ -41,6 +41,8 @@ cameras:
   # Sensor noise (grey levels of 255), so that corner detection is not noise-free.
   noise_std: 2.0
 # The parts lie nearer the arm than usual, where the cameras see them beyond the board's working space.
+# The shell is never picked here: welded where it lies (its contact with the mat would cost most of the step).
+shell_fixed: true
 X_WS:
   translation: [0.25, 0.06, 0.003]
 X_WP:

@@ -19,6 +19,8 @@ cameras:
   fx: 600.0
   fy: 600.0
   fps: 20.0
+# The shell is never picked here: welded where it lies (its contact with the mat would cost most of the step).
+shell_fixed: true
 X_WS:
   translation: [0.45, 0.06, 0.003]
 X_WP:

@@ -3,6 +3,7 @@
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 from eyehand.diagrams.scenario import ScenarioError, builtin_scenarios, load_scenario, load_scenario_text
@@ -39,6 +40,7 @@ def test_builtins_load_and_validate():
         ("task: target_look_then_move", "task"),  # needs the dot target and eye-in-hand cameras
         ("servo_law: pbvs", "servo_law"),
         ("task: look_and_move\nservo_law: pbvs_pi", "servo_law"),  # the eye-in-hand place only
+        ("task: look_and_move\nshell_fixed: true", "shell_fixed"),  # a welded shell cannot be picked
     ],
 )
 def test_bad_field_is_named(text, field):
@@ -83,3 +85,20 @@ def test_cli_set_option(tmp_path):
     import cv2
 
     assert cv2.imread(str(tmp_path / "left.png")).shape == (240, 320, 3)
+
+
+def test_a_fixed_shell_is_welded_where_it_lies():
+    # seed 001's target tasks never pick the shell: shell_fixed welds it at X_WS, so the plant has no free body
+    # to step in contact with the mat; its pose in the plant is X_WS exactly.
+    from eyehand.diagrams.cell import cell_models, make_cell_diagram
+
+    free = load_scenario("seed001-pbvs", ["shell_fixed=false"])
+    for scenario, extra in ((load_scenario("seed001-pbvs"), 0), (free, 7)):
+        diagram = make_cell_diagram(scenario)
+        plant = diagram.GetSubsystemByName("plant")
+        shell = plant.GetBodyByName("back_shell", cell_models(diagram).shell)
+        assert shell.is_floating_base_body() == bool(extra)
+        context = plant.CreateDefaultContext()
+        p_WS = plant.EvalBodyPoseInWorld(context, shell).translation()
+        np.testing.assert_allclose(p_WS, scenario.X_WS.translation, atol=1e-12)
+    assert free.shell_fixed is False and load_scenario("seed001-pbvs").shell_fixed
