@@ -46,6 +46,12 @@ supervisor:
   transfer_height: 0.02
   transfer_offset: [0.0, 0.04]
   timeout: 10.0
+  # The pick servo starts at the look (no open-loop approach): under 10 mm, 3 deg and 3 % of calibration error
+  # the believed shell is some 40 mm off and 10 deg tilted, and an approach there ends with the holes out of
+  # view or behind the cup's bellows. The law's per-axis limit (ibvs.v_max in L) makes its path first close
+  # the error across the view, then descend along the camera's axis: the holes stay in both views (at 0.2 m/s
+  # they left them at some 0.22 m). The 0.35 m at 0.05 m/s take some 8.4 s.
+  servo_pick_from_look: true
 pbvs_kp: 4.0
 pbvs_ki: 4.0
 ibvs:
