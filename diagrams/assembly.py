@@ -143,7 +143,7 @@ def _add_eye_in_hand_pbvs(builder, cell, scenario, perception, rig, X_GL, period
     o = scenario.ibvs
     estimator = builder.AddNamedSystem("sight_pose", SightPoseEstimator(
         rig=rig, X_GL=X_GL, period_s=period, offset_s=DEFAULT_LATENCY_S, hover_m=o.hover_m, probe_m=o.probe_m,
-        approach_m=scenario.supervisor.approach_height))
+        approach_m=scenario.supervisor.approach_height, pick_probe_m=scenario.supervisor.pick_probe_height))
     for side, extractor in (("left", perception.left_features), ("right", perception.right_features)):
         for target in ("sight", "glimpses", "holes", "cup", "phone_dots"):
             builder.Connect(extractor.uv_px_output_port(target), estimator.uv_px_input_port(target, side))

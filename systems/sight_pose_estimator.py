@@ -24,8 +24,10 @@ SIDES = ("left", "right")
 _STATE = {"X": slice(0, 16), "X_desired": slice(16, 32), "valid": 32, "active": 33, "converged": 34, "settled": 35,
           "stage": 36, "error": slice(37, 43), "probed": 43, "probe_p0": slice(44, 50), "probe_z0": 50,
           "drop": slice(51, 54), "drop_ok": 54, "coarse_W": slice(55, 71), "coarse_desired": slice(71, 87),
-          "coarse_set": 87, "coarse_done": 88, "normal_W": slice(89, 92), "normal_set": 92}
-_SIZE = 93
+          "coarse_set": 87, "coarse_done": 88, "normal_W": slice(89, 92), "normal_set": 92, "pick_probed": 93,
+          "pick_p0": slice(94, 97), "pick_z0": 97, "pick_down": slice(98, 101), "pick_down_ok": 101}
+_SIZE = 102
+PICK_PROBE_MODE = 4  # the Supervisor's servo_enable during the pick's probe (supervisor.pick_probe_height > 0)
 _SMOOTHING = 0.2  # weight of the newest sample in the running mean of the pose error (convergence test only)
 
 
@@ -114,13 +116,17 @@ class SightPoseEstimator(LeafSystem):
 
     def __init__(self, *, rig, X_GL: RigidTransform, period_s: float, offset_s: float = 0.0,
                  hover_m: float = 0.002, probe_m: float = 0.005, approach_m: float = 0.05, settle_m: float = 1e-4,
-                 settle_rad: float = 2e-3, pick_tol_m: float = 0.001, pick_tol_rad: float = 0.0175):
+                 settle_rad: float = 2e-3, pick_tol_m: float = 0.001, pick_tol_rad: float = 0.0175,
+                 pick_probe_m: float = 0.0):
         super().__init__()
         for name, value in (("period_s", period_s), ("hover_m", hover_m), ("probe_m", probe_m),
                             ("approach_m", approach_m), ("settle_m", settle_m), ("settle_rad", settle_rad),
                             ("pick_tol_m", pick_tol_m), ("pick_tol_rad", pick_tol_rad)):
             if not value > 0:
                 raise ValueError(f"{name}: must be > 0 (got {value})")
+        if not pick_probe_m >= 0:
+            raise ValueError(f"pick_probe_m: must be >= 0 (got {pick_probe_m})")
+        self._pick_probe_m = pick_probe_m
         self.period_s = period_s
         self._rig = rig
         self._X_LR = np.asarray(rig.X_LR, float)
@@ -238,6 +244,9 @@ class SightPoseEstimator(LeafSystem):
         if mode == PROBE_MODE:
             self._probe(context, x, X_WG)
             goal = None
+        elif mode == PICK_PROBE_MODE:
+            self._pick_probe(context, x, X_WG)
+            goal = None
         elif mode == PLACE_MODE:
             goal = self._place(context, x, up_L)
         elif mode == PICK_MODE:
@@ -318,6 +327,31 @@ class SightPoseEstimator(LeafSystem):
             motion = (p[:2] - x[_STATE["probe_p0"]].reshape(2, 3)).mean(axis=0) / dz
             x[_STATE["drop"]], x[_STATE["drop_ok"]] = -motion, 1.0
 
+    def _pick_probe(self, context, x, X_WG):
+        """The tool goes straight down by pick_probe_m over the shell: the holes' triangulated motion per metre of
+        descent is the world's up as the believed rig reconstructs it; the approach point then lies along minus
+        that from the cup, where the tool's straight descent takes it."""
+        xy = {}
+        for side in SIDES:
+            h_xy, h_seen = self._normalized(context, "holes", 2, side)
+            if h_seen.all():
+                xy[side] = h_xy
+        p = None
+        if len(xy) == 2:
+            try:
+                p = triangulate_normalized(xy["left"], xy["right"], self._X_LR).mean(axis=0)
+            except StereoError:
+                p = None
+        z = X_WG[2, 3]
+        if x[_STATE["pick_probed"]] < 0.5:
+            x[_STATE["pick_probed"]], x[_STATE["pick_down_ok"]], x[_STATE["pick_z0"]] = 1.0, 0.0, z
+            x[_STATE["pick_p0"]] = p if p is not None else np.nan
+            return
+        dz = x[_STATE["pick_z0"]] - z
+        if p is not None and dz > 0.5 * self._pick_probe_m and np.isfinite(x[_STATE["pick_p0"]]).all():
+            x[_STATE["pick_down"]] = -(p - x[_STATE["pick_p0"]]) / dz
+            x[_STATE["pick_down_ok"]] = 1.0
+
     def _pick(self, context, x, up_L):
         x[_STATE["stage"]] = 0.0
         xy, seen = {}, {}
@@ -360,8 +394,12 @@ class SightPoseEstimator(LeafSystem):
         if self._shell_valid_port.Eval(context)[0] > 0.5:
             x[_STATE["normal_W"]] = R_WL @ self._X_LS_port.Eval(context).rotation().matrix()[:, 2]
             x[_STATE["normal_set"]] = 1.0
-        down_L = -(R_WL.T @ x[_STATE["normal_W"]]) if x[_STATE["normal_set"]] else self._z_G_L
         X_LS_desired = np.eye(4)
         X_LS_desired[:3, :3] = self._R_LS_grasp
-        X_LS_desired[:3, 3] = p_cup + (self._approach - CUP_MARK_Z_G) * down_L
+        if x[_STATE["pick_down_ok"]] > 0.5:  # probed: the tool's straight descent, as the pair sees it
+            X_LS_desired[:3, 3] = p_cup - CUP_MARK_Z_G * self._z_G_L + self._approach * x[_STATE["pick_down"]]
+        else:  # along the measured normal, pick_probe_m higher before the probe
+            down_L = -(R_WL.T @ x[_STATE["normal_W"]]) if x[_STATE["normal_set"]] else self._z_G_L
+            height = self._approach + (0.0 if x[_STATE["pick_probed"]] > 0.5 else self._pick_probe_m)
+            X_LS_desired[:3, 3] = p_cup + (height - CUP_MARK_Z_G) * down_L
         return X_LS, X_LS_desired, self._pick_tol, both

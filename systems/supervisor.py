@@ -53,6 +53,9 @@ class SupervisorParams:
     # the cameras keeps the shell where the exact approach would, clear of the cup: an open-loop approach off by
     # the believed pose's error can end with the cup hiding the shell's holes).
     servo_pick_from_look: bool = False
+    # servo_pick: with a height > 0 (m), the pick's servo first hovers this much higher, then a straight probe down
+    # by it (servo_enable 4) lets the servo measure the world's vertical in its own view, then the servo again.
+    pick_probe_height: float = 0.0
     servo_overtravel: float = 0.01  # after the pick's servo, descend up to this far past the expected contact (m)
     place_overtravel: float = 0.002  # after the place servo, likewise (small: the shell must not be rammed)
     probe_height: float = 0.008  # servo_place: the first servo hovers this much higher, then a straight probe down
@@ -76,6 +79,8 @@ class _State:
     z_previous: float | None = None  # the tool's height at the previous update (place descent, servo_place)
     align_step: int = 0  # servo_place: 0 servo high, 1 probe down, 2 servo at the hover
     t_probed: float | None = None  # when the probe reached its depth
+    pick_step: int = 0  # servo_pick with pick_probe_height: 0 servo high, 1 probe down, 2 servo at the approach
+    t_pick_probed: float | None = None  # when the pick's probe reached its depth
     t_sealed: float | None = None
     failure: str = ""
 
@@ -127,9 +132,12 @@ class Supervisor(LeafSystem):
     hover); release and retreat start from that contact pose. With ``params.servo_pick`` the approach, once
     the open-loop approach has reached the believed pose (the cup is then in view), is refined by a servo
     (``servo_enable`` 2; with ``servo_pick_from_look`` the servo takes over at the end of the look, with no
-    open-loop approach); the descent then runs straight down until the cup seals, and the seal and lift start
-    from that contact pose. The believed poses, wrong by the calibration error, then enter only the coarse
-    moves. The transfer ends ``transfer_offset`` (along the tool's x and y) from above the believed seat.
+    open-loop approach); with ``pick_probe_height`` > 0, once that servo converges (hovering that much higher)
+    the tool goes straight down by it under pose control (``servo_enable`` 4), stays still for ``probe_dwell``,
+    and the servo takes over again until it converges; the descent then runs straight down until the cup seals,
+    and the seal and lift start from that contact pose. The believed poses, wrong by the calibration error,
+    then enter only the coarse moves. The transfer ends ``transfer_offset`` (along the tool's x and y) from
+    above the believed seat.
     """
 
     def __init__(self, *, X_PS_seated: RigidTransform, params: SupervisorParams | None = None):
@@ -138,6 +146,8 @@ class Supervisor(LeafSystem):
         offset = np.asarray(self.params.transfer_offset, float)
         if offset.shape != (2,) or not np.isfinite(offset).all():
             raise ValueError(f"transfer_offset: expected 2 finite numbers (m) (got {self.params.transfer_offset})")
+        if not self.params.pick_probe_height >= 0:
+            raise ValueError(f"pick_probe_height: must be >= 0 (got {self.params.pick_probe_height})")
 
         self.period_s = self.params.period
         self._X_PS_seated = X_PS_seated
@@ -291,7 +301,17 @@ class Supervisor(LeafSystem):
             # First open loop to the believed approach pose (the cup comes into view), then the servo; or the
             # servo from the look on.
             new.refining = s.refining or reached or p.servo_pick_from_look
-            advance = s.refining and self._converged_port.Eval(context)[0] > 0.5
+            converged = s.refining and self._converged_port.Eval(context)[0] > 0.5
+            if p.pick_probe_height > 0 and s.pick_step == 0 and converged:  # straight down, the cameras watching
+                new.pick_step = 1
+                state.get_mutable_abstract_state(self._X_WGd_index).set_value(
+                    RigidTransform(X_WG.rotation(), X_WG.translation() - [0.0, 0.0, p.pick_probe_height]))
+            elif s.pick_step == 1:
+                if s.t_pick_probed is None and err_m < p.align_tol:
+                    new.t_pick_probed = t
+                if s.t_pick_probed is not None and t - s.t_pick_probed >= p.probe_dwell:
+                    new.pick_step = 2
+            advance = converged and (p.pick_probe_height == 0 or s.pick_step == 2)
         elif s.phase == ALIGN and p.servo_place:
             converged = self._converged_port.Eval(context)[0] > 0.5
             if s.align_step == 0 and converged:  # then straight down by probe_height, the cameras watching
@@ -354,7 +374,7 @@ class Supervisor(LeafSystem):
         if p.servo_place and phase == ALIGN:
             output.SetFromVector([3.0 if self._state(context).align_step == 1 else 1.0])
         elif p.servo_pick and phase == APPROACH and self._state(context).refining:
-            output.SetFromVector([2.0])
+            output.SetFromVector([4.0 if self._state(context).pick_step == 1 else 2.0])
         else:
             output.SetFromVector([0.0])
 

@@ -118,3 +118,40 @@ def test_the_pick_servo_can_start_at_the_look():
     _apply(simulator, 0.125)
     assert supervisor.servo_enable_output_port().Eval(context)[0] == 2.0
     assert supervisor.phase(context) == "approach"
+
+
+def test_the_pick_probe_goes_straight_down_between_two_servos():
+    # pick_probe_height: the first converged servo is followed by a straight probe down by that height under
+    # pose control (servo_enable 4, no twist), a dwell there, and the servo again; only its convergence ends
+    # the approach (exact: the probe's target is the tool's pose less the height, nothing simulated between).
+    from pydrake.systems.analysis import Simulator
+
+    params = SupervisorParams(servo_pick=True, servo_pick_from_look=True, pick_probe_height=0.02)
+    supervisor = Supervisor(X_PS_seated=X_PS, params=params)
+    simulator = Simulator(supervisor)
+    context = simulator.get_mutable_context()
+    X_WG_high = RigidTransform([0.45, 0.06, 0.073])
+    supervisor.X_WG_input_port().FixValue(context, X_WG_high)
+    supervisor.X_WS_input_port().FixValue(context, X_WS)
+    supervisor.X_WP_input_port().FixValue(context, X_WP)
+    supervisor.suction_status_input_port().FixValue(context, np.array([0, 0, 0, 0, -1], float))
+    supervisor.servo_converged_input_port().FixValue(context, [0.0])
+    simulator.Initialize()
+    _apply(simulator, 0.125)
+    assert supervisor.servo_enable_output_port().Eval(context)[0] == 2.0
+    supervisor.servo_converged_input_port().FixValue(context, [1.0])  # the servo at the higher hover
+    _apply(simulator, 0.135)
+    assert supervisor.servo_enable_output_port().Eval(context)[0] == 4.0
+    assert supervisor.twist_active_output_port().Eval(context)[0] == 0.0
+    X_WG_low = RigidTransform(X_WG_high.translation() - [0, 0, 0.02])
+    np.testing.assert_allclose(supervisor.X_WG_command_output_port().Eval(context).translation(),
+                               X_WG_low.translation(), atol=1e-12)
+    supervisor.servo_converged_input_port().FixValue(context, [0.0])  # the servo is off in the probe
+    supervisor.X_WG_input_port().FixValue(context, X_WG_low)  # the tool got there, then dwells
+    _apply(simulator, 0.145 + params.probe_dwell)
+    assert supervisor.servo_enable_output_port().Eval(context)[0] == 2.0 and supervisor.phase(context) == "approach"
+    supervisor.servo_converged_input_port().FixValue(context, [1.0])
+    _apply(simulator, 0.155 + params.probe_dwell)
+    assert supervisor.phase(context) == "descend"
+    with pytest.raises(ValueError, match="pick_probe_height"):
+        Supervisor(X_PS_seated=X_PS, params=SupervisorParams(pick_probe_height=-0.01))
