@@ -1,5 +1,5 @@
 """SightPoseEstimator on fixed inputs: the place error from triangulated dots and rims, and the probe that
-measures the vertical instead of believing the hand-eye rotation."""
+measures the vertical instead of believing the hand-eye rotation, in the place and in the pick."""
 
 import numpy as np
 from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
@@ -121,3 +121,49 @@ def test_the_coarse_stage_takes_the_dots_beside_the_shell_and_keeps_them_in_the_
         estimator.visible_input_port("phone_dots", side).FixValue(context, np.zeros(2))
     np.testing.assert_allclose(_step(estimator, simulator, context, 1.0), e, atol=1e-12)
     assert estimator.converged_output_port().Eval(context)[0] == 0  # a coarse goal never counts as converged
+
+
+def test_the_pick_probe_measures_the_descent_that_the_believed_cup_axis_gets_wrong():
+    # The pick: the shell flat on the table, the tool right over its centre, 75 mm up (the approach height plus
+    # the probe); the controller believes the cameras turned 2 deg about L's y (the shell's origin off its holes
+    # then stays where it is: y is kept). Before the probe the approach point lies along the believed cup axis:
+    # its 75 mm lever (the approach, the probe and the bellows 5 mm behind the face) reads as 75 mm x 2 sin(1 deg)
+    # = 2.6 mm of error. The probe, straight down by 20 mm, measures the descent as the pair sees it; at the
+    # approach height only the bellows' 5 mm along the believed axis remain: 0.17 mm. (2 um: rounding.)
+    from eyehand.vision.marks import CUP_MARK_Z_G
+
+    approach, probe = 0.05, 0.02
+    X_GL_turned = X_GL @ RigidTransform(RotationMatrix.MakeYRotation(np.radians(2.0)), [0, 0, 0])
+    estimator = SightPoseEstimator(rig=RIG, X_GL=X_GL_turned, period_s=0.05, approach_m=approach,
+                                   pick_probe_m=probe)
+    simulator = Simulator(estimator)
+    context = simulator.get_mutable_context()
+    X_WS = RigidTransform(RotationMatrix.MakeZRotation(np.radians(8.0)), [0.45, 0.06, THICK])
+    holes_W = transform_points(X_WS.GetAsMatrix4(), parts.sight_centers())
+    estimator.X_LS_hat_input_port().FixValue(context, RigidTransform())
+    estimator.shell_valid_input_port().FixValue(context, [0.0])  # no outline: the believed cup axis
+
+    def show(height):
+        X_WG = RigidTransform((X_WS @ X_SG_GRASP).rotation(), X_WS.translation() + [0, 0, height])
+        for side, X_LC in (("left", np.eye(4)), ("right", X_LR)):
+            X_CW = np.linalg.inv(X_WG.GetAsMatrix4() @ X_GL.GetAsMatrix4() @ X_LC)
+            p_C = transform_points(X_CW, np.vstack([(X_WG @ [0, 0, CUP_MARK_Z_G])[None], holes_W]))
+            uv = ((p_C / p_C[:, 2:]) @ K.T)[:, :2]
+            for target, points in (("cup", uv[:1]), ("holes", uv[1:])):
+                estimator.uv_px_input_port(target, side).FixValue(context, points.ravel())
+                estimator.visible_input_port(target, side).FixValue(context, np.ones(len(points)))
+            for target, rows in (("sight", 4), ("glimpses", 4), ("phone_dots", 2)):  # none seen
+                estimator.uv_px_input_port(target, side).FixValue(context, np.zeros(2 * rows))
+                estimator.visible_input_port(target, side).FixValue(context, np.zeros(rows))
+        estimator.X_WG_input_port().FixValue(context, X_WG)
+
+    show(approach + probe)
+    e = _step(estimator, simulator, context, 2.0)
+    assert estimator.valid_output_port().Eval(context)[0] == 1
+    assert abs(np.linalg.norm(e[:3]) - (approach + probe - CUP_MARK_Z_G) * 2 * np.sin(np.radians(1.0))) < 2e-6
+    _step(estimator, simulator, context, 4.0)  # the probe: sampled at its start and its end, the law off
+    assert estimator.active_output_port().Eval(context)[0] == 0
+    show(approach)
+    _step(estimator, simulator, context, 4.0)
+    e = _step(estimator, simulator, context, 2.0)
+    assert abs(np.linalg.norm(e[:3]) - (-CUP_MARK_Z_G) * 2 * np.sin(np.radians(1.0))) < 2e-6
