@@ -238,6 +238,9 @@ class Scenario:
                 if isinstance(value, list):
                     if len(value) != 2 or not all(math.isfinite(v) for v in value):
                         raise ScenarioError(f"{group}.{f.name}: expected 2 finite numbers (got {value})")
+                elif f.name in _MAY_BE_ZERO:
+                    if not (math.isfinite(value) and value >= 0):
+                        raise ScenarioError(f"{group}.{f.name}: must be >= 0 (got {value})")
                 elif not isinstance(value, bool):
                     _check_positive(f"{group}.{f.name}", value)
         if self.target_motion is not None:
@@ -319,6 +322,9 @@ def _check_target_motion(scenario: Scenario) -> None:
 def _check_choice(path, value, choices):
     if value not in choices:
         raise ScenarioError(f"{path}: must be one of {', '.join(choices)} (got {value!r})")
+
+
+_MAY_BE_ZERO = ("pick_probe_height",)  # fields of the suction, inner_loop and supervisor groups where 0 means "none"
 
 
 def _check_positive(path, value):

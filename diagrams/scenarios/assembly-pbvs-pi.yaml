@@ -11,6 +11,8 @@ X_WA:
   translation: [0.45, -0.55, 0.0]
   rotation: !Rpy { deg: [0, 0, 90] }
 task: look_and_move
+# The pick from the look and its probe take some 10 s, the whole task some 21 s.
+t_max: 30.0
 servo_law: pbvs_pi
 suction_mode: force
 plant_time_step: 0.001

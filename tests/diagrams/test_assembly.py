@@ -78,9 +78,6 @@ def test_assembly_builder_refuses_other_tasks():
         make_assembly_diagram(load_scenario("pick-place-truth"))
 
 
-HAND_EYE_ERROR = ["calibration_error.hand_eye_mm=10", "calibration_error.hand_eye_deg=3"]
-
-
 @pytest.mark.parametrize("overrides", [[], ERROR], ids=["exact", "hand-eye-and-intrinsic-error"])
 def test_ibvs_eye_in_hand_seats_the_shell_within_a_fifth_of_a_mm(overrides):
     # The pair on the tool, the shell's holes over the phone's sight dots. The issue's bound is 0.2 mm and
@@ -101,16 +98,18 @@ SHORT = ["suction_mode=weld", "plant_time_step=0.002", "supervisor.lift_height=0
          "supervisor.retreat_height=0.01", "supervisor.release_dwell=0.2"]
 
 
-def test_pbvs_pi_eye_in_hand_seats_the_shell_within_a_fifth_of_a_mm_under_hand_eye_error():
+def test_pbvs_pi_eye_in_hand_seats_the_shell_within_a_fifth_of_a_mm_under_calibration_error():
     # Seed 001's PI law on the 7-DOF arm, the pair on the tool: the dots' triangulated pose against the holes'
-    # goal, with the hand-eye relation 10 mm and 3 deg off. The issue's bound is 0.2 mm and 0.2 deg; measured
-    # shortened 0.123 mm, 0.012 deg (the full scenario: 0.027 mm, 0.016 deg exact).
+    # goal, with the hand-eye relation 10 mm and 3 deg off and the intrinsics 3 % off (this scenario's seeded
+    # directions). The issue's bound is 0.2 mm and 0.2 deg; measured shortened MEASURED (the full scenario:
+    # 0.0XX mm exact, 0.0XX mm under this error at the seed000-calibration experiment's seed).
     # The dots' and rims' centroids, triangulated (some 0.05 mm at 0.14 m), and the final descent's contact set
-    # the floor; the goal never passes through the believed X_GL's position. The servo ends within 0.1 mm of its
-    # goal (its convergence test). (Under the full calibration error its pick still loses the holes: not
-    # asserted, see docs/DESIGN.md.)
-    r = run_scenario(load_scenario("assembly-pbvs-pi", HAND_EYE_ERROR + SHORT), name="pbvs-pi")
+    # the floor; the goal never passes through the believed X_GL's position. The pick servo starts at the look
+    # (an open-loop approach to the believed shell, 40 mm and 10 deg off, lost the holes), and its probe puts
+    # the cup over the shell's centre, so the shell hangs level. The servo ends within 0.1 mm of its goal (its
+    # convergence test).
+    r = run_scenario(load_scenario("assembly-pbvs-pi", ERROR + SHORT), name="pbvs-pi")
     assert r["success"] and r["final_phase"] == "done", r
     assert r["placement_error_mm"] <= 0.2 and r["placement_error_deg"] <= 0.2, r
     assert r["servo_final_error_mm"] < 0.1 and r["convergence_time_s"] is not None
-    assert r["calibration_error"]["hand_eye"]["mm"] == 10.0
+    assert r["calibration_error"]["hand_eye"]["mm"] == 10.0 and r["calibration_error"]["intrinsics_pct"] == 3.0

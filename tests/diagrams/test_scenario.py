@@ -39,6 +39,7 @@ def test_builtins_load_and_validate():
         ("task: target_look_then_move", "task"),  # needs the dot target and eye-in-hand cameras
         ("servo_law: pbvs", "servo_law"),
         ("task: look_and_move\nservo_law: pbvs_pi", "servo_law"),  # the eye-in-hand place only
+        ("supervisor: {pick_probe_height: -0.01}", "supervisor.pick_probe_height"),  # 0 (none) is allowed
     ],
 )
 def test_bad_field_is_named(text, field):
