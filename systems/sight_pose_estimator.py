@@ -105,7 +105,13 @@ class SightPoseEstimator(LeafSystem):
       rays meet the shell's top face (the table's plane plus the shell's thickness) as the arm and the believed
       X_GL place it: a coarse stage, some mm off under the hand-eye error, that never counts as converged;
       the triangulated holes take over once both cameras see them. Where neither camera sees both holes, the
-      shell's outline pose gives its centre and x (z the believed vertical).
+      shell's outline pose gives its centre and x (z the believed vertical). With ``pick_probe_m`` > 0 the goal
+      lies that much higher until the pick's probe.
+    - pick probe (4): the Supervisor moves the tool straight down by ``pick_probe_m``; the holes' triangulated
+      motion over it is the tool's descent as the believed rig reconstructs it (per metre), and the pick's goal
+      then lies ``approach_m`` along it from the cup's face (the outline normal is a plane fit in the same
+      reconstruction, which an intrinsic error shears differently: 3.6 deg off, 5.5 mm at the shell under
+      3 %).
 
     ``valid`` is 1 when the features needed were seen by both cameras and triangulated; ``active`` is 1 in
     place and pick (the controller's switch). ``converged`` is 1 once, for SETTLE_SAMPLES samples in a row,
