@@ -50,10 +50,10 @@ supervisor:
   # The pick servo from the look takes some 8 s (below), its probe and second servo 1.5 s more.
   timeout: 12.0
   # The pick servo starts at the look (no open-loop approach): under 10 mm, 3 deg and 3 % of calibration error
-  # the believed shell is some 40 mm off and 10 deg tilted, and an approach there ends with the holes out of
-  # view or behind the cup's bellows. The law's per-axis limit (ibvs.v_max in L) makes its path first close
-  # the error across the view, then descend along the camera's axis: the holes stay in both views (at 0.2 m/s
-  # they left them at some 0.22 m). The 0.35 m at 0.05 m/s take some 8.4 s.
+  # the believed shell is some 40 mm off and 10 deg tilted, and an approach there ended with the holes out of
+  # view. The law's per-axis limit (ibvs.v_max in L) makes its path first close the error across the view,
+  # then descend along the camera's axis: the holes stay in both views (at 0.2 m/s they left them at some
+  # 0.22 m). The 0.33 m at 0.05 m/s take some 8 s.
   servo_pick_from_look: true
   # The pick's probe: the servo hovers 20 mm higher, the tool goes straight down by that, and the holes' motion
   # is the tool's descent as the pair sees it; the approach point then lies along it, not along the shell's
