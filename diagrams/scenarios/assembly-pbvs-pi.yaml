@@ -12,7 +12,7 @@ X_WA:
   rotation: !Rpy { deg: [0, 0, 90] }
 task: look_and_move
 # The pick from the look and its probe take some 10 s, the whole task some 21 s.
-t_max: 30.0
+t_max: 35.0
 servo_law: pbvs_pi
 suction_mode: force
 plant_time_step: 0.001
@@ -47,8 +47,9 @@ supervisor:
   # dot, seen at some 30 deg, shows in part only below some 13 mm: the pose needs each dot in both cameras).
   transfer_height: 0.02
   transfer_offset: [0.0, 0.04]
-  # The pick servo from the look takes some 8 s (below), its probe and second servo 1.5 s more.
-  timeout: 12.0
+  # The pick servo from the look takes some 8 s (below), its probe and second servo 1.5 s more: the approach
+  # phase ends at 9.4-10.3 s in the runs measured.
+  timeout: 15.0
   # The pick servo starts at the look (no open-loop approach): under 10 mm, 3 deg and 3 % of calibration error
   # the believed shell is some 40 mm off and 10 deg tilted, and an approach there ended with the holes out of
   # view. The law's per-axis limit (ibvs.v_max in L) makes its path first close the error across the view,
