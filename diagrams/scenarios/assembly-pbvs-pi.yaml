@@ -11,6 +11,8 @@ X_WA:
   translation: [0.45, -0.55, 0.0]
   rotation: !Rpy { deg: [0, 0, 90] }
 task: look_and_move
+# The pick from the look and its probe take some 10 s, the whole task some 21 s.
+t_max: 35.0
 servo_law: pbvs_pi
 suction_mode: force
 plant_time_step: 0.001
@@ -45,7 +47,20 @@ supervisor:
   # dot, seen at some 30 deg, shows in part only below some 13 mm: the pose needs each dot in both cameras).
   transfer_height: 0.02
   transfer_offset: [0.0, 0.04]
-  timeout: 10.0
+  # The pick servo from the look takes some 8 s (below), its probe and second servo 1.5 s more: the approach
+  # phase ends at 9.4-10.3 s in the runs measured.
+  timeout: 15.0
+  # The pick servo starts at the look (no open-loop approach): under 10 mm, 3 deg and 3 % of calibration error
+  # the believed shell is some 40 mm off and 10 deg tilted, and an approach there ended with the holes out of
+  # view. The law's per-axis limit (ibvs.v_max in L) makes its path first close the error across the view,
+  # then descend along the camera's axis: the holes stay in both views (at 0.2 m/s they left them at some
+  # 0.22 m). The 0.33 m at 0.05 m/s take some 8 s.
+  servo_pick_from_look: true
+  # The pick's probe: the servo hovers 20 mm higher, the tool goes straight down by that, and the holes' motion
+  # is the tool's descent as the pair sees it; the approach point then lies along it, not along the shell's
+  # outline normal (3.6 deg off under 3 % intrinsic error: the cup 5.5 mm off the shell's centre, the shell
+  # hanging 0.9 deg tilted on it).
+  pick_probe_height: 0.02
 pbvs_kp: 4.0
 pbvs_ki: 4.0
 ibvs:

@@ -41,6 +41,7 @@ def test_builtins_load_and_validate():
         ("servo_law: pbvs", "servo_law"),
         ("task: look_and_move\nservo_law: pbvs_pi", "servo_law"),  # the eye-in-hand place only
         ("task: look_and_move\nshell_fixed: true", "shell_fixed"),  # a welded shell cannot be picked
+        ("supervisor: {pick_probe_height: -0.01}", "supervisor.pick_probe_height"),  # 0 (none) is allowed
     ],
 )
 def test_bad_field_is_named(text, field):
