@@ -22,6 +22,10 @@ X_WG_start:
   rotation: !Rpy { deg: [180, 0, 180] }
 cameras:
   mounting: eye_in_hand
+  # VTK, not "auto": under RenderEngineGl (with a display, or --set cameras.renderer=gl) the pick's servo from
+  # the look stops at some 0.23 m, the bellows hiding a hole from the left camera, on a coarse goal that never
+  # counts as converged, and the approach times out (not solved; every figure here is VTK's).
+  renderer: vtk
   # The rig of assembly-ibvs-eye-in-hand (the same cup, flange and shell): on a bracket 60 mm above the flange
   # face and 60 mm off the cup axis, pitched 19 deg back, the cameras 70 mm apart over the shell's two holes.
   X_parent_rig:
