@@ -229,6 +229,22 @@ class Supervisor(LeafSystem):
         # Hold still until the first periodic update: the pose estimates may not be ready at initialisation.
         state.get_mutable_abstract_state(self._X_WGd_index).set_value(RigidTransform(self._X_WG_port.Eval(context)))
 
+    def _probe(self, state, X_WG, err_m, t, step, t_probed, height, converged):
+        """A probe between two servos, step after step: 0 the servo, which once converged sends the tool
+        straight down by ``height`` (the cameras watching); 1 the probe, done ``probe_dwell`` after the tool
+        got there; 2 the servo again. Returns the next (step, time the probe's depth was reached)."""
+        p = self.params
+        if step == 0 and converged:
+            state.get_mutable_abstract_state(self._X_WGd_index).set_value(
+                RigidTransform(X_WG.rotation(), X_WG.translation() - [0.0, 0.0, height]))
+            return 1, t_probed
+        if step == 1:
+            if t_probed is None and err_m < p.align_tol:
+                t_probed = t
+            if t_probed is not None and t - t_probed >= p.probe_dwell:
+                return 2, t_probed
+        return step, t_probed
+
     def _target(self, context, s: _State) -> RigidTransform:
         """The tool pose commanded in the phase of ``s``."""
         p = self.params
@@ -302,27 +318,14 @@ class Supervisor(LeafSystem):
             # servo from the look on.
             new.refining = s.refining or reached or p.servo_pick_from_look
             converged = s.refining and self._converged_port.Eval(context)[0] > 0.5
-            if p.pick_probe_height > 0 and s.pick_step == 0 and converged:  # straight down, the cameras watching
-                new.pick_step = 1
-                state.get_mutable_abstract_state(self._X_WGd_index).set_value(
-                    RigidTransform(X_WG.rotation(), X_WG.translation() - [0.0, 0.0, p.pick_probe_height]))
-            elif s.pick_step == 1:
-                if s.t_pick_probed is None and err_m < p.align_tol:
-                    new.t_pick_probed = t
-                if s.t_pick_probed is not None and t - s.t_pick_probed >= p.probe_dwell:
-                    new.pick_step = 2
+            if p.pick_probe_height > 0:
+                new.pick_step, new.t_pick_probed = self._probe(
+                    state, X_WG, err_m, t, s.pick_step, s.t_pick_probed, p.pick_probe_height, converged)
             advance = converged and (p.pick_probe_height == 0 or s.pick_step == 2)
         elif s.phase == ALIGN and p.servo_place:
             converged = self._converged_port.Eval(context)[0] > 0.5
-            if s.align_step == 0 and converged:  # then straight down by probe_height, the cameras watching
-                new.align_step = 1
-                state.get_mutable_abstract_state(self._X_WGd_index).set_value(
-                    RigidTransform(X_WG.rotation(), X_WG.translation() - [0.0, 0.0, p.probe_height]))
-            elif s.align_step == 1:
-                if s.t_probed is None and err_m < p.align_tol:
-                    new.t_probed = t
-                if s.t_probed is not None and t - s.t_probed >= p.probe_dwell:
-                    new.align_step = 2
+            new.align_step, new.t_probed = self._probe(
+                state, X_WG, err_m, t, s.align_step, s.t_probed, p.probe_height, converged)
             advance = s.align_step == 2 and converged
         elif s.phase == PLACE and p.servo_place:
             # Seated: the descent has stalled on contact, below the servo's hover.

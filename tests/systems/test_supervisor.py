@@ -13,18 +13,21 @@ X_WS = RigidTransform([0.45, 0.06, 0.003])
 X_WP = RigidTransform([0.45, -0.07, 0.007])
 
 
-def _fixture(status=(0, 0, 0, 0, -1)):
-    """A standalone Supervisor with fixed inputs, run by its own Simulator (its events as in a Diagram)."""
+def _fixture(status=(0, 0, 0, 0, -1), params=None, X_WG0=None, converged=None):
+    """A standalone Supervisor with fixed inputs (the servo's convergence too, when given), run by its own
+    Simulator (its events as in a Diagram)."""
     from pydrake.systems.analysis import Simulator
 
-    supervisor = Supervisor(X_PS_seated=X_PS, params=SupervisorParams())
+    supervisor = Supervisor(X_PS_seated=X_PS, params=params or SupervisorParams())
     simulator = Simulator(supervisor)
     context = simulator.get_mutable_context()
-    X_WG0 = RigidTransform([0.3, 0.25, 0.25])
+    X_WG0 = X_WG0 or RigidTransform([0.3, 0.25, 0.25])
     supervisor.X_WG_input_port().FixValue(context, X_WG0)
     supervisor.X_WS_input_port().FixValue(context, X_WS)
     supervisor.X_WP_input_port().FixValue(context, X_WP)
     supervisor.suction_status_input_port().FixValue(context, np.array(status, float))
+    if converged is not None:
+        supervisor.servo_converged_input_port().FixValue(context, [converged])
     simulator.Initialize()
     return supervisor, simulator, X_WG0
 
@@ -124,19 +127,10 @@ def test_the_pick_probe_goes_straight_down_between_two_servos():
     # pick_probe_height: the first converged servo is followed by a straight probe down by that height under
     # pose control (servo_enable 4, no twist), a dwell there, and the servo again; only its convergence ends
     # the approach (exact: the probe's target is the tool's pose less the height, nothing simulated between).
-    from pydrake.systems.analysis import Simulator
-
     params = SupervisorParams(servo_pick=True, servo_pick_from_look=True, pick_probe_height=0.02)
-    supervisor = Supervisor(X_PS_seated=X_PS, params=params)
-    simulator = Simulator(supervisor)
+    supervisor, simulator, X_WG_high = _fixture(params=params, X_WG0=RigidTransform([0.45, 0.06, 0.073]),
+                                                converged=0.0)
     context = simulator.get_mutable_context()
-    X_WG_high = RigidTransform([0.45, 0.06, 0.073])
-    supervisor.X_WG_input_port().FixValue(context, X_WG_high)
-    supervisor.X_WS_input_port().FixValue(context, X_WS)
-    supervisor.X_WP_input_port().FixValue(context, X_WP)
-    supervisor.suction_status_input_port().FixValue(context, np.array([0, 0, 0, 0, -1], float))
-    supervisor.servo_converged_input_port().FixValue(context, [0.0])
-    simulator.Initialize()
     _apply(simulator, 0.125)
     assert supervisor.servo_enable_output_port().Eval(context)[0] == 2.0
     supervisor.servo_converged_input_port().FixValue(context, [1.0])  # the servo at the higher hover
