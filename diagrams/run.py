@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from eyehand.diagrams.assembly import make_task_diagram
-from eyehand.diagrams.cell import cell_models, cell_of, choose_renderer, make_simulator, target_pose
+from eyehand.diagrams.cell import cell_models, cell_of, choose_renderer, make_cell_diagram, make_simulator, target_pose
 from eyehand.diagrams.scenario import TARGET_TASKS, Scenario, pose
 from eyehand.systems.supervisor import LIFT, PHASES, PLACE
 from eyehand.vision.parts import X_PS_SEATED
@@ -48,14 +48,17 @@ def run_scenario(scenario: Scenario, *, name: str = "", out: Path | None = None,
                  progress: bool = False) -> dict:
     """Simulates ``scenario`` until its task ends (done or failed) or ``t_max``; returns the report.
 
-    With ``out`` it also writes report.json, plots.png and, when ``meshcat`` is given, replay.html there.
+    With ``out`` it also writes report.json, plots.png and, when ``meshcat`` is given, replay.html there: the
+    run's plant positions, recorded every RECORD_PERIOD, drawn afterwards by a cell of its own
+    (:func:`_write_replay`). The simulated diagram has no visualizer: its publish events would end the
+    integrator's steps of the continuous inner loop at other times and change the run's numbers.
     A scenario with task "calibrate" runs the calibration procedure instead (see calibration_run).
     """
     if scenario.task == "calibrate":
         from eyehand.diagrams.calibration_run import run_calibration
 
         return run_calibration(scenario, name=name, out=out)
-    diagram = make_task_diagram(scenario, meshcat=meshcat)
+    diagram = make_task_diagram(scenario)
     simulator = make_simulator(diagram)
     context = simulator.get_mutable_context()
     cell = cell_of(diagram)
@@ -66,10 +69,7 @@ def run_scenario(scenario: Scenario, *, name: str = "", out: Path | None = None,
     phone = plant.GetBodyByName("phone_body", models.phone)
     cup_G = plant.GetFrameByName("G", models.cup)
     supervisor = cell.GetSubsystemByName("supervisor") if cell.HasSubsystemNamed("supervisor") else None
-    visualizer = None
-    if meshcat is not None:
-        visualizer = cell.GetSubsystemByName("meshcat_visualizer(visualizer)")
-        visualizer.StartRecording(False)
+    frames = [] if meshcat is not None else None  # (t, the plant's positions) for the replay
 
     rows, X_GS_sealed, max_slip = [], None, 0.0
     within_since = None
@@ -93,6 +93,8 @@ def run_scenario(scenario: Scenario, *, name: str = "", out: Path | None = None,
                 X_GS_sealed = X_GS
             max_slip = max(max_slip, 1e3 * float(np.linalg.norm(X_GS[:3, 3] - X_GS_sealed[:3, 3])))
         rows.append([t, X_WS[2, 3], status[2], status[0], status[1], *X_WG[:3, 3]])
+        if frames is not None:
+            frames.append((t, plant.GetPositions(plant_context).copy()))
         if servo_port is not None and phase == "align":
             servo_error.append(float(max(servo_port.Eval(context))))
         if pose_port is not None and phase == "align":
@@ -159,11 +161,28 @@ def run_scenario(scenario: Scenario, *, name: str = "", out: Path | None = None,
         out.mkdir(parents=True, exist_ok=True)
         (out / "report.json").write_text(json.dumps(report, indent=2) + "\n")
         _plot(np.array(rows), log, out / "plots.png")
-        if visualizer is not None:
-            visualizer.StopRecording()
-            visualizer.PublishRecording()
-            (out / "replay.html").write_text(meshcat.StaticHtml())
+        if frames is not None:
+            _write_replay(scenario, frames, meshcat, out / "replay.html")
     return report
+
+
+def _write_replay(scenario: Scenario, frames, meshcat, path: Path) -> None:
+    """replay.html: the recorded plant positions ``frames`` ((t, q) pairs) drawn in ``meshcat`` by the
+    MeshcatVisualizer of a cell built for the drawing alone (the moving target, a function of time, too)."""
+    cell = make_cell_diagram(scenario, meshcat=meshcat)
+    context = cell.CreateDefaultContext()
+    plant = cell.GetSubsystemByName("plant")
+    plant_context = plant.GetMyMutableContextFromRoot(context)
+    visualizer = cell.GetSubsystemByName("meshcat_visualizer(visualizer)")
+    visualizer_context = visualizer.GetMyContextFromRoot(context)
+    visualizer.StartRecording(False)
+    for t, q in frames:
+        context.SetTime(t)
+        plant.SetPositions(plant_context, q)
+        visualizer.ForcedPublish(visualizer_context)
+    visualizer.StopRecording()
+    visualizer.PublishRecording()
+    path.write_text(meshcat.StaticHtml())
 
 
 def seated_feature_error_px(diagram, context) -> float:

@@ -63,6 +63,17 @@ def test_same_seed_same_numbers(default_report):
         assert again[key] == default_report[key], key
 
 
+def test_the_replay_changes_no_number(default_report, tmp_path):
+    # The replay is drawn after the run from recorded positions: a visualizer in the simulated diagram ended the
+    # continuous inner loop's integrator steps at its own publish times (1/64 s) and moved the placement.
+    from pydrake.geometry import Meshcat
+
+    drawn = run_scenario(_no_cameras("pick-place-truth"), name="pick-place-truth", out=tmp_path, meshcat=Meshcat())
+    for key in ("sim_time_s", "placement_error_mm", "placement_error_deg", "max_slip_mm", "phases", "success"):
+        assert drawn[key] == default_report[key], key
+    assert (tmp_path / "replay.html").stat().st_size > 10_000
+
+
 def test_fast_transfer_does_not_slip():
     # Twice the default tool speed limits (0.5 m/s, 2 rad/s) with the physical suction force: the shell still
     # moves less than 1 mm in the cup, and is seated within the bounds.
