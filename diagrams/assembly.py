@@ -28,7 +28,7 @@ from eyehand.diagrams.cell import camera_mounting, cell_models, export_outputs_o
 from eyehand.diagrams.perception import DEFAULT_LATENCY_S, add_perception
 from eyehand.diagrams.scenario import Scenario, pose
 from eyehand.systems.ibvs_controller import IbvsController
-from eyehand.systems.ibvs_eye_in_hand_controller import IbvsEyeInHandController
+from eyehand.systems.ibvs_eye_in_hand_controller import SIGHT_TARGETS, IbvsEyeInHandController
 from eyehand.systems.kinematic_target_planner import KinematicTargetPlanner
 from eyehand.systems.look_then_move_planner import LookThenMovePlanner
 from eyehand.systems.pbvs_pi_controller import PbvsPiController
@@ -91,14 +91,7 @@ def make_assembly_diagram(scenario: Scenario, *, meshcat: Meshcat | None = None,
                 rig=rig, X_GL=hand_eye["X_GL"], period_s=period, offset_s=2 * DEFAULT_LATENCY_S, gain=o.gain,
                 interaction=o.interaction, hover_m=o.hover_m, probe_m=o.probe_m, tol_px=o.tol_px, v_max=o.v_max,
                 w_max=o.w_max, pick_v_max=o.pick_v_max, approach_m=scenario.supervisor.approach_height))
-            for side, extractor in (("left", perception.left_features), ("right", perception.right_features)):
-                for target in ("sight", "glimpses", "holes", "cup", "phone_dots"):
-                    builder.Connect(extractor.uv_px_output_port(target),
-                                    getattr(servo, f"{target}_uv_px_input_port")(side))
-                    builder.Connect(extractor.visible_output_port(target),
-                                    getattr(servo, f"{target}_visible_input_port")(side))
-            builder.Connect(perception.shell_pose.X_LS_hat_output_port(), servo.X_LS_hat_input_port())
-            builder.Connect(perception.shell_pose.valid_output_port(), servo.shell_valid_input_port())
+            _connect_sight_inputs(builder, perception, servo)
         if servo is not None:
             builder.Connect(cell.GetOutputPort("arm.X_WG"), servo.X_WG_input_port())
             builder.Connect(cell.GetOutputPort("supervisor.servo_enable"), servo.enable_input_port())
@@ -137,6 +130,17 @@ def _add_eye_to_hand_servo(builder, cell, scenario, perception, rig, X_WL_believ
     return servo
 
 
+def _connect_sight_inputs(builder, perception, system) -> None:
+    """Both cameras' SIGHT_TARGETS features and the shell's outline pose into an eye-in-hand servo
+    (IbvsEyeInHandController or SightPoseEstimator)."""
+    for side, extractor in (("left", perception.left_features), ("right", perception.right_features)):
+        for target in SIGHT_TARGETS:
+            builder.Connect(extractor.uv_px_output_port(target), system.uv_px_input_port(target, side))
+            builder.Connect(extractor.visible_output_port(target), system.visible_input_port(target, side))
+    builder.Connect(perception.shell_pose.X_LS_hat_output_port(), system.X_LS_hat_input_port())
+    builder.Connect(perception.shell_pose.valid_output_port(), system.shell_valid_input_port())
+
+
 def _add_eye_in_hand_pbvs(builder, cell, scenario, perception, rig, X_GL, period) -> None:
     """Seed 001's PI law for the eye-in-hand pick and place (``servo_law`` "pbvs_pi"): the SightPoseEstimator's
     pose and goal in L, 1 ms after the features, into a PbvsPiController with ``goal_input``, 1 ms later."""
@@ -144,12 +148,7 @@ def _add_eye_in_hand_pbvs(builder, cell, scenario, perception, rig, X_GL, period
     estimator = builder.AddNamedSystem("sight_pose", SightPoseEstimator(
         rig=rig, X_GL=X_GL, period_s=period, offset_s=DEFAULT_LATENCY_S, hover_m=o.hover_m, probe_m=o.probe_m,
         approach_m=scenario.supervisor.approach_height, pick_probe_m=scenario.supervisor.pick_probe_height))
-    for side, extractor in (("left", perception.left_features), ("right", perception.right_features)):
-        for target in ("sight", "glimpses", "holes", "cup", "phone_dots"):
-            builder.Connect(extractor.uv_px_output_port(target), estimator.uv_px_input_port(target, side))
-            builder.Connect(extractor.visible_output_port(target), estimator.visible_input_port(target, side))
-    builder.Connect(perception.shell_pose.X_LS_hat_output_port(), estimator.X_LS_hat_input_port())
-    builder.Connect(perception.shell_pose.valid_output_port(), estimator.shell_valid_input_port())
+    _connect_sight_inputs(builder, perception, estimator)
     controller = builder.AddNamedSystem("pbvs", PbvsPiController(
         X_CO_desired=RigidTransform(), X_GC=X_GL, Kp=scenario.pbvs_kp, Ki=scenario.pbvs_ki, period_s=period,
         offset_s=2 * DEFAULT_LATENCY_S, v_max=o.v_max, w_max=o.w_max, goal_input=True))

@@ -5,6 +5,7 @@ from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform
 from pydrake.systems.framework import BasicVector, LeafSystem
 
+from eyehand.systems.feature_extractor import TARGET_SIZES
 from eyehand.systems.supervisor import X_SG_GRASP
 from eyehand.vision import parts
 from eyehand.vision.camera_model import pixels_to_normalized, transform_points
@@ -25,6 +26,9 @@ from eyehand.vision.visual_servo import (
 )
 
 SIDES = ("left", "right")
+# The FeatureExtractor targets both eye-in-hand servos read from each camera (this controller and the
+# SightPoseEstimator), as inputs <side>_<target>_uv_px and <side>_<target>_visible.
+SIGHT_TARGETS = ("sight", "glimpses", "holes", "cup", "phone_dots")
 _STATE = {"V": slice(0, 6), "error_px": slice(6, 8), "converged": 8, "holding": 9, "stage": 10, "settled": 11,
           "remaining": slice(12, 18), "probed": 18, "probe_xy0": slice(19, 27), "probe_seen0": slice(27, 31),
           "shift": slice(31, 39), "shift_ok": slice(39, 43), "probe_z0": 43, "coarse_goal": slice(44, 56),
@@ -160,21 +164,7 @@ class IbvsEyeInHandController(LeafSystem):
         X_GS = X_SG_GRASP.inverse().GetAsMatrix4()
         p_GH = transform_points(X_GS, parts.sight_centers())
         self._p_CH = {side: transform_points(self._X_CL[side] @ np.linalg.inv(self._X_GL), p_GH) for side in SIDES}
-        self._ports = {}
-        for side in SIDES:
-            self._ports[f"{side}_uv"] = self.DeclareVectorInputPort(f"{side}_sight_uv_px", 8)
-            self._ports[f"{side}_visible"] = self.DeclareVectorInputPort(f"{side}_sight_visible", 4)
-        for side in SIDES:
-            self._ports[f"{side}_glimpses_uv"] = self.DeclareVectorInputPort(f"{side}_glimpses_uv_px", 8)
-            self._ports[f"{side}_glimpses_visible"] = self.DeclareVectorInputPort(f"{side}_glimpses_visible", 4)
-        for side in SIDES:
-            self._ports[f"{side}_holes_uv"] = self.DeclareVectorInputPort(f"{side}_holes_uv_px", 4)
-            self._ports[f"{side}_holes_visible"] = self.DeclareVectorInputPort(f"{side}_holes_visible", 2)
-            self._ports[f"{side}_cup_uv"] = self.DeclareVectorInputPort(f"{side}_cup_uv_px", 2)
-            self._ports[f"{side}_cup_visible"] = self.DeclareVectorInputPort(f"{side}_cup_visible", 1)
-        for side in SIDES:
-            self._ports[f"{side}_phone_dots_uv"] = self.DeclareVectorInputPort(f"{side}_phone_dots_uv_px", 4)
-            self._ports[f"{side}_phone_dots_visible"] = self.DeclareVectorInputPort(f"{side}_phone_dots_visible", 2)
+        self._ports = declare_sight_inputs(self)
         self._X_LS_port = self.DeclareAbstractInputPort("X_LS_hat", AbstractValue.Make(RigidTransform()))
         self._shell_valid_port = self.DeclareVectorInputPort("shell_valid", 1)
         self._X_WG_port = self.DeclareAbstractInputPort("X_WG", AbstractValue.Make(RigidTransform()))
@@ -187,35 +177,12 @@ class IbvsEyeInHandController(LeafSystem):
             self._ports[name] = self.DeclareVectorOutputPort(name, size, self._slice(_STATE[key]),
                                                              prerequisites_of_calc=ticket)
 
-    def sight_uv_px_input_port(self, side: str):
-        return self._ports[f"{side}_uv"]
+    def uv_px_input_port(self, target: str, side: str):
+        """The pixels of one of SIGHT_TARGETS in one camera ("left" or "right")."""
+        return self._ports[f"{side}_{target}_uv"]
 
-    def sight_visible_input_port(self, side: str):
-        return self._ports[f"{side}_visible"]
-
-    def glimpses_uv_px_input_port(self, side: str):
-        return self._ports[f"{side}_glimpses_uv"]
-
-    def glimpses_visible_input_port(self, side: str):
-        return self._ports[f"{side}_glimpses_visible"]
-
-    def holes_uv_px_input_port(self, side: str):
-        return self._ports[f"{side}_holes_uv"]
-
-    def holes_visible_input_port(self, side: str):
-        return self._ports[f"{side}_holes_visible"]
-
-    def cup_uv_px_input_port(self, side: str):
-        return self._ports[f"{side}_cup_uv"]
-
-    def cup_visible_input_port(self, side: str):
-        return self._ports[f"{side}_cup_visible"]
-
-    def phone_dots_uv_px_input_port(self, side: str):
-        return self._ports[f"{side}_phone_dots_uv"]
-
-    def phone_dots_visible_input_port(self, side: str):
-        return self._ports[f"{side}_phone_dots_visible"]
+    def visible_input_port(self, target: str, side: str):
+        return self._ports[f"{side}_{target}_visible"]
 
     def X_LS_hat_input_port(self):
         return self._X_LS_port
@@ -261,8 +228,8 @@ class IbvsEyeInHandController(LeafSystem):
         out = {}
         for side in SIDES:
             K, dist = self._intrinsics(side)
-            uv = self._ports[f"{side}_uv"].Eval(context).reshape(4, 2)
-            flags = self._ports[f"{side}_visible"].Eval(context)
+            uv = self._ports[f"{side}_sight_uv"].Eval(context).reshape(4, 2)
+            flags = self._ports[f"{side}_sight_visible"].Eval(context)
             seen = (flags[:2] > 0.5) & (flags[2:] > 0.5)
             if glimpses:
                 g_uv = self._ports[f"{side}_glimpses_uv"].Eval(context).reshape(4, 2)
@@ -471,6 +438,19 @@ class IbvsEyeInHandController(LeafSystem):
         X_WGd[:3, :3], X_WGd[:3, 3] = goal[:9].reshape(3, 3), goal[9:]
         x[_STATE["V"]] = pose_error_twist(X_WG, X_WGd, k_angular=self.gain, k_linear=self.gain, w_max=self._w_max,
                                           v_max=self._v_max)
+
+
+
+def declare_sight_inputs(system: LeafSystem) -> dict:
+    """Declares on ``system`` the inputs of every SIGHT_TARGETS target from each camera, in that order, sized
+    as the FeatureExtractor's outputs; returns them keyed "<side>_<target>_uv" and "<side>_<target>_visible"."""
+    ports = {}
+    for target in SIGHT_TARGETS:
+        rows = TARGET_SIZES[target]
+        for side in SIDES:
+            ports[f"{side}_{target}_uv"] = system.DeclareVectorInputPort(f"{side}_{target}_uv_px", 2 * rows)
+            ports[f"{side}_{target}_visible"] = system.DeclareVectorInputPort(f"{side}_{target}_visible", rows)
+    return ports
 
 
 def _level_rotation_vector(R_WG: np.ndarray) -> np.ndarray:

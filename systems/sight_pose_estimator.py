@@ -5,7 +5,14 @@ from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform
 from pydrake.systems.framework import BasicVector, LeafSystem
 
-from eyehand.systems.ibvs_eye_in_hand_controller import PICK_MODE, PLACE_MODE, PROBE_MODE, SETTLE_SAMPLES
+from eyehand.systems.ibvs_eye_in_hand_controller import (
+    PICK_MODE,
+    PLACE_MODE,
+    PROBE_MODE,
+    SETTLE_SAMPLES,
+    SIDES,
+    declare_sight_inputs,
+)
 from eyehand.systems.supervisor import X_SG_GRASP
 from eyehand.vision import parts
 from eyehand.vision.camera_model import pixels_to_normalized
@@ -20,7 +27,6 @@ from eyehand.vision.visual_servo import (
     sight_pose_goal,
 )
 
-SIDES = ("left", "right")
 _STATE = {"X": slice(0, 16), "X_desired": slice(16, 32), "valid": 32, "active": 33, "converged": 34, "settled": 35,
           "stage": 36, "error": slice(37, 43), "probed": 43, "probe_p0": slice(44, 50), "probe_z0": 50,
           "drop": slice(51, 54), "drop_ok": 54, "coarse_W": slice(55, 71), "coarse_desired": slice(71, 87),
@@ -142,12 +148,7 @@ class SightPoseEstimator(LeafSystem):
         R_LG = self._X_GL[:3, :3].T
         self._z_G_L = R_LG[:, 2]  # the cup's axis (out of the cup) in L
         self._R_LS_grasp = R_LG @ X_SG_GRASP.inverse().rotation().matrix()
-        self._ports = {}
-        for target, rows in (("sight", 4), ("glimpses", 4), ("holes", 2), ("cup", 1), ("phone_dots", 2)):
-            for side in SIDES:
-                self._ports[f"{side}_{target}_uv"] = self.DeclareVectorInputPort(f"{side}_{target}_uv_px", 2 * rows)
-                self._ports[f"{side}_{target}_visible"] = self.DeclareVectorInputPort(f"{side}_{target}_visible",
-                                                                                      rows)
+        self._ports = declare_sight_inputs(self)
         self._X_LS_port = self.DeclareAbstractInputPort("X_LS_hat", AbstractValue.Make(RigidTransform()))
         self._shell_valid_port = self.DeclareVectorInputPort("shell_valid", 1)
         self._X_WG_port = self.DeclareAbstractInputPort("X_WG", AbstractValue.Make(RigidTransform()))

@@ -49,8 +49,8 @@ def _set_sight(controller, context, offset_px, visible):
         rims = np.column_stack([rim_xy, np.ones(2)]) @ K.T
         uv = np.vstack([dots[:, :2] + offset_px, rims[:, :2]])
         for name in ("sight", "glimpses"):  # whole dots, and the same as glimpses (no dot partly hidden)
-            getattr(controller, f"{name}_uv_px_input_port")(side).FixValue(context, uv.ravel())
-            getattr(controller, f"{name}_visible_input_port")(side).FixValue(context, np.asarray(visible * 2, float))
+            controller.uv_px_input_port(name, side).FixValue(context, uv.ravel())
+            controller.visible_input_port(name, side).FixValue(context, np.asarray(visible * 2, float))
 
 
 def _step(controller, simulator, context):
@@ -110,12 +110,12 @@ def _set_beside(controller, context, shift_W, dots_visible):
         rims_uv = (rims / rims[:, 2:]) @ K.T
         dots_uv = (dots / dots[:, 2:]) @ K.T
         for name in ("sight", "glimpses"):
-            getattr(controller, f"{name}_uv_px_input_port")(side).FixValue(context, np.zeros(8))
-            getattr(controller, f"{name}_visible_input_port")(side).FixValue(context, np.zeros(4))
-        controller.holes_uv_px_input_port(side).FixValue(context, rims_uv[:, :2].ravel())
-        controller.holes_visible_input_port(side).FixValue(context, np.ones(2))
-        controller.phone_dots_uv_px_input_port(side).FixValue(context, dots_uv[:, :2].ravel())
-        controller.phone_dots_visible_input_port(side).FixValue(context, np.full(2, float(dots_visible)))
+            controller.uv_px_input_port(name, side).FixValue(context, np.zeros(8))
+            controller.visible_input_port(name, side).FixValue(context, np.zeros(4))
+        controller.uv_px_input_port("holes", side).FixValue(context, rims_uv[:, :2].ravel())
+        controller.visible_input_port("holes", side).FixValue(context, np.ones(2))
+        controller.uv_px_input_port("phone_dots", side).FixValue(context, dots_uv[:, :2].ravel())
+        controller.visible_input_port("phone_dots", side).FixValue(context, np.full(2, float(dots_visible)))
 
 
 def test_the_coarse_stage_moves_the_holes_towards_the_dots_seen_beside_the_shell_and_keeps_its_goal():
