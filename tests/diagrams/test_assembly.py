@@ -101,8 +101,8 @@ SHORT = ["suction_mode=weld", "plant_time_step=0.002", "supervisor.lift_height=0
 def test_pbvs_pi_eye_in_hand_seats_the_shell_within_a_fifth_of_a_mm_under_calibration_error():
     # Seed 001's PI law on the 7-DOF arm, the pair on the tool: the dots' triangulated pose against the holes'
     # goal, with the hand-eye relation 10 mm and 3 deg off and the intrinsics 3 % off (this scenario's seeded
-    # directions). The issue's bound is 0.2 mm and 0.2 deg; measured shortened 0.109 mm, 0.006 deg (the full
-    # scenario: 0.038 mm here, 0.037 mm exact and 0.022 mm under this error at the seed000-calibration
+    # directions). The issue's bound is 0.2 mm and 0.2 deg; measured shortened 0.111 mm, 0.003 deg (the full
+    # scenario: 0.074 mm here, 0.080 mm exact and 0.051 mm under this error at the seed000-calibration
     # experiment's seed; the shortened run's weld and 2 ms plant step change the final contact).
     # The dots' and rims' centroids, triangulated (some 0.05 mm at 0.14 m), and the final descent's contact set
     # the floor; the goal never passes through the believed X_GL's position. The pick servo starts at the look

@@ -101,5 +101,6 @@ def test_a_fixed_shell_is_welded_where_it_lies():
         assert shell.is_floating_base_body() == bool(extra)
         context = plant.CreateDefaultContext()
         p_WS = plant.EvalBodyPoseInWorld(context, shell).translation()
+        # (1e-12 m: the pose composed through the table's frame, in floating point)
         np.testing.assert_allclose(p_WS, scenario.X_WS.translation, atol=1e-12)
     assert free.shell_fixed is False and load_scenario("seed001-pbvs").shell_fixed
