@@ -12,7 +12,7 @@ from eyehand.vision.camera_model import pixels_to_normalized, transform_points
 from eyehand.vision.marks import CUP_MARK_Z_G
 from eyehand.vision.planar_pose import exp_so3
 from eyehand.vision.resolved_rate import pose_error_twist, rotation_log
-from eyehand.vision.stereo import StereoError, triangulate_normalized
+from eyehand.vision.stereo import StereoError, triangulate, triangulate_normalized
 from eyehand.vision.visual_servo import (
     INTERACTION_CHOICES,
     ServoError,
@@ -409,19 +409,11 @@ class IbvsEyeInHandController(LeafSystem):
         """The coarse stage: renew the goal from the dots seen beside the shell, if both cameras see both dots
         and both holes, and move towards the goal; hold without one."""
         x[_STATE["stage"]], x[_STATE["settled"]], x[_STATE["converged"]] = 0.0, 0, 0
-        xy = {}
-        for side in SIDES:
-            K, dist = self._intrinsics(side)
-            dots_seen = (self._ports[f"{side}_phone_dots_visible"].Eval(context) > 0.5).all()
-            holes_seen = (self._ports[f"{side}_holes_visible"].Eval(context) > 0.5).all()
-            if dots_seen and holes_seen:
-                uv = np.vstack([self._ports[f"{side}_phone_dots_uv"].Eval(context).reshape(2, 2),
-                                self._ports[f"{side}_holes_uv"].Eval(context).reshape(2, 2)])
-                xy[side] = pixels_to_normalized(uv, K, dist)
+        uv = dots_and_holes(self._ports, context)
         X_WL = X_WG @ self._X_GL
-        if len(xy) == 2:
+        if uv is not None:
             try:
-                p_L = triangulate_normalized(xy["left"], xy["right"], np.asarray(self._rig.X_LR, float))
+                p_L = triangulate(*uv, self._rig)
                 T_L = sight_coarse_move(p_L[:2], p_L[2:], X_WL[:3, :3].T @ [0.0, 0.0, 1.0], drop)
             except (StereoError, ServoError):
                 T_L = None
@@ -439,6 +431,19 @@ class IbvsEyeInHandController(LeafSystem):
         x[_STATE["V"]] = pose_error_twist(X_WG, X_WGd, k_angular=self.gain, k_linear=self.gain, w_max=self._w_max,
                                           v_max=self._v_max)
 
+
+
+def dots_and_holes(ports: dict, context):
+    """Each camera's pixels (4 x 2) of the phone's two dots beside the shell and the shell's two holes, for the
+    coarse stage: (left, right), or None unless both cameras see all four (``ports`` as
+    :func:`declare_sight_inputs` returns them)."""
+    uv = []
+    for side in SIDES:
+        seen = [(ports[f"{side}_{t}_visible"].Eval(context) > 0.5).all() for t in ("phone_dots", "holes")]
+        if not all(seen):
+            return None
+        uv.append(np.vstack([ports[f"{side}_{t}_uv"].Eval(context).reshape(2, 2) for t in ("phone_dots", "holes")]))
+    return tuple(uv)
 
 
 def declare_sight_inputs(system: LeafSystem) -> dict:

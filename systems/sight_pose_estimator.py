@@ -12,12 +12,13 @@ from eyehand.systems.ibvs_eye_in_hand_controller import (
     SETTLE_SAMPLES,
     SIDES,
     declare_sight_inputs,
+    dots_and_holes,
 )
 from eyehand.systems.supervisor import X_SG_GRASP
 from eyehand.vision import parts
 from eyehand.vision.camera_model import pixels_to_normalized
 from eyehand.vision.marks import CUP_MARK_Z_G
-from eyehand.vision.stereo import StereoError, triangulate_normalized
+from eyehand.vision.stereo import StereoError, triangulate, triangulate_normalized
 from eyehand.vision.visual_servo import (
     ServoError,
     pair_frame,
@@ -299,15 +300,10 @@ class SightPoseEstimator(LeafSystem):
         kept in W, against the goal kept in L (the holes ride with the cameras); None before either."""
         x[_STATE["stage"]] = 0.0
         X_WL = self._X_WG_port.Eval(context).GetAsMatrix4() @ self._X_GL
-        xy = {}
-        for side in SIDES:
-            d_xy, d_seen = self._normalized(context, "phone_dots", 2, side)
-            h_xy, h_seen = self._normalized(context, "holes", 2, side)
-            if d_seen.all() and h_seen.all():
-                xy[side] = np.vstack([d_xy, h_xy])
-        if len(xy) == 2:
+        uv = dots_and_holes(self._ports, context)
+        if uv is not None:
             try:
-                p = triangulate_normalized(xy["left"], xy["right"], self._X_LR)
+                p = triangulate(*uv, self._rig)
                 drop_L = (parts.SHELL_SIZE[2] + self._hover + self._probe_m) * self._z_G_L
                 X, X_desired = sight_pose_goal(p[:2], p[2:], up=up_L, normal=-self._z_G_L, drop=drop_L)
             except (StereoError, ServoError):
