@@ -22,9 +22,11 @@ X_WG_start:
   rotation: !Rpy { deg: [180, 0, 180] }
 cameras:
   mounting: eye_in_hand
-  # VTK, not "auto": under RenderEngineGl (with a display, or --set cameras.renderer=gl) the pick's servo from
-  # the look stops at some 0.23 m, the bellows hiding a hole from the left camera, on a coarse goal that never
-  # counts as converged, and the approach times out (not solved; every figure here is VTK's).
+  # VTK, not "auto": a workaround, not a fix. Under RenderEngineGl (with a display, or --set
+  # cameras.renderer=gl) the pick's servo from the look reaches some 0.23 m where the bellows hide a hole from
+  # each camera and the shell's outline is cut; the estimator then has no pick goal, the servo holds, and the
+  # approach times out. The fix belongs in SightPoseEstimator's pick (keep the shell's last measured pose in W
+  # and servo on it while the holes are hidden, as the place's coarse stage keeps D); every figure here is VTK's.
   renderer: vtk
   # The rig of assembly-ibvs-eye-in-hand (the same cup, flange and shell): on a bracket 60 mm above the flange
   # face and 60 mm off the cup axis, pitched 19 deg back, the cameras 70 mm apart over the shell's two holes.
