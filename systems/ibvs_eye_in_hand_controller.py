@@ -42,7 +42,46 @@ _UNPROBED_TOL_PX = 3.0
 PLACE_MODE, PICK_MODE, PROBE_MODE = 1, 2, 3  # values of the enable input (the Supervisor's servo_enable)
 
 
-class IbvsEyeInHandController(LeafSystem):
+class SightInputs:
+    """The inputs both eye-in-hand servos (IbvsEyeInHandController, SightPoseEstimator) read, and their
+    accessors: each camera's SIGHT_TARGETS features ``<side>_<target>_uv_px`` and ``<side>_<target>_visible``
+    (in that order, sized as the FeatureExtractor's outputs), ``X_LS_hat`` and ``shell_valid`` (the shell's
+    outline pose), ``X_WG`` and ``enable`` (the Supervisor's servo_enable). A mixin of a LeafSystem."""
+
+    def _declare_sight_inputs(self) -> None:
+        self._ports = {}
+        for target in SIGHT_TARGETS:
+            rows = TARGET_SIZES[target]
+            for side in SIDES:
+                self._ports[f"{side}_{target}_uv"] = self.DeclareVectorInputPort(f"{side}_{target}_uv_px", 2 * rows)
+                self._ports[f"{side}_{target}_visible"] = self.DeclareVectorInputPort(f"{side}_{target}_visible",
+                                                                                      rows)
+        self._X_LS_port = self.DeclareAbstractInputPort("X_LS_hat", AbstractValue.Make(RigidTransform()))
+        self._shell_valid_port = self.DeclareVectorInputPort("shell_valid", 1)
+        self._X_WG_port = self.DeclareAbstractInputPort("X_WG", AbstractValue.Make(RigidTransform()))
+        self._enable_port = self.DeclareVectorInputPort("enable", 1)
+
+    def uv_px_input_port(self, target: str, side: str):
+        """The pixels of one of SIGHT_TARGETS in one camera ("left" or "right")."""
+        return self._ports[f"{side}_{target}_uv"]
+
+    def visible_input_port(self, target: str, side: str):
+        return self._ports[f"{side}_{target}_visible"]
+
+    def X_LS_hat_input_port(self):
+        return self._X_LS_port
+
+    def shell_valid_input_port(self):
+        return self._shell_valid_port
+
+    def X_WG_input_port(self):
+        return self._X_WG_port
+
+    def enable_input_port(self):
+        return self._enable_port
+
+
+class IbvsEyeInHandController(SightInputs, LeafSystem):
     """u = -k L+ e on the phone's two sight dots, seen through the carried shell's two holes by both cameras.
 
     .. pydrake_system::
@@ -164,11 +203,7 @@ class IbvsEyeInHandController(LeafSystem):
         X_GS = X_SG_GRASP.inverse().GetAsMatrix4()
         p_GH = transform_points(X_GS, parts.sight_centers())
         self._p_CH = {side: transform_points(self._X_CL[side] @ np.linalg.inv(self._X_GL), p_GH) for side in SIDES}
-        self._ports = declare_sight_inputs(self)
-        self._X_LS_port = self.DeclareAbstractInputPort("X_LS_hat", AbstractValue.Make(RigidTransform()))
-        self._shell_valid_port = self.DeclareVectorInputPort("shell_valid", 1)
-        self._X_WG_port = self.DeclareAbstractInputPort("X_WG", AbstractValue.Make(RigidTransform()))
-        self._enable_port = self.DeclareVectorInputPort("enable", 1)
+        self._declare_sight_inputs()
         self._state = self.DeclareDiscreteState(_SIZE)
         self.DeclarePeriodicDiscreteUpdateEvent(period_s, offset_s, self._update)
         ticket = {self.discrete_state_ticket(self._state)}
@@ -176,25 +211,6 @@ class IbvsEyeInHandController(LeafSystem):
                                 ("holding", "holding", 1), ("stage", "stage", 1)):
             self._ports[name] = self.DeclareVectorOutputPort(name, size, self._slice(_STATE[key]),
                                                              prerequisites_of_calc=ticket)
-
-    def uv_px_input_port(self, target: str, side: str):
-        """The pixels of one of SIGHT_TARGETS in one camera ("left" or "right")."""
-        return self._ports[f"{side}_{target}_uv"]
-
-    def visible_input_port(self, target: str, side: str):
-        return self._ports[f"{side}_{target}_visible"]
-
-    def X_LS_hat_input_port(self):
-        return self._X_LS_port
-
-    def shell_valid_input_port(self):
-        return self._shell_valid_port
-
-    def X_WG_input_port(self):
-        return self._X_WG_port
-
-    def enable_input_port(self):
-        return self._enable_port
 
     def V_WG_command_output_port(self):
         return self._ports["V_WG_command"]
@@ -436,7 +452,7 @@ class IbvsEyeInHandController(LeafSystem):
 def dots_and_holes(ports: dict, context):
     """Each camera's pixels (4 x 2) of the phone's two dots beside the shell and the shell's two holes, for the
     coarse stage: (left, right), or None unless both cameras see all four (``ports`` as
-    :func:`declare_sight_inputs` returns them)."""
+    :class:`SightInputs` declares them)."""
     uv = []
     for side in SIDES:
         seen = [(ports[f"{side}_{t}_visible"].Eval(context) > 0.5).all() for t in ("phone_dots", "holes")]
@@ -444,18 +460,6 @@ def dots_and_holes(ports: dict, context):
             return None
         uv.append(np.vstack([ports[f"{side}_{t}_uv"].Eval(context).reshape(2, 2) for t in ("phone_dots", "holes")]))
     return tuple(uv)
-
-
-def declare_sight_inputs(system: LeafSystem) -> dict:
-    """Declares on ``system`` the inputs of every SIGHT_TARGETS target from each camera, in that order, sized
-    as the FeatureExtractor's outputs; returns them keyed "<side>_<target>_uv" and "<side>_<target>_visible"."""
-    ports = {}
-    for target in SIGHT_TARGETS:
-        rows = TARGET_SIZES[target]
-        for side in SIDES:
-            ports[f"{side}_{target}_uv"] = system.DeclareVectorInputPort(f"{side}_{target}_uv_px", 2 * rows)
-            ports[f"{side}_{target}_visible"] = system.DeclareVectorInputPort(f"{side}_{target}_visible", rows)
-    return ports
 
 
 def _level_rotation_vector(R_WG: np.ndarray) -> np.ndarray:

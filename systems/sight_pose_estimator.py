@@ -11,7 +11,7 @@ from eyehand.systems.ibvs_eye_in_hand_controller import (
     PROBE_MODE,
     SETTLE_SAMPLES,
     SIDES,
-    declare_sight_inputs,
+    SightInputs,
     dots_and_holes,
 )
 from eyehand.systems.supervisor import X_SG_GRASP
@@ -38,7 +38,7 @@ PICK_PROBE_MODE = 4  # the Supervisor's servo_enable during the pick's probe (su
 _SMOOTHING = 0.2  # weight of the newest sample in the running mean of the pose error (convergence test only)
 
 
-class SightPoseEstimator(LeafSystem):
+class SightPoseEstimator(SightInputs, LeafSystem):
     """The target's pose and its goal in the left camera L, for seed 001's PI law (PbvsPiController with
     ``goal_input``) in the eye-in-hand assembly of seed 000's parts.
 
@@ -149,11 +149,7 @@ class SightPoseEstimator(LeafSystem):
         R_LG = self._X_GL[:3, :3].T
         self._z_G_L = R_LG[:, 2]  # the cup's axis (out of the cup) in L
         self._R_LS_grasp = R_LG @ X_SG_GRASP.inverse().rotation().matrix()
-        self._ports = declare_sight_inputs(self)
-        self._X_LS_port = self.DeclareAbstractInputPort("X_LS_hat", AbstractValue.Make(RigidTransform()))
-        self._shell_valid_port = self.DeclareVectorInputPort("shell_valid", 1)
-        self._X_WG_port = self.DeclareAbstractInputPort("X_WG", AbstractValue.Make(RigidTransform()))
-        self._enable_port = self.DeclareVectorInputPort("enable", 1)
+        self._declare_sight_inputs()
         x0 = np.zeros(_SIZE)
         x0[_STATE["X"]] = x0[_STATE["X_desired"]] = np.eye(4).ravel()
         self._state = self.DeclareDiscreteState(x0)
@@ -166,24 +162,6 @@ class SightPoseEstimator(LeafSystem):
         for name, size in (("valid", 1), ("active", 1), ("converged", 1), ("error", 6), ("stage", 1)):
             self._ports[name] = self.DeclareVectorOutputPort(name, size, self._slice(_STATE[name]),
                                                              prerequisites_of_calc=ticket)
-
-    def uv_px_input_port(self, target: str, side: str):
-        return self._ports[f"{side}_{target}_uv"]
-
-    def visible_input_port(self, target: str, side: str):
-        return self._ports[f"{side}_{target}_visible"]
-
-    def X_LS_hat_input_port(self):
-        return self._X_LS_port
-
-    def shell_valid_input_port(self):
-        return self._shell_valid_port
-
-    def X_WG_input_port(self):
-        return self._X_WG_port
-
-    def enable_input_port(self):
-        return self._enable_port
 
     def X_LO_hat_output_port(self):
         return self._ports["X_LO_hat"]
