@@ -82,6 +82,13 @@ from eyehand.vision.camera_model import (
     pixels_to_normalized,
     pixels_to_normalized_newton,
 )
+from eyehand.vision.contours import (
+    blank_padded,
+    closed_arc_length,
+    closed_dp_polygon,
+    convex_hull_indices,
+    largest_outer_border,
+)
 
 __all__ = [
     "FeatureError",
@@ -303,9 +310,9 @@ class _Image:
     def to_full(self, xy_small: np.ndarray) -> np.ndarray:
         return xy_small * self.f + self._offset
 
-    def roi(self, contour_small: np.ndarray, margin: int):
-        """(x0, y0, x1, y1) full-resolution box around a coarse contour, clipped to the image."""
-        x, y, w, h = cv2.boundingRect(contour_small)
+    def roi(self, box_small, margin: int):
+        """(x0, y0, x1, y1) full-resolution box around a coarse box (x, y, w, h), clipped to the image."""
+        x, y, w, h = box_small
         x0 = max(0, x * self.f + self._offset - margin)
         y0 = max(0, y * self.f + self._offset - margin)
         x1 = min(self.w, (x + w - 1) * self.f + self._offset + margin + 1)
@@ -448,14 +455,6 @@ def _line_corners(lines):
     return out, True
 
 
-def _corners_from_lines(lines: np.ndarray) -> np.ndarray:
-    """:func:`_line_corners`, raising when two adjacent sides are parallel."""
-    corners, ok = _line_corners(lines)
-    if not ok:
-        raise FeatureError("image: two adjacent sides are parallel")
-    return corners
-
-
 def _apply(H: np.ndarray, xy: np.ndarray) -> np.ndarray:
     p = xy @ H[:, :2].T + H[:, 2]
     return p[:, :2] / p[:, 2:3]
@@ -593,40 +592,6 @@ def _outline_sides(outline, hull_idx, vertices):
             x[i], y[i] = outline[j % m, 0], outline[j % m, 1]
             i += 1
     return _fit_lines(x, y, np.ones(n), counts), 0
-
-
-def _quad_polygon(mask_roi: np.ndarray, origin: np.ndarray):
-    """The 4-sided polygon (full-res pixels) of the largest blob in a mask, its bounding box (x0, y0, x1, y1)
-    and its area.
-
-    A 4-vertex approximation of the blob's convex hull picks the sides; each side is then the line fitted to
-    the outline points along its middle, so that a silhouette with short extra sides (a box's vertical edges
-    near its corners) still gives sides within about a pixel of the long edges.
-    """
-    contours, _ = cv2.findContours(mask_roi, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
-    if not contours:
-        raise FeatureError("image: the part's blob vanished at full resolution")
-    areas = [cv2.contourArea(c) for c in contours]
-    area = max(areas)
-    contour = contours[areas.index(area)]
-    hull_idx = cv2.convexHull(contour, returnPoints=False)[:, 0]
-    hull = contour[hull_idx]
-    perimeter = cv2.arcLength(hull, True)
-    for eps in (0.01, 0.02, 0.03, 0.04):
-        approx = cv2.approxPolyDP(hull, eps * perimeter, True)
-        if len(approx) <= 4:
-            break
-    if len(approx) != 4:
-        raise FeatureError(f"image: the part's outline has {len(approx)} sides, not 4 (occluded?)")
-    lines, status = _outline_sides(contour.reshape(-1, 2), hull_idx, approx.reshape(-1, 2))
-    if status == 1:
-        raise FeatureError("image: the part's outline polygon does not lie on its outline")
-    if status == 2:
-        raise FeatureError("image: a side of the part's outline is too short")
-    quad = _corners_from_lines(lines) + origin
-    x, y, w, h = cv2.boundingRect(contour)
-    box = (x + origin[0], y + origin[1], x + w - 1 + origin[0], y + h - 1 + origin[1])
-    return quad, box, area
 
 
 @numba.njit(cache=True)
@@ -846,50 +811,135 @@ def find_part_corners(image, model: PartModel | str, K, dist=(0.0, 0.0), *, _img
 
 
 @numba.njit(cache=True)
-def _border_colour(roi):
-    """The median colour (R, G, B) of every third pixel along the border of an RGB or RGBA box."""
-    h, w = roi.shape[:2]
-    rows, cols = np.arange(0, h, 3), np.arange(0, w, 3)
+def _border_colour(words, u0, v0, u1, v1):
+    """The median colour (R, G, B) of every third pixel along the border of the box [u0, u1) x [v0, v1) of
+    packed pixels (see :meth:`_Image.words`)."""
+    rows, cols = np.arange(v0, v1, 3), np.arange(u0, u1, 3)
     n = 2 * (len(rows) + len(cols))
     out = np.empty(3)
     for c in range(3):
+        shift = np.uint32(8 * c)
         samples = np.empty(n)
-        samples[:len(cols)] = roi[0, cols, c]
-        samples[len(cols):2 * len(cols)] = roi[h - 1, cols, c]
-        samples[2 * len(cols):2 * len(cols) + len(rows)] = roi[rows, 0, c]
-        samples[2 * len(cols) + len(rows):] = roi[rows, w - 1, c]
+        i = 0
+        for col in cols:
+            samples[i] = (words[v0, col] >> shift) & np.uint32(255)
+            samples[i + 1] = (words[v1 - 1, col] >> shift) & np.uint32(255)
+            i += 2
+        for row in rows:
+            samples[i] = (words[row, u0] >> shift) & np.uint32(255)
+            samples[i + 1] = (words[row, u1 - 1] >> shift) & np.uint32(255)
+            i += 2
         out[c] = np.median(samples)
     return out
 
 
-def _silhouette_signal(img: _Image, box, model: PartModel, coarse):
-    """The silhouette signal on the ROI ``box`` (x0, y0, x1, y1) of the image (the signal uint8: about 0 on the
-    part, rising to the table), the part's mask and the signal's level on the table."""
-    table = _border_colour(img.crop(*box))
-    words, u0, v0 = img.words(*box)
-    u1, v1 = u0 + box[2] - box[0], v0 + box[3] - box[1]
-    if model.colour == "blue":
-        # A linear signal that is 0 on the top colour and on every darker shade of it (the side faces, lit by
-        # the headlight's cosine) and equal to its contrast on the table: mixtures at the silhouette read in
-        # proportion to the part's coverage, whatever the side faces' brightness.
-        x, y, w, h = cv2.boundingRect(coarse)
-        top = np.array(cv2.mean(img.small[y:y + h, x:x + w], img.mask("blue")[y:y + h, x:x + w])[:3])
-        top2 = float(top @ top)
-        if not top2 > 0:
-            raise FeatureError("image: the shell's top colour is black")
-        perp = table - float(table @ top) / top2 * top
-        contrast = math.sqrt(float(perp @ perp))
-        if contrast < _MIN_CONTRAST:
-            raise FeatureError("image: the shell does not stand out from its surroundings")
-        # The weights in 10-bit fixed point, as OpenCV's cv2.transform of 8-bit images rounds them.
-        weights = np.clip(np.rint(perp / contrast * 1024.0), -32768, 32767).astype(np.int32)
-        signal, mask = _shell_signal(words, u0, v0, u1, v1, weights, math.floor(0.5 * contrast))
-        return signal, mask, contrast
-    # The phone's top and sides are dark neutral (grey 30 and 5): its silhouette is the grey level. Its mask
-    # is dark in every channel (V < 120), which leaves out the saturated shell (V 214) and marker (V 200).
-    level = min(0.5 * (float(table.max()) + 35.0), 120.0)
-    signal, mask = _phone_signal(words, u0, v0, u1, v1, int(level))
-    return signal, mask, float(table @ [0.299, 0.587, 0.114])
+@numba.njit(cache=True)
+def _masked_mean(small, mask, x, y, w, h):
+    """The mean colour (R, G, B) of the pixels of ``small`` in the box (x, y, w, h) where ``mask`` is nonzero, as
+    cv2.mean computes it (the sums times the reciprocal of their number); zeros when there are none."""
+    sums = np.zeros(3, np.int64)
+    n = 0
+    for r in range(y, y + h):
+        for c in range(x, x + w):
+            if mask[r, c]:
+                sums[0] += small[r, c, 0]
+                sums[1] += small[r, c, 1]
+                sums[2] += small[r, c, 2]
+                n += 1
+    scale = 1.0 / n if n else 0.0
+    return np.array([sums[0] * scale, sums[1] * scale, sums[2] * scale])
+
+
+@numba.njit(cache=True)
+def _silhouette(words, u0, v0, u1, v1, shell, small, blue, coarse_box):
+    """The silhouette signal on the box [u0, u1) x [v0, v1) of packed pixels (uint8: about 0 on the part,
+    rising to the table), the part's mask, padded for :func:`contours.largest_outer_border` (the box's pixel
+    (x, y) at [y + 1, x + 1]), the signal's level on the table and a status: 0, or _TOP_BLACK or _NO_CONTRAST
+    (shell).
+
+    The shell's signal is linear, 0 on its top colour (the mean of the coarse image's blue pixels in
+    ``coarse_box``, (x, y, w, h) in ``small``) and on every darker shade of it (the side faces, lit by the
+    headlight's cosine) and equal to its contrast on the table (the median colour of the box's border): the
+    colour's component orthogonal to the top colour. Mixtures at the silhouette read in proportion to the
+    part's coverage, whatever the side faces' brightness. The phone's top and sides are dark neutral (grey 30
+    and 5): its signal is the grey level, its mask the pixels dark in every channel (which leaves out the
+    saturated shell, V 214, and marker, V 200).
+    """
+    table = _border_colour(words, u0, v0, u1, v1)
+    if not shell:
+        level = min(0.5 * (max(table[0], table[1], table[2]) + 35.0), 120.0)
+        signal, padded = _phone_signal(words, u0, v0, u1, v1, int(level))
+        return signal, padded, table[0] * 0.299 + table[1] * 0.587 + table[2] * 0.114, 0
+    x, y, w, h = coarse_box
+    top = _masked_mean(small, blue, x, y, w, h)
+    top2 = top[0] * top[0] + top[1] * top[1] + top[2] * top[2]
+    if not top2 > 0:
+        return np.empty((0, 0), np.uint8), blank_padded(0, 0), 0.0, _TOP_BLACK
+    along = (table[0] * top[0] + table[1] * top[1] + table[2] * top[2]) / top2
+    perp = table - along * top
+    contrast = math.sqrt(perp[0] * perp[0] + perp[1] * perp[1] + perp[2] * perp[2])
+    if contrast < _MIN_CONTRAST:
+        return np.empty((0, 0), np.uint8), blank_padded(0, 0), 0.0, _NO_CONTRAST
+    # The weights in 10-bit fixed point, as OpenCV's cv2.transform of 8-bit images rounds them.
+    weights = np.empty(3, np.int32)
+    for c in range(3):
+        weights[c] = np.int32(min(max(np.rint(perp[c] / contrast * 1024.0), -32768.0), 32767.0))
+    signal, padded = _shell_signal(words, u0, v0, u1, v1, weights, math.floor(0.5 * contrast))
+    return signal, padded, contrast, 0
+
+
+@numba.njit(cache=True)
+def _outline_quad(padded, origin, w, h):
+    """Step 2 of one part, from its padded mask (whose border it marks): the largest blob's outline, its convex
+    hull, a 4-vertex approximation of the hull, and each side refitted to the middle of the outline between its
+    vertices (so that a silhouette with short extra sides, a box's vertical edges near its corners, still gives
+    sides within about a pixel of the long edges). Returns the quadrilateral (4, 2) in image pixels (the mask's
+    pixel (0, 0) at ``origin``), a status (0, or an _OUTLINE_ERRORS key) and the value it measured."""
+    quad = np.zeros((4, 2))
+    contour, area2 = largest_outer_border(padded)
+    if area2 < 0:
+        return quad, _VANISHED, 0.0
+    hull_idx = convex_hull_indices(contour)
+    hull = contour[hull_idx]
+    perimeter = closed_arc_length(hull)
+    approx = hull
+    for eps in (0.01, 0.02, 0.03, 0.04):
+        approx = closed_dp_polygon(hull, eps * perimeter)
+        if len(approx) <= 4:
+            break
+    if len(approx) != 4:
+        return quad, _NOT_FOUR, float(len(approx))
+    lines, status = _outline_sides(contour, hull_idx, approx)
+    if status:
+        return quad, _OFF_OUTLINE if status == 1 else _SHORT_SIDE, 0.0
+    corners, ok = _line_corners(lines)
+    if not ok:
+        return quad, _PARALLEL, 0.0
+    for k in range(4):
+        quad[k] = corners[k, 0] + origin[0], corners[k, 1] + origin[1]
+    x0, y0 = contour[:, 0].min() + origin[0], contour[:, 1].min() + origin[1]
+    x1, y1 = contour[:, 0].max() + origin[0], contour[:, 1].max() + origin[1]
+    if min(x0, y0) < _BORDER_PX or x1 > w - 1 - _BORDER_PX or y1 > h - 1 - _BORDER_PX:
+        return quad, _AT_BORDER, 0.0
+    if 0.5 * area2 < _MIN_PART_AREA_PX:
+        return quad, _TOO_SMALL, 0.5 * area2
+    return quad, 0, 0.0
+
+
+# Statuses of the outline stage (:func:`_silhouette`, :func:`_outline_quad`) and what each means.
+_TOP_BLACK, _NO_CONTRAST, _VANISHED, _NOT_FOUR, _OFF_OUTLINE, _SHORT_SIDE, _PARALLEL, _AT_BORDER, _TOO_SMALL = range(
+    20, 29)
+_OUTLINE_ERRORS = {
+    _TOP_BLACK: "the shell's top colour is black",
+    _NO_CONTRAST: "the shell does not stand out from its surroundings",
+    _VANISHED: "the part's blob vanished at full resolution",
+    _NOT_FOUR: "the part's outline has {a:.0f} sides, not 4 (occluded?)",
+    _OFF_OUTLINE: "the part's outline polygon does not lie on its outline",
+    _SHORT_SIDE: "a side of the part's outline is too short",
+    _PARALLEL: "two adjacent sides are parallel",
+    _AT_BORDER: "the {name} touches the image border (partly out of view)",
+    _TOO_SMALL: "the {name} is too small ({a:.0f} px^2)",
+}
 
 
 @numba.njit(cache=True)
@@ -908,17 +958,17 @@ def _packed(rgb):
 def _shell_signal(words, u0, v0, u1, v1, weights, threshold):
     """The shell's signal on the box [u0, u1) x [v0, v1) of packed pixels (see :meth:`_Image.words`),
     w . (r, g, b) with the weights in 10-bit fixed point, rounded half up and saturated to 0..255 (as
-    cv2.transform computes it on 8-bit images but for exact halves, which it rounds to even), and its mask: 255
-    where the signal is at most ``threshold``. One branch-free pass along each row, on whole words, so that the
-    loop vectorises."""
+    cv2.transform computes it on 8-bit images but for exact halves, which it rounds to even), and its mask,
+    padded (see :func:`contours.blank_padded`): 255 where the signal is at most ``threshold``. One branch-free
+    pass along each row, on whole words, so that the loop vectorises."""
     rows, cols = v1 - v0, u1 - u0
-    signal, mask = np.empty((rows, cols), np.uint8), np.empty((rows, cols), np.uint8)
+    signal, padded = np.empty((rows, cols), np.uint8), blank_padded(rows, cols)
     # All in 32-bit integers (a wider type would halve the vector lanes).
     w0, w1, w2 = weights
     half, shift, low, high, limit = np.int32(512), np.int32(10), np.int32(0), np.int32(255), np.int32(threshold)
     byte, eight, sixteen = np.uint32(255), np.uint32(8), np.uint32(16)
     for r in range(rows):
-        src, out, on = words[v0 + r, u0:u1], signal[r], mask[r]
+        src, out, on = words[v0 + r, u0:u1], signal[r], padded[r + 1, 1:cols + 1]
         for c in range(cols):
             p = src[c]
             acc = (np.int32(p & byte) * w0 + np.int32((p >> eight) & byte) * w1 + np.int32((p >> sixteen) & byte) * w2
@@ -926,26 +976,27 @@ def _shell_signal(words, u0, v0, u1, v1, weights, threshold):
             value = min(max(acc, low), high)
             out[c] = np.uint8(value)
             on[c] = np.uint8(255) * np.uint8(value <= limit)
-    return signal, mask
+    return signal, padded
 
 
 @numba.njit(cache=True)
 def _phone_signal(words, u0, v0, u1, v1, level):
     """The phone's signal on the box [u0, u1) x [v0, v1) of packed pixels (see :meth:`_Image.words`): the grey
     level as cv2.cvtColor(..., COLOR_RGB2GRAY) computes it on 8-bit images ((9798 r + 19235 g + 3735 b) / 2^15,
-    rounded), and its mask: 255 where every channel is at most ``level`` (0..255). One vectorised pass."""
+    rounded), and its mask, padded (see :func:`contours.blank_padded`): 255 where every channel is at most
+    ``level`` (0..255). One vectorised pass."""
     rows, cols = v1 - v0, u1 - u0
-    signal, mask = np.empty((rows, cols), np.uint8), np.empty((rows, cols), np.uint8)
+    signal, padded = np.empty((rows, cols), np.uint8), blank_padded(rows, cols)
     byte, eight, sixteen, limit = np.uint32(255), np.uint32(8), np.uint32(16), np.uint32(level)
     wr, wg, wb, half, shift = np.uint32(9798), np.uint32(19235), np.uint32(3735), np.uint32(16384), np.uint32(15)
     for r in range(rows):
-        src, out, on = words[v0 + r, u0:u1], signal[r], mask[r]
+        src, out, on = words[v0 + r, u0:u1], signal[r], padded[r + 1, 1:cols + 1]
         for c in range(cols):
             p = src[c]
             red, green, blue = p & byte, (p >> eight) & byte, (p >> sixteen) & byte
             out[c] = np.uint8((red * wr + green * wg + blue * wb + half) >> shift)
             on[c] = np.uint8(255) * np.uint8((red <= limit) & (green <= limit) & (blue <= limit))
-    return signal, mask
+    return signal, padded
 
 
 @dc.dataclass
@@ -967,15 +1018,18 @@ def _part_outline(img: _Image, model: PartModel) -> _Part:
     if found is None:
         raise FeatureError(f"image: no {model.name} with its asymmetric feature found")
     coarse, feature_px = found
-    x0, y0, x1, y1 = img.roi(coarse, img.f + 6)
+    coarse_box = cv2.boundingRect(coarse)
+    x0, y0, x1, y1 = img.roi(coarse_box, img.f + 6)
     origin = np.array([x0, y0], float)
-    signal, mask, table_level = _silhouette_signal(img, (x0, y0, x1, y1), model, coarse)
-    quad, (bx0, by0, bx1, by1), area = _quad_polygon(mask, origin)
-    if min(bx0, by0) < _BORDER_PX or bx1 > img.w - 1 - _BORDER_PX or by1 > img.h - 1 - _BORDER_PX:
-        raise FeatureError(f"image: the {model.name} touches the image border (partly out of view)")
-    if area < _MIN_PART_AREA_PX:
-        raise FeatureError(f"image: the {model.name} is too small ({area:.0f} px^2)")
-    return _Part(model, feature_px, origin, signal, mask, table_level, quad)
+    words, u0, v0 = img.words(x0, y0, x1, y1)
+    signal, padded, table_level, status = _silhouette(
+        words, u0, v0, u0 + x1 - x0, v0 + y1 - y0, model.colour == "blue", img.small, img.mask("blue"), coarse_box)
+    a = 0.0
+    if not status:
+        quad, status, a = _outline_quad(padded, origin, img.w, img.h)
+    if status:
+        raise FeatureError("image: " + _OUTLINE_ERRORS[status].format(name=model.name, a=a))
+    return _Part(model, feature_px, origin, signal, padded[1:y1 - y0 + 1, 1:x1 - x0 + 1], table_level, quad)
 
 
 def _part_corners(img: _Image, part: _Part) -> PartFeatures:
@@ -1286,7 +1340,7 @@ def _find_dots(img: _Image) -> PartFeatures:
     contours = _contours(plate_small)
     if not contours or cv2.contourArea(contours[0]) < _MIN_PART_AREA_PX / img.f**2:
         raise FeatureError("image: no white plate")
-    x0, y0, x1, y1 = img.roi(contours[0], img.f + 4)
+    x0, y0, x1, y1 = img.roi(cv2.boundingRect(contours[0]), img.f + 4)
     origin = np.array([x0, y0], float)
     roi = img.crop(x0, y0, x1, y1)
     grey = cv2.cvtColor(roi, cv2.COLOR_RGB2GRAY).astype(np.float32)

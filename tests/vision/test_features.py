@@ -389,13 +389,14 @@ def test_packed_silhouette_signals_match_their_formulas():
     words = rgba.view(np.uint32)[..., 0]
     grey, dark = features._phone_signal(words, 0, 0, 1024, 1024, 77)
     np.testing.assert_array_equal(grey, cv2.cvtColor(rgba, cv2.COLOR_RGBA2GRAY))
-    np.testing.assert_array_equal(dark > 0, (rgba[..., :3] <= 77).all(axis=2))
+    np.testing.assert_array_equal(dark[1:1025, 1:1025] > 0, (rgba[..., :3] <= 77).all(axis=2))
+    assert not dark[0].any() and not dark[-1].any() and not dark[:, 0].any() and not dark[:, 1025:].any()
     weights = np.array([-410, 287, 900], np.int32)
     signal, mask = features._shell_signal(words, 0, 0, 1024, 1024, weights, 40)
     rgb = rgba[..., :3].astype(np.int64)
     expected = np.clip((rgb @ weights + 512) >> 10, 0, 255)
     np.testing.assert_array_equal(signal, expected)
-    np.testing.assert_array_equal(mask > 0, expected <= 40)
+    np.testing.assert_array_equal(mask[1:1025, 1:1025] > 0, expected <= 40)
 
 
 def test_rgb_rgba_and_strided_images_give_the_same_corners():
