@@ -337,26 +337,6 @@ class _Image:
         xy = pixels_to_normalized(np.column_stack((u, v)), self.K, self.dist)
         return xy[:, 0].copy(), xy[:, 1].copy()
 
-    def normalized_point(self, u: float, v: float) -> np.ndarray:
-        """Undistorted normalised coordinates of one pixel (as :meth:`undistort`, in plain floats)."""
-        fx, fy, cx, cy = self.camera[:4]
-        x, y = (u - cx) / fx, (v - cy) / fy
-        q1, q2 = self.dist
-        r_d = math.hypot(x, y)
-        r = r_d
-        for _ in range(8):
-            s = r * r
-            f = 1.0 + s * (q1 + q2 * s)
-            step = (r * f - r_d) / (1.0 + s * (3.0 * q1 + 5.0 * q2 * s))
-            r -= step
-            if abs(step) < 1e-15:
-                break
-        s = r * r
-        f = 1.0 + s * (q1 + q2 * s)
-        if not (abs(r * f - r_d) <= 1e-12 and f > 0):
-            return self.normalized(np.array([[u, v]]))[0]
-        return np.array([x / f, y / f])
-
 
 def _contours(mask: np.ndarray):
     contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
@@ -624,6 +604,7 @@ def _profile_samples(quad, signal, origin):
         sides[k] = au, av, ku, kv, ou, ov, margin + 0.5 * (length - 2 * margin - (counts[k] - 1) * _PROFILE_SPACING_PX)
     n, m = counts.sum(), len(_OFFSETS)
     h, w = signal.shape
+    flat = np.ascontiguousarray(signal).reshape(-1)
     base, normal = np.empty((n, 2)), np.empty((n, 2))
     profile = np.empty((n, m), np.float32)
     i = 0
@@ -636,23 +617,31 @@ def _profile_samples(quad, signal, origin):
             bu, bv = base[i, 0] - origin[0], base[i, 1] - origin[1]
             u, v = bu + _OFFSETS[0] * ou, bv + _OFFSETS[0] * ov
             du, dv = _PROFILE_STEP_PX * ou, _PROFILE_STEP_PX * ov
-            inside = 0.0 <= min(u, u + (m - 1) * du) and max(u, u + (m - 1) * du) < w - 1 and \
-                0.0 <= min(v, v + (m - 1) * dv) and max(v, v + (m - 1) * dv) < h - 1
-            for j in range(m):
-                if inside:  # every sample's 4 neighbours in the ROI
+            row = profile[i]
+            if 0.0 <= min(u, u + (m - 1) * du) and max(u, u + (m - 1) * du) < w - 1 and \
+                    0.0 <= min(v, v + (m - 1) * dv) and max(v, v + (m - 1) * dv) < h - 1:
+                for j in range(m):  # every sample's 4 neighbours in the ROI (so the indices are not negative)
                     iu, iv = int(u), int(v)
-                    u0, v0, u1, v1 = iu, iv, iu + 1, iv + 1
-                else:
+                    q = np.uint64(iv * w + iu)
+                    au_, av_ = u - iu, v - iv
+                    s00, s01 = np.float64(flat[q]), np.float64(flat[q + np.uint64(1)])
+                    s10, s11 = np.float64(flat[q + np.uint64(w)]), np.float64(flat[q + np.uint64(w + 1)])
+                    top = s00 + au_ * (s01 - s00)
+                    row[j] = top + av_ * (s10 + au_ * (s11 - s10) - top)
+                    u += du
+                    v += dv
+            else:
+                for j in range(m):
                     iu, iv = int(math.floor(u)), int(math.floor(v))
                     u0, v0 = min(max(iu, 0), w - 1), min(max(iv, 0), h - 1)
                     u1, v1 = min(max(iu + 1, 0), w - 1), min(max(iv + 1, 0), h - 1)
-                au_, av_ = u - iu, v - iv
-                s00, s01 = np.float64(signal[v0, u0]), np.float64(signal[v0, u1])
-                s10, s11 = np.float64(signal[v1, u0]), np.float64(signal[v1, u1])
-                top = s00 + au_ * (s01 - s00)
-                profile[i, j] = top + av_ * (s10 + au_ * (s11 - s10) - top)
-                u += du
-                v += dv
+                    au_, av_ = u - iu, v - iv
+                    s00, s01 = np.float64(signal[v0, u0]), np.float64(signal[v0, u1])
+                    s10, s11 = np.float64(signal[v1, u0]), np.float64(signal[v1, u1])
+                    top = s00 + au_ * (s01 - s00)
+                    row[j] = top + av_ * (s10 + au_ * (s11 - s10) - top)
+                    u += du
+                    v += dv
             i += 1
     return counts, base, normal, profile
 
@@ -999,64 +988,108 @@ def _phone_signal(words, u0, v0, u1, v1, level):
     return signal, padded
 
 
-@dc.dataclass
-class _Part:
-    """One part on its way through :func:`_find_parts`: what its outline stage found."""
-
-    model: PartModel
-    feature_px: np.ndarray
-    origin: np.ndarray
-    signal: np.ndarray
-    mask: np.ndarray
-    table_level: float
-    quad: np.ndarray
-
-
-def _part_outline(img: _Image, model: PartModel) -> _Part:
-    """Steps 1-2 of one part: the coarse blob, then the full-resolution silhouette and its polygon."""
+def _part_features(img: _Image, model: PartModel) -> PartFeatures:
+    """One part in one image: the coarse blob (step 1), then the compiled rest (:func:`_part_kernel`)."""
     found = _coarse_part_blob(img, model)
     if found is None:
         raise FeatureError(f"image: no {model.name} with its asymmetric feature found")
     coarse, feature_px = found
     coarse_box = cv2.boundingRect(coarse)
     x0, y0, x1, y1 = img.roi(coarse_box, img.f + 6)
-    origin = np.array([x0, y0], float)
     words, u0, v0 = img.words(x0, y0, x1, y1)
-    signal, padded, table_level, status = _silhouette(
-        words, u0, v0, u0 + x1 - x0, v0 + y1 - y0, model.colour == "blue", img.small, img.mask("blue"), coarse_box)
-    a = 0.0
-    if not status:
-        quad, status, a = _outline_quad(padded, origin, img.w, img.h)
-    if status:
-        raise FeatureError("image: " + _OUTLINE_ERRORS[status].format(name=model.name, a=a))
-    return _Part(model, feature_px, origin, signal, padded[1:y1 - y0 + 1, 1:x1 - x0 + 1], table_level, quad)
-
-
-def _part_corners(img: _Image, part: _Part) -> PartFeatures:
-    """Steps 3-6 of one part: the profiles across its sides sampled from its silhouette signal, their crossings
-    and the undistorted edge points; then the compiled rest (:func:`_corners_from_edges`)."""
-    model = part.model
-    counts, base, normal, profile = _profile_samples(part.quad, part.signal, part.origin)
-    if counts[0] == 0:
-        raise FeatureError("image: a side of the part is too short or too long to locate")
     candidates, half, model_xy = _model_constants(model)
-    feature = img.normalized_point(float(part.feature_px[0]), float(part.feature_px[1]))
-    rest = (model_xy, candidates, half, model.size[2], feature, img.camera, part.mask, part.origin, img.w, img.h)
-    status, (a, b), corners_px, visible, points, kept = _corners_from_profiles(
-        profile, base, normal, counts, model.colour != "blue", part.table_level, *rest)
-    if status == _NEWTON_FAILED:  # rare (strong distortion): the safeguarded undistortion, then the rest
+    args = [words, u0, v0, x1 - x0, y1 - y0, x0, y0, model.colour == "blue", img.small, img.mask("blue"), coarse_box,
+            feature_px, _NO_FEATURE, model_xy, candidates, half, model.size[2], img.camera, img.w, img.h]
+    status, (a, b), corners_px, visible, points, kept, mask, feature = _part_kernel(*args)
+    if status == _FEATURE_NEWTON:  # rare (strong distortion): the feature by the safeguarded undistortion
+        args[12] = img.normalized(feature_px[None])[0]
+        status, (a, b), corners_px, visible, points, kept, mask, feature = _part_kernel(*args)
+    if status == _NEWTON_FAILED:  # rare: the edge points by the safeguarded undistortion, then the rest
         x, y = img.undistort(points[:, 0], points[:, 1])
-        status, (a, b), corners_px, visible = _corners_from_edges(x, y, kept, *rest)
-    if status == _FEW_PROFILES:
-        raise FeatureError(f"image: a side of the {model.name} shows too few clean edge profiles")
+        status, (a, b), corners_px, visible = _corners_from_edges(
+            x, y, kept, model_xy, candidates, half, model.size[2], feature, img.camera, mask,
+            np.array([float(x0), float(y0)]), img.w, img.h)
     if status:
-        raise FeatureError("image: " + _CORNER_ERRORS[status].format(
+        raise FeatureError("image: " + _PART_ERRORS[status].format(
             name=model.name, a=a, b=b, length=model.size[0] * 1e3, width=model.size[1] * 1e3))
     return PartFeatures(corners_px, visible)
 
 
-# Statuses of :func:`_corners_from_profiles` besides those of :func:`_corners_from_edges`.
-_FEW_PROFILES, _NEWTON_FAILED = 8, 9
+_NO_FEATURE = np.full(2, np.nan)  # the feature's normalised position not given: the kernel finds it
+
+
+@numba.njit(cache=True)
+def _part_kernel(words, u0, v0, cols, rows, x0, y0, shell, small, blue, coarse_box, feature_px, feature_n,
+                 model_xy, candidates, half, thick, camera, w, h):
+    """Steps 2-6 of one part in one call: the silhouette of the box of ``rows`` x ``cols`` packed pixels at
+    ``words[v0, u0]`` (image pixel (x0, y0)) and its outline (:func:`_silhouette`, :func:`_outline_quad`), then
+    the corners from the profiles across the outline's sides (:func:`_quad_corners`).
+
+    Returns:
+        (status, (a, b), corners_px, visible, points, kept, mask, feature): status 0 or a _PART_ERRORS key,
+        with the values it measured; the corners and their flags; for the caller's fallbacks, the edge points
+        (pixels) by side and the part's mask (status _NEWTON_FAILED) and the feature's normalised position.
+    """
+    origin = np.array([float(x0), float(y0)])
+    signal, padded, table_level, status = _silhouette(words, u0, v0, u0 + cols, v0 + rows, shell, small, blue,
+                                                      coarse_box)
+    mask = padded[1:rows + 1, 1:cols + 1]
+    a = 0.0
+    if not status:
+        quad, status, a = _outline_quad(padded, origin, w, h)
+    if status:
+        return (status, (a, 0.0), np.zeros((4, 2)), np.zeros(4, np.bool_), np.empty((0, 2)), np.zeros(4, np.int64),
+                mask, feature_n)
+    return _quad_corners(quad, signal, origin, mask, not shell, table_level, feature_px, feature_n, model_xy,
+                         candidates, half, thick, camera, w, h)
+
+
+@numba.njit(cache=True)
+def _quad_corners(quad, signal, origin, mask, inner, table_level, feature_px, feature_n, model_xy, candidates, half,
+                  thick, camera, w, h):
+    """Steps 3-6 of one part from its outline's quadrilateral ``quad`` (4, 2) (image pixels) and its silhouette
+    ``signal`` and ``mask`` (pixel (0, 0) at ``origin``): the profiles across the sides
+    (:func:`_profile_samples`), the feature's normalised position (``feature_n``, or from ``feature_px`` when
+    that is NaN) and :func:`_corners_from_profiles`. Returns what :func:`_part_kernel` does."""
+    counts, base, normal, profile = _profile_samples(quad, signal, origin)
+    if counts[0] == 0:
+        return (_PROFILES_LENGTH, (0.0, 0.0), np.zeros((4, 2)), np.zeros(4, np.bool_), np.empty((0, 2)),
+                np.zeros(4, np.int64), mask, feature_n)
+    feature = feature_n
+    if np.isnan(feature_n[0]):
+        x, y, ok = _normalized_point(feature_px[0], feature_px[1], camera)
+        if not ok:
+            return (_FEATURE_NEWTON, (0.0, 0.0), np.zeros((4, 2)), np.zeros(4, np.bool_), np.empty((0, 2)),
+                    np.zeros(4, np.int64), mask, feature_n)
+        feature = np.array([x, y])
+    status, ab, corners_px, visible, points, kept = _corners_from_profiles(
+        profile, base, normal, counts, inner, table_level, model_xy, candidates, half, thick, feature, camera, mask,
+        origin, w, h)
+    return status, ab, corners_px, visible, points, kept, mask, feature
+
+
+@numba.njit(cache=True)
+def _normalized_point(u, v, camera):
+    """Undistorted normalised coordinates (x, y) of the pixel (u, v) by Newton's method on the radius, and
+    whether it converged (else the caller takes the safeguarded solver)."""
+    fx, fy, cx, cy, q1, q2 = camera
+    x, y = (u - cx) / fx, (v - cy) / fy
+    r_d = math.hypot(x, y)
+    r = r_d
+    for _ in range(8):
+        s = r * r
+        step = (r * (1.0 + s * (q1 + q2 * s)) - r_d) / (1.0 + s * (3.0 * q1 + 5.0 * q2 * s))
+        r -= step
+        if abs(step) < 1e-15:
+            break
+    s = r * r
+    f = 1.0 + s * (q1 + q2 * s)
+    return x / f, y / f, abs(r * f - r_d) <= 1e-12 and f > 0
+
+
+# Statuses of :func:`_corners_from_profiles` besides those of :func:`_corners_from_edges`, and of
+# :func:`_quad_corners` besides those.
+_FEW_PROFILES, _NEWTON_FAILED, _PROFILES_LENGTH, _FEATURE_NEWTON = 8, 9, 10, 11
 
 
 @numba.njit(cache=True)
@@ -1094,6 +1127,12 @@ _CORNER_ERRORS = {
     6: "the {name}'s outline is not the image of a {length:.0f} x {width:.0f} mm rectangle (column ratio {a:.3f}, "
        "cosine {b:.3f}): occluded?",
     7: "a side of the {name} is not straight (RMS {a:.2f} px)",
+}
+_PART_ERRORS = {
+    **_CORNER_ERRORS,
+    **_OUTLINE_ERRORS,
+    _FEW_PROFILES: "a side of the {name} shows too few clean edge profiles",
+    _PROFILES_LENGTH: "a side of the part is too short or too long to locate",
 }
 
 
@@ -1161,7 +1200,7 @@ def _find_parts(img: _Image, models) -> list[PartFeatures]:
     out = []
     for model in models:
         try:
-            out.append(_part_corners(img, _part_outline(img, model)))
+            out.append(_part_features(img, model))
         except FeatureError:
             out.append(PartFeatures.none(4))
     return out

@@ -94,6 +94,16 @@ class StereoRig:
     dist_right: tuple[float, float]
     X_LR: np.ndarray
 
+    def __post_init__(self):
+        # Read-only copies of the arrays, so that the checks of a rig, done on its first use, hold for good (a
+        # rig that fails them is checked, and refused, on every use).
+        for name in ("K_left", "K_right", "X_LR"):
+            value = getattr(self, name)
+            if isinstance(value, np.ndarray):
+                value = value.copy()
+                value.setflags(write=False)
+                object.__setattr__(self, name, value)
+
     @property
     def baseline(self) -> float:
         """Distance between the two optical centres (m)."""
@@ -170,7 +180,34 @@ def _distortion(d) -> tuple[float, float]:
 
 
 def _calibration(calibration):
-    """(K_L, dist_L, K_R, dist_R, X_LR) from a calibration object, checked."""
+    """(K_L, dist_L, K_R, dist_R, X_LR) from a calibration object, checked (a :class:`StereoRig` of arrays and
+    tuples once: its checked values are kept in it)."""
+    if type(calibration) is StereoRig:
+        checked = calibration.__dict__.get("_checked")
+        if checked is None:
+            checked = _checked_calibration(calibration)
+            if all(isinstance(getattr(calibration, name), np.ndarray) for name in ("K_left", "K_right", "X_LR")) and \
+                    all(type(getattr(calibration, name)) is tuple for name in ("dist_left", "dist_right")):
+                object.__setattr__(calibration, "_checked", checked)
+        return checked
+    return _checked_calibration(calibration)
+
+
+def _kernel_constants(calibration, K_L, d_L, K_R, d_R, X_LR):
+    """What :func:`_part_pose_kernel` takes of a checked calibration: (fx, fy, cx, cy, q1, q2) of each camera,
+    R_RL and p_RL (kept in a :class:`StereoRig` whose checks are kept, see :func:`_calibration`)."""
+    constants = calibration.__dict__.get("_kernel") if type(calibration) is StereoRig else None
+    if constants is None:
+        (fx_L, _, cx_L), (_, fy_L, cy_L), _ = K_L.tolist()
+        (fx_R, _, cx_R), (_, fy_R, cy_R), _ = K_R.tolist()
+        R_RL = np.ascontiguousarray(X_LR[:3, :3].T)
+        constants = ((fx_L, fy_L, cx_L, cy_L) + d_L, (fx_R, fy_R, cx_R, cy_R) + d_R, R_RL, -(R_RL @ X_LR[:3, 3]))
+        if type(calibration) is StereoRig and "_checked" in calibration.__dict__:
+            object.__setattr__(calibration, "_kernel", constants)
+    return constants
+
+
+def _checked_calibration(calibration):
     try:
         K_L, K_R = calibration.K_left, calibration.K_right
         d_L, d_R = calibration.dist_left, calibration.dist_right
@@ -783,12 +820,8 @@ def stereo_part_pose(uv_L, uv_R, calibration, p_SQ=None, *, refine: bool = True)
         if p.shape == (4, 3) and np.isfinite(p).all():
             # Everything in one compiled call; input that leaves any step's regular path is redone below, step
             # by step, which raises that step's error or takes Levenberg-Marquardt.
-            (fx_L, _, cx_L), (_, fy_L, cy_L), _ = K_L.tolist()
-            (fx_R, _, cx_R), (_, fy_R, cy_R), _ = K_R.tolist()
-            R_RL = np.ascontiguousarray(X_LR[:3, :3].T)
             ok, p_LQ, X_seed, x_star, y_star, z_star, X_LS, cost = _part_pose_kernel(
-                uv_L, uv_R, (fx_L, fy_L, cx_L, cy_L) + d_L, (fx_R, fy_R, cx_R, cy_R) + d_R, R_RL,
-                -(R_RL @ X_LR[:3, 3]), np.ascontiguousarray(p))
+                uv_L, uv_R, *_kernel_constants(calibration, K_L, d_L, K_R, d_R, X_LR), np.ascontiguousarray(p))
             if ok:
                 return StereoPose(X_LS, fixed_angles_xyz(X_LS[:3, :3]), p_LQ[:4], p_LQ[4], x_star, y_star, z_star,
                                   refined=True, rms_px=float(math.sqrt(cost / 8.0)))

@@ -374,11 +374,11 @@ def test_an_outline_with_a_vertex_far_outside_the_image_is_refused_clearly():
     quad = np.array([[10.0, 10.0], [9.0e4, 30.0], [300.0, 200.0], [12.0, 190.0]])
     counts, *_ = features._profile_samples(quad, np.zeros((50, 50), np.uint8), np.zeros(2))
     assert (counts == 0).all()
-    img = features._Image(np.zeros((240, 320, 3), np.uint8), K, DIST)
-    part = features._Part(features.SHELL, np.zeros(2), np.zeros(2), np.zeros((50, 50), np.uint8),
-                          np.zeros((50, 50), np.uint8), 100.0, quad)
-    with pytest.raises(features.FeatureError, match="too short or too long"):
-        features._part_corners(img, part)
+    candidates, half, model_xy = features._model_constants(features.SHELL)
+    status, *_ = features._quad_corners(
+        quad, np.zeros((50, 50), np.uint8), np.zeros(2), np.zeros((50, 50), np.uint8), False, 100.0, np.zeros(2),
+        features._NO_FEATURE, model_xy, candidates, half, 0.01, (500.0, 500.0, 160.0, 120.0, 0.0, 0.0), 320, 240)
+    assert "too short or too long" in features._PART_ERRORS[status]
 
 
 def test_packed_silhouette_signals_match_their_formulas():

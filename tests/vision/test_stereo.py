@@ -193,6 +193,25 @@ def _good():
     return rig, *_project(rig, _random_part_pose(rng), parts.shell_corners())
 
 
+def test_a_rig_is_checked_once_and_cannot_change_after():
+    # A StereoRig keeps its checked calibration (the per-frame checks cost more than the pose's own arithmetic
+    # in the closed loop), so its arrays are read-only copies: the caller's arrays stay writable, the rig's
+    # cannot be changed under its kept checks, and a rig that fails them fails on every use.
+    rig, uv_L, uv_R = _good()
+    X_LR = np.array(rig.X_LR)
+    kept = StereoRig(rig.K_left, rig.dist_left, rig.K_right, rig.dist_right, X_LR)
+    first = stereo_part_pose(uv_L, uv_R, kept, parts.shell_corners())
+    X_LR[0, 3] += 0.01
+    assert X_LR.flags.writeable and not kept.X_LR.flags.writeable
+    with pytest.raises(ValueError, match="read-only"):
+        kept.X_LR[0, 3] = 0.0
+    np.testing.assert_array_equal(stereo_part_pose(uv_L, uv_R, kept, parts.shell_corners()).X_LS, first.X_LS)
+    flat = StereoRig(K, (0, 0), K, (0, 0), np.eye(4))
+    for _ in range(2):
+        with pytest.raises(StereoError, match="X_LR.*zero baseline"):
+            stereo_part_pose(uv_L, uv_R, flat, parts.shell_corners())
+
+
 def test_zero_baseline():
     rig, uv_L, uv_R = _good()
     flat = StereoRig(K, (0, 0), K, (0, 0), np.eye(4))
