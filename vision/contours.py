@@ -1,15 +1,20 @@
-"""Compiled outlines of binary masks: the largest outer border, its convex hull and a Douglas-Peucker polygon.
+"""Compiled outlines of binary masks: outer borders, convex hulls, polygons, fills and point tests.
 
-What OpenCV's ``findContours`` (``RETR_EXTERNAL``, ``CHAIN_APPROX_NONE``) with the largest ``contourArea``,
-``convexHull`` (``returnPoints=False``), ``arcLength`` (closed) and ``approxPolyDP`` (closed) give, point for
-point (``tests/vision/test_contours.py`` compares them on real and random masks), but each in one compiled call
-on the mask where the OpenCV route takes six calls through Python for each blob: the feature detector
-(:mod:`eyehand.vision.features`) runs it on every part of every image. No Drake, no OpenCV.
+Each function gives what its OpenCV counterpart gives, point for point (``tests/vision/test_contours.py``
+compares them on seeded random masks): ``findContours`` with ``RETR_EXTERNAL`` (:func:`outer_borders`,
+:func:`largest_outer_border`; ``CHAIN_APPROX_NONE``, and :func:`simple_chain` for ``CHAIN_APPROX_SIMPLE``),
+``contourArea``, ``convexHull`` with ``returnPoints=False`` (:func:`convex_hull_indices`), ``arcLength`` and
+``approxPolyDP`` on closed curves (:func:`closed_arc_length`, :func:`closed_dp_polygon`), ``drawContours`` with
+``FILLED`` (:func:`filled_blob`) and ``pointPolygonTest`` without distance (:func:`inside_or_on`). They exist so
+that the feature detector (:mod:`eyehand.vision.features`) finds a part in one compiled call where the OpenCV
+route took some twenty calls through Python, each on code the frame's render had evicted from the caches. No
+Drake, no OpenCV.
 
-Masks come padded (:func:`padded_mask`): a frame of zero pixels around the mask, one pixel wide at the top,
-bottom and left and at least one at the right, whose rows are a whole number of 8-byte words, so that the
-border follower never leaves the buffer and the scan for borders skips runs of 8 equal pixels at a time.
-Pixels follow OpenCV: pixel (x, y) of the mask is at ``padded[y + 1, x + 1]``, 8-connected; nonzero is in.
+Masks come padded (:func:`padded_mask`, :func:`blank_padded`): a frame of zero pixels around the mask, one
+pixel wide at the top, bottom and left and at least one at the right, whose rows are a whole number of 8-byte
+words, so that the border follower never leaves the buffer and the scan for borders skips runs of 8 equal
+pixels at a time. Pixels follow OpenCV: pixel (x, y) of the mask is at ``padded[y + 1, x + 1]``, 8-connected
+(the background 4-connected); nonzero is in.
 
 The methods, as written in the papers OpenCV cites:
     * Border following: S. Suzuki and K. Abe, "Topological structural analysis of digitized binary images by
@@ -17,8 +22,8 @@ The methods, as written in the papers OpenCV cites:
       previous point is the first nonzero neighbour clockwise from that 0, and each next point the first
       nonzero neighbour counter-clockwise from the previous one; it ends back at the start, about to repeat
       its first step.
-    * Convex hull: Sklansky's scan of the points sorted by (x, y), as OpenCV runs it: strictly convex vertices
-      only (collinear and repeated points dropped), listed in the contour's order.
+    * Convex hull: strictly convex vertices only (collinear and repeated points dropped), listed in the
+      contour's order, by a monotone chain over each column's lowest and highest points.
     * Polygon: Ramer-Douglas-Peucker on a closed curve, started from two approximately farthest points (three
       rounds of "farthest from the last one"), then the pass that drops vertices on almost straight runs.
 """
@@ -30,6 +35,10 @@ import numpy as np
 
 __all__ = [
     "padded_mask",
+    "outer_borders",
+    "simple_chain",
+    "filled_blob",
+    "inside_or_on",
     "blank_padded",
     "largest_outer_border",
     "convex_hull_indices",
@@ -71,28 +80,85 @@ def largest_outer_border(padded):
     Of two borders of equal area the later in raster order wins, as the first of OpenCV's list (which it
     gives in reverse order of discovery). The border pixels are marked in ``padded`` (set to 1: still in).
     """
+    points, starts, areas = outer_borders(padded, True)
+    if len(areas) == 0:
+        return points, np.int64(-1)
+    return points, areas[0]
+
+
+@numba.njit(cache=True)
+def outer_borders(padded, largest_only=False):
+    """The outer borders of a padded mask's blobs, as findContours (RETR_EXTERNAL, CHAIN_APPROX_NONE) lists
+    them: in reverse order of discovery (raster order of their first pixels), each from its first pixel; blobs
+    inside a hole of another are left out. ``largest_only``: only the largest (the first of them in that order).
+
+    Returns ``(points, starts, twice_areas)``: all borders' points (n, 2) int32, border k being
+    ``points[starts[k]:starts[k + 1]]``, and each one's shoelace sum. The border pixels are marked in
+    ``padded`` (set to 1: still in).
+    """
     rows, wp = padded.shape
     flat = padded.reshape(-1)
     words = flat.view(np.uint64)
     deltas = _DY * wp + _DX
     xs, ys = np.empty(4 * (rows + wp), np.int32), np.empty(4 * (rows + wp), np.int32)
-    best = np.empty((0, 2), np.int32)
-    best_area = np.int64(-1)
+    found_x, found_y = [np.empty(0, np.int32)], [np.empty(0, np.int32)]
+    found_area = [np.int64(0)]
+    found_x.pop()
+    found_y.pop()
+    found_area.pop()
     i0 = _next_start(flat, words, wp, wp)
     while i0 >= 0:
         y0 = i0 // wp
-        n, area = _follow(flat, i0, i0 - y0 * wp - 1, y0 - 1, deltas, xs, ys)
+        x0 = i0 - y0 * wp - 1
+        n, area = _follow(flat, i0, x0, y0 - 1, deltas, xs, ys)
         if n > len(xs):  # the buffers were too short: follow again with longer ones
             xs, ys = np.empty(2 * n, np.int32), np.empty(2 * n, np.int32)
-            n, area = _follow(flat, i0, i0 - y0 * wp - 1, y0 - 1, deltas, xs, ys)
+            n, area = _follow(flat, i0, x0, y0 - 1, deltas, xs, ys)
         # An outer border runs one way round; a hole's border (followed from its right-hand wall) runs the other
-        # way, with the opposite sign.
-        if area >= 0 and area >= best_area:
-            best_area = area
-            best = np.empty((n, 2), np.int32)
-            best[:, 0], best[:, 1] = xs[:n], ys[:n]
+        # way, with the opposite sign. A blob in a hole starts inside an earlier blob's outer border.
+        keep = area >= 0
+        if largest_only:
+            keep = keep and (len(found_area) == 0 or area >= found_area[0])
+        else:
+            for k in range(len(found_area)):
+                if keep and _inside(found_x[k], found_y[k], x0, y0 - 1):
+                    keep = False
+        if keep:
+            if largest_only and len(found_area):
+                found_x[0], found_y[0], found_area[0] = xs[:n].copy(), ys[:n].copy(), area
+            else:
+                found_x.append(xs[:n].copy())
+                found_y.append(ys[:n].copy())
+                found_area.append(area)
         i0 = _next_start(flat, words, wp, i0 + 1)
-    return best, best_area
+    m = len(found_area)
+    starts = np.zeros(m + 1, np.int64)
+    for k in range(m):
+        starts[k + 1] = starts[k] + len(found_x[m - 1 - k])
+    points = np.empty((starts[m], 2), np.int32)
+    areas = np.empty(m, np.int64)
+    for k in range(m):
+        j = m - 1 - k
+        points[starts[k]:starts[k + 1], 0] = found_x[j]
+        points[starts[k]:starts[k + 1], 1] = found_y[j]
+        areas[k] = found_area[j]
+    return points, starts, areas
+
+
+@numba.njit(cache=True)
+def _inside(xs, ys, x, y):
+    """Whether the pixel (x, y), which is not on it, lies inside the closed polygon (xs, ys): the number of its
+    edges that cross the ray from (x, y) to the right is odd (exact, in integers)."""
+    n = len(xs)
+    odd = False
+    for i in range(n):
+        ax, ay, bx, by = np.int64(xs[i - 1]), np.int64(ys[i - 1]), np.int64(xs[i]), np.int64(ys[i])
+        if (ay > y) != (by > y):
+            # The crossing's x exceeds x when (b - a) x (p - a) has the sign of (by - ay).
+            cross = (bx - ax) * (y - ay) - (by - ay) * (x - ax)
+            if (cross > 0) == (by > ay):
+                odd = not odd
+    return odd
 
 
 @numba.njit(cache=True)
@@ -325,3 +391,74 @@ def closed_dp_polygon(points, eps):
         px, py = ex, ey
         i += 1
     return out[:kept].copy()
+
+
+@numba.njit(cache=True)
+def simple_chain(points):
+    """The indices of a closed border's points (n, 2) that CHAIN_APPROX_SIMPLE keeps: those where the step
+    from the previous point differs from the step to the next (cyclically; all of one or two points)."""
+    n = len(points)
+    keep = np.empty(n, np.int64)
+    m = 0
+    for i in range(n):
+        a, b, c = points[i - 1], points[i], points[(i + 1) % n]
+        if n <= 2 or b[0] - a[0] != c[0] - b[0] or b[1] - a[1] != c[1] - b[1]:
+            keep[m] = i
+            m += 1
+    return keep[:m]
+
+
+@numba.njit(cache=True)
+def filled_blob(points):
+    """The pixels that ``cv2.drawContours(..., FILLED)`` paints for a blob's outer border ``points`` (n, 2), as
+    a 0/1 uint8 array over the border's bounding box (x, y, w, h), which is returned too: the border's pixels
+    and those inside it. A pixel off the border is inside when an odd number of the border's edges cross the
+    ray to its right; consecutive points are 8-neighbours, so an edge that changes rows crosses the pixel row
+    of its upper end there, and the test is exact."""
+    n = len(points)
+    x0, y0 = points[:, 0].min(), points[:, 1].min()
+    w, h = points[:, 0].max() - x0 + 1, points[:, 1].max() - y0 + 1
+    out = np.zeros((h, w), np.uint8)
+    per_row = np.zeros(h + 1, np.int64)  # the crossings of each row, then where its list starts
+    for i in range(n):
+        ya, yb = points[i - 1, 1], points[i, 1]
+        if ya != yb:
+            per_row[min(ya, yb) - y0 + 1] += 1
+    for r in range(h):
+        per_row[r + 1] += per_row[r]
+    crossings = np.empty(per_row[h], np.int64)
+    fill = per_row[:h].copy()
+    for i in range(n):
+        (xa, ya), (xb, yb) = points[i - 1], points[i]
+        out[yb - y0, xb - x0] = 1
+        if ya != yb:
+            r = min(ya, yb) - y0
+            crossings[fill[r]] = (xa if ya < yb else xb) - x0
+            fill[r] += 1
+    for r in range(h):
+        xs = crossings[per_row[r]:per_row[r + 1]]
+        xs.sort()
+        # From crossing j (sorted; at a border pixel) to the next, len(xs) - j - 1 cross to the right.
+        for j in range(len(xs) - 1):
+            if (len(xs) - j - 1) % 2 == 1:
+                out[r, xs[j]:xs[j + 1]] = 1
+    return out, (x0, y0, w, h)
+
+
+@numba.njit(cache=True)
+def inside_or_on(points, x, y):
+    """Whether the point (x, y) lies inside or on the closed polygon ``points`` (n, 2) of integer vertices, as
+    ``cv2.pointPolygonTest(points, (x, y), False) >= 0``: the point is taken in single precision, as OpenCV
+    does, and the test is then exact (on an edge, or an odd number of edges crossing the ray to its right)."""
+    px, py = np.float64(np.float32(x)), np.float64(np.float32(y))
+    n = len(points)
+    odd = False
+    for i in range(n):
+        ax, ay = np.float64(points[i - 1, 0]), np.float64(points[i - 1, 1])
+        bx, by = np.float64(points[i, 0]), np.float64(points[i, 1])
+        cross = (bx - ax) * (py - ay) - (by - ay) * (px - ax)
+        if cross == 0 and min(ax, bx) <= px <= max(ax, bx) and min(ay, by) <= py <= max(ay, by):
+            return True
+        if (ay > py) != (by > py) and (cross > 0) == (by > ay):
+            odd = not odd
+    return odd

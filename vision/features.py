@@ -87,7 +87,11 @@ from eyehand.vision.contours import (
     closed_arc_length,
     closed_dp_polygon,
     convex_hull_indices,
+    filled_blob,
+    inside_or_on,
     largest_outer_border,
+    outer_borders,
+    simple_chain,
 )
 
 __all__ = [
@@ -234,22 +238,24 @@ def dot_target_points() -> np.ndarray:
 
 @numba.njit(cache=True)
 def _colour_classes(hsv):
-    """The masks (255 in, 0 out) of the blue, red and dark colour classes of an HSV image, in one pass.
+    """The masks (255 in, 0 out) of the blue, red and dark colour classes of an HSV image, in one pass, padded
+    for :mod:`eyehand.vision.contours` (the image's pixel (x, y) at [y + 1, x + 1]).
 
     Blue: the shell renders at (38, 101, 214), H 109, S 210; its side faces are as blue but dark (V < 60
     head-on). Red: the marker renders at (200, 25, 25), H 0, S 222; the arm's orange (237, 115, 13) has H 13.
     Dark: the phone's top renders at V 35 and its sides at V 6; the table at V 206.
     """
     rows, cols = hsv.shape[:2]
-    flat = np.ascontiguousarray(hsv).reshape(-1)
-    blue, red, dark = np.empty(rows * cols, np.uint8), np.empty(rows * cols, np.uint8), np.empty(rows * cols, np.uint8)
+    blue, red, dark = blank_padded(rows, cols), blank_padded(rows, cols), blank_padded(rows, cols)
     on = np.uint8(255)
-    for i in range(rows * cols):  # branch-free, so that the loop vectorises
-        h, s, v = flat[3 * i], flat[3 * i + 1], flat[3 * i + 2]
-        blue[i] = on * np.uint8((h >= 95) & (h <= 130) & (s >= 90) & (v >= 60))
-        red[i] = on * np.uint8(((h <= 8) | (h >= 172)) & (s >= 150) & (v >= 80))
-        dark[i] = on * np.uint8(v <= 100)
-    return blue.reshape(rows, cols), red.reshape(rows, cols), dark.reshape(rows, cols)
+    for r in range(rows):
+        src, b, e, d = hsv[r], blue[r + 1, 1:cols + 1], red[r + 1, 1:cols + 1], dark[r + 1, 1:cols + 1]
+        for c in range(cols):  # branch-free, so that the loop vectorises
+            h, s, v = src[c, 0], src[c, 1], src[c, 2]
+            b[c] = on * np.uint8((h >= 95) & (h <= 130) & (s >= 90) & (v >= 60))
+            e[c] = on * np.uint8(((h <= 8) | (h >= 172)) & (s >= 150) & (v >= 80))
+            d[c] = on * np.uint8(v <= 100)
+    return blue, red, dark
 
 
 def _checked_image(image: np.ndarray, name: str = "image") -> np.ndarray:
@@ -284,31 +290,25 @@ class _Image:
                                 interpolation=cv2.INTER_NEAREST_EXACT)
         self.small_hsv = cv2.cvtColor(self.small, cv2.COLOR_RGB2HSV)
         self._offset = f // 2
-        self._masks = {}
 
     def crop(self, x0: int, y0: int, x1: int, y1: int) -> np.ndarray:
         """The pixels of a box of the image, RGB or RGBA as the image (a view: OpenCV reads it in place)."""
         return self.image[y0:y1, x0:x1]
 
-    def words(self, x0: int, y0: int, x1: int, y1: int):
-        """A box of the image as packed pixels, one 32-bit word each with R in its low byte (as an RGBA image
-        lies in memory, little-endian), for :func:`_shell_signal` and :func:`_phone_signal`: ``(words, u0, v0)``
-        with the box's pixel (0, 0) at ``words[v0, u0]``. A contiguous RGBA image is its own packing (a view);
-        other images are packed box by box."""
+    @functools.cached_property
+    def words(self) -> np.ndarray:
+        """The image as packed pixels, one 32-bit word each with R in its low byte (as an RGBA image lies in
+        memory, little-endian), for :func:`_shell_signal` and :func:`_phone_signal`. A contiguous RGBA image is its
+        own packing (a view); other images are packed."""
         image = self.image
         if image.shape[2] == 4 and image.flags.c_contiguous and np.little_endian:
-            return image.view(np.uint32)[..., 0], x0, y0
-        return _packed(image[y0:y1, x0:x1]), 0, 0
+            return image.view(np.uint32)[..., 0]
+        return _packed(image)
 
-    def mask(self, colour: str) -> np.ndarray:
-        """The coarse mask of a colour class ("blue", "red" or "dark"), computed (all three at once) on first
-        use."""
-        if not self._masks:
-            self._masks = dict(zip(("blue", "red", "dark"), _colour_classes(self.small_hsv), strict=True))
-        return self._masks[colour]
-
-    def to_full(self, xy_small: np.ndarray) -> np.ndarray:
-        return xy_small * self.f + self._offset
+    @functools.cached_property
+    def classes(self):
+        """The padded coarse masks (blue, red, dark) of the colour classes (:func:`_colour_classes`)."""
+        return _colour_classes(self.small_hsv)
 
     def roi(self, box_small, margin: int):
         """(x0, y0, x1, y1) full-resolution box around a coarse box (x, y, w, h), clipped to the image."""
@@ -714,62 +714,60 @@ def _corner_visibility(part_mask, origin, corners_px, w, h):
     return out
 
 
-def _centroid(*masks: np.ndarray):
-    """The centroid (x, y) of the pixels nonzero in every one of one or three masks of the same size, or None
-    when there are none."""
-    sx, sy, n = _pixel_sums(*(masks if len(masks) == 3 else masks * 3))
-    return None if n == 0 else np.array([sx / n, sy / n])
-
-
 @numba.njit(cache=True)
-def _pixel_sums(a, b, c):
-    """The sums of x and of y over the pixels nonzero in all three masks, and their number."""
-    sx = sy = n = 0
-    for y in range(a.shape[0]):
-        for x in range(a.shape[1]):
-            if a[y, x] and b[y, x] and c[y, x]:
-                sx += x
-                sy += y
-                n += 1
-    return sx, sy, n
-
-
-def _coarse_part_blob(img: _Image, model: PartModel):
-    """The part's contour in the subsampled image and the full-resolution centroid of its asymmetric feature,
-    or None: the shell is the largest blue blob, its window the dark pixels inside it; the phone is the
-    largest dark blob around a red blob, its marker."""
-    min_area = _MIN_PART_AREA_PX / img.f**2
-    if model.colour == "blue":
-        contours, _ = cv2.findContours(img.mask("blue"), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
-        best = max(contours, key=cv2.contourArea, default=None)
-        if best is None or cv2.contourArea(best) < min_area:
-            return None
-        x, y, w, h = cv2.boundingRect(best)
-        inside = np.zeros((h, w), np.uint8)
-        cv2.drawContours(inside, [best], -1, 255, cv2.FILLED, offset=(-x, -y))
-        window = _centroid(inside, img.mask("dark")[y:y + h, x:x + w], ~img.mask("blue")[y:y + h, x:x + w])
-        return None if window is None else (best, img.to_full(window + [x, y]))
-    reds, _ = cv2.findContours(img.mask("red"), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
-    if not reds:
-        return None
-    reds = sorted(reds, key=cv2.contourArea, reverse=True)[:4]
-    centres = [None] * len(reds)  # each red blob's mean outline point, when needed
-    darks, _ = cv2.findContours(img.mask("dark"), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
-    for contour in sorted(darks, key=cv2.contourArea, reverse=True):
-        if cv2.contourArea(contour) < min_area:
+def _coarse_blob(shell, blue, red, dark, min_area):
+    """Step 1 of one part on the padded coarse masks (:func:`_colour_classes`): whether it was found, its blob's
+    box (x, y, w, h) and its asymmetric feature's centroid (x, y), in subsampled pixels. The shell is the
+    largest blue blob, its window the dark pixels it encloses; the phone is the largest dark blob whose convex
+    hull holds the centre of one of the 4 largest red blobs (the mean of its outline's vertices), its marker:
+    the marker is the centroid of the red pixels in that red blob's box. (Inside the hull: the marker lies 2.5
+    mm from the phone's edge, which the subsampled image may not resolve, opening the marker's hole into a
+    notch.) Borders and areas are OpenCV's (:mod:`eyehand.vision.contours`)."""
+    none = (False, (0, 0, 0, 0), (0.0, 0.0))
+    if shell:
+        points, area2 = largest_outer_border(blue.copy())
+        if area2 < 0 or 0.5 * area2 < min_area:
+            return none
+        inside, (x, y, w, h) = filled_blob(points)
+        sx = sy = n = 0
+        for r in range(h):
+            for c in range(w):
+                if inside[r, c] and dark[y + r + 1, x + c + 1] and not blue[y + r + 1, x + c + 1]:
+                    sx += c
+                    sy += r
+                    n += 1
+        if n == 0:
+            return none
+        return True, (x, y, w, h), (sx / n + x, sy / n + y)
+    reds, red_starts, red_areas = outer_borders(red.copy())
+    if len(red_areas) == 0:
+        return none
+    largest_reds = np.argsort(-red_areas, kind="mergesort")[:4]  # (stable, as sorted() on OpenCV's list)
+    centres = np.full((4, 2), np.nan)
+    darks, dark_starts, dark_areas = outer_borders(dark.copy())
+    for k in np.argsort(-dark_areas, kind="mergesort"):
+        if 0.5 * dark_areas[k] < min_area:
             break
-        hull = cv2.convexHull(contour)
-        for i, red in enumerate(reds):
-            if centres[i] is None:
-                p = red.reshape(-1, 2).sum(axis=0).tolist()
-                centres[i] = (p[0] / len(red), p[1] / len(red))
-            # Inside the blob's convex hull: the marker lies 2.5 mm from the phone's edge, which the subsampled
-            # image may not resolve, opening the marker's hole into a notch.
-            if cv2.pointPolygonTest(hull, centres[i], False) >= 0:
-                x, y, w, h = cv2.boundingRect(red)
-                marker = _centroid(img.mask("red")[y:y + h, x:x + w])
-                return contour, img.to_full(marker + [x, y])
-    return None
+        blob = darks[dark_starts[k]:dark_starts[k + 1]]
+        hull = blob[convex_hull_indices(blob)]
+        for i in range(len(largest_reds)):
+            outline = reds[red_starts[largest_reds[i]]:red_starts[largest_reds[i] + 1]]
+            if np.isnan(centres[i, 0]):
+                vertices = outline[simple_chain(outline)]
+                centres[i] = vertices[:, 0].sum() / len(vertices), vertices[:, 1].sum() / len(vertices)
+            if inside_or_on(hull, centres[i, 0], centres[i, 1]):
+                x, y = outline[:, 0].min(), outline[:, 1].min()
+                w, h = outline[:, 0].max() - x + 1, outline[:, 1].max() - y + 1
+                sx = sy = n = 0
+                for r in range(h):
+                    for c in range(w):
+                        if red[y + r + 1, x + c + 1]:
+                            sx += c
+                            sy += r
+                            n += 1
+                bx, by = blob[:, 0].min(), blob[:, 1].min()
+                return True, (bx, by, blob[:, 0].max() - bx + 1, blob[:, 1].max() - by + 1), (sx / n + x, sy / n + y)
+    return none
 
 
 def find_part_corners(image, model: PartModel | str, K, dist=(0.0, 0.0), *, _img: _Image | None = None
@@ -915,10 +913,12 @@ def _outline_quad(padded, origin, w, h):
     return quad, 0, 0.0
 
 
-# Statuses of the outline stage (:func:`_silhouette`, :func:`_outline_quad`) and what each means.
-_TOP_BLACK, _NO_CONTRAST, _VANISHED, _NOT_FOUR, _OFF_OUTLINE, _SHORT_SIDE, _PARALLEL, _AT_BORDER, _TOO_SMALL = range(
-    20, 29)
+# Statuses of the coarse and outline stages (:func:`_coarse_blob`, :func:`_silhouette`, :func:`_outline_quad`)
+# and what each means.
+_NO_BLOB, _TOP_BLACK, _NO_CONTRAST, _VANISHED, _NOT_FOUR, _OFF_OUTLINE, _SHORT_SIDE, _PARALLEL, _AT_BORDER, \
+    _TOO_SMALL = range(20, 30)
 _OUTLINE_ERRORS = {
+    _NO_BLOB: "no {name} with its asymmetric feature found",
     _TOP_BLACK: "the shell's top colour is black",
     _NO_CONTRAST: "the shell does not stand out from its surroundings",
     _VANISHED: "the part's blob vanished at full resolution",
@@ -989,26 +989,18 @@ def _phone_signal(words, u0, v0, u1, v1, level):
 
 
 def _part_features(img: _Image, model: PartModel) -> PartFeatures:
-    """One part in one image: the coarse blob (step 1), then the compiled rest (:func:`_part_kernel`)."""
-    found = _coarse_part_blob(img, model)
-    if found is None:
-        raise FeatureError(f"image: no {model.name} with its asymmetric feature found")
-    coarse, feature_px = found
-    coarse_box = cv2.boundingRect(coarse)
-    x0, y0, x1, y1 = img.roi(coarse_box, img.f + 6)
-    words, u0, v0 = img.words(x0, y0, x1, y1)
+    """One part in one image, in one compiled call (:func:`_part_kernel`) but for rare fallbacks."""
     candidates, half, model_xy = _model_constants(model)
-    args = [words, u0, v0, x1 - x0, y1 - y0, x0, y0, model.colour == "blue", img.small, img.mask("blue"), coarse_box,
-            feature_px, _NO_FEATURE, model_xy, candidates, half, model.size[2], img.camera, img.w, img.h]
-    status, (a, b), corners_px, visible, points, kept, mask, feature = _part_kernel(*args)
+    args = [img.words, img.small, *img.classes, model.colour == "blue", img.f, _NO_FEATURE, model_xy, candidates,
+            half, model.size[2], img.camera, img.w, img.h]
+    status, (a, b), corners_px, visible, points, kept, mask, origin, feature_px, feature = _part_kernel(*args)
     if status == _FEATURE_NEWTON:  # rare (strong distortion): the feature by the safeguarded undistortion
-        args[12] = img.normalized(feature_px[None])[0]
-        status, (a, b), corners_px, visible, points, kept, mask, feature = _part_kernel(*args)
+        args[6] = img.normalized(feature_px[None])[0]
+        status, (a, b), corners_px, visible, points, kept, mask, origin, feature_px, feature = _part_kernel(*args)
     if status == _NEWTON_FAILED:  # rare: the edge points by the safeguarded undistortion, then the rest
         x, y = img.undistort(points[:, 0], points[:, 1])
         status, (a, b), corners_px, visible = _corners_from_edges(
-            x, y, kept, model_xy, candidates, half, model.size[2], feature, img.camera, mask,
-            np.array([float(x0), float(y0)]), img.w, img.h)
+            x, y, kept, model_xy, candidates, half, model.size[2], feature, img.camera, mask, origin, img.w, img.h)
     if status:
         raise FeatureError("image: " + _PART_ERRORS[status].format(
             name=model.name, a=a, b=b, length=model.size[0] * 1e3, width=model.size[1] * 1e3))
@@ -1019,29 +1011,41 @@ _NO_FEATURE = np.full(2, np.nan)  # the feature's normalised position not given:
 
 
 @numba.njit(cache=True)
-def _part_kernel(words, u0, v0, cols, rows, x0, y0, shell, small, blue, coarse_box, feature_px, feature_n,
-                 model_xy, candidates, half, thick, camera, w, h):
-    """Steps 2-6 of one part in one call: the silhouette of the box of ``rows`` x ``cols`` packed pixels at
-    ``words[v0, u0]`` (image pixel (x0, y0)) and its outline (:func:`_silhouette`, :func:`_outline_quad`), then
-    the corners from the profiles across the outline's sides (:func:`_quad_corners`).
+def _part_kernel(words, small, blue, red, dark, shell, f, feature_n, model_xy, candidates, half, thick, camera, w,
+                 h):
+    """One part in one call: its coarse blob in the subsampled image ``small`` (subsampling ``f``) and its
+    padded class masks (:func:`_coarse_blob`), then the silhouette of the full-resolution box around it in the
+    packed image ``words`` and its outline (:func:`_silhouette`, :func:`_outline_quad`), then the corners from
+    the profiles across the outline's sides (:func:`_quad_corners`).
 
     Returns:
-        (status, (a, b), corners_px, visible, points, kept, mask, feature): status 0 or a _PART_ERRORS key,
-        with the values it measured; the corners and their flags; for the caller's fallbacks, the edge points
-        (pixels) by side and the part's mask (status _NEWTON_FAILED) and the feature's normalised position.
+        (status, (a, b), corners_px, visible, points, kept, mask, origin, feature_px, feature): status 0 or a
+        _PART_ERRORS key, with the values it measured; the corners and their flags; for the caller's fallbacks,
+        the edge points (pixels) by side, the part's mask and the image position of its pixel (0, 0) (status
+        _NEWTON_FAILED), and the feature's pixel and normalised positions (status _FEATURE_NEWTON).
     """
+    found, (x, y, bw, bh), (fx, fy) = _coarse_blob(shell, blue, red, dark, _MIN_PART_AREA_PX / f**2)
+    offset, margin = f // 2, f + 6
+    feature_px = np.array([fx * f + offset, fy * f + offset])
+    x0, y0 = max(0, x * f + offset - margin), max(0, y * f + offset - margin)
+    x1, y1 = min(w, (x + bw - 1) * f + offset + margin + 1), min(h, (y + bh - 1) * f + offset + margin + 1)
     origin = np.array([float(x0), float(y0)])
-    signal, padded, table_level, status = _silhouette(words, u0, v0, u0 + cols, v0 + rows, shell, small, blue,
-                                                      coarse_box)
-    mask = padded[1:rows + 1, 1:cols + 1]
+    status = 0 if found else _NO_BLOB
+    if found:
+        signal, padded, table_level, status = _silhouette(words, x0, y0, x1, y1, shell, small, blue[1:-1, 1:],
+                                                          (x, y, bw, bh))
+    else:
+        signal, padded, table_level = np.empty((0, 0), np.uint8), blank_padded(0, 0), 0.0
+    mask = padded[1:y1 - y0 + 1, 1:x1 - x0 + 1]
     a = 0.0
     if not status:
         quad, status, a = _outline_quad(padded, origin, w, h)
     if status:
         return (status, (a, 0.0), np.zeros((4, 2)), np.zeros(4, np.bool_), np.empty((0, 2)), np.zeros(4, np.int64),
-                mask, feature_n)
-    return _quad_corners(quad, signal, origin, mask, not shell, table_level, feature_px, feature_n, model_xy,
-                         candidates, half, thick, camera, w, h)
+                mask, origin, feature_px, feature_n)
+    out = _quad_corners(quad, signal, origin, mask, not shell, table_level, feature_px, feature_n, model_xy,
+                        candidates, half, thick, camera, w, h)
+    return out[0], out[1], out[2], out[3], out[4], out[5], mask, origin, feature_px, out[7]
 
 
 @numba.njit(cache=True)

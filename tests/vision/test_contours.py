@@ -74,6 +74,45 @@ def test_ties_holes_and_nested_blobs_follow_opencv():
     assert twice_area == 2 * area and points[:, 0].min() < 10
 
 
+def test_every_outer_border_is_opencvs_in_its_order():
+    # RETR_EXTERNAL: every blob's outer border but those of blobs inside another's hole, in OpenCV's order.
+    rng = np.random.default_rng(14)
+    for _ in range(TRIALS):
+        mask = random_mask(rng)
+        expected, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+        points, starts, twice_areas = contours.outer_borders(contours.padded_mask(mask))
+        assert len(twice_areas) == len(expected)
+        for k, border in enumerate(expected):
+            np.testing.assert_array_equal(points[starts[k]:starts[k + 1]], border.reshape(-1, 2))
+            assert twice_areas[k] / 2 == cv2.contourArea(border)
+
+
+def test_chain_fill_and_point_test_are_opencvs():
+    # CHAIN_APPROX_SIMPLE's vertices, drawContours(FILLED) and pointPolygonTest(..., False) >= 0 on each
+    # border's hull, at random points (a third of them on the pixel grid, where they can fall on an edge).
+    rng = np.random.default_rng(15)
+    for _ in range(TRIALS // 3):
+        mask = random_mask(rng)
+        full, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+        simple, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+        for border, vertices in zip(full, simple, strict=True):
+            border = border.reshape(-1, 2)
+            np.testing.assert_array_equal(border[contours.simple_chain(border)], vertices.reshape(-1, 2))
+            x, y, w, h = cv2.boundingRect(border)
+            painted = np.zeros((h, w), np.uint8)
+            cv2.drawContours(painted, [vertices], -1, 1, cv2.FILLED, offset=(-x, -y))
+            filled, box = contours.filled_blob(border)
+            assert box == (x, y, w, h)
+            np.testing.assert_array_equal(filled, painted)
+            hull = cv2.convexHull(vertices)
+            for _ in range(5):
+                u, v = rng.uniform(x - 2, x + w + 1), rng.uniform(y - 2, y + h + 1)
+                if rng.random() < 0.3:
+                    u, v = float(round(u)), float(round(v))
+                assert contours.inside_or_on(np.ascontiguousarray(hull.reshape(-1, 2)), u, v) == (
+                    cv2.pointPolygonTest(hull, (u, v), False) >= 0)
+
+
 def test_a_long_border_grows_the_buffers():
     # A comb: its border is far longer than the 4 (rows + columns) points the follower starts with.
     mask = np.zeros((60, 200), np.uint8)
