@@ -246,15 +246,19 @@ def _colour_classes(hsv):
     Dark: the phone's top renders at V 35 and its sides at V 6; the table at V 206.
     """
     rows, cols = hsv.shape[:2]
+    flat = np.ascontiguousarray(hsv).reshape(-1)
     blue, red, dark = blank_padded(rows, cols), blank_padded(rows, cols), blank_padded(rows, cols)
+    wp = blue.shape[1]
+    flat_b, flat_r, flat_d = blue.reshape(-1), red.reshape(-1), dark.reshape(-1)
     on = np.uint8(255)
     for r in range(rows):
-        src, b, e, d = hsv[r], blue[r + 1, 1:cols + 1], red[r + 1, 1:cols + 1], dark[r + 1, 1:cols + 1]
+        i0, o0 = r * cols, (r + 1) * wp + 1
         for c in range(cols):  # branch-free, so that the loop vectorises
-            h, s, v = src[c, 0], src[c, 1], src[c, 2]
-            b[c] = on * np.uint8((h >= 95) & (h <= 130) & (s >= 90) & (v >= 60))
-            e[c] = on * np.uint8(((h <= 8) | (h >= 172)) & (s >= 150) & (v >= 80))
-            d[c] = on * np.uint8(v <= 100)
+            i = 3 * (i0 + c)
+            h, s, v = flat[i], flat[i + 1], flat[i + 2]
+            flat_b[o0 + c] = on * np.uint8((h >= 95) & (h <= 130) & (s >= 90) & (v >= 60))
+            flat_r[o0 + c] = on * np.uint8(((h <= 8) | (h >= 172)) & (s >= 150) & (v >= 80))
+            flat_d[o0 + c] = on * np.uint8(v <= 100)
     return blue, red, dark
 
 
