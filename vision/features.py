@@ -1,7 +1,9 @@
 """Image features: ordered outline corners of the back shell and the phone body, and the nine-dot target.
 
-Pure numpy/OpenCV, with the per-point work (edge profiles and crossings, line fits, order, side faces, checks)
-compiled by Numba (``cache=True``: compiled once per installation, on first use); no Drake. Pixels follow
+Pure numpy/OpenCV; no Drake. After the image's subsampling and HSV conversion (OpenCV), each part is found in
+one call compiled by Numba (``cache=True``: compiled once per installation, on first use): steps 1-6 below,
+with OpenCV's contour, hull, polygon, fill and point tests done by :mod:`eyehand.vision.contours`, which gives
+their results point for point. Pixels follow
 OpenCV (the centre of the top-left pixel is (0, 0)); the images are RGB (or RGBA) uint8 as the cameras render
 them, lens-distorted by (q1, q2). Part frames and corner order are those of :mod:`eyehand.vision.parts`:
 corners (+x, +y), (-x, +y), (-x, -y), (+x, -y) of the top face.
@@ -273,7 +275,8 @@ def _checked_image(image: np.ndarray, name: str = "image") -> np.ndarray:
 
 
 class _Image:
-    """One image and what every detector shares: the RGB view, the subsampled image and its HSV."""
+    """One image and what every detector shares: the RGB view, the subsampled image, its HSV and colour classes,
+    and the packed pixels."""
 
     def __init__(self, image, K, dist):
         self.image = _checked_image(image)
@@ -995,12 +998,15 @@ def _phone_signal(words, u0, v0, u1, v1, level):
 def _part_features(img: _Image, model: PartModel) -> PartFeatures:
     """One part in one image, in one compiled call (:func:`_part_kernel`) but for rare fallbacks."""
     candidates, half, model_xy = _model_constants(model)
-    args = [img.words, img.small, *img.classes, model.colour == "blue", img.f, _NO_FEATURE, model_xy, candidates,
-            half, model.size[2], img.camera, img.w, img.h]
-    status, (a, b), corners_px, visible, points, kept, mask, origin, feature_px, feature = _part_kernel(*args)
+
+    def kernel(feature_n):
+        return _part_kernel(img.words, img.small, *img.classes, model.colour == "blue", img.f, feature_n, model_xy,
+                            candidates, half, model.size[2], img.camera, img.w, img.h)
+
+    status, (a, b), corners_px, visible, points, kept, mask, origin, feature_px, feature = kernel(_NO_FEATURE)
     if status == _FEATURE_NEWTON:  # rare (strong distortion): the feature by the safeguarded undistortion
-        args[6] = img.normalized(feature_px[None])[0]
-        status, (a, b), corners_px, visible, points, kept, mask, origin, feature_px, feature = _part_kernel(*args)
+        status, (a, b), corners_px, visible, points, kept, mask, origin, feature_px, feature = kernel(
+            img.normalized(feature_px[None])[0])
     if status == _NEWTON_FAILED:  # rare: the edge points by the safeguarded undistortion, then the rest
         x, y = img.undistort(points[:, 0], points[:, 1])
         status, (a, b), corners_px, visible = _corners_from_edges(

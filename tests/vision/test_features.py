@@ -421,13 +421,39 @@ def test_safeguarded_undistortion_fallback_gives_the_same_corners(monkeypatch):
 
     image, _ = scene(eye=(0.15, 0.20, 0.42), roll_deg=8.0)
     newton = find_features(image, K, DIST)
-    compiled = features._corners_from_profiles
+    compiled = features._part_kernel
+    calls = []
 
     def newton_fails(*args):
-        return (features._NEWTON_FAILED, (0.0, 0.0)) + compiled(*args)[2:]
+        calls.append(args)
+        return (features._NEWTON_FAILED,) + compiled(*args)[1:]
 
-    monkeypatch.setattr(features, "_corners_from_profiles", newton_fails)
+    monkeypatch.setattr(features, "_part_kernel", newton_fails)
     safeguarded = find_features(image, K, DIST)
+    assert len(calls) == 2
     for name in ("shell", "phone"):
         assert safeguarded[name].visible.all()
         np.testing.assert_allclose(safeguarded[name].uv_px, newton[name].uv_px, atol=1e-9)
+
+
+def test_safeguarded_feature_undistortion_gives_the_same_corners(monkeypatch):
+    # Likewise for the asymmetric feature's position, which only picks the corners' order: where the compiled
+    # Newton's method fails for it, the part is found again with the feature from the safeguarded solver.
+    import eyehand.vision.features as features
+
+    image, _ = scene(eye=(0.15, 0.20, 0.42), roll_deg=8.0)
+    newton = find_features(image, K, DIST)
+    compiled = features._part_kernel
+    given = []
+
+    def feature_fails(*args):
+        if np.isnan(args[7][0]):  # the feature's normalised position: not given
+            return (features._FEATURE_NEWTON,) + compiled(*args)[1:]
+        given.append(args[7])
+        return compiled(*args)
+
+    monkeypatch.setattr(features, "_part_kernel", feature_fails)
+    safeguarded = find_features(image, K, DIST)
+    assert len(given) == 2 and all(np.isfinite(g).all() for g in given)
+    for name in ("shell", "phone"):
+        np.testing.assert_array_equal(safeguarded[name].uv_px, newton[name].uv_px)
