@@ -50,7 +50,9 @@ __all__ = [
 _DX = np.array([1, 1, 0, -1, -1, -1, 0, 1], np.int64)
 _DY = np.array([0, -1, -1, -1, 0, 1, 1, 1], np.int64)
 _TRACED = np.uint8(1)  # what the follower writes on the border pixels it has been through (still nonzero)
-_ALL_IN = np.uint64(0xFFFFFFFFFFFFFFFF)
+_ONES = np.uint64(0x0101010101010101)  # each byte 1 (_TRACED)
+_LOW7 = np.uint64(0x7F7F7F7F7F7F7F7F)
+_HIGH = np.uint64(0x8080808080808080)
 
 
 def padded_mask(mask: np.ndarray) -> np.ndarray:
@@ -164,26 +166,30 @@ def _inside(xs, ys, x, y):
 @numba.njit(cache=True)
 def _next_start(flat, words, wp, i):
     """The flat index, from ``i`` on in raster order, of the next pixel that starts a border (in, not yet
-    followed, its left neighbour 0), or -1. Words of 8 pixels all out, or all in after a pixel in, are
-    skipped whole (the rows are whole words and start with a 0)."""
+    followed, its left neighbour 0), or -1. Whole words of 8 pixels are tested at once (the rows are whole words
+    and start with a 0): a start is a byte neither 0 nor 1 after a 0 byte."""
     end = len(flat) - wp
-    prev = flat[i - 1]
-    while i < end:
-        if i & 7 == 0:
-            word = words[i >> 3]
-            if word == 0:
-                prev = np.uint8(0)
-                i += 8
-                continue
-            if word == _ALL_IN and prev != 0:
-                i += 8
-                continue
-        p = flat[i]
-        if p != 0 and prev == 0 and p != _TRACED:
+    while i < end and i & 7:  # up to the next word, pixel by pixel
+        if flat[i] != 0 and flat[i - 1] == 0 and flat[i] != _TRACED:
             return i
-        prev = p
         i += 1
+    prev_zero = np.uint64(0x80) if flat[i - 1] == 0 else np.uint64(0)  # (i is a word's first pixel)
+    for k in range(i >> 3, end >> 3):
+        word = words[k]
+        starts = _in_bytes(word) & _in_bytes(word ^ _ONES) & ((~_in_bytes(word) << np.uint64(8)) | prev_zero)
+        if starts:
+            b = 0
+            while not (starts >> np.uint64(8 * b + 7)) & np.uint64(1):
+                b += 1
+            return 8 * k + b
+        prev_zero = np.uint64(0x80) if word >> np.uint64(56) == 0 else np.uint64(0)
     return -1
+
+
+@numba.njit(cache=True)
+def _in_bytes(word):
+    """Bit 7 of each byte of ``word`` set where that byte is nonzero."""
+    return (word | ((word & _LOW7) + _LOW7)) & _HIGH
 
 
 @numba.njit(cache=True)

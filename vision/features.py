@@ -627,14 +627,19 @@ def _profile_samples(quad, signal, origin):
             row = profile[i]
             if 0.0 <= min(u, u + (m - 1) * du) and max(u, u + (m - 1) * du) < w - 1 and \
                     0.0 <= min(v, v + (m - 1) * dv) and max(v, v + (m - 1) * dv) < h - 1:
+                cell_u = cell_v = -1
+                s00 = d0 = s10 = d1 = 0.0
                 for j in range(m):  # every sample's 4 neighbours in the ROI (so the indices are not negative)
                     iu, iv = int(u), int(v)
-                    q = np.uint64(iv * w + iu)
+                    if iu != cell_u or iv != cell_v:  # (consecutive samples 0.25 px apart often share a cell)
+                        q = np.uint64(iv * w + iu)
+                        s00, s10 = np.float64(flat[q]), np.float64(flat[q + np.uint64(w)])
+                        d0 = np.float64(flat[q + np.uint64(1)]) - s00
+                        d1 = np.float64(flat[q + np.uint64(w + 1)]) - s10
+                        cell_u, cell_v = iu, iv
                     au_, av_ = u - iu, v - iv
-                    s00, s01 = np.float64(flat[q]), np.float64(flat[q + np.uint64(1)])
-                    s10, s11 = np.float64(flat[q + np.uint64(w)]), np.float64(flat[q + np.uint64(w + 1)])
-                    top = s00 + au_ * (s01 - s00)
-                    row[j] = top + av_ * (s10 + au_ * (s11 - s10) - top)
+                    top = s00 + au_ * d0
+                    row[j] = top + av_ * (s10 + au_ * d1 - top)
                     u += du
                     v += dv
             else:
@@ -682,9 +687,10 @@ def _edge_crossings(profile, base, normal, counts, inner, table_level):
                     inside = min(inside, p[max(j - back, 0)])
                 half = half_ * (inside + outside)
                 j, above = m, 0
-                for q in range(m - 1, -1, -1):
-                    if p[q] >= half:
-                        j, above = q, above + 1
+                for q in range(m):  # the first sample at or above half, and how many are
+                    at_or_above = p[q] >= half
+                    above += at_or_above
+                    j = min(j, q if at_or_above else m)
                 if above == 0:
                     j = 0
             ok = outside - inside >= _MIN_CONTRAST and j > 0 and above == m - j
