@@ -50,6 +50,7 @@ __all__ = [
 _DX = np.array([1, 1, 0, -1, -1, -1, 0, 1], np.int64)
 _DY = np.array([0, -1, -1, -1, 0, 1, 1, 1], np.int64)
 _TRACED = np.uint8(1)  # what the follower writes on the border pixels it has been through (still nonzero)
+_ALL_IN = np.uint64(0xFFFFFFFFFFFFFFFF)
 _ONES = np.uint64(0x0101010101010101)  # each byte 1 (_TRACED)
 _LOW7 = np.uint64(0x7F7F7F7F7F7F7F7F)
 _HIGH = np.uint64(0x8080808080808080)
@@ -176,6 +177,11 @@ def _next_start(flat, words, wp, i):
     prev_zero = np.uint64(0x80) if flat[i - 1] == 0 else np.uint64(0)  # (i is a word's first pixel)
     for k in range(i >> 3, end >> 3):
         word = words[k]
+        if word == 0:  # (the common words first: all out, or all in after a pixel in)
+            prev_zero = np.uint64(0x80)
+            continue
+        if word == _ALL_IN and not prev_zero:
+            continue
         starts = _in_bytes(word) & _in_bytes(word ^ _ONES) & ((~_in_bytes(word) << np.uint64(8)) | prev_zero)
         if starts:
             b = 0
