@@ -413,47 +413,32 @@ def test_rgb_rgba_and_strided_images_give_the_same_corners():
             np.testing.assert_array_equal(other[name].uv_px, found[0][name].uv_px)
 
 
-def test_safeguarded_undistortion_fallback_gives_the_same_corners(monkeypatch):
-    # Edge points are undistorted by Newton's method inside the compiled call; where it does not converge (strong
-    # distortion) the safeguarded solver takes over. Forced here for every part: both solve the same equation,
-    # so the corners agree to round-off (1e-9 px leaves a thousand times the differences seen).
+@pytest.mark.parametrize("failing", ["edge points", "feature"])
+def test_safeguarded_undistortion_fallbacks_give_the_same_corners(monkeypatch, failing):
+    # The edge points and the asymmetric feature's position are undistorted by Newton's method inside the
+    # compiled call; where it does not converge (strong distortion) the safeguarded solver takes over. Forced
+    # here for every part: both solve the same equation, so the corners agree to round-off (1e-9 px leaves a
+    # thousand times the differences seen; the feature only picks the corners' order, so there they are equal).
     import eyehand.vision.features as features
 
     image, _ = scene(eye=(0.15, 0.20, 0.42), roll_deg=8.0)
     newton = find_features(image, K, DIST)
     compiled = features._part_kernel
-    calls = []
+    fallbacks = []
 
-    def newton_fails(*args):
-        calls.append(args)
-        return (features._NEWTON_FAILED,) + compiled(*args)[1:]
-
-    monkeypatch.setattr(features, "_part_kernel", newton_fails)
-    safeguarded = find_features(image, K, DIST)
-    assert len(calls) == 2
-    for name in ("shell", "phone"):
-        assert safeguarded[name].visible.all()
-        np.testing.assert_allclose(safeguarded[name].uv_px, newton[name].uv_px, atol=1e-9)
-
-
-def test_safeguarded_feature_undistortion_gives_the_same_corners(monkeypatch):
-    # Likewise for the asymmetric feature's position, which only picks the corners' order: where the compiled
-    # Newton's method fails for it, the part is found again with the feature from the safeguarded solver.
-    import eyehand.vision.features as features
-
-    image, _ = scene(eye=(0.15, 0.20, 0.42), roll_deg=8.0)
-    newton = find_features(image, K, DIST)
-    compiled = features._part_kernel
-    given = []
-
-    def feature_fails(*args):
-        if np.isnan(args[7][0]):  # the feature's normalised position: not given
+    def fails(*args):
+        if failing == "edge points":
+            fallbacks.append(args)
+            return (features._NEWTON_FAILED,) + compiled(*args)[1:]
+        if np.isnan(args[7][0]):  # the feature's normalised position not given: fail
             return (features._FEATURE_NEWTON,) + compiled(*args)[1:]
-        given.append(args[7])
+        fallbacks.append(args[7])
         return compiled(*args)
 
-    monkeypatch.setattr(features, "_part_kernel", feature_fails)
+    monkeypatch.setattr(features, "_part_kernel", fails)
     safeguarded = find_features(image, K, DIST)
-    assert len(given) == 2 and all(np.isfinite(g).all() for g in given)
+    assert len(fallbacks) == 2  # one per part
     for name in ("shell", "phone"):
-        np.testing.assert_array_equal(safeguarded[name].uv_px, newton[name].uv_px)
+        assert safeguarded[name].visible.all()
+        np.testing.assert_allclose(safeguarded[name].uv_px, newton[name].uv_px, rtol=0,
+                                   atol=1e-9 if failing == "edge points" else 0.0)
