@@ -104,6 +104,7 @@ def outer_borders(padded, largest_only=False):
     words = flat.view(np.uint64)
     deltas = _DY * wp + _DX
     xs, ys = np.empty(4 * (rows + wp), np.int32), np.empty(4 * (rows + wp), np.int32)
+    # (Lists made with one element, which gives Numba their type, then emptied.)
     found_x, found_y = [np.empty(0, np.int32)], [np.empty(0, np.int32)]
     found_area = [np.int64(0)]
     found_x.pop()
