@@ -5,6 +5,7 @@ from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform
 from pydrake.systems.framework import BasicVector, LeafSystem
 
+from eyehand.systems.servo_inputs import ServoInputs
 from eyehand.systems.supervisor import X_SG_GRASP
 from eyehand.vision import parts
 from eyehand.vision.calibration import CalibrationError, estimate_homography
@@ -34,7 +35,7 @@ _SMOOTHING = 0.2  # weight of the newest sample in the running mean of the corre
 PLACE_MODE, PICK_MODE, PROBE_MODE = 1, 2, 3  # values of the enable input
 
 
-class IbvsController(LeafSystem):
+class IbvsController(ServoInputs, LeafSystem):
     """u = -k L+ e on the shell's servo marks in both cameras, with desired marks taken from the phone.
 
     .. pydrake_system::
@@ -144,10 +145,7 @@ class IbvsController(LeafSystem):
             self._ports[f"{side}_phone_uv"] = self.DeclareVectorInputPort(f"{side}_phone_uv_px", 8)
             self._ports[f"{side}_cup_uv"] = self.DeclareVectorInputPort(f"{side}_cup_uv_px", 2)
             self._ports[f"{side}_cup_visible"] = self.DeclareVectorInputPort(f"{side}_cup_visible", 1)
-        self._X_LS_port = self.DeclareAbstractInputPort("X_LS_hat", AbstractValue.Make(RigidTransform()))
-        self._shell_valid_port = self.DeclareVectorInputPort("shell_valid", 1)
-        self._X_WG_port = self.DeclareAbstractInputPort("X_WG", AbstractValue.Make(RigidTransform()))
-        self._enable_port = self.DeclareVectorInputPort("enable", 1)
+        self._declare_servo_inputs()
         self._state = self.DeclareDiscreteState(118)
         self.DeclarePeriodicDiscreteUpdateEvent(period_s, offset_s, self._update)
         ticket = {self.discrete_state_ticket(self._state)}
@@ -176,18 +174,6 @@ class IbvsController(LeafSystem):
 
     def cup_visible_input_port(self, side: str):
         return self._ports[f"{side}_cup_visible"]
-
-    def X_LS_hat_input_port(self):
-        return self._X_LS_port
-
-    def shell_valid_input_port(self):
-        return self._shell_valid_port
-
-    def X_WG_input_port(self):
-        return self._X_WG_port
-
-    def enable_input_port(self):
-        return self._enable_port
 
     def V_WG_command_output_port(self):
         return self._ports["V_WG_command"]

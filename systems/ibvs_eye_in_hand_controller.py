@@ -1,11 +1,11 @@
 """IbvsEyeInHandController: seed 000's binocular look-and-move (eq 24-28) with the stereo pair on the tool."""
 
 import numpy as np
-from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform
 from pydrake.systems.framework import BasicVector, LeafSystem
 
 from eyehand.systems.feature_extractor import TARGET_SIZES
+from eyehand.systems.servo_inputs import ServoInputs
 from eyehand.systems.supervisor import X_SG_GRASP
 from eyehand.vision import parts
 from eyehand.vision.camera_model import pixels_to_normalized, transform_points
@@ -42,11 +42,11 @@ _UNPROBED_TOL_PX = 3.0
 PLACE_MODE, PICK_MODE, PROBE_MODE = 1, 2, 3  # values of the enable input (the Supervisor's servo_enable)
 
 
-class SightInputs:
+class SightInputs(ServoInputs):
     """The inputs both eye-in-hand servos (IbvsEyeInHandController, SightPoseEstimator) read, and their
     accessors: each camera's SIGHT_TARGETS features ``<side>_<target>_uv_px`` and ``<side>_<target>_visible``
-    (in that order, sized as the FeatureExtractor's outputs), ``X_LS_hat`` and ``shell_valid`` (the shell's
-    outline pose), ``X_WG`` and ``enable`` (the Supervisor's servo_enable). A mixin of a LeafSystem."""
+    (in that order, sized as the FeatureExtractor's outputs), then the :class:`ServoInputs`. A mixin of a
+    LeafSystem."""
 
     def _declare_sight_inputs(self) -> None:
         self._ports = {}
@@ -56,10 +56,7 @@ class SightInputs:
                 self._ports[f"{side}_{target}_uv"] = self.DeclareVectorInputPort(f"{side}_{target}_uv_px", 2 * rows)
                 self._ports[f"{side}_{target}_visible"] = self.DeclareVectorInputPort(f"{side}_{target}_visible",
                                                                                       rows)
-        self._X_LS_port = self.DeclareAbstractInputPort("X_LS_hat", AbstractValue.Make(RigidTransform()))
-        self._shell_valid_port = self.DeclareVectorInputPort("shell_valid", 1)
-        self._X_WG_port = self.DeclareAbstractInputPort("X_WG", AbstractValue.Make(RigidTransform()))
-        self._enable_port = self.DeclareVectorInputPort("enable", 1)
+        self._declare_servo_inputs()
 
     def uv_px_input_port(self, target: str, side: str):
         """The pixels of one of SIGHT_TARGETS in one camera ("left" or "right")."""
@@ -67,18 +64,6 @@ class SightInputs:
 
     def visible_input_port(self, target: str, side: str):
         return self._ports[f"{side}_{target}_visible"]
-
-    def X_LS_hat_input_port(self):
-        return self._X_LS_port
-
-    def shell_valid_input_port(self):
-        return self._shell_valid_port
-
-    def X_WG_input_port(self):
-        return self._X_WG_port
-
-    def enable_input_port(self):
-        return self._enable_port
 
 
 class IbvsEyeInHandController(SightInputs, LeafSystem):
