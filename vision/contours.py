@@ -3,12 +3,12 @@
 Each function gives what its OpenCV counterpart gives, point for point (``tests/vision/test_contours.py``
 compares them on seeded random masks): ``findContours`` with ``RETR_EXTERNAL`` (:func:`outer_borders`,
 :func:`largest_outer_border`; ``CHAIN_APPROX_NONE``, and :func:`simple_chain` for ``CHAIN_APPROX_SIMPLE``),
-``contourArea``, ``convexHull`` with ``returnPoints=False`` (:func:`convex_hull_indices`), ``arcLength`` and
-``approxPolyDP`` on closed curves (:func:`closed_arc_length`, :func:`closed_dp_polygon`), ``drawContours`` with
-``FILLED`` (:func:`filled_blob`) and ``pointPolygonTest`` without distance (:func:`inside_or_on`). They exist so
-that the feature detector (:mod:`eyehand.vision.features`) finds a part in one compiled call where the OpenCV
-route took some twenty calls through Python, each on code the frame's render had evicted from the caches. No
-Drake, no OpenCV.
+``contourArea``, ``boundingRect`` (:func:`bounding_box`), ``convexHull`` with ``returnPoints=False``
+(:func:`convex_hull_indices`), ``arcLength`` and ``approxPolyDP`` on closed curves (:func:`closed_arc_length`,
+:func:`closed_dp_polygon`), ``drawContours`` with ``FILLED`` (:func:`filled_blob`) and ``pointPolygonTest``
+without distance (:func:`inside_or_on`). They exist so that the feature detector (:mod:`eyehand.vision.features`)
+finds a part in one compiled call where the OpenCV route took some twenty calls through Python, each on code the
+frame's render had evicted from the caches. No Drake, no OpenCV.
 
 Masks come padded (:func:`padded_mask`, :func:`blank_padded`): a frame of zero pixels around the mask, one
 pixel wide at the top, bottom and left and at least one at the right, whose rows are a whole number of 8-byte
@@ -37,6 +37,7 @@ __all__ = [
     "padded_mask",
     "outer_borders",
     "simple_chain",
+    "bounding_box",
     "filled_blob",
     "inside_or_on",
     "blank_padded",
@@ -407,6 +408,13 @@ def closed_dp_polygon(points, eps):
 
 
 @numba.njit(cache=True)
+def bounding_box(points):
+    """The box (x, y, w, h) of integer points (n, 2), as ``cv2.boundingRect`` gives it."""
+    x, y = points[:, 0].min(), points[:, 1].min()
+    return x, y, points[:, 0].max() - x + 1, points[:, 1].max() - y + 1
+
+
+@numba.njit(cache=True)
 def simple_chain(points):
     """The indices of a closed border's points (n, 2) that CHAIN_APPROX_SIMPLE keeps: those where the step
     from the previous point differs from the step to the next (cyclically; all of one or two points)."""
@@ -429,8 +437,7 @@ def filled_blob(points):
     ray to its right; consecutive points are 8-neighbours, so an edge that changes rows crosses the pixel row
     of its upper end there, and the test is exact."""
     n = len(points)
-    x0, y0 = points[:, 0].min(), points[:, 1].min()
-    w, h = points[:, 0].max() - x0 + 1, points[:, 1].max() - y0 + 1
+    x0, y0, w, h = bounding_box(points)
     out = np.zeros((h, w), np.uint8)
     per_row = np.zeros(h + 1, np.int64)  # the crossings of each row, then where its list starts
     for i in range(n):

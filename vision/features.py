@@ -86,6 +86,7 @@ from eyehand.vision.camera_model import (
 )
 from eyehand.vision.contours import (
     blank_padded,
+    bounding_box,
     closed_arc_length,
     closed_dp_polygon,
     convex_hull_indices,
@@ -769,8 +770,7 @@ def _coarse_blob(shell, blue, red, dark, min_area):
                 vertices = outline[simple_chain(outline)]
                 centres[i] = vertices[:, 0].sum() / len(vertices), vertices[:, 1].sum() / len(vertices)
             if inside_or_on(hull, centres[i, 0], centres[i, 1]):
-                x, y = outline[:, 0].min(), outline[:, 1].min()
-                w, h = outline[:, 0].max() - x + 1, outline[:, 1].max() - y + 1
+                x, y, w, h = bounding_box(outline)
                 sx = sy = n = 0
                 for r in range(h):
                     for c in range(w):
@@ -778,8 +778,7 @@ def _coarse_blob(shell, blue, red, dark, min_area):
                             sx += c
                             sy += r
                             n += 1
-                bx, by = blob[:, 0].min(), blob[:, 1].min()
-                return True, (bx, by, blob[:, 0].max() - bx + 1, blob[:, 1].max() - by + 1), (sx / n + x, sy / n + y)
+                return True, bounding_box(blob), (sx / n + x, sy / n + y)
     return none
 
 
@@ -917,8 +916,9 @@ def _outline_quad(padded, origin, w, h):
         return quad, _PARALLEL, 0.0
     for k in range(4):
         quad[k] = corners[k, 0] + origin[0], corners[k, 1] + origin[1]
-    x0, y0 = contour[:, 0].min() + origin[0], contour[:, 1].min() + origin[1]
-    x1, y1 = contour[:, 0].max() + origin[0], contour[:, 1].max() + origin[1]
+    bx, by, bw, bh = bounding_box(contour)
+    x0, y0 = bx + origin[0], by + origin[1]
+    x1, y1 = bx + bw - 1 + origin[0], by + bh - 1 + origin[1]
     if min(x0, y0) < _BORDER_PX or x1 > w - 1 - _BORDER_PX or y1 > h - 1 - _BORDER_PX:
         return quad, _AT_BORDER, 0.0
     if 0.5 * area2 < _MIN_PART_AREA_PX:

@@ -99,6 +99,7 @@ def test_chain_fill_and_point_test_are_opencvs():
             border = border.reshape(-1, 2)
             np.testing.assert_array_equal(border[contours.simple_chain(border)], vertices.reshape(-1, 2))
             x, y, w, h = cv2.boundingRect(border)
+            assert contours.bounding_box(border) == (x, y, w, h)
             painted = np.zeros((h, w), np.uint8)
             cv2.drawContours(painted, [vertices], -1, 1, cv2.FILLED, offset=(-x, -y))
             filled, box = contours.filled_blob(border)
