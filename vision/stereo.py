@@ -180,31 +180,36 @@ def _distortion(d) -> tuple[float, float]:
 
 
 def _calibration(calibration):
-    """(K_L, dist_L, K_R, dist_R, X_LR) from a calibration object, checked (a :class:`StereoRig` of arrays and
-    tuples once: its checked values are kept in it)."""
-    if type(calibration) is StereoRig:
-        checked = calibration.__dict__.get("_checked")
-        if checked is None:
-            checked = _checked_calibration(calibration)
-            if all(isinstance(getattr(calibration, name), np.ndarray) for name in ("K_left", "K_right", "X_LR")) and \
-                    all(type(getattr(calibration, name)) is tuple for name in ("dist_left", "dist_right")):
-                object.__setattr__(calibration, "_checked", checked)
-        return checked
-    return _checked_calibration(calibration)
+    """(K_L, dist_L, K_R, dist_R, X_LR) from a calibration object, checked (see :func:`_kept`)."""
+    return _kept(calibration, "_checked", lambda: _checked_calibration(calibration))
 
 
 def _kernel_constants(calibration, K_L, d_L, K_R, d_R, X_LR):
     """What :func:`_part_pose_kernel` takes of a checked calibration: (fx, fy, cx, cy, q1, q2) of each camera,
-    R_RL and p_RL (kept in a :class:`StereoRig` whose checks are kept, see :func:`_calibration`)."""
-    constants = calibration.__dict__.get("_kernel") if type(calibration) is StereoRig else None
-    if constants is None:
+    R_RL and p_RL (see :func:`_kept`)."""
+
+    def constants():
         (fx_L, _, cx_L), (_, fy_L, cy_L), _ = K_L.tolist()
         (fx_R, _, cx_R), (_, fy_R, cy_R), _ = K_R.tolist()
         R_RL = np.ascontiguousarray(X_LR[:3, :3].T)
-        constants = ((fx_L, fy_L, cx_L, cy_L) + d_L, (fx_R, fy_R, cx_R, cy_R) + d_R, R_RL, -(R_RL @ X_LR[:3, 3]))
-        if type(calibration) is StereoRig and "_checked" in calibration.__dict__:
-            object.__setattr__(calibration, "_kernel", constants)
-    return constants
+        return (fx_L, fy_L, cx_L, cy_L) + d_L, (fx_R, fy_R, cx_R, cy_R) + d_R, R_RL, -(R_RL @ X_LR[:3, 3])
+
+    return _kept(calibration, "_kernel", constants)
+
+
+def _kept(calibration, key: str, compute):
+    """``compute()``, kept under ``key`` in a :class:`StereoRig` of arrays and tuples (its arrays are read-only,
+    so what is derived from them holds; what raises is not kept, and raises again on every use); computed every
+    time for any other calibration object."""
+    if type(calibration) is not StereoRig:
+        return compute()
+    value = calibration.__dict__.get(key)
+    if value is None:
+        value = compute()
+        if all(isinstance(getattr(calibration, name), np.ndarray) for name in ("K_left", "K_right", "X_LR")) and \
+                all(type(getattr(calibration, name)) is tuple for name in ("dist_left", "dist_right")):
+            object.__setattr__(calibration, key, value)
+    return value
 
 
 def _checked_calibration(calibration):
