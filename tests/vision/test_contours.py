@@ -55,7 +55,7 @@ def test_the_largest_outer_border_is_opencvs_point_for_point():
         np.testing.assert_array_equal(points, expected)
         assert twice_area / 2 == area
         compared += 1
-    assert compared > 0.9 * TRIALS
+    assert compared > 0.9 * TRIALS  # (nearly every random mask has a blob: the comparison is not vacuous)
 
 
 def test_ties_holes_and_nested_blobs_follow_opencv():
