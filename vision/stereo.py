@@ -324,7 +324,7 @@ def _dlt_points(xy_L, xy_R, R_RL, p_RL):
     The projection matrices are P_L = [I | 0] and P_R = [R_RL | p_RL]. The rows of each point's 4x4 system are
     scaled to unit length, which makes the smallest singular vector well defined whatever the units; it is the
     eigenvector of A^T A of the smallest eigenvalue (a symmetric 4x4 eigenproblem, cheaper than the SVD; the gap
-    to the next eigenvalue, about (baseline / depth)^2, keeps it as accurate).
+    to the next eigenvalue, about (baseline / depth)^2, keeps it as accurate), found by :func:`_jacobi_min_vector`.
     """
     n = len(xy_L)
     P_R = np.empty((3, 4))
@@ -341,12 +341,57 @@ def _dlt_points(xy_L, xy_R, R_RL, p_RL):
         for r in range(4):
             for c in range(4):
                 AtA[r, c] = A[0, r] * A[0, c] + A[1, r] * A[1, c] + A[2, r] * A[2, c] + A[3, r] * A[3, c]
-        h = np.linalg.eigh(AtA)[1][:, 0]
+        h = _jacobi_min_vector(AtA)
         w = h[3]
         far[i] = abs(w) <= _PARALLEL_RATIO * math.sqrt(max(1.0 - w * w, 0.0))  # |h| = 1
         p_LQ[i] = h[:3] / w if w != 0.0 else np.zeros(3)
         z_R[i] = p_LQ[i, 0] * R_RL[2, 0] + p_LQ[i, 1] * R_RL[2, 1] + p_LQ[i, 2] * R_RL[2, 2] + p_RL[2]
     return p_LQ, far, z_R
+
+
+@numba.njit(cache=True)
+def _jacobi_min_vector(S):
+    """The unit eigenvector of the smallest eigenvalue of a symmetric matrix (overwritten), by cyclic Jacobi
+    rotations (Golub and Van Loan, Matrix Computations, 8.5): each rotation zeroes one off-diagonal entry, and
+    the sweeps stop once the off-diagonal part is below rounding against the whole. Small, branch-light code
+    in place of LAPACK's eigh, which costs the stereo pose 2-3 times its warm time right after a capture; the
+    eigenvectors agree to rounding."""
+    n = S.shape[0]
+    V = np.eye(n)
+    for _ in range(30):
+        off, total = 0.0, 0.0
+        for p in range(n):
+            total += S[p, p] * S[p, p]
+            for q in range(p + 1, n):
+                off += 2.0 * S[p, q] * S[p, q]
+        if off <= 1e-32 * (total + off):
+            break
+        for p in range(n - 1):
+            for q in range(p + 1, n):
+                apq = S[p, q]
+                if apq == 0.0:
+                    continue
+                theta = (S[q, q] - S[p, p]) / (2.0 * apq)
+                t = 1.0 / (abs(theta) + math.sqrt(theta * theta + 1.0))
+                if theta < 0.0:
+                    t = -t
+                c = 1.0 / math.sqrt(t * t + 1.0)
+                s = t * c
+                for k in range(n):  # S <- S J (columns p, q)
+                    skp, skq = S[k, p], S[k, q]
+                    S[k, p], S[k, q] = c * skp - s * skq, s * skp + c * skq
+                for k in range(n):  # S <- J^T S (rows p, q)
+                    spk, sqk = S[p, k], S[q, k]
+                    S[p, k], S[q, k] = c * spk - s * sqk, s * spk + c * sqk
+                S[p, q] = S[q, p] = 0.0
+                for k in range(n):
+                    vkp, vkq = V[k, p], V[k, q]
+                    V[k, p], V[k, q] = c * vkp - s * vkq, s * vkp + c * vkq
+    best = 0
+    for p in range(1, n):
+        if S[p, p] < S[best, best]:
+            best = p
+    return V[:, best].copy()
 
 
 def triangulate(uv_L, uv_R, calibration) -> np.ndarray:
@@ -507,13 +552,17 @@ def _seed_frame(p_LQ, r0):
     nx, ny, nz = np.linalg.norm(x_star), np.linalg.norm(y_star), np.linalg.norm(z_star)
     if min(nx, ny) == 0.0 or nz <= 1e-9 * nx * ny:
         return X_LS, x_star, y_star, z_star, False
-    M = np.empty((3, 3))
-    M[:, 0], M[:, 1], M[:, 2] = x_star / nx, y_star / ny, z_star / nz
-    # Step 5: the nearest rotation, U V^T of the SVD M = U S V^T, with the determinant's sign made +1.
-    U, _, Vt = np.linalg.svd(M)
-    if np.linalg.det(U) * np.linalg.det(Vt) < 0:
-        U[:, 2] = -U[:, 2]
-    X_LS[:3, :3] = U @ Vt
+    # Step 5: the nearest rotation to M = [x*/|x*|, y*/|y*|, z*/|z*|], U V^T of its SVD. Here z* is normal to
+    # x* and y*, so that rotation keeps z*'s direction and turns the unit x* and y* in their plane by the same
+    # angle, to either side of their bisector u: x = (u + v) / sqrt(2), y = (u - v) / sqrt(2), with u and v the
+    # unit sum and difference of the unit x* and y* (orthogonal as the two have the same length). x is then
+    # made normal to z to rounding, and y = z x x.
+    x_hat, y_hat, z = x_star / nx, y_star / ny, z_star / nz
+    u, v = x_hat + y_hat, x_hat - y_hat
+    x = u / np.linalg.norm(u) + v / np.linalg.norm(v)
+    x -= (x[0] * z[0] + x[1] * z[1] + x[2] * z[2]) * z
+    x /= np.linalg.norm(x)
+    X_LS[:3, 0], X_LS[:3, 1], X_LS[:3, 2] = x, np.cross(z, x), z
     X_LS[:3, 3] = r0
     return X_LS, x_star, y_star, z_star, True
 
