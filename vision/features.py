@@ -1,9 +1,9 @@
 """Image features: ordered outline corners of the back shell and the phone body, and the nine-dot target.
 
-Pure numpy/OpenCV; no Drake. After the image's subsampling and HSV conversion (OpenCV), each part is found in
-one call compiled by Numba (``cache=True``: compiled once per installation, on first use): steps 1-6 below,
-with OpenCV's contour, hull, polygon, fill and point tests done by :mod:`eyehand.vision.contours`, which gives
-their results point for point. Pixels follow
+Pure numpy/OpenCV; no Drake. The image's subsampling and colour classes (OpenCV's HSV arithmetic) are one pass,
+and every part is then found in one call, both compiled by Numba (``cache=True``: compiled once per
+installation, on first use): steps 1-6 below, with OpenCV's contour, hull, polygon, fill and point tests done by
+:mod:`eyehand.vision.contours`, which gives their results point for point. Pixels follow
 OpenCV (the centre of the top-left pixel is (0, 0)); the images are RGB (or RGBA) uint8 as the cameras render
 them, lens-distorted by (q1, q2). Part frames and corner order are those of :mod:`eyehand.vision.parts`:
 corners (+x, +y), (-x, +y), (-x, -y), (+x, -y) of the top face.
@@ -239,30 +239,51 @@ def dot_target_points() -> np.ndarray:
 # --------------------------------------------------------------------------
 
 
+# OpenCV's 8-bit RGB -> HSV arithmetic (imgproc's color_hsv): S = diff * 255 / V and H = 30 * (sector + its
+# fraction) in 12-bit fixed point, the reciprocals tabled and rounded to nearest.
+_HSV_SHIFT = 12
+_S_DIV = np.array([0] + [round((255 << _HSV_SHIFT) / i) for i in range(1, 256)], np.int32)
+_H_DIV = np.array([0] + [round((180 << _HSV_SHIFT) / (6.0 * i)) for i in range(1, 256)], np.int32)
+
+
 @numba.njit(cache=True)
-def _colour_classes(hsv):
-    """The masks (255 in, 0 out) of the blue, red and dark colour classes of an HSV image, in one pass, padded
-    for :mod:`eyehand.vision.contours` (the image's pixel (x, y) at [y + 1, x + 1]).
+def _subsampled_classes(words, f):
+    """The subsampled image and its colour classes from the packed pixels (see :meth:`_Image.words`): the
+    centre pixel of each f x f block (offset f // 2, as cv2.resize with INTER_NEAREST_EXACT keeps it), packed,
+    and the masks (255 in, 0 out) of the blue, red and dark classes of its HSV colours (H in 0..180, S and V in
+    0..255, as cv2.cvtColor(..., COLOR_RGB2HSV) computes them), padded for :mod:`eyehand.vision.contours` (the
+    subsampled pixel (x, y) at [y + 1, x + 1]).
 
     Blue: the shell renders at (38, 101, 214), H 109, S 210; its side faces are as blue but dark (V < 60
     head-on). Red: the marker renders at (200, 25, 25), H 0, S 222; the arm's orange (237, 115, 13) has H 13.
-    Dark: the phone's top renders at V 35 and its sides at V 6; the table at V 206.
+    Dark: the phone's top renders at V 35 and its sides at V 6; the table at V 206. (Each row is gathered
+    first, then classified with selects rather than branches: half the time of one loop with branches.)
     """
-    rows, cols = hsv.shape[:2]
-    flat = np.ascontiguousarray(hsv).reshape(-1)
+    rows, cols, o = words.shape[0] // f, words.shape[1] // f, f // 2
+    small = np.empty((rows, cols), np.uint32)
     blue, red, dark = blank_padded(rows, cols), blank_padded(rows, cols), blank_padded(rows, cols)
-    wp = blue.shape[1]
-    flat_b, flat_r, flat_d = blue.reshape(-1), red.reshape(-1), dark.reshape(-1)
-    on = np.uint8(255)
+    on, off, byte, eight, sixteen = np.uint8(255), np.uint8(0), np.uint32(255), np.uint32(8), np.uint32(16)
+    half, shift, turn = np.int32(1 << (_HSV_SHIFT - 1)), np.int32(_HSV_SHIFT), np.int32(180)
+    s_div, h_div = _S_DIV, _H_DIV
     for r in range(rows):
-        i0, o0 = r * cols, (r + 1) * wp + 1
-        for c in range(cols):  # branch-free, so that the loop vectorises
-            i = 3 * (i0 + c)
-            h, s, v = flat[i], flat[i + 1], flat[i + 2]
-            flat_b[o0 + c] = on * np.uint8((h >= 95) & (h <= 130) & (s >= 90) & (v >= 60))
-            flat_r[o0 + c] = on * np.uint8(((h <= 8) | (h >= 172)) & (s >= 150) & (v >= 80))
-            flat_d[o0 + c] = on * np.uint8(v <= 100)
-    return blue, red, dark
+        src, out = words[r * f + o], small[r]
+        on_b, on_r, on_d = blue[r + 1, 1:cols + 1], red[r + 1, 1:cols + 1], dark[r + 1, 1:cols + 1]
+        for c in range(cols):
+            out[c] = src[c * f + o]
+        for c in range(cols):
+            p = out[c]
+            R, G, B = p & byte, (p >> eight) & byte, (p >> sixteen) & byte
+            v, v_min = max(max(R, G), B), min(min(R, G), B)
+            diff = v - v_min
+            s = (np.int32(diff) * s_div[v] + half) >> shift
+            r_, g_, b_, d_ = np.int32(R), np.int32(G), np.int32(B), np.int32(diff)
+            h = (g_ - b_) if v == R else ((b_ - r_ + 2 * d_) if v == G else (r_ - g_ + 4 * d_))
+            h = (h * h_div[diff] + half) >> shift
+            h = h + turn if h < 0 else h
+            on_d[c] = on if v <= 100 else off
+            on_b[c] = on if (h >= 95) & (h <= 130) & (s >= 90) & (v >= 60) else off
+            on_r[c] = on if ((h <= 8) | (h >= 172)) & (s >= 150) & (v >= 80) else off
+    return small, blue, red, dark
 
 
 def _checked_image(image: np.ndarray, name: str = "image") -> np.ndarray:
@@ -276,8 +297,8 @@ def _checked_image(image: np.ndarray, name: str = "image") -> np.ndarray:
 
 
 class _Image:
-    """One image and what every detector shares: the RGB view, the subsampled image, its HSV and colour classes,
-    and the packed pixels."""
+    """One image and what every detector shares: the RGB view, the packed pixels, the subsampled image, its HSV
+    and colour classes (each computed when first asked for)."""
 
     def __init__(self, image, K, dist):
         self.image = _checked_image(image)
@@ -290,14 +311,8 @@ class _Image:
             raise ValueError(f"dist: must be (q1, q2), got {dist!r}")
         # (fx, fy, cx, cy, q1, q2) as plain floats.
         self.camera = (float(self.K[0, 0]), float(self.K[1, 1]), float(self.K[0, 2]), float(self.K[1, 2])) + self.dist
-        self.f = f = max(1, self.w // _COARSE_WIDTH)
-        # Nearest-pixel subsampling that keeps the centre pixel of each f x f block (offset f // 2).
-        # (Slicing whole rows and columns keeps every row contiguous, so OpenCV reads the image in place; the
-        # colour conversions read RGB or RGBA alike, so an RGBA image keeps its alpha.)
-        self.small = cv2.resize(self.image[: self.h // f * f, : self.w // f * f], (self.w // f, self.h // f),
-                                interpolation=cv2.INTER_NEAREST_EXACT)
-        self.small_hsv = cv2.cvtColor(self.small, cv2.COLOR_RGB2HSV)
-        self._offset = f // 2
+        self.f = max(1, self.w // _COARSE_WIDTH)
+        self._offset = self.f // 2
 
     def crop(self, x0: int, y0: int, x1: int, y1: int) -> np.ndarray:
         """The pixels of a box of the image, RGB or RGBA as the image (a view: OpenCV reads it in place)."""
@@ -315,8 +330,22 @@ class _Image:
 
     @functools.cached_property
     def classes(self):
-        """The padded coarse masks (blue, red, dark) of the colour classes (:func:`_colour_classes`)."""
-        return _colour_classes(self.small_hsv)
+        """The packed subsampled image and the padded coarse masks (blue, red, dark) of its colour classes
+        (:func:`_subsampled_classes`)."""
+        return _subsampled_classes(self.words, self.f)
+
+    @functools.cached_property
+    def small(self) -> np.ndarray:
+        """The subsampled image, RGB or RGBA as the image: the centre pixel of each f x f block (offset f // 2).
+        (Slicing whole rows and columns keeps every row contiguous, so OpenCV reads the image in place.)"""
+        f = self.f
+        return cv2.resize(self.image[: self.h // f * f, : self.w // f * f], (self.w // f, self.h // f),
+                          interpolation=cv2.INTER_NEAREST_EXACT)
+
+    @functools.cached_property
+    def small_hsv(self) -> np.ndarray:
+        """The subsampled image in OpenCV's HSV (H in 0..180)."""
+        return cv2.cvtColor(self.small, cv2.COLOR_RGB2HSV)
 
     def roi(self, box_small, margin: int):
         """(x0, y0, x1, y1) full-resolution box around a coarse box (x, y, w, h), clipped to the image."""
@@ -730,7 +759,7 @@ def _corner_visibility(part_mask, origin, corners_px, w, h):
 
 @numba.njit(cache=True)
 def _coarse_blob(shell, blue, red, dark, min_area):
-    """Step 1 of one part on the padded coarse masks (:func:`_colour_classes`): whether it was found, its blob's
+    """Step 1 of one part on the padded coarse masks (:func:`_subsampled_classes`): whether it was found, its blob's
     box (x, y, w, h) and its asymmetric feature's centroid (x, y), in subsampled pixels. The shell is the
     largest blue blob, its window the dark pixels it encloses; the phone is the largest dark blob whose convex
     hull holds the centre of one of the 4 largest red blobs (the mean of its outline's vertices), its marker:
@@ -834,16 +863,18 @@ def _border_colour(words, u0, v0, u1, v1):
 
 @numba.njit(cache=True)
 def _masked_mean(small, mask, x, y, w, h):
-    """The mean colour (R, G, B) of the pixels of ``small`` in the box (x, y, w, h) where ``mask`` is nonzero, as
-    cv2.mean computes it (the sums times the reciprocal of their number); zeros when there are none."""
+    """The mean colour (R, G, B) of the packed pixels of ``small`` in the box (x, y, w, h) where ``mask`` is
+    nonzero, as cv2.mean computes it (the sums times the reciprocal of their number); zeros when there are none."""
     sums = np.zeros(3, np.int64)
     n = 0
+    byte = np.uint32(255)
     for r in range(y, y + h):
         for c in range(x, x + w):
             if mask[r, c]:
-                sums[0] += small[r, c, 0]
-                sums[1] += small[r, c, 1]
-                sums[2] += small[r, c, 2]
+                p = small[r, c]
+                sums[0] += p & byte
+                sums[1] += (p >> np.uint32(8)) & byte
+                sums[2] += (p >> np.uint32(16)) & byte
                 n += 1
     scale = 1.0 / n if n else 0.0
     return np.array([sums[0] * scale, sums[1] * scale, sums[2] * scale])
@@ -1002,12 +1033,13 @@ def _phone_signal(words, u0, v0, u1, v1, level):
 
 
 def _part_features(img: _Image, model: PartModel) -> PartFeatures:
-    """One part in one image, in one compiled call (:func:`_part_kernel`) but for rare fallbacks."""
+    """One part in one image (:func:`_part_kernel`) with the rare fallbacks that :func:`_find_parts` leaves to it:
+    the safeguarded undistortion of the feature or of the edge points."""
     candidates, half, model_xy = _model_constants(model)
 
     def kernel(feature_n):
-        return _part_kernel(img.words, img.small, *img.classes, model.colour == "blue", img.f, feature_n, model_xy,
-                            candidates, half, model.size[2], img.camera, img.w, img.h)
+        return _part_kernel(img.words, *img.classes, model.colour == "blue", img.f, feature_n, model_xy, candidates,
+                            half, model.size[2], img.camera, img.w, img.h)
 
     status, (a, b), corners_px, visible, points, kept, mask, origin, feature_px, feature = kernel(_NO_FEATURE)
     if status == _FEATURE_NEWTON:  # rare (strong distortion): the feature by the safeguarded undistortion
@@ -1029,10 +1061,10 @@ _NO_FEATURE = np.full(2, np.nan)  # the feature's normalised position not given:
 @numba.njit(cache=True)
 def _part_kernel(words, small, blue, red, dark, shell, f, feature_n, model_xy, candidates, half, thick, camera, w,
                  h):
-    """One part in one call: its coarse blob in the subsampled image ``small`` (subsampling ``f``) and its
-    padded class masks (:func:`_coarse_blob`), then the silhouette of the full-resolution box around it in the
-    packed image ``words`` and its outline (:func:`_silhouette`, :func:`_outline_quad`), then the corners from
-    the profiles across the outline's sides (:func:`_quad_corners`).
+    """One part in one call: its coarse blob in the packed subsampled image ``small`` (subsampling ``f``) and its
+    padded class masks (:func:`_subsampled_classes`, :func:`_coarse_blob`), then the silhouette of the
+    full-resolution box around it in the packed image ``words`` and its outline (:func:`_silhouette`,
+    :func:`_outline_quad`), then the corners from the profiles across the outline's sides (:func:`_quad_corners`).
 
     Returns:
         (status, (a, b), corners_px, visible, points, kept, mask, origin, feature_px, feature): status 0 or a
@@ -1215,15 +1247,47 @@ def _corners_from_edges(x, y, counts, model_xy, candidates, half, thick, feature
 
 
 def _find_parts(img: _Image, models) -> list[PartFeatures]:
-    """Every part of ``models`` in one image, one after the other (they share the image's coarse
-    classification)."""
+    """Every part of ``models`` in one image, in one compiled call (:func:`_image_parts`; they share the image's
+    coarse classification); a part that needs a safeguarded fallback is redone by :func:`_part_features`."""
+    if not models:
+        return []
+    status, corners_px, visible = _image_parts(img.words, *img.classes, img.f, *_stacked_constants(tuple(models)),
+                                               img.camera, img.w, img.h)
     out = []
-    for model in models:
-        try:
-            out.append(_part_features(img, model))
-        except FeatureError:
-            out.append(PartFeatures.none(4))
+    for k, model in enumerate(models):
+        if status[k] in (_FEATURE_NEWTON, _NEWTON_FAILED):
+            try:
+                out.append(_part_features(img, model))
+            except FeatureError:
+                out.append(PartFeatures.none(4))
+        else:
+            out.append(PartFeatures(corners_px[k], visible[k]) if status[k] == 0 else PartFeatures.none(4))
     return out
+
+
+@functools.cache
+def _stacked_constants(models: tuple[PartModel, ...]):
+    """:func:`_model_constants` of each model, stacked for :func:`_image_parts`: whether each is the shell, its
+    feature's candidates, faces' distances and top corners, and its thickness."""
+    constants = [_model_constants(model) for model in models]
+    out = (np.array([model.colour == "blue" for model in models]), *(np.stack(c) for c in zip(*constants, strict=True)),
+           np.array([model.size[2] for model in models], float))
+    for a in out:
+        a.setflags(write=False)  # shared by every call
+    return out
+
+
+@numba.njit(cache=True)
+def _image_parts(words, small, blue, red, dark, f, shells, candidates, halves, model_xys, thicks, camera, w, h):
+    """:func:`_part_kernel` for each part of one image (the stacked constants of :func:`_stacked_constants`),
+    in one call. Returns each part's status, corners (pixels) and their flags."""
+    n = len(shells)
+    status, corners_px, visible = np.zeros(n, np.int64), np.zeros((n, 4, 2)), np.zeros((n, 4), np.bool_)
+    for k in range(n):
+        out = _part_kernel(words, small, blue, red, dark, shells[k], f, np.full(2, np.nan), model_xys[k],
+                           candidates[k], halves[k], thicks[k], camera, w, h)
+        status[k], corners_px[k], visible[k] = out[0], out[2], out[3]
+    return status, corners_px, visible
 
 
 @numba.njit(cache=True)

@@ -381,6 +381,31 @@ def test_an_outline_with_a_vertex_far_outside_the_image_is_refused_clearly():
     assert "too short or too long" in features._PART_ERRORS[status]
 
 
+def test_colour_classes_match_opencv_hsv_on_every_colour():
+    # The coarse classes are computed from packed pixels with OpenCV's 8-bit HSV arithmetic: on all 2^24 colours
+    # they must be exactly the thresholds applied to cv2.cvtColor(..., COLOR_RGB2HSV), or a pixel at a threshold
+    # would flip class and the coarse blobs would change.
+    code = np.arange(1 << 24, dtype=np.uint32)
+    rgb = np.stack([code & 255, (code >> 8) & 255, code >> 16], axis=-1).astype(np.uint8).reshape(4096, 4096, 3)
+    hsv = cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV).astype(int)
+    h, s, v = hsv[..., 0], hsv[..., 1], hsv[..., 2]
+    small, blue, red, dark = features._subsampled_classes(code.reshape(4096, 4096), 1)
+    np.testing.assert_array_equal(small, code.reshape(4096, 4096))
+    for mask, expected in ((blue, (h >= 95) & (h <= 130) & (s >= 90) & (v >= 60)),
+                           (red, ((h <= 8) | (h >= 172)) & (s >= 150) & (v >= 80)), (dark, v <= 100)):
+        np.testing.assert_array_equal(mask[1:-1, 1:4097] > 0, expected)
+
+
+@pytest.mark.parametrize("shape", [(480, 640), (240, 320), (100, 481), (37, 500), (16, 16)])
+def test_subsampling_keeps_the_pixels_opencv_nearest_exact_keeps(shape):
+    # The packed subsampled image is the centre pixel of each f x f block, as cv2.resize with
+    # INTER_NEAREST_EXACT keeps it (which _Image.small still uses for the dots).
+    rgba = np.random.default_rng(shape[1]).integers(0, 256, shape + (4,), dtype=np.uint8)
+    img = features._Image(rgba, K, DIST)
+    small = img.classes[0]
+    np.testing.assert_array_equal(small & 0xFFFFFF, img.small.view(np.uint32)[..., 0] & 0xFFFFFF)
+
+
 def test_packed_silhouette_signals_match_their_formulas():
     # The silhouette signals read RGBA pixels as 32-bit words; on 2^20 seeded random colours they must compute
     # exactly what they did on RGB copies: cv2.cvtColor's grey level for the phone, the 10-bit fixed-point
@@ -423,8 +448,13 @@ def test_safeguarded_undistortion_fallbacks_give_the_same_corners(monkeypatch, f
 
     image, _ = scene(eye=(0.15, 0.20, 0.42), roll_deg=8.0)
     newton = find_features(image, K, DIST)
-    compiled = features._part_kernel
+    compiled, compiled_image = features._part_kernel, features._image_parts
     fallbacks = []
+
+    def image_fails(*args):  # the one-call path hands every part to the fallback path
+        status, corners_px, visible = compiled_image(*args)
+        status[:] = features._NEWTON_FAILED if failing == "edge points" else features._FEATURE_NEWTON
+        return status, corners_px, visible
 
     def fails(*args):
         if failing == "edge points":
@@ -435,6 +465,7 @@ def test_safeguarded_undistortion_fallbacks_give_the_same_corners(monkeypatch, f
         fallbacks.append(args[7])
         return compiled(*args)
 
+    monkeypatch.setattr(features, "_image_parts", image_fails)
     monkeypatch.setattr(features, "_part_kernel", fails)
     safeguarded = find_features(image, K, DIST)
     assert len(fallbacks) == 2  # one per part
