@@ -353,9 +353,9 @@ def _dlt_points(xy_L, xy_R, R_RL, p_RL):
 def _jacobi_min_vector(S):
     """The unit eigenvector of the smallest eigenvalue of a symmetric matrix (overwritten), by cyclic Jacobi
     rotations (Golub and Van Loan, Matrix Computations, 8.5): each rotation zeroes one off-diagonal entry, and
-    the sweeps stop once the off-diagonal part is below rounding against the whole. Small, branch-light code
-    in place of LAPACK's eigh, which costs the stereo pose 2-3 times its warm time right after a capture; the
-    eigenvectors agree to rounding."""
+    the sweeps stop once the off-diagonal part is below rounding against the whole. It replaces LAPACK's eigh,
+    whose call right after a capture (its code out of the caches) cost the stereo pose 2-3 times its warm time;
+    the eigenvectors agree to rounding (tests/vision/test_stereo.py compares the triangulation with OpenCV's)."""
     n = S.shape[0]
     V = np.eye(n)
     for _ in range(30):
