@@ -230,17 +230,18 @@ def test_a_killed_sweep_resumes_to_the_same_table(reference, spec_file, tmp_path
 
 
 def test_ctrl_c_stops_the_sweep_and_resume_finishes_it(reference, spec_file, tmp_path):
-    # The six trials take about a second in all: on a loaded machine this test can be kept from running until
-    # the sweep has finished, and the signal then reaches an exited process. That run proves nothing and is
-    # started again (at most twice); a sweep that exits 0 with trials missing is a failure.
-    for attempt in range(3):
-        out = tmp_path / f"interrupted{attempt}"
+    out = tmp_path / "interrupted"
+    # The sweep starts with Ctrl-C's default action, as from a terminal, whatever this process inherited: a
+    # shell without job control starts its background jobs with SIGINT ignored, which a child keeps, and
+    # Python then installs no KeyboardInterrupt handler.
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
         process = eyehand_sweep(str(spec_file), "--out", str(out), "--workers", "2", start_new_session=True)
-        wait_for_rows(out, 1, process)
-        os.killpg(process.pid, signal.SIGINT)  # what Ctrl-C in its terminal does: the whole process group
-        _, err = process.communicate(timeout=60)
-        if not (process.returncode == 0 and len(journal_lines(out)) == 6):
-            break
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    wait_for_rows(out, 1, process)
+    os.killpg(process.pid, signal.SIGINT)  # what Ctrl-C in its terminal does: the whole process group
+    _, err = process.communicate(timeout=60)
     assert process.returncode == 130, err
     partial = deterministic(read_results(out))
     assert f"interrupted with {len(partial)} of 6 trials done" in err and "with --resume to finish it" in err
