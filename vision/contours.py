@@ -105,11 +105,8 @@ def outer_borders(padded, largest_only=False):
     words = flat.view(np.uint64)
     deltas = _DY * wp + _DX
     xs, ys = np.empty(4 * (rows + wp), np.int32), np.empty(4 * (rows + wp), np.int32)
-    # (Lists made with one element, which gives Numba their type, then emptied.)
-    found_x, found_y = [np.empty(0, np.int32)], [np.empty(0, np.int32)]
-    found_area = [np.int64(0)]
-    found_x.pop()
-    found_y.pop()
+    found, found_area = [np.empty((0, 2), np.int32)], [np.int64(0)]  # (typed by one element, then emptied)
+    found.pop()
     found_area.pop()
     i0 = _next_start(flat, words, wp, wp)
     while i0 >= 0:
@@ -120,50 +117,34 @@ def outer_borders(padded, largest_only=False):
             xs, ys = np.empty(2 * n, np.int32), np.empty(2 * n, np.int32)
             n, area = _follow(flat, i0, x0, y0 - 1, deltas, xs, ys)
         # An outer border runs one way round; a hole's border (followed from its right-hand wall) runs the other
-        # way, with the opposite sign. A blob in a hole starts inside an earlier blob's outer border.
+        # way, with the opposite sign. A blob in a hole starts inside an earlier blob's outer border (its first
+        # pixel, not yet followed, lies on no border).
         keep = area >= 0
         if largest_only:
             keep = keep and (len(found_area) == 0 or area >= found_area[0])
         else:
             for k in range(len(found_area)):
-                if keep and _inside(found_x[k], found_y[k], x0, y0 - 1):
+                if keep and inside_or_on(found[k], x0, y0 - 1):
                     keep = False
         if keep:
+            border = np.empty((n, 2), np.int32)
+            border[:, 0], border[:, 1] = xs[:n], ys[:n]
             if largest_only and len(found_area):
-                found_x[0], found_y[0], found_area[0] = xs[:n].copy(), ys[:n].copy(), area
+                found[0], found_area[0] = border, area
             else:
-                found_x.append(xs[:n].copy())
-                found_y.append(ys[:n].copy())
+                found.append(border)
                 found_area.append(area)
         i0 = _next_start(flat, words, wp, i0 + 1)
     m = len(found_area)
     starts = np.zeros(m + 1, np.int64)
     for k in range(m):
-        starts[k + 1] = starts[k] + len(found_x[m - 1 - k])
+        starts[k + 1] = starts[k] + len(found[m - 1 - k])
     points = np.empty((starts[m], 2), np.int32)
     areas = np.empty(m, np.int64)
     for k in range(m):
-        j = m - 1 - k
-        points[starts[k]:starts[k + 1], 0] = found_x[j]
-        points[starts[k]:starts[k + 1], 1] = found_y[j]
-        areas[k] = found_area[j]
+        points[starts[k]:starts[k + 1]] = found[m - 1 - k]
+        areas[k] = found_area[m - 1 - k]
     return points, starts, areas
-
-
-@numba.njit(cache=True)
-def _inside(xs, ys, x, y):
-    """Whether the pixel (x, y), which is not on it, lies inside the closed polygon (xs, ys): the number of its
-    edges that cross the ray from (x, y) to the right is odd (exact, in integers)."""
-    n = len(xs)
-    odd = False
-    for i in range(n):
-        ax, ay, bx, by = np.int64(xs[i - 1]), np.int64(ys[i - 1]), np.int64(xs[i]), np.int64(ys[i])
-        if (ay > y) != (by > y):
-            # The crossing's x exceeds x when (b - a) x (p - a) has the sign of (by - ay).
-            cross = (bx - ax) * (y - ay) - (by - ay) * (x - ax)
-            if (cross > 0) == (by > ay):
-                odd = not odd
-    return odd
 
 
 @numba.njit(cache=True)
