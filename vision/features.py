@@ -286,6 +286,17 @@ def _subsampled_classes(words, f):
     return small, blue, red, dark
 
 
+@numba.njit(cache=True)
+def _full_box(box_small, f, margin, w, h):
+    """(x0, y0, x1, y1): the full-resolution box, ``margin`` pixels around the coarse box (x, y, w, h) of an
+    image subsampled by ``f`` (its pixel (x, y) is the image's (x f + f // 2, y f + f // 2)), clipped to the
+    w x h image."""
+    x, y, bw, bh = box_small
+    offset = f // 2
+    return (max(0, x * f + offset - margin), max(0, y * f + offset - margin),
+            min(w, (x + bw - 1) * f + offset + margin + 1), min(h, (y + bh - 1) * f + offset + margin + 1))
+
+
 def _checked_image(image: np.ndarray, name: str = "image") -> np.ndarray:
     image = np.asarray(image)
     if image.ndim != 3 or image.shape[2] not in (3, 4) or image.dtype != np.uint8:
@@ -297,8 +308,8 @@ def _checked_image(image: np.ndarray, name: str = "image") -> np.ndarray:
 
 
 class _Image:
-    """One image and what every detector shares: the RGB view, the packed pixels, the subsampled image, its HSV
-    and colour classes (each computed when first asked for)."""
+    """One image and what every detector shares: the RGB view, the packed pixels, the subsampled image and its
+    colour classes, its HSV (each computed when first asked for)."""
 
     def __init__(self, image, K, dist):
         self.image = _checked_image(image)
@@ -312,7 +323,6 @@ class _Image:
         # (fx, fy, cx, cy, q1, q2) as plain floats.
         self.camera = (float(self.K[0, 0]), float(self.K[1, 1]), float(self.K[0, 2]), float(self.K[1, 2])) + self.dist
         self.f = max(1, self.w // _COARSE_WIDTH)
-        self._offset = self.f // 2
 
     def crop(self, x0: int, y0: int, x1: int, y1: int) -> np.ndarray:
         """The pixels of a box of the image, RGB or RGBA as the image (a view: OpenCV reads it in place)."""
@@ -335,26 +345,16 @@ class _Image:
         return _subsampled_classes(self.words, self.f)
 
     @functools.cached_property
-    def small(self) -> np.ndarray:
-        """The subsampled image, RGB or RGBA as the image: the centre pixel of each f x f block (offset f // 2).
-        (Slicing whole rows and columns keeps every row contiguous, so OpenCV reads the image in place.)"""
-        f = self.f
-        return cv2.resize(self.image[: self.h // f * f, : self.w // f * f], (self.w // f, self.h // f),
-                          interpolation=cv2.INTER_NEAREST_EXACT)
-
-    @functools.cached_property
     def small_hsv(self) -> np.ndarray:
-        """The subsampled image in OpenCV's HSV (H in 0..180)."""
-        return cv2.cvtColor(self.small, cv2.COLOR_RGB2HSV)
+        """The subsampled image (that of :attr:`classes`, as bytes R, G, B and A or 0) in OpenCV's HSV (H in
+        0..180)."""
+        packed = self.classes[0].astype("<u4", copy=False)  # (R in the low byte, first in memory)
+        return cv2.cvtColor(packed.view(np.uint8).reshape(packed.shape + (4,)), cv2.COLOR_RGB2HSV)
 
     def roi(self, box_small, margin: int):
-        """(x0, y0, x1, y1) full-resolution box around a coarse box (x, y, w, h), clipped to the image."""
-        x, y, w, h = box_small
-        x0 = max(0, x * self.f + self._offset - margin)
-        y0 = max(0, y * self.f + self._offset - margin)
-        x1 = min(self.w, (x + w - 1) * self.f + self._offset + margin + 1)
-        y1 = min(self.h, (y + h - 1) * self.f + self._offset + margin + 1)
-        return x0, y0, x1, y1
+        """(x0, y0, x1, y1) full-resolution box around a coarse box (x, y, w, h), clipped to the image
+        (:func:`_full_box`)."""
+        return _full_box(tuple(int(a) for a in box_small), self.f, margin, self.w, self.h)
 
     def normalized(self, uv: np.ndarray) -> np.ndarray:
         """(N, 2) undistorted normalised coordinates of (N, 2) pixels (see :meth:`undistort`)."""
@@ -758,6 +758,19 @@ def _corner_visibility(part_mask, origin, corners_px, w, h):
 
 
 @numba.njit(cache=True)
+def _centroid(mask):
+    """Whether a boolean mask has pixels, and their centroid (x, y) (zeros when there are none)."""
+    sx = sy = n = 0
+    for r in range(mask.shape[0]):
+        for c in range(mask.shape[1]):
+            if mask[r, c]:
+                sx += c
+                sy += r
+                n += 1
+    return (True, sx / n, sy / n) if n else (False, 0.0, 0.0)
+
+
+@numba.njit(cache=True)
 def _coarse_blob(shell, blue, red, dark, min_area):
     """Step 1 of one part on the padded coarse masks (:func:`_subsampled_classes`): whether it was found, its blob's
     box (x, y, w, h) and its asymmetric feature's centroid (x, y), in subsampled pixels. The shell is the
@@ -772,16 +785,10 @@ def _coarse_blob(shell, blue, red, dark, min_area):
         if area2 < 0 or 0.5 * area2 < min_area:
             return none
         inside, (x, y, w, h) = filled_blob(points)
-        sx = sy = n = 0
-        for r in range(h):
-            for c in range(w):
-                if inside[r, c] and dark[y + r + 1, x + c + 1] and not blue[y + r + 1, x + c + 1]:
-                    sx += c
-                    sy += r
-                    n += 1
-        if n == 0:
-            return none
-        return True, (x, y, w, h), (sx / n + x, sy / n + y)
+        box_dark, box_blue = dark[y + 1:y + h + 1, x + 1:x + w + 1], blue[y + 1:y + h + 1, x + 1:x + w + 1]
+        window = (inside != 0) & (box_dark != 0) & (box_blue == 0)
+        found, cx, cy = _centroid(window)
+        return (True, (x, y, w, h), (cx + x, cy + y)) if found else none
     reds, red_starts, red_areas = outer_borders(red.copy())
     if len(red_areas) == 0:
         return none
@@ -800,14 +807,8 @@ def _coarse_blob(shell, blue, red, dark, min_area):
                 centres[i] = vertices[:, 0].sum() / len(vertices), vertices[:, 1].sum() / len(vertices)
             if inside_or_on(hull, centres[i, 0], centres[i, 1]):
                 x, y, w, h = bounding_box(outline)
-                sx = sy = n = 0
-                for r in range(h):
-                    for c in range(w):
-                        if red[y + r + 1, x + c + 1]:
-                            sx += c
-                            sy += r
-                            n += 1
-                return True, bounding_box(blob), (sx / n + x, sy / n + y)
+                _, cx, cy = _centroid(red[y + 1:y + h + 1, x + 1:x + w + 1] != 0)
+                return True, bounding_box(blob), (cx + x, cy + y)
     return none
 
 
@@ -1073,10 +1074,8 @@ def _part_kernel(words, small, blue, red, dark, shell, f, feature_n, model_xy, c
         _NEWTON_FAILED), and the feature's pixel and normalised positions (status _FEATURE_NEWTON).
     """
     found, (x, y, bw, bh), (fx, fy) = _coarse_blob(shell, blue, red, dark, _MIN_PART_AREA_PX / f**2)
-    offset, margin = f // 2, f + 6
-    feature_px = np.array([fx * f + offset, fy * f + offset])
-    x0, y0 = max(0, x * f + offset - margin), max(0, y * f + offset - margin)
-    x1, y1 = min(w, (x + bw - 1) * f + offset + margin + 1), min(h, (y + bh - 1) * f + offset + margin + 1)
+    feature_px = np.array([fx * f + f // 2, fy * f + f // 2])
+    x0, y0, x1, y1 = _full_box((x, y, bw, bh), f, f + 6, w, h)
     origin = np.array([float(x0), float(y0)])
     status = 0 if found else _NO_BLOB
     if found:

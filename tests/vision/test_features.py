@@ -398,12 +398,14 @@ def test_colour_classes_match_opencv_hsv_on_every_colour():
 
 @pytest.mark.parametrize("shape", [(480, 640), (240, 320), (100, 481), (37, 500), (16, 16)])
 def test_subsampling_keeps_the_pixels_opencv_nearest_exact_keeps(shape):
-    # The packed subsampled image is the centre pixel of each f x f block, as cv2.resize with
-    # INTER_NEAREST_EXACT keeps it (which _Image.small still uses for the dots).
+    # The packed subsampled image (the coarse classes' and the dots') is the centre pixel of each f x f block, as
+    # cv2.resize with INTER_NEAREST_EXACT keeps it.
     rgba = np.random.default_rng(shape[1]).integers(0, 256, shape + (4,), dtype=np.uint8)
     img = features._Image(rgba, K, DIST)
-    small = img.classes[0]
-    np.testing.assert_array_equal(small & 0xFFFFFF, img.small.view(np.uint32)[..., 0] & 0xFFFFFF)
+    f, (h, w) = img.f, shape
+    expected = cv2.resize(rgba[:h // f * f, :w // f * f], (w // f, h // f), interpolation=cv2.INTER_NEAREST_EXACT)
+    np.testing.assert_array_equal(img.classes[0], expected.view(np.uint32)[..., 0])
+    np.testing.assert_array_equal(img.small_hsv, cv2.cvtColor(expected, cv2.COLOR_RGB2HSV))
 
 
 def test_packed_silhouette_signals_match_their_formulas():
