@@ -177,7 +177,6 @@ def test_orthonormalize_gives_the_nearest_rotation():
     assert np.linalg.norm(Q - R) <= np.linalg.norm(M - R)
 
 
-
 @pytest.mark.parametrize("seed", range(5))
 def test_seed_rotation_is_the_svd_nearest_rotation_with_noise(seed):
     # Step 5's closed form (x* and y* turned by the same angle in their plane) is the SVD's nearest rotation to
@@ -189,6 +188,7 @@ def test_seed_rotation_is_the_svd_nearest_rotation_with_noise(seed):
     M = np.column_stack([a / np.linalg.norm(a) for a in (pose.x_star, pose.y_star, pose.z_star)])
     assert abs(M[:, 0] @ M[:, 1]) > 1e-4  # the noise made x* and y* skew
     np.testing.assert_allclose(pose.X_LS[:3, :3], orthonormalize(M), rtol=0, atol=1e-12)
+
 
 def test_diagonal_intersection_is_the_image_of_the_centre():
     X = _pose([0.02, 0.01, 0.5], [math.pi + 0.4, 0.3, 0.7])
