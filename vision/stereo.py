@@ -41,7 +41,7 @@ import numba
 import numpy as np
 
 from eyehand.vision.camera_model import _newton_undistort, pixels_to_normalized, pixels_to_normalized_newton
-from eyehand.vision.planar_pose import exp_so3, residuals_and_jacobian
+from eyehand.vision.planar_pose import _orthonormalize, exp_so3, residuals_and_jacobian
 
 __all__ = [
     "StereoError",
@@ -450,10 +450,9 @@ def diagonal_intersection(xy, name: str = "xy") -> np.ndarray:
 
 
 def orthonormalize(M) -> np.ndarray:
-    """The rotation matrix nearest to M in the Frobenius norm (polar factor by SVD, determinant +1)."""
-    U, _, Vt = np.linalg.svd(np.asarray(M, float))
-    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))])
-    return U @ D @ Vt
+    """The rotation matrix nearest to M in the Frobenius norm (polar factor by SVD, determinant +1; the planar
+    pose's own)."""
+    return _orthonormalize(np.asarray(M, float))
 
 
 def fixed_angles_xyz(R) -> tuple[float, float, float]:
