@@ -5,6 +5,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 DEBIAN_PACKAGES := libegl1 libegl-mesa0 libgl1 libgl1-mesa-dri graphviz xvfb xauth chromium
 OUT ?= out/demo
+DEMO ?= assembly-ibvs-eye-to-hand
 
 .PHONY: demo test bench lint system-deps clean
 
@@ -27,11 +28,14 @@ $(STAMP): pyproject.toml
 	@touch $(STAMP)
 
 demo: system-deps $(STAMP)
-	$(VENV)/bin/eyehand snapshot pick-place-truth --out $(OUT)
-	$(VENV)/bin/eyehand describe pick-place-truth --out $(OUT)
-	$(VENV)/bin/eyehand run pick-place-truth --out $(OUT)
-	@echo "demo outputs are in $(OUT)/: left.png, right.png, cell.png, truth.json (what the cameras see at t = 0),"
-	@echo "  diagram.json, diagram.png (the Diagram), report.json, plots.png, replay.html (the pick and place)"
+	$(VENV)/bin/eyehand snapshot $(DEMO) --out $(OUT)
+	$(VENV)/bin/eyehand describe $(DEMO) --out $(OUT)
+	$(VENV)/bin/eyehand run $(DEMO) --out $(OUT)
+	@echo "demo: $(DEMO), the shell picked and seated by the binocular IBVS on rendered stereo images. In $(OUT)/:"
+	@echo "  left.png, right.png  what the two cameras see at t = 0 (cell.png: the cell; truth.json: K, X_WC, corners)"
+	@echo "  replay.html          the run, to open in a browser (Meshcat recording)"
+	@echo "  plots.png            shell height, suction pull and tool position over time, with the phases"
+	@echo "  report.json          placement error, slip, servo error, phase log; diagram.png: the Diagram"
 
 test: system-deps $(STAMP)
 	$(VENV)/bin/ruff check .

@@ -567,7 +567,8 @@ def run_calibration(scenario: Scenario, *, name: str = "", out: Path | None = No
         "real_time_factor": data.sim_time_s / wall if wall > 0 else None,
         "plant_time_step_s": scenario.plant_time_step,
         "renderer": choose_renderer(scenario.cameras.renderer),
-        "success": _within(errors, criteria),
+        "success": not (failures := _failures(errors, criteria)),
+        "failure": "; ".join(failures),
         "success_criteria": criteria,
         "views_used": len(data.stations),
         "views_rejected": data.rejected,
@@ -892,18 +893,22 @@ def _model_error_px(K, dist, K_true, dist_true, image_size, hull=None, n: int = 
     return float(np.linalg.norm(uv_est - uv, axis=1).max())
 
 
-def _within(errors: dict, c: dict) -> bool:
-    """Whether every error is within its bound in ``c`` (SUCCESS_CRITERIA)."""
-    ok = True
+def _failures(errors: dict, c: dict) -> list[str]:
+    """Each error beyond its bound in ``c`` (SUCCESS_CRITERIA), as "what: value > bound"; none on success."""
+    checks = []
     for side in ("left", "right"):
         e = errors[side]
-        ok &= max(abs(e["fx_pct"]), abs(e["fy_pct"])) <= c["focal_pct"]
-        ok &= max(abs(e["cx_px"]), abs(e["cy_px"])) <= c["principal_point_px"]
-        ok &= abs(e["q1"]) <= c["q1"] and abs(e["q2"]) <= c["q2"]
-        ok &= e["model_px"] <= c["model_px"] and e["rms_px"] <= c["rms_px"]
+        checks += [(f"{side} focal error (%)", max(abs(e["fx_pct"]), abs(e["fy_pct"])), c["focal_pct"]),
+                   (f"{side} principal point error (px)", max(abs(e["cx_px"]), abs(e["cy_px"])),
+                    c["principal_point_px"]),
+                   (f"{side} q1 error", abs(e["q1"]), c["q1"]), (f"{side} q2 error", abs(e["q2"]), c["q2"]),
+                   (f"{side} model error (px)", e["model_px"], c["model_px"]),
+                   (f"{side} RMS reprojection (px)", e["rms_px"], c["rms_px"])]
     s = errors["stereo"]
-    ok &= abs(s["baseline_mm"]) <= c["baseline_mm"] and s["rotation_deg"] <= c["stereo_rotation_deg"]
-    ok &= s["rms_px"] <= c["rms_px"]
+    checks += [("stereo baseline error (mm)", abs(s["baseline_mm"]), c["baseline_mm"]),
+               ("stereo rotation error (deg)", s["rotation_deg"], c["stereo_rotation_deg"]),
+               ("stereo RMS reprojection (px)", s["rms_px"], c["rms_px"])]
     for key in ("hand_eye_tsai", "hand_eye_touched_points"):
-        ok &= errors[key]["translation_mm"] <= c["hand_eye_mm"] and errors[key]["rotation_deg"] <= c["hand_eye_deg"]
-    return bool(ok)
+        checks += [(f"{key} translation error (mm)", errors[key]["translation_mm"], c["hand_eye_mm"]),
+                   (f"{key} rotation error (deg)", errors[key]["rotation_deg"], c["hand_eye_deg"])]
+    return [f"{what} {value:.4g} > {bound:g}" for what, value, bound in checks if not value <= bound]

@@ -71,7 +71,7 @@ from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
 from pydrake.systems.framework import Diagram, DiagramBuilder, EventStatus
 from pydrake.systems.primitives import ConstantValueSource, ConstantVectorSource
 
-from eyehand.diagrams.scenario import Scenario, pose
+from eyehand.diagrams.scenario import Scenario, ScenarioError, pose
 from eyehand.models import models_dir
 from eyehand.systems.body_pose import BodyPose
 from eyehand.systems.inner_loop import InnerLoop
@@ -239,7 +239,7 @@ def solve_start_configuration(scenario: Scenario, control_plant: MultibodyPlant 
     """Joint angles (rad) that put the tool frame G at ``scenario.X_WG_start``, by Drake's IK.
 
     Raises:
-        ValueError: naming X_WG_start, when the pose is out of reach within the joint limits.
+        ScenarioError: naming X_WG_start, when the pose is out of reach within the joint limits.
     """
     plant = control_plant or make_arm_control_plant(scenario)
     X_WG = pose(scenario.X_WG_start)
@@ -254,7 +254,7 @@ def solve_start_configuration(scenario: Scenario, control_plant: MultibodyPlant 
     prog.SetInitialGuess(ik.q(), q_seed)
     result = Solve(prog)
     if not result.is_success():
-        raise ValueError(
+        raise ScenarioError(
             f"X_WG_start: no joint configuration of {scenario.arm} reaches {p.round(4).tolist()} m "
             "with that orientation within the joint limits"
         )

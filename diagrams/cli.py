@@ -1,21 +1,25 @@
-"""The ``eyehand`` command line.
+"""The eyehand command line.
 
-    eyehand scenarios                          built-in scenarios, one line each
-    eyehand describe SCENARIO --out DIR        diagram.json and a picture of the Diagram
-    eyehand snapshot SCENARIO --out DIR        left.png, right.png and truth.json at t = 0
+    eyehand scenarios [--show NAME]            built-in scenarios, one line each (--show: one's YAML)
+    eyehand describe SCENARIO --out DIR        diagram.json, diagram.dot and diagram.png of the Diagram
+    eyehand snapshot SCENARIO --out DIR        left.png, right.png, cell.png and truth.json at t = 0
     eyehand run SCENARIO --out DIR             simulate the task: report.json, plots.png, replay.html
     eyehand bench render                       render cost per frame and real-time factor
     eyehand bench physics                      real-time factor of pick-place-truth per suction mode and step
     eyehand bench calibration                  accuracy and time of our calibration against OpenCV's
     eyehand bench vision --out DIR             detection rate, pose accuracy and time per stereo frame
     eyehand bench assembly                     wall time, real-time factor and its breakdown per scenario and renderer
-    eyehand calibrate camera|stereo|hand-eye   calibrate from real images or pose files (see --help)
+    eyehand bench sweep                        sweep trials per minute: 1 and 2 local workers, a Dask cluster
+    eyehand calibrate camera|stereo|hand-eye   calibrate from real images or pose files (see their --help)
     eyehand experiment [NAME --out DIR]        an experiment's report.json, summary.md and figures (alone: list)
     eyehand analyze stability SCENARIO --out DIR   predicted and simulated critical gains per camera delay
     eyehand sweep SPEC --out DIR               Monte Carlo study: results.parquet, summary.csv, plots (--list)
-    eyehand bench sweep                        sweep trials per minute: 1 and 2 local workers, a Dask cluster
 
-SCENARIO is a built-in name or a path to a YAML file (see eyehand.diagrams.scenario).
+SCENARIO is a built-in name (eyehand scenarios) or a path to a scenario YAML file.
+
+Exit codes: 0 done (for run: the task succeeded); 1 the command ran but its task did not succeed (run: the
+reason is the report's "failure" and is printed; sweep: a trial raised); 2 bad input (an unknown scenario,
+a malformed field or option, named in the message); 130 interrupted by Ctrl-C.
 """
 
 from __future__ import annotations
@@ -31,8 +35,15 @@ from eyehand.diagrams.sweep_cli import add_bench_sweep_parser, add_sweep_parser
 
 
 def _cmd_scenarios(args) -> int:
-    for name, path in builtin_scenarios().items():
-        print(f"{name:28s} {load_scenario(path).description}")
+    scenarios = builtin_scenarios()
+    if args.show is not None:
+        if args.show not in scenarios:
+            raise ScenarioError(f"--show: {args.show!r} is not a built-in scenario ({', '.join(scenarios)})")
+        print(scenarios[args.show].read_text(), end="")
+        return 0
+    width = max(map(len, scenarios))
+    for name, path in scenarios.items():
+        print(f"{name:{width}s}  {load_scenario(path).description}")
     return 0
 
 
@@ -65,25 +76,42 @@ def _cmd_run(args) -> int:
     scenario = load_scenario(args.scenario, args.set)
     out = _out_dir(args.out)
     meshcat = None
-    if not args.no_replay and scenario.task != "calibrate":
-        from pydrake.geometry import Meshcat, MeshcatParams
-
-        meshcat = Meshcat(MeshcatParams(host="localhost"))  # serves on this machine only
-    report = run_scenario(scenario, name=str(args.scenario), out=out, meshcat=meshcat, progress=True)
+    if (args.meshcat or not args.no_replay) and scenario.task != "calibrate":
+        meshcat = _meshcat()
+        if args.meshcat:
+            print(f"eyehand: watch the run live at {meshcat.web_url()} (this machine only)", file=sys.stderr)
+    report = run_scenario(scenario, name=str(args.scenario), out=out, meshcat=meshcat, live=args.meshcat,
+                          progress=True)
+    verdict = "succeeded" if report["success"] else f"did not succeed: {report['failure']}"
     if scenario.task == "calibrate":
-        print(f"{args.scenario}: calibration {'succeeded' if report['success'] else 'did not succeed'}; "
-              f"wrote {out / 'report.json'} and the calibration files")
-        return 0
-    if scenario.task in TARGET_TASKS:
-        print(f"{args.scenario}: target held at {report['final_pose_error_mm']:.3f} mm, "
+        print(f"{args.scenario}: calibration {verdict}; wrote {out / 'report.json'} and the calibration files")
+    elif scenario.task in TARGET_TASKS:
+        print(f"{args.scenario} {verdict}: target held at {report['final_pose_error_mm']:.3f} mm, "
               f"{report['final_pose_error_deg']:.3f} deg from its desired pose in the camera; wrote {out}")
-        return 0
-    verdict = "succeeded" if report["success"] else f"did not succeed ({report['final_phase']} {report['failure']})"
-    print(f"{args.scenario} {verdict}: placement error {report['placement_error_mm']:.3f} mm, "
-          f"{report['placement_error_deg']:.3f} deg; slip {report['max_slip_mm']:.3f} mm; "
-          f"real-time factor {report['real_time_factor']:.2f}")
-    print(f"wrote {out / 'report.json'}, {out / 'plots.png'}" + ("" if args.no_replay else f", {out / 'replay.html'}"))
-    return 0
+    else:
+        print(f"{args.scenario} {verdict}: placement error {report['placement_error_mm']:.3f} mm, "
+              f"{report['placement_error_deg']:.3f} deg; slip {report['max_slip_mm']:.3f} mm; "
+              f"real-time factor {report['real_time_factor']:.2f}")
+        print(f"wrote {out / 'report.json'}, {out / 'plots.png'}"
+              + (f", {out / 'replay.html'}" if meshcat is not None else ""))
+    if args.meshcat and sys.stdin.isatty():
+        input(f"eyehand: the scene stays at {meshcat.web_url()}; press Enter to exit ")
+    return 0 if report["success"] else 1
+
+
+def _meshcat():
+    """A Meshcat server on localhost (this machine only), started without its "listening" line."""
+    import logging
+
+    from pydrake.geometry import Meshcat, MeshcatParams
+
+    logger = logging.getLogger("drake")
+    level = logger.level
+    logger.setLevel(logging.WARNING)
+    try:
+        return Meshcat(MeshcatParams(host="localhost"))
+    finally:
+        logger.setLevel(level)
 
 
 def _cmd_experiment(args) -> int:
@@ -162,10 +190,19 @@ def _add_set_option(parser) -> None:
                         help="override a scenario field, e.g. --set cameras.fps=10 (repeatable; VALUE is YAML)")
 
 
+RUN_EPILOG = """exit codes: 0 the task succeeded; 1 it did not (report.json's "failure" says why, e.g. "t_max (20 s)
+reached in phase approach" or "placement_error_mm 0.71 > 0.5"); 2 bad input (the field is named); 130 Ctrl-C.
+The numbers of a run are the same with or without the replay and --meshcat."""
+
+
 def make_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="eyehand", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="eyehand", description=__doc__.split("\n\n")[0],
+                                     epilog="\n\n".join(__doc__.split("\n\n")[1:]),
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True)
-    sub.add_parser("scenarios", help="list the built-in scenarios").set_defaults(func=_cmd_scenarios)
+    scenarios = sub.add_parser("scenarios", help="list the built-in scenarios, or print one's YAML")
+    scenarios.add_argument("--show", metavar="NAME", help="print the YAML of the built-in scenario NAME")
+    scenarios.set_defaults(func=_cmd_scenarios)
     for name, func, help_text in (
         ("describe", _cmd_describe, "write diagram.json and a picture of the scenario's Diagram"),
         ("snapshot", _cmd_snapshot, "write what the two cameras see at t = 0, with ground truth"),
@@ -175,10 +212,16 @@ def make_parser() -> argparse.ArgumentParser:
         p.add_argument("--out", required=True, help="output directory")
         _add_set_option(p)
         p.set_defaults(func=func)
-    run = sub.add_parser("run", help="simulate a scenario's task and write report.json, plots and a replay")
+    run = sub.add_parser("run", help="simulate a scenario's task and write report.json, plots and a replay",
+                         description="Simulate a scenario's task until it ends or t_max; write report.json, "
+                                     "plots.png and replay.html (a Meshcat recording: open it in a browser).",
+                         epilog=RUN_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     run.add_argument("scenario", help="built-in scenario name or YAML file")
     run.add_argument("--out", required=True, help="output directory")
     run.add_argument("--no-replay", action="store_true", help="skip the Meshcat recording (replay.html)")
+    run.add_argument("--meshcat", action="store_true",
+                     help="watch the run live in a browser at the printed localhost address (this machine only); "
+                          "on a terminal the run then waits for Enter before it exits")
     _add_set_option(run)
     run.set_defaults(func=_cmd_run)
     bench = sub.add_parser("bench", help="benchmarks that print figures")
@@ -232,6 +275,9 @@ def main(argv: list[str] | None = None) -> int:
     except ScenarioError as e:
         print(f"eyehand: error: {e}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print("\neyehand: interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

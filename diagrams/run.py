@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import sys
 import time
 from pathlib import Path
 
@@ -11,6 +10,7 @@ import numpy as np
 
 from eyehand.diagrams.assembly import make_task_diagram
 from eyehand.diagrams.cell import cell_models, cell_of, choose_renderer, make_cell_diagram, make_simulator, target_pose
+from eyehand.diagrams.progress import progress_bar
 from eyehand.diagrams.scenario import TARGET_TASKS, Scenario, pose
 from eyehand.systems.supervisor import LIFT, PHASES, PLACE
 from eyehand.vision.parts import X_PS_SEATED
@@ -26,32 +26,15 @@ def placement_error(X_WP: np.ndarray, X_WS: np.ndarray) -> tuple[float, float]:
     return 1e3 * float(np.linalg.norm(E[:3, 3])), float(np.degrees(np.linalg.norm(rotation_log(E[:3, :3]))))
 
 
-class _Progress:
-    """A one-line text progress bar on stderr (silent when stderr is not a terminal, except at the end)."""
-
-    def __init__(self, total: float, enabled: bool):
-        self.total, self.enabled, self.shown = total, enabled and sys.stderr.isatty(), -1
-
-    def update(self, t: float, phase: str):
-        k = int(40 * min(1.0, t / self.total))
-        if self.enabled and k != self.shown:
-            sys.stderr.write(f"\r[{'#' * k}{'.' * (40 - k)}] {t:6.2f} s  {phase:10s}")
-            sys.stderr.flush()
-            self.shown = k
-
-    def close(self):
-        if self.enabled:
-            sys.stderr.write("\n")
-
-
 def run_scenario(scenario: Scenario, *, name: str = "", out: Path | None = None, meshcat=None,
-                 progress: bool = False) -> dict:
+                 live: bool = False, progress: bool = False) -> dict:
     """Simulates ``scenario`` until its task ends (done or failed) or ``t_max``; returns the report.
 
     With ``out`` it also writes report.json, plots.png and, when ``meshcat`` is given, replay.html there: the
     run's plant positions, recorded every RECORD_PERIOD, drawn afterwards by a cell of its own
-    (:func:`_write_replay`). The simulated diagram has no visualizer: its publish events would end the
-    integrator's steps of the continuous inner loop at other times and change the run's numbers.
+    (:class:`_Viewer`). With ``live`` that cell draws them in ``meshcat`` as the run goes, for a browser to
+    watch. The simulated diagram has no visualizer: its publish events would end the integrator's steps of
+    the continuous inner loop at other times and change the run's numbers.
     A scenario with task "calibrate" runs the calibration procedure instead (see calibration_run).
     """
     if scenario.task == "calibrate":
@@ -70,6 +53,7 @@ def run_scenario(scenario: Scenario, *, name: str = "", out: Path | None = None,
     cup_G = plant.GetFrameByName("G", models.cup)
     supervisor = cell.GetSubsystemByName("supervisor") if cell.HasSubsystemNamed("supervisor") else None
     frames = [] if meshcat is not None else None  # (t, the plant's positions) for the replay
+    viewer = _Viewer(scenario, meshcat) if live and meshcat is not None else None
 
     rows, X_GS_sealed, max_slip = [], None, 0.0
     within_since = None
@@ -78,7 +62,8 @@ def run_scenario(scenario: Scenario, *, name: str = "", out: Path | None = None,
         "pbvs.error") else None
     servo_error = []  # the place servo's error during the align phase (px, or mm for a position-based one)
     tol_mm, tol_deg, tol_slip = 0.5, 0.5, 1.0
-    bar = _Progress(scenario.t_max, progress)
+    bar = progress_bar(total=scenario.t_max, unit="s", desc="simulated", enabled=progress,
+                       bar_format="{desc} {n:.2f}/{total:.2f} s |{bar}| {postfix} [{elapsed}<{remaining}]")
     wall_start, cpu_start = time.perf_counter(), time.process_time()
     while True:
         t = context.get_time()
@@ -95,6 +80,8 @@ def run_scenario(scenario: Scenario, *, name: str = "", out: Path | None = None,
         rows.append([t, X_WS[2, 3], status[2], status[0], status[1], *X_WG[:3, 3]])
         if frames is not None:
             frames.append((t, plant.GetPositions(plant_context).copy()))
+            if viewer is not None:
+                viewer.draw(*frames[-1])
         if servo_port is not None and phase == "align":
             servo_error.append(float(max(servo_port.Eval(context))))
         if pose_port is not None and phase == "align":
@@ -103,7 +90,8 @@ def run_scenario(scenario: Scenario, *, name: str = "", out: Path | None = None,
             e_mm, e_deg = placement_error(plant.EvalBodyPoseInWorld(plant_context, phone).GetAsMatrix4(), X_WS)
             within = e_mm <= tol_mm and e_deg <= tol_deg
             within_since = (within_since if within_since is not None else t) if within else None
-        bar.update(t, phase)
+        bar.set_postfix_str(phase, refresh=False)
+        bar.update(t - bar.n)
         if phase in ("done", "failed") or t >= scenario.t_max - 1e-9:
             break
         simulator.AdvanceTo(min(scenario.t_max, t + RECORD_PERIOD))
@@ -125,14 +113,16 @@ def run_scenario(scenario: Scenario, *, name: str = "", out: Path | None = None,
         "renderer": choose_renderer(scenario.cameras.renderer) if scenario.cameras.enabled else "none",
         "suction_mode": scenario.suction_mode,
         "success": bool(phase == "done" and err_mm <= tol_mm and err_deg <= tol_deg and max_slip <= tol_slip),
+        "failure": "",
         "success_criteria": {"placement_error_mm": tol_mm, "placement_error_deg": tol_deg, "max_slip_mm": tol_slip},
         "placement_error_mm": err_mm,
         "placement_error_deg": err_deg,
         "max_slip_mm": max_slip,
         "final_phase": phase,
-        "failure": supervisor.failure(supervisor.GetMyContextFromRoot(context)) if supervisor else "",
         "phases": [{"name": n, "start_s": s} for n, s in log],
     }
+    if scenario.task == "hold":  # keep the start pose: nothing to miss
+        report["success"], report["success_criteria"] = True, {}
     if supervisor is not None:
         # The time from the start until the shell came within the placement tolerance for good (s).
         report["convergence_time_s"] = within_since
@@ -157,32 +147,55 @@ def run_scenario(scenario: Scenario, *, name: str = "", out: Path | None = None,
         report["final_pose_error_deg"] = float(np.degrees(np.linalg.norm(rotation_log(E.rotation().matrix()))))
         report["success"] = bool(report["final_pose_error_mm"] <= 1.0 and report["final_pose_error_deg"] <= 0.5)
         report["success_criteria"] = {"final_pose_error_mm": 1.0, "final_pose_error_deg": 0.5}
+    if not report["success"]:
+        report["failure"] = _failure(report, supervisor.failure(supervisor.GetMyContextFromRoot(context))
+                                     if supervisor else "", scenario.t_max)
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
         (out / "report.json").write_text(json.dumps(report, indent=2) + "\n")
         _plot(np.array(rows), log, out / "plots.png")
         if frames is not None:
-            _write_replay(scenario, frames, meshcat, out / "replay.html")
+            (viewer or _Viewer(scenario, meshcat)).write_replay(frames, out / "replay.html")
     return report
 
 
-def _write_replay(scenario: Scenario, frames, meshcat, path: Path) -> None:
-    """replay.html: the recorded plant positions ``frames`` ((t, q) pairs) drawn in ``meshcat`` by the
-    MeshcatVisualizer of a cell built for the drawing alone (the moving target, a function of time, too)."""
-    cell = make_cell_diagram(scenario, meshcat=meshcat)
-    context = cell.CreateDefaultContext()
-    plant = cell.GetSubsystemByName("plant")
-    plant_context = plant.GetMyMutableContextFromRoot(context)
-    visualizer = cell.GetSubsystemByName("meshcat_visualizer(visualizer)")
-    visualizer_context = visualizer.GetMyContextFromRoot(context)
-    visualizer.StartRecording(False)
-    for t, q in frames:
-        context.SetTime(t)
-        plant.SetPositions(plant_context, q)
-        visualizer.ForcedPublish(visualizer_context)
-    visualizer.StopRecording()
-    visualizer.PublishRecording()
-    path.write_text(meshcat.StaticHtml())
+def _failure(report: dict, supervisor_failure: str, t_max: float) -> str:
+    """Why a run did not succeed: the Supervisor's reason (a timed-out phase, a dropped shell), the end of
+    simulated time before the task ended, or each success criterion missed (value > bound)."""
+    if supervisor_failure:
+        return supervisor_failure
+    if report["final_phase"] not in ("done", "failed", "hold"):
+        return f"t_max ({t_max:g} s) reached in phase {report['final_phase']}"
+    missed = [f"{key} {report[key]:.4g} > {bound:g}" for key, bound in report["success_criteria"].items()
+              if not report[key] <= bound]
+    return "; ".join(missed) or "the task did not end"
+
+
+class _Viewer:
+    """Draws recorded plant positions in ``meshcat`` through the MeshcatVisualizer of a cell built for the
+    drawing alone (the moving target, a function of time, too): live frame by frame, or as a recording."""
+
+    def __init__(self, scenario: Scenario, meshcat):
+        self.meshcat, self.cell = meshcat, make_cell_diagram(scenario, meshcat=meshcat)
+        self.context = self.cell.CreateDefaultContext()
+        self.plant = self.cell.GetSubsystemByName("plant")
+        self.plant_context = self.plant.GetMyMutableContextFromRoot(self.context)
+        self.visualizer = self.cell.GetSubsystemByName("meshcat_visualizer(visualizer)")
+        self.visualizer_context = self.visualizer.GetMyContextFromRoot(self.context)
+
+    def draw(self, t: float, q: np.ndarray) -> None:
+        self.context.SetTime(t)
+        self.plant.SetPositions(self.plant_context, q)
+        self.visualizer.ForcedPublish(self.visualizer_context)
+
+    def write_replay(self, frames, path: Path) -> None:
+        """replay.html: the recorded ``frames`` ((t, q) pairs) as a self-contained Meshcat animation."""
+        self.visualizer.StartRecording(False)
+        for t, q in frames:
+            self.draw(t, q)
+        self.visualizer.StopRecording()
+        self.visualizer.PublishRecording()
+        path.write_text(self.meshcat.StaticHtml())
 
 
 def seated_feature_error_px(diagram, context) -> float:

@@ -12,6 +12,7 @@ Errors in a scenario file (an unknown key, a value of the wrong type, an impossi
 
 import dataclasses as dc
 import math
+import re
 import typing
 from pathlib import Path
 
@@ -359,27 +360,116 @@ def load_scenario(name_or_path: str | Path, overrides: list[str] | tuple[str, ..
 
 
 def apply_overrides(scenario: Scenario, overrides) -> Scenario:
-    """``scenario`` with ``"dotted.field=value"`` overrides applied, checked and validated."""
+    """``scenario`` with ``"FIELD=VALUE"`` overrides applied in order, checked and validated.
+
+    FIELD is a dotted field path, optionally with ``[k]`` for one element of a list (``X_WS.translation[0]``,
+    ``target_motion.amplitude_m[2]``). A pose's angles are ``POSE.rotation.deg``, its roll, pitch and yaw in
+    degrees however the scenario writes its rotation, or one of them, ``POSE.rotation.deg[2]`` (the yaw).
+    """
     nested: dict = {}
     for item in overrides:
         key, sep, value = item.partition("=")
-        if not sep or not key.strip():
-            raise ScenarioError(f"--set {item!r}: expected FIELD=VALUE, e.g. cameras.fps=10")
+        key = key.strip()
+        match = _FIELD.match(key)
+        if not sep or match is None:
+            raise ScenarioError(f"--set {item!r}: expected FIELD=VALUE, FIELD a dotted field with an optional "
+                                "[k], e.g. cameras.fps=10 or X_WS.translation[0]=0.47")
         try:
             parsed = pyyaml.safe_load(value)
         except pyyaml.YAMLError:
             raise ScenarioError(f"{key}: {value!r} is not a YAML value") from None
+        path, index = match.group(1), match.group(2)
+        if index is not None:
+            current = _current_value(nested, scenario, path)
+            if not isinstance(current, list | tuple | np.ndarray):
+                raise ScenarioError(f"{key}: {path} is not a list, so it has no [{index}]")
+            if int(index) >= len(current):
+                raise ScenarioError(f"{key}: {path} has {len(current)} elements")
+            current = [_plain(x) for x in current]
+            current[int(index)] = parsed
+            parsed = current
+        parts = path.split(".")
+        if parts[-2:] == ["rotation", "deg"]:
+            _check_angles(path, parsed)
+            parts, parsed = parts[:-1], _Rpy([float(x) for x in parsed])
         node = nested
-        parts = key.strip().split(".")
         for part in parts[:-1]:
             node = node.setdefault(part, {})
+            if not isinstance(node, dict):
+                raise ScenarioError(f"{key}: {part} was set to a value above; set the fields inside it instead")
         node[parts[-1]] = parsed
     _check_shape(nested, Scenario, "")
     try:
-        merged = yaml_load_typed(schema=Scenario, data=pyyaml.safe_dump(nested), defaults=scenario)
+        merged = yaml_load_typed(schema=Scenario, data=pyyaml.dump(nested, Dumper=_OverrideDumper),
+                                 defaults=scenario)
     except (RuntimeError, ValueError, TypeError) as e:
         raise ScenarioError(f"--set: {e}") from None
     return merged.validate()
+
+
+_FIELD = re.compile(r"^([A-Za-z_]\w*(?:\.[A-Za-z_]\w*)*)(?:\[(\d+)\])?$")
+
+
+def field_value(scenario: Scenario, path: str):
+    """The value of the scenario field at a dotted ``path`` (no ``[k]``); ``POSE.rotation.deg`` is a pose's roll,
+    pitch and yaw (deg) whatever form its rotation is written in. Raises ScenarioError for a path that names
+    no field."""
+    parts = path.split(".")
+    angles = parts[-2:] == ["rotation", "deg"]
+    obj = scenario
+    for k, part in enumerate(parts[:-1] if angles else parts):
+        if obj is None:
+            raise ScenarioError(f"{path}: the scenario has no {'.'.join(parts[:k])}")
+        if not (dc.is_dataclass(obj) or isinstance(obj, Transform)) or part.startswith("_") or not hasattr(obj, part):
+            known = f" (known fields here: {', '.join(f.name for f in dc.fields(obj))})" if dc.is_dataclass(obj) else ""
+            raise ScenarioError(f"{path}: {part!r} is not a scenario field{known}")
+        obj = getattr(obj, part)
+    if angles:
+        return rpy_deg(obj)
+    return obj
+
+
+def rpy_deg(rotation: Rotation) -> list[float]:
+    """Roll, pitch and yaw (deg) of a deterministic schema Rotation: an ``!Rpy``'s own numbers, exactly."""
+    if isinstance(rotation.value, Rotation.Rpy):
+        return [float(x) for x in rotation.value.deg]
+    return [float(x) for x in np.degrees(RollPitchYaw(rotation.GetDeterministicValue()).vector())]
+
+
+def _current_value(nested: dict, scenario: Scenario, path: str):
+    """A field's value as the overrides so far leave it: set by one of them, else the scenario's."""
+    node, parts = nested, path.split(".")
+    angles = parts[-2:] == ["rotation", "deg"]
+    for part in parts[:-1] if angles else parts:
+        if not isinstance(node, dict) or part not in node:
+            return field_value(scenario, path)
+        node = node[part]
+    if angles:
+        return node.deg if isinstance(node, _Rpy) else field_value(scenario, path)
+    return node
+
+
+def _check_angles(path: str, value) -> None:
+    if not (isinstance(value, list | tuple) and len(value) == 3 and all(_is_number(x) for x in value)):
+        raise ScenarioError(f"{path}: expected three finite angles [roll, pitch, yaw] in deg (got {value!r})")
+
+
+def _plain(x):
+    return x.item() if isinstance(x, np.generic) else x
+
+
+@dc.dataclass(frozen=True)
+class _Rpy:
+    """A rotation override, written to YAML as Drake's ``!Rpy {deg: [roll, pitch, yaw]}``."""
+
+    deg: list[float]
+
+
+class _OverrideDumper(pyyaml.SafeDumper):
+    """Dumps overrides as YAML that reads back exactly, with rotations as ``!Rpy`` mappings."""
+
+
+_OverrideDumper.add_representer(_Rpy, lambda dumper, r: dumper.represent_mapping("!Rpy", {"deg": r.deg}))
 
 
 def _load_scenario_file(name_or_path: str | Path) -> Scenario:
@@ -465,6 +555,20 @@ def _check_type(value, hint, path: str) -> None:
         t = value.get("translation", [0, 0, 0])
         if not (isinstance(t, list) and len(t) == 3 and all(_is_number(x) for x in t)):
             raise ScenarioError(f"{path}.translation: expected three numbers [x, y, z] in m (got {t!r})")
+        r = value.get("rotation")
+        if isinstance(r, dict):  # a tagged rotation, read as a mapping: !Rpy {deg: ...} or !AngleAxis {...}
+            unknown = set(r) - {"deg", "angle_deg", "axis"}
+            if unknown:
+                raise ScenarioError(f"{path}.rotation.{sorted(unknown)[0]}: unknown field (known: deg of !Rpy, "
+                                    f"angle_deg and axis of !AngleAxis; --set {path}.rotation.deg[2]=YAW)")
+            if "deg" in r:
+                _check_angles(f"{path}.rotation.deg", r["deg"])
+            if "angle_deg" in r and not _is_number(r["angle_deg"]):
+                raise ScenarioError(f"{path}.rotation.angle_deg: expected a finite angle in deg "
+                                    f"(got {r['angle_deg']!r})")
+            if "axis" in r and not (isinstance(r["axis"], list) and len(r["axis"]) == 3
+                                    and all(_is_number(x) for x in r["axis"])):
+                raise ScenarioError(f"{path}.rotation.axis: expected three numbers [x, y, z] (got {r['axis']!r})")
 
 
 def _is_number(x) -> bool:

@@ -44,7 +44,15 @@ from pathlib import Path
 import numpy as np
 import yaml as pyyaml
 
-from eyehand.diagrams.scenario import Scenario, ScenarioError, apply_overrides, builtin_scenarios, load_scenario_text
+from eyehand.diagrams.progress import progress_bar
+from eyehand.diagrams.scenario import (
+    Scenario,
+    ScenarioError,
+    apply_overrides,
+    builtin_scenarios,
+    field_value,
+    load_scenario_text,
+)
 from eyehand.diagrams.sweep_report import is_number, summarize, write_plots, write_summary
 
 SWEEP_DIR = Path(__file__).parent / "sweeps"
@@ -311,14 +319,10 @@ def base_scenarios(spec: SweepSpec, texts: dict[str, str]) -> dict[str, Scenario
 
 def _check_parameter_field(p: Parameter, scenario: Scenario, scenario_name: str) -> None:
     path = f"sweep spec: parameters.{p.name}"
-    obj, parts = scenario, p.field.split(".")
-    for k, part in enumerate(parts):
-        if obj is None:
-            raise SweepError(f"{path}: scenario {scenario_name!r} has no {'.'.join(parts[:k])}")
-        if not hasattr(obj, part) or part.startswith("_"):
-            known = f" (known fields here: {', '.join(f.name for f in dc.fields(obj))})" if dc.is_dataclass(obj) else ""
-            raise SweepError(f"{path}: {part!r} is not a scenario field{known}")
-        obj = getattr(obj, part)
+    try:
+        obj = field_value(scenario, p.field)
+    except ScenarioError as e:
+        raise SweepError(f"{path}: scenario {scenario_name!r}: {e}") from None
     if p.index is not None:
         if not isinstance(obj, list | tuple | np.ndarray):
             raise SweepError(f"{path}: {p.field} is not a list, so it has no [{p.index}]")
@@ -402,28 +406,28 @@ def expand_trials(spec: SweepSpec, bases: dict[str, Scenario]) -> list[Trial]:
     return trials
 
 
+def check_trials(trials: Iterable[Trial], texts: dict[str, str]) -> None:
+    """Applies every trial's overrides to its base scenario, as its worker will, so that a value the scenario
+    refuses (a rate <= 0, a malformed angle) stops the sweep, naming the trial and the field, before any runs."""
+    loaded = {name: load_scenario_text(text, source=name) for name, text in texts.items()}
+    for t in trials:
+        try:
+            apply_overrides(loaded[t.scenario], t.overrides)
+        except ScenarioError as e:
+            values = ", ".join(f"{k}={v!r}" for k, v in t.values)
+            raise SweepError(f"sweep spec: parameters: trial {t.index} ({t.scenario}; {values}): {e}") from None
+
+
 def _parameter_overrides(spec: SweepSpec, values: dict, base: Scenario) -> list[str]:
-    """--set strings for the parameter values; elements of one list field are combined into one override."""
-    settings: dict[str, object] = {}
+    """--set strings for the parameter values; an offset one is added to the base scenario's value."""
+    items = []
     for p in spec.parameters:
-        current = settings.get(p.field)
-        if current is None:
-            current = _field_value(base, p.field)
-            current = [_plain(x) for x in current] if p.index is not None else _plain(current)
         value = values[p.name]
-        if p.index is None:
-            current = current + value if p.offset else value
-        else:
-            current[p.index] = current[p.index] + value if p.offset else value
-        settings[p.field] = current
-    return _override_strings(settings.items())
-
-
-def _field_value(scenario: Scenario, field: str):
-    obj = scenario
-    for part in field.split("."):
-        obj = getattr(obj, part)
-    return obj
+        if p.offset:
+            current = field_value(base, p.field)
+            value = _plain(current if p.index is None else current[p.index]) + value
+        items.append((p.name, value))
+    return _override_strings(items)
 
 
 def _plain(x):
@@ -918,6 +922,7 @@ def run_sweep(spec: SweepSpec, out: Path, *, workers: int = 1, scheduler: str | 
         raise SweepError(f"--workers: must be >= 1 (got {workers})")
     texts = scenario_texts(spec)
     trials = expand_trials(spec, base_scenarios(spec, texts))
+    check_trials(trials, texts)
     state = {"spec": spec.record(), "base_dir": str(spec.base_dir.resolve()), "scenario_texts": texts}
     _check_folder(out, state, resume)
     journal_rows, good_bytes = read_journal(out / JOURNAL)
@@ -933,10 +938,14 @@ def run_sweep(spec: SweepSpec, out: Path, *, workers: int = 1, scheduler: str | 
         journal, bar = _Journal(out / JOURNAL, good_bytes), None
         try:
             if jobs:
-                bar = _Progress(spec.trials, len(done), sum(r["status"] == "error" for r in done), progress)
+                bar = progress_bar(total=spec.trials, initial=len(done), unit="trial", desc="sweep",
+                                   enabled=progress)
+                failed = sum(r["status"] == "error" for r in done)
                 for row in engine.run(jobs):
                     journal.append(row)
-                    bar.update(row)
+                    failed += row["status"] == "error"
+                    bar.set_postfix_str(f"{failed} raised", refresh=False)
+                    bar.update()
             run_s = time.perf_counter() - run_start
         finally:
             journal.close()
@@ -961,48 +970,3 @@ def _open_engine(workers: int, scheduler: str | None):
     else:
         with DaskEngine(scheduler) as engine:
             yield engine
-
-
-class _Progress:
-    """Trials done and failed (status error), the rate and the time left, on one line of stderr; when stderr is
-    not a terminal, a line at each tenth of the sweep."""
-
-    def __init__(self, total: int, done: int, failed: int, enabled: bool):
-        self.total, self.done, self.failed, self.enabled = total, done, failed, enabled
-        self.tty, self.start, self.ran, self.shown = sys.stderr.isatty(), time.perf_counter(), 0, -1
-        self._show()
-
-    def update(self, row: dict) -> None:
-        self.done, self.ran = self.done + 1, self.ran + 1
-        self.failed += row["status"] == "error"
-        self._show()
-
-    def line(self) -> str:
-        elapsed = time.perf_counter() - self.start
-        k = int(30 * self.done / self.total)
-        text = f"sweep [{'#' * k}{'.' * (30 - k)}] {self.done}/{self.total} done, {self.failed} failed"
-        if self.ran:
-            left = elapsed / self.ran * (self.total - self.done)
-            text += f", {60 * self.ran / elapsed:.1f} trials/min, {_duration(left)} left"
-        return text
-
-    def _show(self) -> None:
-        if not self.enabled:
-            return
-        if self.tty:
-            sys.stderr.write("\r" + self.line() + "\033[K")
-        elif (tenth := 10 * self.done // self.total) != self.shown:
-            self.shown = tenth
-            sys.stderr.write(self.line() + "\n")
-        sys.stderr.flush()
-
-    def close(self) -> None:
-        if self.enabled and self.tty:
-            sys.stderr.write("\n")
-
-
-def _duration(seconds: float) -> str:
-    seconds = int(round(seconds))
-    if seconds >= 3600:
-        return f"{seconds // 3600}h{seconds % 3600 // 60:02d}m"
-    return f"{seconds // 60}m{seconds % 60:02d}s" if seconds >= 60 else f"{seconds}s"

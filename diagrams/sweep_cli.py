@@ -7,9 +7,11 @@
     eyehand sweep [SPEC] --out DIR --resume       run only the trials missing from DIR (SPEC: the one DIR used)
     eyehand bench sweep [--trials N]              trials per minute: 1 and 2 local workers, a 2-worker LocalCluster
 
-SPEC is a built-in spec name or a YAML file (see :mod:`eyehand.diagrams.sweep`). Bad input prints
-``eyehand: error: <key>: <message>`` and returns 2; Ctrl-C stops the sweep after recording what finished
-(DIR/results.parquet holds it) and returns 130.
+SPEC is a built-in spec name or a YAML file (its keys: eyehand.diagrams.sweep.parse_spec). Every trial's
+scenario is checked before any runs. Exit codes: 0 every trial ran (a task that failed is a result: success
+false); 1 some trials raised (status error; a summary on stderr); 2 bad input, printed as
+"eyehand: error: <key>: <message>"; 130 Ctrl-C, which stops the sweep after recording what finished
+(DIR/results.parquet holds it).
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ import os
 import sys
 import tempfile
 import time
+from collections import Counter
 from pathlib import Path
 
 import yaml as pyyaml
@@ -56,7 +59,7 @@ def add_sweep_parser(subparsers) -> None:
     p = subparsers.add_parser("sweep", help="run a Monte Carlo study of scenarios (parameters, trials, metrics)",
                               description="Run a Monte Carlo study: a spec's scenarios, parameters, trials and "
                                           "metrics, on local worker processes or a Dask cluster.",
-                              epilog=__doc__.split("\n\n")[1], formatter_class=argparse.RawDescriptionHelpFormatter)
+                              epilog="\n\n".join(__doc__.split("\n\n")[1:3]), formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("spec", nargs="?", help="built-in spec name (see --list) or YAML file")
     p.add_argument("--list", action="store_true", help="list the built-in specs")
     p.add_argument("--out", help="output directory: journal.jsonl, results.parquet, summary.csv, plot_*.png")
@@ -98,10 +101,14 @@ def _cmd_sweep(args) -> int:
         return 130
     print(format_summary(summarize(outcome.rows, spec)))
     failed = outcome.failed
-    print(f"{len(outcome.rows)} trials ({outcome.ran} run now, {len(failed)} failed); wrote "
+    print(f"{len(outcome.rows)} trials ({outcome.ran} run now, {len(failed)} raised); wrote "
           + ", ".join(str(f) for f in outcome.files))
     if failed:
-        print(f"first failure, trial {failed[0]['trial']}: {failed[0]['error']}")
+        kinds = Counter(row["error"].split(":")[0] for row in failed)
+        print(f"eyehand: error: {len(failed)} of {len(outcome.rows)} trials raised (status error, not a task that "
+              f"failed): {', '.join(f'{n} {kind}' for kind, n in kinds.most_common())}; first, trial "
+              f"{failed[0]['trial']}: {failed[0]['error']}", file=sys.stderr)
+        return 1
     return 0
 
 

@@ -34,7 +34,7 @@ print("built-in scenarios:", ", ".join(builtin_scenarios()))
 
 # %% [markdown]
 # A scenario is a typed dataclass loaded from YAML; change any field in Python before building. Here the
-# cameras render at 10 Hz to save time; the weld suction mode would be faster still.
+# cameras render at 10 Hz to save time (the scenario already holds the shell by the fast weld suction mode).
 
 # %%
 scenario = load_scenario("pick-place-truth")

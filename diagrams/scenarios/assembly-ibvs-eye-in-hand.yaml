@@ -1,6 +1,7 @@
-# Seed 000 look-and-move with the stereo pair on the tool: pick by look-then-move (descending until the cup
-# seals), place by the binocular IBVS on the phone's two sight dots seen through the shell's two holes.
-description: "6-DOF arm, eye-in-hand stereo pair: look-then-move pick, binocular IBVS place through the shell's holes (seed 000 eq 28)"
+# Seed 000 look-and-move with the stereo pair on the tool: the pick servoed from the look on the cup's bellows
+# and the shell's holes (then down until the cup seals), the place by the binocular IBVS on the phone's two
+# sight dots seen through the shell's two holes.
+description: "6-DOF arm, eye-in-hand stereo pair: pick servoed from the look, binocular IBVS place through the shell's holes (seed 000 eq 28)"
 arm: arm6
 task: look_and_move
 suction_mode: force

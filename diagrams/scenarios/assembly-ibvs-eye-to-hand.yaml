@@ -1,5 +1,6 @@
-# Seed 000 look-and-move: pick by look-then-move, place by the binocular staged IBVS on the shell's servo marks.
-description: "6-DOF arm, eye-to-hand stereo pair: pick by look-then-move, place by binocular staged IBVS (seed 000 eq 28)"
+# Seed 000 look-and-move: the pick's look-then-move approach refined by servoing the cup's bellows onto the
+# shell, the place by the binocular staged IBVS on the shell's servo marks.
+description: "6-DOF arm, eye-to-hand stereo pair: look-then-move pick refined by a servo, binocular staged IBVS place (seed 000 eq 28)"
 arm: arm6
 task: look_and_move
 suction_mode: force

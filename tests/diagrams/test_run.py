@@ -107,9 +107,13 @@ def test_cli_run_writes_report_plots_and_a_replay_that_chromium_draws(tmp_path):
     out = tmp_path / "out"
     result = subprocess.run([sys.executable, "-m", "eyehand.diagrams.cli", "run", str(scenario), "--out", str(out)],
                             capture_output=True, text=True, timeout=600)
-    assert result.returncode == 0, result.stderr
+    # The task cannot end in 1 s: the run says so, in the report and by its exit code (1: ran, did not succeed).
+    assert result.returncode == 1, result.stderr
     report = json.loads((out / "report.json").read_text())
     assert REPORT_KEYS <= set(report) and report["sim_time_s"] == pytest.approx(1.0)
+    assert not report["success"] and report["failure"] == "t_max (1 s) reached in phase approach"
+    assert "did not succeed: t_max (1 s) reached in phase approach" in result.stdout
+    assert "Meshcat listening" not in result.stdout + result.stderr  # the replay's server is not a live viewer
     assert (out / "plots.png").stat().st_size > 10_000
     html = (out / "replay.html").read_text()
     assert "<html" in html.lower() and "http://" not in html.split("<script")[0]  # self-contained

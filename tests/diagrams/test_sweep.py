@@ -15,6 +15,7 @@ import psutil
 import pytest
 import yaml
 
+from eyehand.diagrams.scenario import apply_overrides
 from eyehand.diagrams.sweep import (
     JOURNAL,
     SweepError,
@@ -34,9 +35,9 @@ from eyehand.diagrams.sweep_report import summarize
 TINY = """
 description: tiny sweep of the tests
 scenarios: [pick-place-truth]
-overrides: {cameras.enabled: false}
+overrides: {cameras.enabled: false, t_max: 0.25}
 parameters:
-  t_max: {grid: [0.25, 0.4, -1]}  # the scenario refuses -1: that trial raises
+  X_WG_start.translation[0]: {grid: [0.3, 0.32, 3.0]}  # 3 m is out of the arm's reach: that trial raises
   X_WS.translation[0]: {normal: [0, 0.01], offset: true}
   inner_loop.v_max: {uniform: [0.1, 0.3]}
 trials: 6
@@ -109,7 +110,10 @@ def test_spec_errors_name_the_key(change, message):
 
 
 @pytest.mark.parametrize("parameter, message", [
-    ({"cameras.fsp": {"grid": [5]}}, "sweep spec: parameters.cameras.fsp: 'fsp' is not a scenario field (known "),
+    ({"cameras.fsp": {"grid": [5]}},
+     "sweep spec: parameters.cameras.fsp: scenario 'pick-place-truth': cameras.fsp: 'fsp' is not a scenario field"),
+    ({"X_WS.rotation.deg[3]": {"normal": [0, 1]}},
+     "sweep spec: parameters.X_WS.rotation.deg[3]: X_WS.rotation.deg has 3"),
     ({"cameras.delay_frames": {"uniform": [0, 2]}}, "sweep spec: parameters.cameras.delay_frames: the field is a"),
     ({"X_WS.translation[3]": {"normal": [0, 1]}}, "sweep spec: parameters.X_WS.translation[3]: X_WS.translation has 3"),
     ({"X_WO.translation[0]": {"normal": [0, 1]}}, "sweep spec: parameters.X_WO.translation[0]: scenario 'pick-place"),
@@ -125,7 +129,7 @@ def test_trials_follow_from_their_index_alone(spec_file):
     spec = load_spec(spec_file)
     bases = base_scenarios(spec, scenario_texts(spec))
     trials = expand_trials(spec, bases)
-    assert [dict(t.values)["t_max"] for t in trials] == [0.25, 0.4, -1, 0.25, 0.4, -1]
+    assert [dict(t.values)["X_WG_start.translation[0]"] for t in trials] == [0.3, 0.32, 3.0] * 2
     # a repeat shares its seed and random draws over the grid (common random numbers); repeats differ
     for a, b in ((0, 1), (1, 2), (3, 5)):
         assert trials[a].seed == trials[b].seed
@@ -134,10 +138,12 @@ def test_trials_follow_from_their_index_alone(spec_file):
     assert 0.1 <= dict(trials[3].values)["inner_loop.v_max"] <= 0.3
     # more trials extend the same sequence
     assert expand_trials(load_spec(spec_file, trials=9), bases)[:6] == trials
-    # the offset is added to the base scenario's element, and the whole list is set with full precision
+    # the offset is added to the base scenario's element, with full precision
     offset = dict(trials[3].values)["X_WS.translation[0]"]
-    override = next(o for o in trials[3].overrides if o.startswith("X_WS.translation="))
-    assert yaml.safe_load(override.partition("=")[2]) == [0.45 + offset, 0.06, 0.003]
+    override = next(o for o in trials[3].overrides if o.startswith("X_WS.translation[0]="))
+    assert yaml.safe_load(override.partition("=")[2]) == 0.45 + offset
+    trial_scenario = apply_overrides(bases["pick-place-truth"], trials[3].overrides)
+    assert list(trial_scenario.X_WS.translation) == [0.45 + offset, 0.06, 0.003]
     assert trials[3].overrides[0] == "cameras.enabled=false"
     assert trials[3].overrides[-1] == f"random_seed={trials[3].seed}"
 
@@ -171,14 +177,15 @@ def test_failing_trial_is_recorded_not_dropped(reference, spec_file):
     assert [r["trial"] for r in rows] == list(range(6))
     assert [r["status"] for r in rows] == ["ok", "ok", "error"] * 2
     for row in rows:
-        if row["t_max"] == -1:
-            assert row["error"] == "ScenarioError: t_max: must be > 0 (got -1.0)"
+        if row["X_WG_start.translation[0]"] == 3.0:
+            assert row["error"].startswith("ScenarioError: X_WG_start: no joint configuration of arm6 reaches")
             assert row["placement_error_mm"] is None
         else:
-            assert row["error"] is None and row["sim_time_s"] == pytest.approx(row["t_max"])
+            assert row["error"] is None and row["sim_time_s"] == pytest.approx(0.25)
             assert row["final_phase"] == "approach" and row["success"] is False
     summary = summarize(read_results(out), load_spec(spec_file))
-    assert [(s["t_max"], s["trials"], s["failed"]) for s in summary] == [(0.25, 2, 0), (0.4, 2, 0), (-1, 2, 2)]
+    assert [(s["X_WG_start.translation[0]"], s["trials"], s["failed"]) for s in summary] == [
+        (0.3, 2, 0), (0.32, 2, 0), (3.0, 2, 2)]
     assert (out / "summary.csv").exists() and (out / "plot_X_WS.translation_0.png").stat().st_size > 1000
 
 
@@ -248,8 +255,8 @@ def test_ctrl_c_stops_the_sweep_and_resume_finishes_it(reference, spec_file, tmp
     assert 1 <= len(partial) < 6 and all(row in reference[1] for row in partial)
     resumed = eyehand_sweep(str(spec_file), "--out", str(out), "--workers", "2", "--resume")
     stdout, err = resumed.communicate(timeout=120)
-    assert resumed.returncode == 0, err
-    assert f"{6 - len(partial)} run now, 2 failed" in stdout
+    assert resumed.returncode == 1, err  # two trials raised
+    assert f"{6 - len(partial)} run now, 2 raised" in stdout
     assert deterministic(read_results(out)) == reference[1]
 
 
@@ -261,5 +268,28 @@ def test_the_trial_of_a_killed_worker_is_run_again(reference, spec_file, tmp_pat
     assert len(workers) == 1
     workers[0].kill()
     _, err = process.communicate(timeout=120)
-    assert process.returncode == 0, err
+    assert process.returncode == 1, err  # the two trials that raise, not the killed worker's: it ran again
     assert deterministic(read_results(out)) == reference[1]
+
+
+def test_a_value_the_scenario_refuses_stops_the_sweep_before_any_trial(tmp_path):
+    # t_max -1 passes the spec's check (a number for a number field) but not the scenario's: before this was
+    # checked up front, each such trial was run and recorded as an error, and the sweep exited 0.
+    spec = parse_spec({**yaml.safe_load(TINY), "parameters": {"t_max": {"grid": [0.25, -1]}}})
+    with pytest.raises(SweepError, match=r"^sweep spec: parameters: trial 1 \(pick-place-truth; t_max=-1\): "
+                                         r"t_max: must be > 0 \(got -1.0\)"):
+        run_sweep(spec, tmp_path / "refused", workers=1)
+    assert not (tmp_path / "refused").exists()
+
+
+def test_a_pose_angle_is_a_parameter(tmp_path):
+    # The shell's yaw swept about its nominal: each trial's scenario holds the drawn yaw, and runs. This failed
+    # in every trial before (the spec's check passed, the override did not).
+    spec = parse_spec({**yaml.safe_load(TINY), "overrides": {"cameras.enabled": False, "t_max": 0.05},
+                       "parameters": {"X_WS.rotation.deg[2]": {"uniform": [-15, 15], "offset": True}}, "trials": 2})
+    bases = base_scenarios(spec, scenario_texts(spec))
+    for t in expand_trials(spec, bases):
+        yaw = dict(t.values)["X_WS.rotation.deg[2]"]
+        assert list(apply_overrides(bases["pick-place-truth"], t.overrides).X_WS.rotation.value.deg) == [0, 0, 8 + yaw]
+    outcome = run_sweep(spec, tmp_path / "yaw", workers=1)
+    assert [r["status"] for r in outcome.rows] == ["ok", "ok"], outcome.rows
