@@ -62,8 +62,8 @@ def run_scenario(scenario: Scenario, *, name: str = "", out: Path | None = None,
         "pbvs.error") else None
     servo_error = []  # the place servo's error during the align phase (px, or mm for a position-based one)
     tol_mm, tol_deg, tol_slip = 0.5, 0.5, 1.0
-    bar = progress_bar(total=scenario.t_max, unit="s", desc="simulated", enabled=progress,
-                       bar_format="{desc} {n:.2f}/{total:.2f} s |{bar}| {postfix} [{elapsed}<{remaining}]")
+    bar = progress_bar(total=scenario.t_max, enabled=progress,
+                       bar_format="simulated {n:.2f}/{total:.2f} s |{bar}| {desc} [{elapsed}<{remaining}]")
     wall_start, cpu_start = time.perf_counter(), time.process_time()
     while True:
         t = context.get_time()
@@ -90,7 +90,7 @@ def run_scenario(scenario: Scenario, *, name: str = "", out: Path | None = None,
             e_mm, e_deg = placement_error(plant.EvalBodyPoseInWorld(plant_context, phone).GetAsMatrix4(), X_WS)
             within = e_mm <= tol_mm and e_deg <= tol_deg
             within_since = (within_since if within_since is not None else t) if within else None
-        bar.set_postfix_str(phase, refresh=False)
+        bar.set_description_str(phase, refresh=False)
         bar.update(t - bar.n)
         if phase in ("done", "failed") or t >= scenario.t_max - 1e-9:
             break
