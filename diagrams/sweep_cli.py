@@ -59,7 +59,8 @@ def add_sweep_parser(subparsers) -> None:
     p = subparsers.add_parser("sweep", help="run a Monte Carlo study of scenarios (parameters, trials, metrics)",
                               description="Run a Monte Carlo study: a spec's scenarios, parameters, trials and "
                                           "metrics, on local worker processes or a Dask cluster.",
-                              epilog="\n\n".join(__doc__.split("\n\n")[1:3]), formatter_class=argparse.RawDescriptionHelpFormatter)
+                              epilog="\n\n".join(__doc__.split("\n\n")[1:3]),
+                              formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("spec", nargs="?", help="built-in spec name (see --list) or YAML file")
     p.add_argument("--list", action="store_true", help="list the built-in specs")
     p.add_argument("--out", help="output directory: journal.jsonl, results.parquet, summary.csv, plot_*.png")
