@@ -15,6 +15,8 @@ same file to both options), an OpenCV FileStorage file with a ``poses`` sequence
 YAML/JSON holding a list of 4x4 matrices (or ``{poses: [...]}``). Robot poses are ``X_AE`` (flange in base),
 target poses ``X_CK`` (board or marker in camera), one per station, in the same order. Eye-in-hand writes
 ``X_EC`` (camera on the flange); eye-to-hand writes ``X_AC`` (camera in the base frame, the board on the flange).
+Poses that do not close the chain (:func:`eyehand.vision.hand_eye.diagnose_closure`) are an error naming the
+likely cause, unless ``--keep-unclosed``.
 
 Bad input prints ``eyehand: error: <option>: <message>`` to stderr and returns exit code 2.
 """
@@ -23,16 +25,58 @@ from __future__ import annotations
 
 import argparse
 import glob
+import re
 import sys
 from pathlib import Path
 
 import numpy as np
 
 from eyehand.vision.calibration import CalibrationError, calibrate_camera, save_calibration, stereo_calibrate
-from eyehand.vision.chessboard import chessboard_object_points, detect_in_files, parse_pattern_size
-from eyehand.vision.hand_eye import SETUPS, calibrate_hand_eye_tsai, load_poses
+from eyehand.vision.chessboard import (
+    BoardDetections,
+    chessboard_object_points,
+    find_boards_in_files,
+    parse_pattern_size,
+)
+from eyehand.vision.hand_eye import MAX_SPREAD_DEG, MAX_SPREAD_RATIO, SETUPS, calibrate_hand_eye_tsai, load_poses
 
 MIN_VIEWS = 3
+
+# The options named by the prefixes of eyehand.vision's error messages.
+_STEREO_FIELDS = {"image_points_left": "--left", "image_points_right": "--right"}
+_HAND_EYE_FIELDS = {"X_AE": "--robot-poses", "X_CK": "--target-poses", "setup": "--setup"}
+
+HAND_EYE_EPILOG = f"""\
+pose files (4x4 rigid transforms, one per station, the same stations in the same order in both):
+  --robot-poses    X_AE, the flange (end effector) E in the robot base A: p_A = X_AE p_E, what robot
+                   controllers report and OpenCV's gripper2base; not its inverse X_EA
+  --target-poses   X_CK, the target K (board or marker) in the camera C: p_C = X_CK p_K, as solvePnP's
+                   rvec/tvec and OpenCV's target2cam; not its inverse X_KC
+  layouts: camodocal's TransformPairsOutput.yml (T1_i = X_AE_i, T2_i = X_CK_i: give the same file to
+  both options), an OpenCV FileStorage file with a 'poses' sequence of 4x4 matrices, or plain YAML/JSON
+  holding a list of 4x4 matrices or {{poses: [...]}}
+  units: translations in any one length unit, the same in both files (e.g. metres, with the board's
+  square size in metres); the output's translations are in that unit
+
+setups (eye_in_hand and eye_to_hand are accepted too):
+  eye-in-hand   camera on the flange, target fixed in the cell; writes X_EC, the camera in the flange
+                frame (p_E = X_EC p_C), and X_AK, the target in the base frame
+  eye-to-hand   camera fixed in the cell, target on the flange; writes X_AC, the camera in the base
+                frame (p_A = X_AC p_C), and X_EK, the target in the flange frame
+
+output (OpenCV FileStorage YAML): calibration_type hand_eye, setup, method tsai-lenz, X_EC or X_AC,
+X_AK or X_EK, spread_translation, spread_rotation_deg, n (stations)
+
+chain closure (printed, and spread_* in the file): with a good X, the fixed pose computed from each
+station, X_AK_i = X_AE_i X_EC X_CK_i eye-in-hand or X_EK_i = inv(X_AE_i) X_AC X_CK_i eye-to-hand,
+is the same at every station. The spread is the RMS distance of its translations from their mean (pose
+units) and the RMS angle of its rotations from their mean rotation (deg): the data's noise plus the
+error of X, with no ground truth needed. Beyond {100 * MAX_SPREAD_RATIO:g}% of the mean camera-target distance or \
+{MAX_SPREAD_DEG:g} deg
+the poses do not close: the command then writes nothing and exits with code 2, naming the likely cause
+(the other setup, the robot or the target poses inverted, mixed length units) and the spread of the
+reading that closes; --keep-unclosed writes the result anyway.
+"""
 
 
 class CliError(Exception):
@@ -43,9 +87,23 @@ class CliError(Exception):
         self.field, self.message = field, message
 
 
+def plain_text(text: str) -> str:
+    """reStructuredText as help text: ``:func:`~a.b.c``` -> ``c``, ``:mod:`a.b``` -> ``a.b``, double backticks
+    dropped."""
+    text = re.sub(r":(?:func|mod|class|meth|attr|data):`~[\w.]*?(\w+)`", r"\1", text)
+    text = re.sub(r":(?:func|mod|class|meth|attr|data):`([^`]+)`", r"\1", text)
+    return text.replace("``", "")
+
+
 def _fail(error: CliError) -> int:
     print(f"eyehand: error: {error.field}: {error.message}", file=sys.stderr)
     return 2
+
+
+def _split_field(message: str, fields: dict[str, str], default: str) -> tuple[str, str]:
+    """(option, message without its prefix) for an error message of eyehand.vision starting ``<field>: ``."""
+    field, sep, rest = message.partition(": ")
+    return (fields[field], rest) if sep and field in fields else (default, message)
 
 
 def _board(args) -> tuple[tuple[int, int], float]:
@@ -58,25 +116,32 @@ def _board(args) -> tuple[tuple[int, int], float]:
     return pattern, float(args.square)
 
 
-def _detect(option: str, pattern_glob: str, pattern) -> tuple[list[Path], list, tuple[int, int]]:
+def _detect(option: str, pattern_glob: str, pattern) -> BoardDetections:
     paths = sorted(glob.glob(pattern_glob))
     if not paths:
         raise CliError(option, f"no files match {pattern_glob!r}")
     try:
-        paths, corners, size = detect_in_files(paths, pattern)
+        found = find_boards_in_files(paths, pattern)
     except ValueError as exc:
         raise CliError(option, str(exc)) from None
-    if size is None:
+    if found.image_size is None:
         raise CliError(option, f"none of the {len(paths)} files matching {pattern_glob!r} is a readable image")
-    return paths, corners, size
+    return found
 
 
-def _need_views(option: str, paths, corners, pattern) -> None:
-    found = sum(c is not None for c in corners)
-    if found < MIN_VIEWS:
-        missing = ", ".join(p.name for p, c in zip(paths, corners, strict=True) if c is None)
-        raise CliError(option, f"the {pattern[0]}x{pattern[1]} board was found in only {found} of {len(paths)} "
-                               f"images (need >= {MIN_VIEWS}); not found in: {missing}")
+def _unused(found: BoardDetections) -> str:
+    """The files not used, by reason: "not readable as images: a; board not found in: b" (empty lists left out)."""
+    parts = [(label, [p.name for p in paths]) for label, paths in (("not readable as images", found.unreadable),
+                                                                   ("board not found in", found.not_found))]
+    return "; ".join(f"{label}: {', '.join(names)}" for label, names in parts if names)
+
+
+def _need_views(option: str, found: BoardDetections, pattern) -> None:
+    n = sum(c is not None for c in found.corners)
+    if n < MIN_VIEWS:
+        unused = _unused(found)
+        raise CliError(option, f"the {pattern[0]}x{pattern[1]} board was found in only {n} of {len(found.paths)} "
+                               f"files (need >= {MIN_VIEWS})" + (f"; {unused}" if unused else ""))
 
 
 def _save(args, result) -> Path:
@@ -94,20 +159,19 @@ def cmd_camera(args: argparse.Namespace) -> int:
     """``calibrate camera``: Zhang's method on the board views found in ``--images``. Returns the exit code."""
     try:
         pattern, square = _board(args)
-        paths, corners, size = _detect("--images", args.images, pattern)
-        _need_views("--images", paths, corners, pattern)
-        used = [c for c in corners if c is not None]
+        found = _detect("--images", args.images, pattern)
+        _need_views("--images", found, pattern)
+        used = [c for c in found.corners if c is not None]
         obj = chessboard_object_points(pattern, square)
         try:
-            result = calibrate_camera([obj] * len(used), used, size)
+            result = calibrate_camera([obj] * len(used), used, found.image_size)
         except CalibrationError as exc:
             raise CliError("--images", str(exc)) from None
         out = _save(args, result)
     except CliError as exc:
         return _fail(exc)
-    skipped = [p.name for p, c in zip(paths, corners, strict=True) if c is None]
-    print(f"camera: {len(used)} of {len(paths)} images used" + (f" (board not found in {', '.join(skipped)})"
-                                                               if skipped else ""))
+    unused = _unused(found)
+    print(f"camera: {len(used)} of {len(found.paths)} files used" + (f" ({unused})" if unused else ""))
     print(f"  fx {result.fx:.3f}  fy {result.fy:.3f}  cx {result.cx:.3f}  cy {result.cy:.3f} px;  "
           f"q1 {result.dist[0]:.6f}  q2 {result.dist[1]:.6f};  rms {result.rms_px:.4f} px")
     print(f"wrote {out}")
@@ -118,37 +182,39 @@ def cmd_stereo(args: argparse.Namespace) -> int:
     """``calibrate stereo``: each camera alone, then the pair on the views where both found the board."""
     try:
         pattern, square = _board(args)
-        paths_l, corners_l, size_l = _detect("--left", args.left, pattern)
-        paths_r, corners_r, size_r = _detect("--right", args.right, pattern)
-        if len(paths_l) != len(paths_r):
-            raise CliError("--right", f"{len(paths_r)} images but --left has {len(paths_l)}: pairs are matched in "
-                                      "sorted name order")
-        if size_l != size_r:
-            raise CliError("--right", f"images are {size_r[0]}x{size_r[1]} but the left ones {size_l[0]}x{size_l[1]}")
-        _need_views("--left", paths_l, corners_l, pattern)
-        _need_views("--right", paths_r, corners_r, pattern)
-        both = [i for i, (a, b) in enumerate(zip(corners_l, corners_r, strict=True)) if a is not None and b is not None]
+        left = _detect("--left", args.left, pattern)
+        right = _detect("--right", args.right, pattern)
+        if len(left.paths) != len(right.paths):
+            raise CliError("--right", f"{len(right.paths)} images but --left has {len(left.paths)}: pairs are matched "
+                                      "in sorted name order")
+        (wl, hl), (wr, hr) = left.image_size, right.image_size
+        if (wl, hl) != (wr, hr):
+            raise CliError("--right", f"images are {wr}x{hr} but the left ones {wl}x{hl}")
+        _need_views("--left", left, pattern)
+        _need_views("--right", right, pattern)
+        both = [i for i, (a, b) in enumerate(zip(left.corners, right.corners, strict=True))
+                if a is not None and b is not None]
         if len(both) < MIN_VIEWS:
             raise CliError("--left", f"the board was found in both images of only {len(both)} pairs "
                                      f"(need >= {MIN_VIEWS})")
         obj = chessboard_object_points(pattern, square)
         mono = {}
-        for option, corners in (("--left", corners_l), ("--right", corners_r)):
-            used = [c for c in corners if c is not None]
+        for option, found in (("--left", left), ("--right", right)):
+            used = [c for c in found.corners if c is not None]
             try:
-                mono[option] = calibrate_camera([obj] * len(used), used, size_l)
+                mono[option] = calibrate_camera([obj] * len(used), used, left.image_size)
             except CalibrationError as exc:
                 raise CliError(option, str(exc)) from None
         try:
-            result = stereo_calibrate([obj] * len(both), [corners_l[i] for i in both], [corners_r[i] for i in both],
-                                      size_l, left=mono["--left"], right=mono["--right"],
-                                      fix_intrinsics=not args.refine_intrinsics)
+            result = stereo_calibrate([obj] * len(both), [left.corners[i] for i in both],
+                                      [right.corners[i] for i in both], left.image_size, left=mono["--left"],
+                                      right=mono["--right"], fix_intrinsics=not args.refine_intrinsics)
         except CalibrationError as exc:
-            raise CliError("--left", str(exc)) from None
+            raise CliError(*_split_field(str(exc), _STEREO_FIELDS, "--left")) from None
         out = _save(args, result)
     except CliError as exc:
         return _fail(exc)
-    print(f"stereo: {len(both)} of {len(paths_l)} pairs used; left rms {mono['--left'].rms_px:.4f} px, "
+    print(f"stereo: {len(both)} of {len(left.paths)} pairs used; left rms {mono['--left'].rms_px:.4f} px, "
           f"right rms {mono['--right'].rms_px:.4f} px alone")
     print(f"  baseline {result.baseline:.6g} (square units x {square:g});  stereo rms {result.rms_px:.4f} px")
     print(f"  R (p_R = R p_L + T) = {_fmt(result.R)}")
@@ -160,8 +226,10 @@ def cmd_stereo(args: argparse.Namespace) -> int:
 def cmd_hand_eye(args: argparse.Namespace) -> int:
     """``calibrate hand-eye``: AX = XB by Tsai-Lenz from robot flange poses and target poses."""
     try:
-        if args.setup not in SETUPS:
-            raise CliError("--setup", f"must be one of {', '.join(SETUPS)}, got {args.setup!r}")
+        setup = args.setup.replace("_", "-")
+        if setup not in SETUPS:
+            raise CliError("--setup", f"must be one of {', '.join(SETUPS)} (or eye_in_hand, eye_to_hand), "
+                                      f"got {args.setup!r}")
         poses = {}
         for option, role in (("--robot-poses", "robot"), ("--target-poses", "target")):
             try:
@@ -172,17 +240,14 @@ def cmd_hand_eye(args: argparse.Namespace) -> int:
         if len(X_AE) != len(X_CK):
             raise CliError("--target-poses", f"{len(X_CK)} poses but --robot-poses has {len(X_AE)}")
         try:
-            result = calibrate_hand_eye_tsai(X_AE, X_CK, setup=args.setup, pairs=args.pairs)
+            result = calibrate_hand_eye_tsai(X_AE, X_CK, setup=setup, pairs=args.pairs,
+                                             check_closure=not args.keep_unclosed)
         except CalibrationError as exc:
-            message = str(exc)
-            field = "--target-poses" if message.startswith("X_CK") else "--robot-poses"
-            for prefix in ("X_AE: ", "X_CK: "):
-                message = message.removeprefix(prefix)  # the option already names the argument
-            raise CliError(field, message) from None
+            raise CliError(*_split_field(str(exc), _HAND_EYE_FIELDS, "--robot-poses")) from None
         out = _save(args, result)
     except CliError as exc:
         return _fail(exc)
-    print(f"hand-eye ({args.setup}, Tsai-Lenz, {len(X_AE)} stations): {result.name} =")
+    print(f"hand-eye ({setup}, Tsai-Lenz, {len(X_AE)} stations): {result.name} =")
     print(f"  {_fmt(result.X)}")
     print(f"  chain closure of {result.fixed_name}: translation spread {result.spread_translation:.6g} "
           f"(pose units, RMS), rotation spread {result.spread_rotation_deg:.4f} deg (RMS)")
@@ -194,7 +259,8 @@ def add_calibrate_parser(subparsers) -> argparse.ArgumentParser:
     """Registers ``calibrate camera|stereo|hand-eye`` on an argparse sub-parsers object.
 
     Each subcommand sets ``func``, which takes the parsed namespace and returns the exit code (0, or 2 after
-    printing ``eyehand: error: <option>: <message>`` for bad input).
+    printing ``eyehand: error: <option>: <message>`` for bad input). Help texts are plain text (the module
+    docstring through :func:`plain_text`).
 
     Args:
         subparsers: the object returned by ``parser.add_subparsers(...)``.
@@ -202,8 +268,10 @@ def add_calibrate_parser(subparsers) -> argparse.ArgumentParser:
     Returns:
         The ``calibrate`` parser.
     """
+    raw = argparse.RawDescriptionHelpFormatter
+    summary, _, details = plain_text(__doc__).partition("\n\n")
     calibrate = subparsers.add_parser("calibrate", help="camera, stereo and hand-eye calibration from real data",
-                                      description=__doc__.splitlines()[0])
+                                      description=summary, epilog=details, formatter_class=raw)
     sub = calibrate.add_subparsers(dest="calibrate", required=True)
 
     def board_options(p):
@@ -212,12 +280,19 @@ def add_calibrate_parser(subparsers) -> argparse.ArgumentParser:
                        help="side of a board square, in the length unit of the output translations (default 1)")
         p.add_argument("--out", required=True, help="output OpenCV YAML file")
 
-    camera = sub.add_parser("camera", help="intrinsics and radial distortion (Zhang) from chessboard photos")
+    camera = sub.add_parser("camera", help="intrinsics and radial distortion (Zhang) from chessboard photos",
+                            description="Intrinsics and radial distortion q1, q2 (Zhang's method) from photos of a "
+                                        "chessboard; files that are not images or do not show the board are "
+                                        "skipped and listed.")
     camera.add_argument("--images", required=True, help="glob of the board images, e.g. 'calib/left*.jpg'")
     board_options(camera)
     camera.set_defaults(func=cmd_camera)
 
-    stereo = sub.add_parser("stereo", help="both cameras and the pose of the right camera in the left")
+    stereo = sub.add_parser("stereo", help="both cameras and the pose of the right camera in the left",
+                            description="Both cameras alone, then the pose of the right camera in the left from "
+                                        "the pairs where both see the board. Left and right must be two cameras "
+                                        "some distance apart: a baseline that moves the board by less than 1 px "
+                                        "between them is an error.")
     stereo.add_argument("--left", required=True, help="glob of the left images")
     stereo.add_argument("--right", required=True, help="glob of the right images (paired in sorted name order)")
     board_options(stereo)
@@ -226,12 +301,18 @@ def add_calibrate_parser(subparsers) -> argparse.ArgumentParser:
                              "CALIB_FIX_INTRINSIC)")
     stereo.set_defaults(func=cmd_stereo)
 
-    hand_eye = sub.add_parser("hand-eye", help="AX = XB (Tsai-Lenz) from robot and target poses")
-    hand_eye.add_argument("--robot-poses", required=True, help="file of flange poses X_AE (4x4, one per station)")
-    hand_eye.add_argument("--target-poses", required=True, help="file of target poses in the camera X_CK")
-    hand_eye.add_argument("--setup", required=True, help="eye-in-hand (writes X_EC) or eye-to-hand (writes X_AC)")
+    hand_eye = sub.add_parser("hand-eye", help="AX = XB (Tsai-Lenz) from robot and target poses",
+                              description="Hand-eye calibration by AX = XB (Tsai-Lenz) from the robot's flange\n"
+                                          "poses and the target's poses in the camera at n >= 3 stations.",
+                              epilog=HAND_EYE_EPILOG, formatter_class=raw)
+    hand_eye.add_argument("--robot-poses", required=True, help="file of flange poses in the base, X_AE (see below)")
+    hand_eye.add_argument("--target-poses", required=True, help="file of target poses in the camera, X_CK")
+    hand_eye.add_argument("--setup", required=True, metavar="{eye-in-hand,eye-to-hand}",
+                          help="eye-in-hand (writes X_EC) or eye-to-hand (writes X_AC)")
     hand_eye.add_argument("--pairs", choices=("all", "consecutive"), default="all",
                           help="station pairs used as motions (default all, as OpenCV)")
+    hand_eye.add_argument("--keep-unclosed", action="store_true",
+                          help="write the result even when the poses do not close the chain (see below)")
     hand_eye.add_argument("--out", required=True, help="output OpenCV YAML file")
     hand_eye.set_defaults(func=cmd_hand_eye)
     return calibrate

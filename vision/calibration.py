@@ -81,6 +81,13 @@ _COLLINEAR_RATIO = 1e-6
 _PLANAR_RTOL = 1e-9
 # Tolerances of the nonlinear refinements (scipy least_squares, Levenberg-Marquardt).
 _LSQ_TOL = 1e-12
+# A stereo pair must see the board from two places: the parallax between its cameras, the disparity fx b / Z of the
+# board at its mean distance Z from the left camera (b the baseline, fx the left focal length), must be at least
+# this. Corners are located to 0.1-0.5 px (per-camera RMS 0.19-0.46 px on OpenCV's stereo sample), so below 1 px of
+# disparity the pair's depth is mostly noise (relative depth error = corner error / disparity, 10-50% at 1 px).
+# Measured: OpenCV's stereo sample (baseline 3.33 squares, the board 11.8-16.8 squares away) gives 127 px; its left
+# images given as both left and right give 3.3e-14 px (baseline 8.8e-16 squares).
+MIN_STEREO_DISPARITY_PX = 1.0
 
 
 class CalibrationError(ValueError):
@@ -881,6 +888,15 @@ def _stereo_problem(objs, imgs_l, imgs_r, intr_l0, intr_r0, fix_intrinsics: bool
     return (lambda x: model(x, False)[0] - obs), (lambda x: model(x, True)[1]), unpack
 
 
+def _check_baseline(baseline: float, fx: float, distance: float) -> None:
+    disparity = fx * baseline / distance
+    if disparity < MIN_STEREO_DISPARITY_PX:
+        raise CalibrationError(
+            f"image_points_right: the baseline is {baseline:.2g} board units, a disparity of {disparity:.2g} px for "
+            f"the board at its mean distance of {distance:.3g} (need >= {MIN_STEREO_DISPARITY_PX:g} px): the left "
+            "and right cameras are in the same place; are left and right the same camera or the same images?")
+
+
 def stereo_calibrate(object_points, image_points_left, image_points_right, image_size, *,
                      left: CameraCalibration | None = None, right: CameraCalibration | None = None,
                      fix_intrinsics: bool = True) -> StereoCalibration:
@@ -905,7 +921,8 @@ def stereo_calibrate(object_points, image_points_left, image_points_right, image
         StereoCalibration.
 
     Raises:
-        CalibrationError: as :func:`calibrate_camera`, for either camera.
+        CalibrationError: as :func:`calibrate_camera`, for either camera; or a baseline too short for the board's
+            distance (a disparity below MIN_STEREO_DISPARITY_PX), as when the left and right images are the same.
     """
     size = _image_size(image_size)
     objs, imgs_l = _views(object_points, image_points_left, img_name="image_points_left")
@@ -934,6 +951,7 @@ def stereo_calibrate(object_points, image_points_left, image_points_right, image
     K_l, d_l = _K_dist(il, False)
     K_r, d_r = _K_dist(ir, False)
     X_RL = pose_matrix(r_rl, t_rl)
+    _check_baseline(float(np.linalg.norm(t_rl)), K_l[0, 0], float(np.mean(np.linalg.norm(poses[:, 3:], axis=1))))
     res = sol.fun
     n_l = 2 * sum(len(o) for o in objs)
     return StereoCalibration(

@@ -14,6 +14,7 @@ Board frame K (for calibration)
 
 from __future__ import annotations
 
+import dataclasses as dc
 import glob as _glob
 import re
 from pathlib import Path
@@ -27,6 +28,8 @@ __all__ = [
     "as_points",
     "subpix_half_window",
     "find_chessboard_corners",
+    "BoardDetections",
+    "find_boards_in_files",
     "detect_in_files",
 ]
 
@@ -139,8 +142,32 @@ def find_chessboard_corners(image, pattern_size=(9, 6), *, upscale_retry: bool =
     return as_points(pts)
 
 
-def detect_in_files(pattern: str | list, pattern_size=(9, 6), *, half_window: int | None = None
-                    ) -> tuple[list[Path], list[np.ndarray | None], tuple[int, int] | None]:
+@dc.dataclass(frozen=True)
+class BoardDetections:
+    """The board's corners found in a list of image files.
+
+    Attributes:
+        paths: the files, in the order given (a glob's matches sorted by name).
+        corners: per file, (N, 2) pixels, or None where the board was not found or the file is not a readable
+            image.
+        unreadable: the files that OpenCV could not read as images (their corners are None).
+        image_size: (width, height) of the first image read, None if none could be read.
+    """
+
+    paths: list[Path]
+    corners: list[np.ndarray | None]
+    unreadable: list[Path]
+    image_size: tuple[int, int] | None
+
+    @property
+    def not_found(self) -> list[Path]:
+        """The readable images in which the board was not found."""
+        bad = set(self.unreadable)
+        return [p for p, c in zip(self.paths, self.corners, strict=True) if c is None and p not in bad]
+
+
+def find_boards_in_files(pattern: str | list, pattern_size=(9, 6), *, half_window: int | None = None
+                         ) -> BoardDetections:
     """Detects the board in every image matching a glob (sorted by name) or in a list of paths.
 
     Args:
@@ -149,18 +176,18 @@ def detect_in_files(pattern: str | list, pattern_size=(9, 6), *, half_window: in
         half_window: as :func:`find_chessboard_corners`.
 
     Returns:
-        (paths, corners, image_size): the image paths, per image (N, 2) pixels or None where the board was not
-        found or the file could not be read, and the (width, height) of the first image read (None if none).
+        BoardDetections, which tells files that are not readable images from images without the board.
 
     Raises:
         ValueError: if images differ in size.
     """
     paths = [Path(p) for p in (sorted(_glob.glob(pattern)) if isinstance(pattern, str) else pattern)]
-    corners, size = [], None
+    corners, unreadable, size = [], [], None
     for p in paths:
         img = cv2.imread(str(p), cv2.IMREAD_GRAYSCALE)
         if img is None:
             corners.append(None)
+            unreadable.append(p)
             continue
         this = (img.shape[1], img.shape[0])
         if size is None:
@@ -168,4 +195,17 @@ def detect_in_files(pattern: str | list, pattern_size=(9, 6), *, half_window: in
         elif this != size:
             raise ValueError(f"{p}: image size {this[0]}x{this[1]} differs from the first image's {size[0]}x{size[1]}")
         corners.append(find_chessboard_corners(img, pattern_size, half_window=half_window))
-    return paths, corners, size
+    return BoardDetections(paths=paths, corners=corners, unreadable=unreadable, image_size=size)
+
+
+def detect_in_files(pattern: str | list, pattern_size=(9, 6), *, half_window: int | None = None
+                    ) -> tuple[list[Path], list[np.ndarray | None], tuple[int, int] | None]:
+    """:func:`find_boards_in_files` as a tuple (paths, corners, image_size), without the unreadable files' list.
+
+    corners holds None both where the board was not found and where the file could not be read.
+
+    Raises:
+        ValueError: if images differ in size.
+    """
+    d = find_boards_in_files(pattern, pattern_size, half_window=half_window)
+    return d.paths, d.corners, d.image_size

@@ -30,6 +30,12 @@ Chain closure
     A real-data check needs no ground truth: with a good X the constant end of the chain (``X_AK`` eye-in-hand,
     ``X_EK`` eye-to-hand) inferred from each station agrees. :func:`chain_closure` reports the RMS distance of
     its per-station translations from their mean and the RMS angle of its rotations from their chordal mean.
+    :func:`diagnose_closure` compares them with what real data give (``calibrate_hand_eye_tsai(...,
+    check_closure=True)`` raises when they are far beyond), and names the likely cause: poses that close under the
+    other setup, or with the robot or target poses inverted, or with the target's translations in another unit.
+    Inverting both the robot and the target poses is not reliably detected: the chain then closes exactly, with X
+    and the fixed pose exchanged (``X_AK`` is returned as ``X_EC``, ``X_EK`` as ``X_AC``); only the noise weighs
+    differently in the least squares.
 
 Degenerate input raises :class:`~eyehand.vision.calibration.CalibrationError` (a ValueError) naming the
 problem: fewer than 4 or coplanar touched points; fewer than 3 stations, no two motions rotating by at least
@@ -68,6 +74,8 @@ __all__ = [
     "solve_ax_xb_tsai",
     "calibrate_hand_eye_tsai",
     "chain_closure",
+    "ClosureDiagnosis",
+    "diagnose_closure",
     "load_poses",
     "hand_eye_storage_fields",
     "hand_eye_from_storage",
@@ -85,6 +93,22 @@ MIN_ROTATION_DEG = 1.0
 # the common axis is then undetermined and its translation along it too).
 MIN_AXIS_SPREAD_DEG = 2.0
 _RIGID_ATOL = 1e-6
+# Chain closure (diagnose_closure): the poses do not close when the translation spread exceeds this fraction of the
+# mean camera-to-target distance |p_CK|, or the rotation spread exceeds MAX_SPREAD_DEG. Measured (the RMS spreads of
+# calibrate_hand_eye_tsai with pairs "all", on tests/data/camodocal_handeye and the poses of the rendered runs):
+#   right convention: camodocal's 42 real pairs 0.80% (6.6 mm at 0.82 m), 4.0 deg; its first and last 21 pairs
+#     0.49% / 1.7 deg and 1.18% / 5.1 deg; the rendered calibrate-eye-in-hand and -eye-to-hand runs 0.04-0.05%,
+#     0.05-0.08 deg;
+#   wrong convention (the other setup, the robot or the target poses inverted), same data: 26-45%, 24-34 deg;
+#   camodocal with the robot poses in mm and the target's in m: 18851%; the reverse: 18.7% (rotations 4.0 deg).
+# 5% and 10 deg sit between: 4x above the worst right-convention translation (1.18%) and 4-5x below the smallest
+# wrong ones (18.7%, 26%), 2x either way in rotation (5.1 and 24 deg). Both files inverted is the same chain with X
+# and the fixed pose exchanged (see diagnose_closure), which no limit can tell from the right reading: 2.8-8.8% and
+# 1.7-5.5 deg on camodocal and its halves (caught on the whole set and its last half), 0.10-0.14% on the rendered runs.
+MAX_SPREAD_RATIO = 0.05
+MAX_SPREAD_DEG = 10.0
+# A fitted scale of the target's translations outside [1 / 2, 2] points at mixed length units (camodocal: 0.95).
+_UNIT_SCALE_LIMIT = 2.0
 
 
 # --------------------------------------------------------------------------
@@ -419,7 +443,17 @@ def solve_ax_xb_tsai(A, B, *, recentre: bool = True, min_rotation_deg: float = M
     bound as theta_X nears 180 deg (a camera facing back at the robot, common eye-to-hand), where the solve
     loses accuracy; ``recentre`` repeats the rotation step on ``A' = R0^T A R0`` with the first estimate R0,
     so that the remaining rotation is small, and composes the two (``recentre=False`` is the method as
-    published, as cv2.calibrateHandEye's TSAI).
+    published).
+
+    The published method is not OpenCV's TSAI to the digit. Both give the exact X on noise-free data, and on the
+    rendered calibrate-eye-in-hand / -eye-to-hand runs (20 stations, 0.05-0.08 deg spread) ``recentre=False``
+    and ``cv2.calibrateHandEye(..., CALIB_HAND_EYE_TSAI)`` agree to 0.001 deg and 0.008 mm; but on camodocal's 42
+    real pose pairs, whose motions rotate by up to 179 deg, they differ by 9.7 deg and 30 mm (its first 21 pairs
+    0.10 deg and 0.5 mm, its last 21 12.9 deg and 31 mm). Leaving out the motions that rotate by more than 120 deg
+    brings them within 0.05 deg and 0.5 mm there. The default (re-centred) agrees with OpenCV's HORAUD: to 3e-8
+    deg and 7e-8 mm on the rendered runs, to 0.15 deg and 0.4 mm on camodocal's pairs (0.0005 deg and 0.002 mm
+    on the first 21, 0.31 deg and 0.7 mm on the last 21), and it closes the chain of camodocal's pairs to 6.6
+    mm, against 127 mm for ``recentre=False``, 23 mm for OpenCV's TSAI and 6.7 mm for its HORAUD.
 
     Args:
         A: (m, 4, 4) motions of the robot side.
@@ -485,7 +519,8 @@ def chain_closure(X_AE, X_CK, X, *, setup: str) -> tuple[np.ndarray, float, floa
 
 def calibrate_hand_eye_tsai(X_AE, X_CK, *, setup: str, pairs: str = "all", recentre: bool = True,
                             min_rotation_deg: float = MIN_ROTATION_DEG,
-                            min_axis_spread_deg: float = MIN_AXIS_SPREAD_DEG) -> HandEyeCalibration:
+                            min_axis_spread_deg: float = MIN_AXIS_SPREAD_DEG,
+                            check_closure: bool = False) -> HandEyeCalibration:
     """Hand-eye calibration by AX = XB (Tsai-Lenz) from robot and board poses at >= 3 stations.
 
     Args:
@@ -497,12 +532,15 @@ def calibrate_hand_eye_tsai(X_AE, X_CK, *, setup: str, pairs: str = "all", recen
         recentre: see :func:`solve_ax_xb_tsai`.
         min_rotation_deg: see :func:`solve_ax_xb_tsai`.
         min_axis_spread_deg: see :func:`solve_ax_xb_tsai`.
+        check_closure: raise when the poses do not close the chain (see :func:`diagnose_closure`).
 
     Returns:
         HandEyeCalibration with X, the mean constant pose (X_AK or X_EK) and the chain closure spreads.
 
     Raises:
-        CalibrationError: fewer than 3 stations, pure translations, parallel axes, shapes, NaN, non-rigid poses.
+        CalibrationError: fewer than 3 stations, pure translations, parallel axes, shapes, NaN, non-rigid poses;
+            with ``check_closure``, poses that do not close (the message starts with the input at fault,
+            "setup: ", "X_AE: " or "X_CK: ", and names the likely cause).
     """
     setup = _setup(setup)
     X_AE, X_CK = _poses(X_AE, "X_AE"), _poses(X_CK, "X_CK")
@@ -516,9 +554,116 @@ def calibrate_hand_eye_tsai(X_AE, X_CK, *, setup: str, pairs: str = "all", recen
                          min_axis_spread_deg=min_axis_spread_deg)
     X_fixed, trans, rot = chain_closure(X_AE, X_CK, X, setup=setup)
     eye_in_hand = setup == "eye-in-hand"
-    return HandEyeCalibration(X=X, name="X_EC" if eye_in_hand else "X_AC", setup=setup, method="tsai-lenz",
-                              X_fixed=X_fixed, fixed_name="X_AK" if eye_in_hand else "X_EK",
-                              spread_translation=trans, spread_rotation_deg=rot, n=len(X_AE))
+    result = HandEyeCalibration(X=X, name="X_EC" if eye_in_hand else "X_AC", setup=setup, method="tsai-lenz",
+                                X_fixed=X_fixed, fixed_name="X_AK" if eye_in_hand else "X_EK",
+                                spread_translation=trans, spread_rotation_deg=rot, n=len(X_AE))
+    if check_closure:
+        diagnosis = diagnose_closure(X_AE, X_CK, result, pairs=pairs)
+        if not diagnosis.closes:
+            raise CalibrationError(f"{diagnosis.field}: {diagnosis.message}")
+    return result
+
+
+@dc.dataclass(frozen=True)
+class ClosureDiagnosis:
+    """Whether a hand-eye result closes its pose chain as real data do, and if not, the likely cause.
+
+    Attributes:
+        closes: both spreads are within the limits.
+        spread_ratio: the translation spread over the mean camera-to-target distance ``|p_CK|`` (unit-free).
+        spread_rotation_deg: the rotation spread (deg).
+        field: when it does not close, the input most likely at fault: "setup", "X_AE" or "X_CK"; else "".
+        message: when it does not close, the spreads, the limits and what closes instead; else "".
+    """
+
+    closes: bool
+    spread_ratio: float
+    spread_rotation_deg: float
+    field: str = ""
+    message: str = ""
+
+
+def _spread_ratio(result: HandEyeCalibration, X_CK: np.ndarray) -> float:
+    distance = float(np.mean(np.linalg.norm(X_CK[:, :3, 3], axis=1)))
+    return result.spread_translation / distance if distance > 0 else math.inf
+
+
+def _target_scale(X_AE: np.ndarray, X_CK: np.ndarray, result: HandEyeCalibration, pairs: str) -> float:
+    """The factor s on the target's translations that best fits ``(R_A - I) t_X = s R_X t_B - t_A`` (least squares,
+    the rotation R_X of ``result``): 1 when both files use one length unit, 1000 for robot mm and target m."""
+    A, B = motion_pairs(X_AE, X_CK, setup=result.setup, pairs=pairs)
+    M = np.column_stack(((A[:, :3, :3] - np.eye(3)).reshape(-1, 3),
+                         -np.einsum("ij,nj->ni", result.X[:3, :3], B[:, :3, 3]).reshape(-1, 1)))
+    return float(np.linalg.lstsq(M, -A[:, :3, 3].ravel(), rcond=None)[0][3])
+
+
+def diagnose_closure(X_AE, X_CK, result: HandEyeCalibration, *, pairs: str = "all",
+                     max_spread_ratio: float = MAX_SPREAD_RATIO,
+                     max_spread_deg: float = MAX_SPREAD_DEG) -> ClosureDiagnosis:
+    """Whether an AX = XB result closes the pose chain as real data do; if not, the likely cause.
+
+    The chain does not close when its translation spread exceeds ``max_spread_ratio`` of the mean
+    camera-to-target distance or its rotation spread ``max_spread_deg`` (see MAX_SPREAD_RATIO for the figures
+    behind the defaults). The poses are then solved again under the other interpretations: the other setup, which
+    is the same equation as the robot poses inverted (``X_EA`` given for ``X_AE``), the target poses inverted
+    (``X_KC`` for ``X_CK``), and both inverted; those that close are named with their spreads. (Inverting one file
+    or the other gives the same equation with X and the fixed pose exchanged, and so does inverting both against
+    inverting none: the closure cannot tell which file holds the inverse, and the two readings' spreads differ only
+    by how Tsai-Lenz's least squares weight the noise.) When none closes but the rotations do, the target's
+    translations are fitted with a scale factor, which points at mixed length units when far from 1.
+
+    Args:
+        X_AE: (n, 4, 4) the robot poses given to :func:`calibrate_hand_eye_tsai`.
+        X_CK: (n, 4, 4) the target poses given to it.
+        result: its result.
+        pairs: the ``pairs`` it was given.
+        max_spread_ratio: largest translation spread accepted, as a fraction of the mean ``|p_CK|``.
+        max_spread_deg: largest rotation spread accepted (deg).
+
+    Returns:
+        ClosureDiagnosis.
+    """
+    X_AE, X_CK = _poses(X_AE, "X_AE"), _poses(X_CK, "X_CK")
+    ratio, rot = _spread_ratio(result, X_CK), result.spread_rotation_deg
+
+    def closes(r: float, deg: float) -> bool:
+        return r <= max_spread_ratio and deg <= max_spread_deg
+
+    if closes(ratio, rot):
+        return ClosureDiagnosis(True, ratio, rot)
+    distance = float(np.mean(np.linalg.norm(X_CK[:, :3, 3], axis=1)))
+    head = (f"the poses do not close the chain of {result.fixed_name} ({result.setup}): its spread is "
+            f"{result.spread_translation:.3g} pose units ({100 * ratio:.3g}% of the mean camera-target distance "
+            f"{distance:.3g}) and {rot:.3g} deg RMS over the stations, beyond {100 * max_spread_ratio:g}% and "
+            f"{max_spread_deg:g} deg")
+    other = "eye-in-hand" if result.setup == "eye-to-hand" else "eye-to-hand"
+    X_EA, X_KC = (np.array([invert_pose(X) for X in Xs]) for Xs in (X_AE, X_CK))
+    readings = (("setup", f"setup {other} (the same as the robot poses inverted, X_EA given for X_AE)", X_AE, X_CK,
+                 other),
+                ("X_CK", "the target poses inverted (X_KC given for X_CK)", X_AE, X_KC, result.setup),
+                ("X_AE", "both the robot and the target poses inverted", X_EA, X_KC, result.setup))
+    closing = []
+    for field, label, a, c, setup in readings:
+        try:
+            alt = calibrate_hand_eye_tsai(a, c, setup=setup, pairs=pairs)
+        except CalibrationError:
+            continue
+        r = _spread_ratio(alt, c)
+        if closes(r, alt.spread_rotation_deg):
+            closing.append((field, f"{label}: spread {alt.spread_translation:.3g} ({100 * r:.2g}%) and "
+                                   f"{alt.spread_rotation_deg:.2g} deg"))
+    if closing:
+        return ClosureDiagnosis(False, ratio, rot, closing[0][0], head + "; they close with " + ", or with ".join(
+            text for _, text in closing) + ": check the setup and which file holds an inverse")
+    if rot <= max_spread_deg:
+        scale = _target_scale(X_AE, X_CK, result, pairs)
+        if not 1 / _UNIT_SCALE_LIMIT <= abs(scale) <= _UNIT_SCALE_LIMIT:
+            return ClosureDiagnosis(False, ratio, rot, "X_CK", head + (
+                f"; the rotations close but the translations fit only with the target's multiplied by {scale:.3g}: "
+                "are the two files in different length units (e.g. robot poses in mm, target poses in m)?"))
+    return ClosureDiagnosis(False, ratio, rot, "X_AE", head + (
+        "; no other setup or inversion closes them either: check that both files list the same stations in the "
+        "same order, with the frames this command expects"))
 
 
 # --------------------------------------------------------------------------

@@ -1,6 +1,8 @@
 """``calibrate camera|stereo|hand-eye`` (eyehand.diagrams.calibrate_cli) on the real data in tests/data."""
 
 import argparse
+import json
+import re
 import shutil
 from pathlib import Path
 
@@ -8,7 +10,10 @@ import cv2
 import numpy as np
 import pytest
 
-from eyehand.diagrams.calibrate_cli import add_calibrate_parser
+from eyehand.diagrams.calibrate_cli import add_calibrate_parser, plain_text
+from eyehand.diagrams.cli import main
+from eyehand.vision.calibration import invert_pose
+from eyehand.vision.hand_eye import load_poses
 
 DATA = Path(__file__).resolve().parents[1] / "data"
 STEREO = DATA / "opencv_stereo"
@@ -40,7 +45,7 @@ def test_calibrate_camera_on_real_photos(tmp_path, capsys):
     out = tmp_path / "left.yaml"
     assert run(["calibrate", "camera", "--images", STEREO / "left*.jpg", "--board", "9x6", "--square", "1",
                 "--out", out]) == 0
-    assert "13 of 13 images used" in capsys.readouterr().out
+    assert "camera: 13 of 13 files used\n" in capsys.readouterr().out
     v = read(out, "camera_matrix", "distortion_coefficients", "image_width", "image_height", "rms")
     K, d = v["camera_matrix"], v["distortion_coefficients"].ravel()
     # Sane for this 640x480 camera: OpenCV's own figures on these images are fx 536, cx 342, cy 234 px,
@@ -95,8 +100,8 @@ def test_too_few_detections_and_bad_board(tmp_path, capsys):
     (tmp_path / "notes.jpg").write_bytes(b"not an image")
     assert run(["calibrate", "camera", "--images", tmp_path / "*.jpg", "--out", tmp_path / "x.yaml"]) == 2
     err = error_of(capsys)
-    assert err.startswith("eyehand: error: --images: the 9x6 board was found in only 2 of 3 images (need >= 3)")
-    assert "notes.jpg" in err
+    assert err == ("eyehand: error: --images: the 9x6 board was found in only 2 of 3 files (need >= 3); "
+                   "not readable as images: notes.jpg\n")
     assert run(["calibrate", "camera", "--images", tmp_path / "*.jpg", "--board", "9by6", "--out", "x.yaml"]) == 2
     assert error_of(capsys).startswith("eyehand: error: --board:")
     assert run(["calibrate", "camera", "--images", tmp_path / "*.jpg", "--square", "-1", "--out", "x.yaml"]) == 2
@@ -125,3 +130,118 @@ def test_hand_eye_bad_pose_files(tmp_path, capsys):
     assert run(["calibrate", "hand-eye", "--robot-poses", two, "--target-poses", two, "--setup", "on-base",
                 "--out", tmp_path / "x.yaml"]) == 2
     assert error_of(capsys).startswith("eyehand: error: --setup: must be one of eye-in-hand, eye-to-hand")
+
+
+# --------------------------------------------------------------------------
+# Issue 22: the command line's contract, through eyehand's main
+# --------------------------------------------------------------------------
+
+
+def test_stereo_same_images_as_left_and_right_is_an_error(tmp_path, capsys):
+    same = STEREO / "left0[3-6].jpg"  # four views keep the detection short
+    out = tmp_path / "x.yaml"
+    assert main(["calibrate", "stereo", "--left", str(same), "--right", str(same), "--out", str(out)]) == 2
+    err = error_of(capsys)
+    assert err.startswith("eyehand: error: --right: the baseline is ") and "same camera or the same images" in err
+    assert not out.exists()
+
+
+def test_unreadable_files_are_told_from_images_without_the_board(tmp_path, capsys):
+    shutil.copy(STEREO / "left03.jpg", tmp_path / "left03.jpg")
+    (tmp_path / "notes.txt").write_text("not an image")
+    cv2.imwrite(str(tmp_path / "wall.png"), np.full((480, 640), 128, np.uint8))  # an image without the board
+    out = tmp_path / "x.yaml"
+    assert main(["calibrate", "camera", "--images", str(tmp_path / "*"), "--out", str(out)]) == 2
+    assert error_of(capsys) == ("eyehand: error: --images: the 9x6 board was found in only 1 of 3 files (need >= 3); "
+                                "not readable as images: notes.txt; board not found in: wall.png\n")
+    # One usable image and nothing else: no empty list at the end.
+    assert main(["calibrate", "camera", "--images", str(tmp_path / "*.jpg"), "--out", str(out)]) == 2
+    assert error_of(capsys) == "eyehand: error: --images: the 9x6 board was found in only 1 of 1 files (need >= 3)\n"
+    # Enough views: the files left out are listed by reason on success too.
+    for name in ("left04.jpg", "left05.jpg"):
+        shutil.copy(STEREO / name, tmp_path / name)
+    assert main(["calibrate", "camera", "--images", str(tmp_path / "*"), "--out", str(out)]) == 0
+    assert capsys.readouterr().out.startswith("camera: 3 of 5 files used (not readable as images: notes.txt; "
+                                              "board not found in: wall.png)\n")
+
+
+HELP = [[], ["camera"], ["stereo"], ["hand-eye"]]
+
+
+@pytest.mark.parametrize("command", HELP, ids=["calibrate"] + [c[0] for c in HELP[1:]])
+def test_help_is_plain_text(command, capsys):
+    with pytest.raises(SystemExit) as exit_:
+        main(["calibrate", *command, "--help"])
+    assert exit_.value.code == 0
+    out = capsys.readouterr().out
+    assert out.startswith("usage: eyehand calibrate")
+    assert "``" not in out and not re.search(r":(func|mod|class|meth|attr|data):", out), out
+
+
+def test_plain_text_strips_roles_and_literals():
+    assert plain_text(":func:`~a.b.load` and :mod:`a.b`, ``x``") == "load and a.b, x"
+
+
+def test_hand_eye_help_defines_pose_files_output_and_spread(capsys):
+    with pytest.raises(SystemExit):
+        main(["calibrate", "hand-eye", "--help"])
+    out = " ".join(capsys.readouterr().out.split())  # argparse wraps the usage and options
+    for phrase in ("--setup {eye-in-hand,eye-to-hand}", "eye_in_hand and eye_to_hand are accepted",
+                   "X_AE, the flange (end effector) E in the robot base A", "not its inverse X_EA",
+                   "X_CK, the target K (board or marker) in the camera C", "not its inverse X_KC",
+                   "translations in any one length unit", "the output's translations are in that unit",
+                   "writes X_EC, the camera in the flange frame", "X_AK, the target in the base frame",
+                   "writes X_AC, the camera in the base frame", "X_EK, the target in the flange frame",
+                   "RMS distance of its translations from their mean", "RMS angle of its rotations",
+                   "--keep-unclosed writes the result anyway"):
+        assert phrase in out, phrase
+
+
+def test_hand_eye_accepts_the_scenarios_spelling_of_setup(tmp_path, capsys):
+    out = tmp_path / "he.yaml"
+    assert main(["calibrate", "hand-eye", "--robot-poses", str(CAMODOCAL), "--target-poses", str(CAMODOCAL),
+                 "--setup", "eye_to_hand", "--out", str(out)]) == 0
+    assert "hand-eye (eye-to-hand," in capsys.readouterr().out
+    fs = cv2.FileStorage(str(out), cv2.FILE_STORAGE_READ)
+    assert fs.getNode("setup").string() == "eye-to-hand"
+    fs.release()
+
+
+def write_poses(path, poses) -> Path:
+    path.write_text(json.dumps({"poses": np.asarray(poses).tolist()}))
+    return path
+
+
+def test_hand_eye_poses_that_do_not_close_are_an_error(tmp_path, capsys):
+    """camodocal's real eye-to-hand pairs read the wrong way: exit 2 naming the reading that closes."""
+    X_AE, X_CK = load_poses(CAMODOCAL, role="robot"), load_poses(CAMODOCAL, role="target")
+    out = tmp_path / "he.yaml"
+
+    def hand_eye(robot, target, setup, *extra):
+        return main(["calibrate", "hand-eye", "--robot-poses", str(robot), "--target-poses", str(target), "--setup",
+                     setup, "--out", str(out), *extra])
+
+    assert hand_eye(CAMODOCAL, CAMODOCAL, "eye-in-hand") == 2
+    err = error_of(capsys)
+    assert err.startswith("eyehand: error: --setup: the poses do not close the chain of X_AK (eye-in-hand)")
+    # The reading that closes and its spread: measured 6.58 mm, as test_calibrate_hand_eye_on_camodocal_file.
+    spread = re.search(r"they close with setup eye-to-hand \(.*?\): spread ([0-9.e-]+)", err)
+    assert spread and float(spread.group(1)) == pytest.approx(0.00658, abs=1e-4)  # 0.1 mm: its printed digits
+    assert not out.exists()
+    robot_inverted = write_poses(tmp_path / "robot_inverted.json", [invert_pose(X) for X in X_AE])
+    assert hand_eye(robot_inverted, CAMODOCAL, "eye-to-hand") == 2
+    err = error_of(capsys)
+    assert err.startswith("eyehand: error: --setup: ") and "the same as the robot poses inverted" in err
+    target_inverted = write_poses(tmp_path / "target_inverted.json", [invert_pose(X) for X in X_CK])
+    assert hand_eye(CAMODOCAL, target_inverted, "eye-to-hand") == 2
+    err = error_of(capsys)
+    assert err.startswith("eyehand: error: --target-poses: ") and "the target poses inverted" in err
+    robot_mm = X_AE.copy()
+    robot_mm[:, :3, 3] *= 1e3
+    assert hand_eye(write_poses(tmp_path / "robot_mm.json", robot_mm), CAMODOCAL, "eye-to-hand") == 2
+    err = error_of(capsys)
+    assert err.startswith("eyehand: error: --target-poses: ") and "different length units" in err
+    assert not out.exists()
+    # The user may keep the result: the old behaviour, the spreads printed.
+    assert hand_eye(CAMODOCAL, CAMODOCAL, "eye-in-hand", "--keep-unclosed") == 0
+    assert "rotation spread 28.67" in capsys.readouterr().out and out.exists()

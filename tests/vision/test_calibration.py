@@ -186,6 +186,14 @@ def test_opencv_stereo_sample_mono_and_stereo(stereo_corners):
     assert full.rms_px <= ours.rms_px + 1e-12  # more freedom cannot fit worse
 
 
+def test_stereo_same_images_as_left_and_right_is_an_error(stereo_corners):
+    """The left images given as the right ones: OpenCV and the old code returned a baseline of 8.8e-16 squares."""
+    objs, left, _ = stereo_corners
+    with pytest.raises(cal.CalibrationError, match=r"^image_points_right: the baseline is .* board units, a disparity "
+                                                   r"of .* px .*same camera or the same images"):
+        cal.stereo_calibrate(objs, left, left, SIZE)
+
+
 # --------------------------------------------------------------------------
 # Synthetic ground truth and noise sweeps
 # --------------------------------------------------------------------------
@@ -266,6 +274,26 @@ def test_stereo_noise_sweep_ours_vs_opencv():
         # Same intrinsics and cost: baseline errors within 1% of each other (plus 1 um of round-off).
         assert err_ours <= 1.01 * err_cv + 1e-6
         assert err_ours < 2e-3 * noise  # under 2 mm per px of noise on a 120 mm baseline at 0.5 m
+
+
+def test_stereo_baseline_limit_is_one_pixel_of_disparity():
+    """The limit scales with the scene: the disparity fx b / Z of the board (views 0.45-0.65 m away, fx 800 px)."""
+    rng = np.random.default_rng(13)
+    objs, uv_l, rvecs, tvecs = synthetic_views(rng)
+    Z = np.mean(np.linalg.norm(tvecs, axis=1))
+    for disparity_px, accepted in ((3.0, True), (0.3, False)):
+        X_RL = cal.pose_matrix([0.0, 0.0, 0.0], [-disparity_px * Z / K_TRUE[0, 0], 0.0, 0.0])
+        uv_r = []
+        for rv, tv in zip(rvecs, tvecs, strict=True):
+            X = X_RL @ cal.pose_matrix(rv, tv)
+            uv_r.append(cal.project_board_points(K_TRUE, DIST_TRUE, cv2.Rodrigues(X[:3, :3])[0].ravel(), X[:3, 3],
+                                                 BOARD))
+        if accepted:  # noise-free data: the 2 mm baseline comes back to round-off (1e-9 m)
+            res = cal.stereo_calibrate(objs, uv_l, uv_r, SIZE)
+            assert res.baseline == pytest.approx(np.linalg.norm(X_RL[:3, 3]), abs=1e-9)
+        else:
+            with pytest.raises(cal.CalibrationError, match=r"disparity of 0\.3 px .*need >= 1 px"):
+                cal.stereo_calibrate(objs, uv_l, uv_r, SIZE)
 
 
 # --------------------------------------------------------------------------

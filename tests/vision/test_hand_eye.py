@@ -33,11 +33,11 @@ def touched_points(rng, n=6):
     return p_LQ, p_AQ
 
 
-def cv_hand_eye(X_AE, X_CK, setup):
-    """cv2.calibrateHandEye (TSAI) with its documented conventions: eye-to-hand passes base2gripper."""
+def cv_hand_eye(X_AE, X_CK, setup, method=cv2.CALIB_HAND_EYE_TSAI):
+    """cv2.calibrateHandEye (TSAI unless told) with its documented conventions: eye-to-hand passes base2gripper."""
     G = X_AE if setup == "eye-in-hand" else np.array([invert_pose(X) for X in X_AE])
     R, t = cv2.calibrateHandEye([g[:3, :3] for g in G], [g[:3, 3] for g in G], [c[:3, :3] for c in X_CK],
-                                [c[:3, 3] for c in X_CK], method=cv2.CALIB_HAND_EYE_TSAI)
+                                [c[:3, 3] for c in X_CK], method=method)
     return pose_matrix(R, t.ravel())
 
 
@@ -198,6 +198,92 @@ def test_camodocal_real_pose_pairs_close_the_chain_better_than_opencv():
     # tan(theta/2) loses accuracy; it closes the chain 10x worse (measured 127 mm).
     plain = he.calibrate_hand_eye_tsai(X_AE, X_CK, setup="eye-to-hand", recentre=False)
     assert plain.spread_translation > 5 * ours.spread_translation
+
+
+def camodocal():
+    return he.load_poses(CAMODOCAL, role="robot"), he.load_poses(CAMODOCAL, role="target")
+
+
+def inverted(poses):
+    return np.array([invert_pose(X) for X in poses])
+
+
+def scaled(poses, factor):
+    """The poses with their translations multiplied by factor (another length unit)."""
+    out = np.array(poses, dtype=float)
+    out[:, :3, 3] *= factor
+    return out
+
+
+def test_published_tsai_is_not_opencv_tsai_on_real_pairs():
+    """solve_ax_xb_tsai's docstring: recentre=False is not OpenCV's TSAI on real data; the default is its HORAUD."""
+    X_AE, X_CK = camodocal()
+    plain = he.calibrate_hand_eye_tsai(X_AE, X_CK, setup="eye-to-hand", recentre=False).X
+    default = he.calibrate_hand_eye_tsai(X_AE, X_CK, setup="eye-to-hand").X
+    # Measured 30.4 mm and 9.74 deg apart; noise-free data agree to 1e-9 (test_tsai_exact_and_same_as_opencv).
+    # Bound at a third and half of that: still far beyond any round-off.
+    mm, deg = pose_error(plain, cv_hand_eye(X_AE, X_CK, "eye-to-hand"))
+    assert mm > 10.0 and deg > 5.0
+    # Measured 0.375 mm and 0.146 deg from HORAUD; bound at 1 mm and 0.3 deg (2x the measured figures and more).
+    mm, deg = pose_error(default, cv_hand_eye(X_AE, X_CK, "eye-to-hand", cv2.CALIB_HAND_EYE_HORAUD))
+    assert mm < 1.0 and deg < 0.3
+    doc = " ".join(he.solve_ax_xb_tsai.__doc__.split())
+    assert "as cv2.calibrateHandEye's TSAI" not in doc and "differ by 9.7 deg and 30 mm" in doc
+
+
+def test_closure_diagnosis_on_real_pairs():
+    """camodocal's 42 real pairs under the right reading close; under the wrong ones the diagnosis names the fix."""
+    X_AE, X_CK = camodocal()
+    right = he.calibrate_hand_eye_tsai(X_AE, X_CK, setup="eye-to-hand", check_closure=True)  # does not raise
+    d = he.diagnose_closure(X_AE, X_CK, right)
+    assert d.closes and (d.field, d.message) == ("", "")
+    # Measured 0.80% of the 0.82 m camera-marker distance and 4.0 deg: well inside the limits (5%, 10 deg).
+    assert d.spread_ratio < he.MAX_SPREAD_RATIO / 4 and d.spread_rotation_deg < he.MAX_SPREAD_DEG / 2
+    # The other setup: the old behaviour (a result, no error) unless check_closure.
+    wrong = he.calibrate_hand_eye_tsai(X_AE, X_CK, setup="eye-in-hand")
+    d = he.diagnose_closure(X_AE, X_CK, wrong)
+    # Measured 32.5% and 28.7 deg: far beyond the limits.
+    assert not d.closes and d.spread_ratio > 4 * he.MAX_SPREAD_RATIO and d.spread_rotation_deg > 2 * he.MAX_SPREAD_DEG
+    assert d.field == "setup" and "they close with setup eye-to-hand" in d.message
+    with pytest.raises(CalibrationError, match=r"^setup: the poses do not close the chain of X_AK \(eye-in-hand\)"):
+        he.calibrate_hand_eye_tsai(X_AE, X_CK, setup="eye-in-hand", check_closure=True)
+    cases = {
+        "robot inverted": (inverted(X_AE), X_CK, "setup", "they close with setup eye-in-hand (the same as the robot "
+                                                          "poses inverted"),
+        "target inverted": (X_AE, inverted(X_CK), "X_CK", "the target poses inverted (X_KC given for X_CK)"),
+        # Robot poses in mm, the marker's in m: the rotations still close (4.0 deg) and the translations fit with
+        # the target's scaled by 946 (the data's own scale is 0.946: the marker size may be 5% off).
+        "robot in mm": (scaled(X_AE, 1e3), X_CK, "X_CK", "multiplied by 946: are the two files in different length "
+                                                        "units"),
+        "stations out of order": (X_AE, X_CK[np.random.default_rng(0).permutation(len(X_CK))], "X_AE",
+                                  "no other setup or inversion closes them either"),
+    }
+    for name, (robot, target, field, text) in cases.items():
+        res = he.calibrate_hand_eye_tsai(robot, target, setup="eye-to-hand")
+        d = he.diagnose_closure(robot, target, res)
+        assert not d.closes and d.field == field and text in d.message, (name, d)
+
+
+def test_both_files_inverted_close_with_x_and_the_fixed_pose_exchanged():
+    """Why diagnose_closure cannot catch both files inverted: the chain closes exactly, X_AK returned as X_EC."""
+    X_AE, X_CK = stations(np.random.default_rng(14))
+    res = he.calibrate_hand_eye_tsai(inverted(X_AE), inverted(X_CK), setup="eye-in-hand", check_closure=True)
+    # Exact data: round-off only (1e-9 m, 1e-9 of a rotation matrix entry).
+    np.testing.assert_allclose(res.X, X_AK_TRUE, atol=1e-9)
+    np.testing.assert_allclose(res.X_fixed, X_EC_TRUE, atol=1e-9)
+    assert res.spread_translation < 1e-9
+
+
+@pytest.mark.parametrize("setup", ["eye-in-hand", "eye-to-hand"])
+def test_noisy_synthetic_stations_close(setup):
+    """Board poses with 2 mm / 4 mrad noise 0.4-0.8 m from the camera close well within the limits."""
+    rng = np.random.default_rng(15)
+    for _ in range(10):
+        X_AE, X_CK = stations(rng, setup=setup, noise_m=2e-3)
+        res = he.calibrate_hand_eye_tsai(X_AE, X_CK, setup=setup, check_closure=True)
+        d = he.diagnose_closure(X_AE, X_CK, res)
+        # Measured 0.31-0.92% and 0.29-0.42 deg over these 20 trials; bound at 2% and 1 deg (the limits: 5%, 10 deg).
+        assert d.closes and d.spread_ratio < 0.02 and d.spread_rotation_deg < 1.0
 
 
 def test_ax_xb_degenerate_input():
