@@ -151,3 +151,11 @@ def test_the_package_builds_without_warnings_and_ships_the_yaml(tmp_path):
     for scenario in builtin_scenarios():
         assert f"eyehand/diagrams/scenarios/{scenario}.yaml" in names
     assert "eyehand/diagrams/sweeps/placement-spread.yaml" in names
+
+
+def test_meshcat_option_says_where_to_watch(tmp_path):
+    result = eyehand("run", "pick-place-truth", "--out", str(tmp_path), "--meshcat", "--set", "t_max=0.3", "--set",
+                     "cameras.enabled=false", stdin=subprocess.DEVNULL)  # not a terminal: it does not wait
+    assert result.returncode == 1, result.stderr  # 0.3 s: the task cannot end
+    assert re.match(r"eyehand: watch the run live at http://localhost:\d+ \(this machine only\)\n$", result.stderr)
+    assert (tmp_path / "replay.html").exists()

@@ -74,6 +74,16 @@ def test_the_replay_changes_no_number(default_report, tmp_path):
     assert (tmp_path / "replay.html").stat().st_size > 10_000
 
 
+def test_watching_live_changes_no_number(default_report):
+    # --meshcat draws each recorded frame as the run goes, from a cell of its own: the simulated diagram and its
+    # numbers are those of the run without it.
+    from eyehand.diagrams.cli import _meshcat
+
+    live = run_scenario(_no_cameras("pick-place-truth"), name="pick-place-truth", meshcat=_meshcat(), live=True)
+    for key in ("placement_error_mm", "placement_error_deg", "max_slip_mm", "phases", "success"):
+        assert live[key] == default_report[key], key
+
+
 def test_fast_transfer_does_not_slip():
     # Twice the default tool speed limits (0.5 m/s, 2 rad/s) with the physical suction force: the shell still
     # moves less than 1 mm in the cup, and is seated within the bounds.

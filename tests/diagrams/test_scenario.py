@@ -42,16 +42,21 @@ def test_builtins_load_and_validate():
         ("task: look_and_move\nservo_law: pbvs_pi", "servo_law"),  # the eye-in-hand place only
         ("task: look_and_move\nshell_fixed: true", "shell_fixed"),  # a welded shell cannot be picked
         ("supervisor: {pick_probe_height: -0.01}", "supervisor.pick_probe_height"),  # 0 (none) is allowed
+        ("X_WS: {rotation: !Rpy {deg: 18}}", "X_WS.rotation.deg"),  # one angle where three are needed
+        ("X_WS: {rotation: !Rpy {deg: [0, 18]}}", "X_WS.rotation.deg"),
+        ("X_WP: {rotation: !Rpy {yaw: 18}}", "X_WP.rotation.yaw"),
+        ("X_WS: {rotation: !AngleAxis {angle_deg: 10, axis: [0, 1]}}", "X_WS.rotation.axis"),
     ],
 )
 def test_bad_field_is_named(text, field):
-    with pytest.raises((ScenarioError, ValueError)) as info:
+    with pytest.raises(ScenarioError) as info:
         scenario = load_scenario_text(text)
         if field == "X_WG_start":  # reachability is checked when the cell is built
             from eyehand.diagrams.cell import make_cell_diagram
 
             make_cell_diagram(scenario)
     assert str(info.value).split(":")[0].endswith(field) or f"{field}:" in str(info.value), str(info.value)
+    assert "schema" not in str(info.value) and "pybind11" not in str(info.value)  # Drake's words are not ours
 
 
 def test_cli_reports_bad_file_without_traceback(tmp_path):
@@ -75,6 +80,45 @@ def test_overrides_merge_and_name_bad_fields():
     for bad, field in ((["cameras.fpz=1"], "cameras.fpz"), (["cameras.fps=-1"], "cameras.fps"), (["fps"], "--set")):
         with pytest.raises(ScenarioError, match=field.replace(".", r"\.")):
             load_scenario("pick-place-truth", bad)
+
+
+def test_set_indexes_list_elements_and_pose_angles():
+    base = load_scenario("assembly-pbvs-pi")
+    scenario = load_scenario("assembly-pbvs-pi", ["X_WS.translation[0]=0.47", "X_WS.rotation.deg[2]=18",
+                                                  "X_WP.rotation.deg=[0, 0, -3]", "X_WS.translation[1]=0.05"])
+    assert list(scenario.X_WS.translation) == [0.47, 0.05, 0.003]  # in order, each on the one before
+    assert list(scenario.X_WS.rotation.value.deg) == [0, 0, 18]
+    assert list(scenario.X_WP.rotation.value.deg) == [0, 0, -3]
+    assert list(scenario.X_WP.translation) == list(base.X_WP.translation)  # the rest of the pose is kept
+    # The angles of a pose that the scenario leaves unrotated (the identity) start from zero.
+    assert list(load_scenario("pick-place-truth", ["X_WA.rotation.deg[2]=5"]).X_WA.rotation.value.deg) == [0, 0, 5]
+
+
+@pytest.mark.parametrize("override, message", [
+    ("X_WS.rotation.deg=18", "X_WS.rotation.deg: expected three finite angles [roll, pitch, yaw] in deg (got 18)"),
+    ("X_WS.rotation.deg=[0, 18]", "X_WS.rotation.deg: expected three finite angles"),
+    ("X_WS.rotation.yaw=18", "X_WS.rotation.yaw: unknown field (known: deg of !Rpy"),
+    ("X_WS.translation[3]=0.4", "X_WS.translation[3]: X_WS.translation has 3 elements"),
+    ("cameras.fps[0]=10", "cameras.fps[0]: cameras.fps is not a list, so it has no [0]"),
+    ("X_WS.translation[x]=0.4", "--set 'X_WS.translation[x]=0.4': expected FIELD=VALUE"),
+])
+def test_malformed_overrides_name_the_field(override, message):
+    # Before, each of these raised Drake's "The fields ['deg'] were unknown to the schema" or worked on a field
+    # that the override did not name.
+    with pytest.raises(ScenarioError) as info:
+        load_scenario("pick-place-truth", [override])
+    assert str(info.value).startswith(message), str(info.value)
+
+
+@pytest.mark.parametrize("override, message", [
+    ("X_WS.rotation.deg=18", "eyehand: error: X_WS.rotation.deg: expected three finite angles"),
+    ("X_WG_start.translation[0]=3.0", "eyehand: error: X_WG_start: no joint configuration of arm6 reaches"),
+])
+def test_cli_names_a_bad_override_and_exits_2(tmp_path, override, message):
+    result = subprocess.run([sys.executable, "-m", "eyehand.diagrams.cli", "run", "pick-place-truth", "--out",
+                             str(tmp_path), "--no-replay", "--set", "cameras.enabled=false", "--set", override],
+                            capture_output=True, text=True)
+    assert result.returncode == 2 and result.stderr.startswith(message), result.stderr
 
 
 def test_cli_set_option(tmp_path):

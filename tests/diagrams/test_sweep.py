@@ -257,6 +257,7 @@ def test_ctrl_c_stops_the_sweep_and_resume_finishes_it(reference, spec_file, tmp
     stdout, err = resumed.communicate(timeout=120)
     assert resumed.returncode == 1, err  # two trials raised
     assert f"{6 - len(partial)} run now, 2 raised" in stdout
+    assert "eyehand: error: 2 of 6 trials raised (status error, not a task that failed): 2 ScenarioError" in err
     assert deterministic(read_results(out)) == reference[1]
 
 
@@ -280,6 +281,14 @@ def test_a_value_the_scenario_refuses_stops_the_sweep_before_any_trial(tmp_path)
                                          r"t_max: must be > 0 \(got -1.0\)"):
         run_sweep(spec, tmp_path / "refused", workers=1)
     assert not (tmp_path / "refused").exists()
+
+
+def test_cli_refuses_such_a_spec_with_exit_code_2(tmp_path):
+    spec = tmp_path / "refused.yaml"
+    spec.write_text(TINY.replace("X_WG_start.translation[0]: {grid: [0.3, 0.32, 3.0]}", "t_max: {grid: [0.25, -1]}"))
+    _, err = (process := eyehand_sweep(str(spec), "--out", str(tmp_path / "out"))).communicate(timeout=120)
+    assert process.returncode == 2 and err.startswith("eyehand: error: sweep spec: parameters: trial 1"), err
+    assert not (tmp_path / "out").exists()
 
 
 def test_a_pose_angle_is_a_parameter(tmp_path):
