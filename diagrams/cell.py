@@ -126,9 +126,8 @@ def add_renderer(scene_graph: SceneGraph, kind: str) -> None:
         if not os.environ.get("DISPLAY"):
             raise RuntimeError("cameras.renderer: 'gl' needs an X display (run under xvfb-run) or use 'vtk'")
         engine = MakeRenderEngineGl(RenderEngineGlParams())
-    else:
-        backend = "GLX" if os.environ.get("DISPLAY") else "EGL"
-        engine = MakeRenderEngineVtk(RenderEngineVtkParams(backend=backend))
+    else:  # EGL with or without an X display: the same pixels either way
+        engine = MakeRenderEngineVtk(RenderEngineVtkParams(backend="EGL"))
     scene_graph.AddRenderer(RENDERER_NAME, engine)
 
 

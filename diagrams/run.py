@@ -61,7 +61,8 @@ def run_scenario(scenario: Scenario, *, name: str = "", out: Path | None = None,
     pose_port = diagram.GetOutputPort("pbvs.error") if scenario.task == "look_and_move" and diagram.HasOutputPort(
         "pbvs.error") else None
     servo_error = []  # the place servo's error during the align phase (px, or mm for a position-based one)
-    tol_mm, tol_deg, tol_slip = 0.5, 0.5, 1.0
+    tol_mm, tol_deg, tol_slip = (scenario.success.placement_error_mm, scenario.success.placement_error_deg,
+                                 scenario.success.max_slip_mm)
     bar = progress_bar(total=scenario.t_max, enabled=progress,
                        bar_format="simulated {n:.2f}/{total:.2f} s |{bar}| {desc} [{elapsed}<{remaining}]")
     wall_start, cpu_start = time.perf_counter(), time.process_time()

@@ -102,6 +102,15 @@ class CalibrationError:
 
 
 @dc.dataclass
+class SuccessCriteria:
+    """What a pick and place must reach to succeed (the run report's ``success``; ``failure`` names a miss)."""
+
+    placement_error_mm: float = 0.5  # the shell's seat on the phone, position (mm)
+    placement_error_deg: float = 0.5  # and rotation (deg)
+    max_slip_mm: float = 1.0  # the shell's largest motion on the cup from the lift to the release (mm)
+
+
+@dc.dataclass
 class IbvsOptions:
     """Task look_and_move: seed 000's binocular look-and-move place (eyehand.systems.ibvs_controller, or
     eyehand.systems.ibvs_eye_in_hand_controller with the cameras on the tool; there scheme and stage_px do not
@@ -208,6 +217,8 @@ class Scenario:
     servo_law: str = "ibvs"
     # Calibration error of what the controllers believe (vision tasks).
     calibration_error: CalibrationError = dc.field(default_factory=CalibrationError)
+    # The bounds of a successful pick and place.
+    success: SuccessCriteria = dc.field(default_factory=SuccessCriteria)
     # Simulated time after which `eyehand run` stops if the task has not ended (s).
     t_max: float = 20.0
     # Plant time step (s); 0 makes the plant continuous (integrated with error control).
@@ -239,7 +250,7 @@ class Scenario:
             _check_positive(f"ibvs.{name}", getattr(self.ibvs, name))
         if self.suction_mode == "weld" and self.plant_time_step == 0:
             raise ScenarioError("suction_mode: 'weld' needs a discrete plant (plant_time_step > 0)")
-        for group in ("suction", "inner_loop", "supervisor"):
+        for group in ("suction", "inner_loop", "supervisor", "success"):
             for f in dc.fields(getattr(self, group)):
                 value = getattr(getattr(self, group), f.name)
                 if isinstance(value, list):

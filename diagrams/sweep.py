@@ -27,6 +27,7 @@ import logging
 import os
 import queue
 import re
+import shutil
 import signal
 import socket
 import subprocess
@@ -406,16 +407,52 @@ def expand_trials(spec: SweepSpec, bases: dict[str, Scenario]) -> list[Trial]:
     return trials
 
 
-def check_trials(trials: Iterable[Trial], texts: dict[str, str]) -> None:
+def check_trials(trials: Iterable[Trial], texts: dict[str, str]) -> set[str]:
     """Applies every trial's overrides to its base scenario, as its worker will, so that a value the scenario
-    refuses (a rate <= 0, a malformed angle) stops the sweep, naming the trial and the field, before any runs."""
+    refuses (a rate <= 0, a malformed angle) stops the sweep, naming the trial and the field, before any runs.
+    Returns the renderers the trials use ("vtk", "gl"; "auto" as this machine resolves it)."""
     loaded = {name: load_scenario_text(text, source=name) for name, text in texts.items()}
+    renderers = set()
     for t in trials:
         try:
-            apply_overrides(loaded[t.scenario], t.overrides)
+            scenario = apply_overrides(loaded[t.scenario], t.overrides)
         except ScenarioError as e:
             values = ", ".join(f"{k}={v!r}" for k, v in t.values)
             raise SweepError(f"sweep spec: parameters: trial {t.index} ({t.scenario}; {values}): {e}") from None
+        if scenario.cameras.enabled:
+            renderers.add("gl" if scenario.cameras.renderer == "gl" or (
+                scenario.cameras.renderer == "auto" and os.environ.get("DISPLAY")) else "vtk")
+    return renderers
+
+
+@contextlib.contextmanager
+def virtual_display(needed: bool):
+    """With ``needed`` and no X display, an Xvfb server for the worker processes this sweep starts (its DISPLAY
+    set in this process's environment, which they inherit, until the sweep ends): RenderEngineGl needs one.
+    RenderEngineVtk renders through EGL with or without it (eyehand.diagrams.cell.add_renderer)."""
+    if not needed or os.environ.get("DISPLAY"):
+        yield
+        return
+    if shutil.which("Xvfb") is None:
+        raise SweepError("cameras.renderer: some trials use 'gl', which needs an X display: install Xvfb "
+                         "(apt-get install xvfb) or run the sweep under one")
+    read, write = os.pipe()
+    server = subprocess.Popen(["Xvfb", "-displayfd", str(write), "-screen", "0", "1280x1024x24", "-nolisten", "tcp"],
+                              pass_fds=(write,), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                              start_new_session=True)
+    os.close(write)
+    with os.fdopen(read) as pipe:
+        number = pipe.readline().strip()  # Xvfb writes its display number once it accepts connections
+    if not number:
+        server.kill()
+        raise SweepError("cameras.renderer: some trials use 'gl', and the Xvfb server for them did not start")
+    os.environ["DISPLAY"] = f":{number}"
+    try:
+        yield
+    finally:
+        del os.environ["DISPLAY"]
+        server.terminate()
+        server.wait()
 
 
 def _parameter_overrides(spec: SweepSpec, values: dict, base: Scenario) -> list[str]:
@@ -922,7 +959,7 @@ def run_sweep(spec: SweepSpec, out: Path, *, workers: int = 1, scheduler: str | 
         raise SweepError(f"--workers: must be >= 1 (got {workers})")
     texts = scenario_texts(spec)
     trials = expand_trials(spec, base_scenarios(spec, texts))
-    check_trials(trials, texts)
+    renderers = check_trials(trials, texts)
     state = {"spec": spec.record(), "base_dir": str(spec.base_dir.resolve()), "scenario_texts": texts}
     _check_folder(out, state, resume)
     journal_rows, good_bytes = read_journal(out / JOURNAL)
@@ -932,7 +969,8 @@ def run_sweep(spec: SweepSpec, out: Path, *, workers: int = 1, scheduler: str | 
             if t.index not in done_indices]
     start = time.perf_counter()
     # the folder is written only once the engine has started (a wrong --scheduler leaves it as it was)
-    with _open_engine(workers, scheduler) if jobs else contextlib.nullcontext() as engine:
+    with (virtual_display(bool(jobs) and "gl" in renderers and scheduler in (None, "local")),
+          _open_engine(workers, scheduler) if jobs else contextlib.nullcontext() as engine):
         run_start = time.perf_counter()
         _record_state(out, state)
         journal, bar = _Journal(out / JOURNAL, good_bytes), None

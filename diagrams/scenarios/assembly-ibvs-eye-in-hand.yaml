@@ -49,3 +49,8 @@ ibvs:
   probe_m: 0.005
   # The pick servo covers the whole approach from the look, 0.35 m: at up to 0.2 m/s.
   pick_v_max: 0.2
+# Success: the eye-in-hand closed loop, its cameras a few cm from the parts, seats the shell within 0.2 mm and
+# 0.2 deg (the eye-to-hand one, from some 0.5 m away, within the default 0.5 mm and 0.5 deg).
+success:
+  placement_error_mm: 0.2
+  placement_error_deg: 0.2

@@ -73,3 +73,8 @@ ibvs:
   hover_m: 0.002
   # The probe: as deep as the dots lie below the rims at the hover (the shell's thickness plus the hover).
   probe_m: 0.005
+# Success: the eye-in-hand closed loop, its cameras a few cm from the parts, seats the shell within 0.2 mm and
+# 0.2 deg (the eye-to-hand one, from some 0.5 m away, within the default 0.5 mm and 0.5 deg).
+success:
+  placement_error_mm: 0.2
+  placement_error_deg: 0.2

@@ -38,12 +38,31 @@ def subcommands(parser=None, prefix=()):
 COMMANDS = {path: parser for path, parser in subcommands()}
 
 
+def help_text(path) -> str:
+    """What ``eyehand PATH --help`` prints (run in this process: argparse prints it and exits 0)."""
+    import contextlib
+    import io
+
+    from eyehand.diagrams.cli import main
+
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out), pytest.raises(SystemExit) as exit_info:
+        main([*path, "--help"])
+    assert exit_info.value.code == 0
+    return out.getvalue()
+
+
 @pytest.mark.parametrize("path", sorted(COMMANDS), ids=lambda p: " ".join(p) or "eyehand")
 def test_every_help_renders_without_markup(path):
-    result = eyehand(*path, "--help")
-    assert result.returncode == 0, result.stderr
-    assert result.stdout.startswith("usage: eyehand")
-    assert not MARKUP.search(result.stdout), MARKUP.search(result.stdout).group(0)
+    text = help_text(path)
+    assert text.startswith("usage: eyehand")
+    assert not MARKUP.search(text), MARKUP.search(text).group(0)
+
+
+def test_help_runs_as_a_command():
+    result = eyehand("run", "--help")
+    assert result.returncode == 0 and result.stdout == help_text(("run",))
+    assert "exit codes: 0 the task succeeded; 1 it did not" in result.stdout
 
 
 def readme_commands():
@@ -72,9 +91,9 @@ def test_every_readme_command_exists_and_its_help_names_its_options():
     assert len(commands) >= 15
     for path, options in commands:
         assert path in COMMANDS and path, f"README: eyehand {' '.join(path)} is not a command"
-        help_text = eyehand(*path, "--help").stdout
+        text = help_text(path)
         for option in options:
-            assert option in help_text, f"README uses {option} of eyehand {' '.join(path)}, its --help omits it"
+            assert option in text, f"README uses {option} of eyehand {' '.join(path)}, its --help omits it"
 
 
 def test_the_readme_lists_every_command():
