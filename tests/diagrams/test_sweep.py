@@ -6,6 +6,7 @@ about a second a trial), on real worker processes; interruptions are real kills 
 
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -302,3 +303,16 @@ def test_a_pose_angle_is_a_parameter(tmp_path):
         assert list(apply_overrides(bases["pick-place-truth"], t.overrides).X_WS.rotation.value.deg) == [0, 0, 8 + yaw]
     outcome = run_sweep(spec, tmp_path / "yaw", workers=1)
     assert [r["status"] for r in outcome.rows] == ["ok", "ok"], outcome.rows
+
+
+@pytest.mark.skipif(shutil.which("Xvfb") is None, reason="Debian xvfb is installed by `make test`")
+def test_gl_trials_get_a_virtual_display(tmp_path, monkeypatch):
+    # RenderEngineGl needs an X display: without one, each GL trial raised. The sweep now starts an Xvfb server
+    # for its workers (and removes it at the end); VTK trials render through EGL either way.
+    monkeypatch.delenv("DISPLAY", raising=False)
+    spec = parse_spec({**yaml.safe_load(TINY), "overrides": {"t_max": 0.1},
+                       "parameters": {"cameras.renderer": {"grid": ["vtk", "gl"]}}, "trials": 2,
+                       "metrics": ["renderer", "sim_time_s"]})
+    outcome = run_sweep(spec, tmp_path / "gl", workers=1)
+    assert [(r["status"], r["renderer"]) for r in outcome.rows] == [("ok", "vtk"), ("ok", "gl")], outcome.rows
+    assert "DISPLAY" not in os.environ
