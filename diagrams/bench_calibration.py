@@ -1,13 +1,17 @@
 """``eyehand bench calibration``: accuracy and time of our calibration against OpenCV's, method by method.
 
 Prints figures; asserts nothing (the tests hold the bars). Real data comes from the project's ``tests/data``
-(Zhang's points, OpenCV's stereo sample, camodocal's hand-eye pairs; see each folder's SOURCE.txt); synthetic
-cases are seeded. Both sides always get the same input (the same corner detections, the same poses).
+(Zhang's points, OpenCV's stereo sample with our corner detections and OpenCV's own, camodocal's hand-eye pairs; see
+each folder's SOURCE.txt); synthetic cases are seeded. Both sides always get the same input (the same corner
+detections, the same poses). The real-data calibrations are timed side by side: after one untimed call each, ours
+and OpenCV's alternate, and the medians are compared with the bar of issue 20 (ours at most TIME_RATIO_BAR times
+OpenCV's).
 """
 
 from __future__ import annotations
 
 import dataclasses as dc
+import json
 import time
 from pathlib import Path
 
@@ -16,11 +20,12 @@ import numpy as np
 
 from eyehand.vision import calibration as cal
 from eyehand.vision import hand_eye as he
-from eyehand.vision.chessboard import chessboard_object_points, detect_in_files
+from eyehand.vision.chessboard import as_points, chessboard_object_points, detect_in_files
 
 DATA_DIR = Path(__file__).resolve().parents[1] / "tests" / "data"
 RADIAL = cv2.CALIB_ZERO_TANGENT_DIST | cv2.CALIB_FIX_K3  # OpenCV flags for our model (k1, k2, zero skew)
 SIZE = (640, 480)
+TIME_RATIO_BAR = 3.0  # issue 20: camera and stereo calibration at most 3 times OpenCV's time on the same corners
 
 
 @dc.dataclass
@@ -33,6 +38,7 @@ class Row:
     opencv: float
     ours_ms: float = float("nan")
     opencv_ms: float = float("nan")
+    timed_side_by_side: bool = False
 
 
 def _timed(fn, repeats: int):
@@ -43,6 +49,19 @@ def _timed(fn, repeats: int):
         out = fn()
         times.append(time.perf_counter() - start)
     return out, 1e3 * float(np.median(times))
+
+
+def _timed_pair(ours, opencv, repeats: int):
+    """(ours(), opencv(), median ms of ours, median ms of OpenCV's): one untimed call of each (caches, imports),
+    then ``repeats`` rounds of one call each, alternating, so that both see the same load of the machine."""
+    out_ours, out_cv = ours(), opencv()
+    t_ours, t_cv = [], []
+    for _ in range(max(1, repeats)):
+        for fn, times in ((ours, t_ours), (opencv, t_cv)):
+            start = time.perf_counter()
+            fn()
+            times.append(time.perf_counter() - start)
+    return out_ours, out_cv, 1e3 * float(np.median(t_ours)), 1e3 * float(np.median(t_cv))
 
 
 def _f32(arrays):
@@ -71,17 +90,23 @@ def _zhang_rows(data: Path, repeats: int) -> list[Row]:
     objs = [np.column_stack((model, np.zeros(len(model))))] * 5
     imgs = [np.loadtxt(z / f"data{i}.txt").reshape(-1, 2) for i in range(1, 6)]
     alpha, gamma, beta, u0, v0 = np.loadtxt(z / "calibration-result-zhang-withdistortion.txt", max_rows=1)
-    ours, t_ours = _timed(lambda: cal.calibrate_camera(objs, imgs, SIZE), repeats)
-    (rms, K, d), t_cv = _timed(lambda: _cv_camera(objs, imgs), repeats)
+    ours, (rms, K, d), t_ours, t_cv = _timed_pair(lambda: cal.calibrate_camera(objs, imgs, SIZE),
+                                                  lambda: _cv_camera(objs, imgs), repeats)
     skew = cal.calibrate_camera(objs, imgs, SIZE, fix_skew=False)
     published = np.array([[alpha, gamma, u0], [0.0, beta, v0], [0.0, 0.0, 1.0]])
     case = "Zhang, his data (5 views)"
     return [
-        Row(case, "RMS reprojection (px)", ours.rms_px, rms, t_ours, t_cv),
+        Row(case, "RMS reprojection (px)", ours.rms_px, rms, t_ours, t_cv, True),
         Row(case, "|fx - Zhang's 832.50| (px)", abs(ours.fx - alpha), abs(K[0, 0] - alpha)),
         Row(case, "|k1 - Zhang's -0.228601|", abs(ours.dist[0] + 0.228601), abs(d[0] + 0.228601)),
         Row(case + ", skew free", "max |K - Zhang's K| (px)", float(np.abs(skew.K - published).max()), float("nan")),
     ]
+
+
+def _opencv_corners(s: Path, side: str) -> list[np.ndarray]:
+    """OpenCV's own corners of the sample's ``side`` images (corners_opencv.json, in file order)."""
+    ref = json.loads((s / "corners_opencv.json").read_text())["corners"]
+    return [as_points(ref[name]["after_cornerSubPix"]) for name in sorted(ref) if name.startswith(side)]
 
 
 def _stereo_rows(data: Path, repeats: int) -> list[Row]:
@@ -90,21 +115,23 @@ def _stereo_rows(data: Path, repeats: int) -> list[Row]:
     _, right, _ = detect_in_files(str(s / "right*.jpg"))
     objs = [chessboard_object_points((9, 6), 1.0)] * len(left)
     rows, mono = [], {}
-    for name, imgs in (("left", left), ("right", right)):
-        ours, t_ours = _timed(lambda imgs=imgs: cal.calibrate_camera(objs, imgs, size), repeats)
-        (rms, K, d), t_cv = _timed(lambda imgs=imgs: _cv_camera(objs, imgs, size), repeats)
+    corners = {"left": left, "right": right, "left, OpenCV's corners": _opencv_corners(s, "left"),
+               "right, OpenCV's corners": _opencv_corners(s, "right")}
+    for name, imgs in corners.items():
+        ours, (rms, K, d), t_ours, t_cv = _timed_pair(lambda imgs=imgs: cal.calibrate_camera(objs, imgs, size),
+                                                      lambda imgs=imgs: _cv_camera(objs, imgs, size), repeats)
         mono[name] = (ours, K, d)
-        rows.append(Row(f"OpenCV sample, {name} (13 views)", "RMS reprojection (px)", ours.rms_px, rms, t_ours, t_cv))
+        rows.append(Row(f"OpenCV sample, {name} (13 views)", "RMS reprojection (px)", ours.rms_px, rms, t_ours, t_cv,
+                        True))
     (L, K1, D1), (R, K2, D2) = mono["left"], mono["right"]
     for fix in (True, False):
-        ours, t_ours = _timed(lambda fix=fix: cal.stereo_calibrate(objs, left, right, size, left=L, right=R,
-                                                                     fix_intrinsics=fix), repeats)
         flags = cv2.CALIB_FIX_INTRINSIC if fix else cv2.CALIB_USE_INTRINSIC_GUESS | RADIAL
-        out, t_cv = _timed(lambda flags=flags: cv2.stereoCalibrate(_f32(objs), _f32(left), _f32(right), K1.copy(),
-                                                                   D1.copy(), K2.copy(), D2.copy(), size,
-                                                                   flags=flags), repeats)
+        ours, out, t_ours, t_cv = _timed_pair(
+            lambda fix=fix: cal.stereo_calibrate(objs, left, right, size, left=L, right=R, fix_intrinsics=fix),
+            lambda flags=flags: cv2.stereoCalibrate(_f32(objs), _f32(left), _f32(right), K1.copy(), D1.copy(),
+                                                    K2.copy(), D2.copy(), size, flags=flags), repeats)
         case = "OpenCV sample, stereo " + ("fixed intrinsics" if fix else "all refined")
-        rows.append(Row(case, "RMS reprojection (px)", ours.rms_px, out[0], t_ours, t_cv))
+        rows.append(Row(case, "RMS reprojection (px)", ours.rms_px, out[0], t_ours, t_cv, True))
         rows.append(Row(case, "baseline (squares)", ours.baseline, float(np.linalg.norm(out[6]))))
     rows.append(Row("OpenCV sample, 26 images", "corner detection (ms, shared)", t_det, t_det))
     return rows
@@ -227,7 +254,8 @@ def bench_calibration(*, data_dir: str | Path | None = None, repeats: int = 5, s
     """Prints a table of ours against OpenCV's for each calibration method, and returns its rows.
 
     Columns: the case, the metric, our value, OpenCV's, their ratio (ours / OpenCV: below 1 is better for
-    errors; near 1 means the same optimum), and the median wall time of each side (ms) with its ratio.
+    errors; near 1 means the same optimum), and the median wall time of each side (ms) with its ratio. Then the
+    time ratio of each real-data camera and stereo calibration, timed side by side, against TIME_RATIO_BAR.
 
     Args:
         data_dir: folder holding zhang_msr/, opencv_stereo/ and camodocal_handeye/ (default: the project's
@@ -255,4 +283,12 @@ def bench_calibration(*, data_dir: str | Path | None = None, repeats: int = 5, s
                                                                                                     strict=True))))
         if i == 0:
             print("  " + "  ".join("-" * w for w in widths))
+    side = [r for r in rows if r.timed_side_by_side]
+    width = max(len(r.case) for r in side)
+    print(f"\ntime ours / OpenCV, side by side (medians of {repeats} alternating calls each; bar of issue 20: at most "
+          f"{TIME_RATIO_BAR:g})")
+    for r in side:
+        ratio = r.ours_ms / r.opencv_ms
+        print(f"  {r.case.ljust(width)}  {r.ours_ms:7.1f} ms / {r.opencv_ms:6.1f} ms = {ratio:5.2f}  "
+              + ("within" if ratio <= TIME_RATIO_BAR else "OVER"))
     return rows

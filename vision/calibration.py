@@ -1,9 +1,16 @@
 """Camera and stereo calibration by Zhang's method (seed 000 eq 1-15), written out, with OpenCV YAML files.
 
-Pure numpy/scipy/OpenCV; no Drake. OpenCV is used only for small helpers (``cv2.Rodrigues`` and its
+Pure numpy/numba/OpenCV; no Drake. OpenCV is used only for small helpers (``cv2.Rodrigues`` and its
 derivative, ``cv2.FileStorage``); the homographies, the closed form, the distortion estimate and the
 nonlinear refinement are ours, and the tests compare them side by side with ``cv2.calibrateCamera`` and
 ``cv2.stereoCalibrate``.
+
+Refinement
+    Levenberg-Marquardt on the reprojection error (:func:`_lm_views`) with the analytic Jacobian, computed point
+    by point in compiled loops as two narrow blocks: each residual depends on the shared parameters (intrinsics,
+    the stereo pose) and on its own view's board pose only, so the normal equations are solved by blocks, the
+    views eliminated by Schur complement. On 13 views of 54 corners that takes about OpenCV's time
+    (``eyehand bench calibration`` prints the ratios); the dense Jacobian with scipy's MINPACK took 18 times.
 
 Camera model
     A board point ``p_KQ`` (board frame K, the board in its plane z = 0) is seen in view i at
@@ -41,8 +48,8 @@ import math
 from pathlib import Path
 
 import cv2
+import numba
 import numpy as np
-from scipy.optimize import least_squares
 
 from eyehand.vision.camera_model import undistort_normalized
 
@@ -79,7 +86,7 @@ _V_DEGENERACY_RATIO = 5e-3
 _COLLINEAR_RATIO = 1e-6
 # Board points must lie in their plane z = 0: |z| up to this fraction of the board's extent.
 _PLANAR_RTOL = 1e-9
-# Tolerances of the nonlinear refinements (scipy least_squares, Levenberg-Marquardt).
+# Tolerance of the nonlinear refinements (Levenberg-Marquardt, :func:`_lm_views`): MINPACK's xtol, ftol and gtol.
 _LSQ_TOL = 1e-12
 # A stereo pair must see the board from two places: the parallax between its cameras, the disparity fx b / Z of the
 # board at its mean distance Z from the left camera (b the baseline, fx the left focal length), must be at least
@@ -139,11 +146,11 @@ def rotation_angle_deg(R) -> float:
     return math.degrees(math.atan2(s, (np.trace(R) - 1.0) / 2.0))
 
 
-def _rotate_with_jacobian(rvec: np.ndarray, P: np.ndarray):
-    """Returns ``R``, ``R P`` (N, 3) and ``d(R P)/d rvec`` (N, 3, 3), via cv2.Rodrigues's derivative."""
-    R, J = cv2.Rodrigues(np.asarray(rvec, float).reshape(3, 1))
-    dR = J.reshape(3, 3, 3)  # dR[k, i, j] = d R_ij / d rvec_k
-    return R, P @ R.T, np.einsum("kij,nj->nik", dR, P)
+def _rodrigues(rvecs) -> tuple[np.ndarray, np.ndarray]:
+    """Rotation matrices (n, 3, 3) of rotation vectors (n, 3) and their derivatives (n, 3, 3, 3), at
+    ``[v, k, i, j]`` the derivative of ``R_v[i, j]`` in ``rvec_v[k]`` (cv2.Rodrigues and its Jacobian)."""
+    pairs = [cv2.Rodrigues(r.reshape(3, 1)) for r in np.asarray(rvecs, float).reshape(-1, 3)]
+    return np.array([R for R, _ in pairs]), np.array([J for _, J in pairs]).reshape(-1, 3, 3, 3)
 
 
 # --------------------------------------------------------------------------
@@ -235,56 +242,142 @@ def _views(object_points, image_points, *, obj_name="object_points", img_name="i
 # --------------------------------------------------------------------------
 
 
-def _project(intr: np.ndarray, p_C: np.ndarray, with_skew: bool, jac: bool = True):
-    """Pixels of camera-frame points and their derivatives.
+# Compiled loops over the points: one pass computes a point's pixel, residual and Jacobian rows. On 13 views of 54
+# corners a Jacobian takes 0.06 ms (with cv2.Rodrigues for the 13 views, 0.11 ms); the numpy version, 20 array
+# operations, took 0.35 ms.
+
+
+@numba.njit(cache=True)
+def _pixel(intr, with_skew, X, Y, Z, J_in, J_p):
+    """The pixel (u, v) of the camera-frame point (X, Y, Z) (the module's camera model).
 
     Args:
         intr: [fx, fy, cx, cy, k1, k2] or, with_skew, [fx, fy, cx, cy, s, k1, k2].
-        p_C: (N, 3) points in the camera frame.
-
-    Returns:
-        uv (N, 2); and if jac, d uv / d intr (N, 2, len(intr)) and d uv / d p_C (N, 2, 3).
+        J_in: (2, len(intr)) output, d (u, v) / d intr; or (0, len(intr)): no derivatives.
+        J_p: (2, 3) output, d (u, v) / d (X, Y, Z), written when J_in has rows.
     """
-    if with_skew:
-        fx, fy, cx, cy, s, k1, k2 = intr
-    else:
-        (fx, fy, cx, cy, k1, k2), s = intr, 0.0
-    X, Y, Z = p_C[:, 0], p_C[:, 1], p_C[:, 2]
+    fx, fy, cx, cy = intr[0], intr[1], intr[2], intr[3]
+    off = 5 if with_skew else 4
+    s = intr[4] if with_skew else 0.0
+    k1, k2 = intr[off], intr[off + 1]
     iz = 1.0 / Z
     x, y = X * iz, Y * iz
     r2 = x * x + y * y
     d = 1.0 + r2 * (k1 + k2 * r2)
     xd, yd = x * d, y * d
-    uv = np.column_stack((fx * xd + s * yd + cx, fy * yd + cy))
-    if not jac:
-        return uv
-    n = len(p_C)
-    J_in = np.zeros((n, 2, len(intr)))
-    J_in[:, 0, 0] = xd
-    J_in[:, 1, 1] = yd
-    J_in[:, 0, 2] = 1.0
-    J_in[:, 1, 3] = 1.0
-    ku = fx * x + s * y
-    kv = fy * y
-    off = 5 if with_skew else 4
-    if with_skew:
-        J_in[:, 0, 4] = yd
-    J_in[:, 0, off], J_in[:, 0, off + 1] = ku * r2, ku * r2 * r2
-    J_in[:, 1, off], J_in[:, 1, off + 1] = kv * r2, kv * r2 * r2
-    dd = 2.0 * (k1 + 2.0 * k2 * r2)  # d d / d x = dd * x, d d / d y = dd * y
-    dxd_dx, dxd_dy = d + dd * x * x, dd * x * y
-    dyd_dx, dyd_dy = dxd_dy, d + dd * y * y
-    J_xy = np.empty((n, 2, 2))  # d uv / d (x, y)
-    J_xy[:, 0, 0] = fx * dxd_dx + s * dyd_dx
-    J_xy[:, 0, 1] = fx * dxd_dy + s * dyd_dy
-    J_xy[:, 1, 0] = fy * dyd_dx
-    J_xy[:, 1, 1] = fy * dyd_dy
-    J_p = np.zeros((n, 2, 3))  # d (x, y) / d p_C
-    J_p[:, 0, 0] = iz
-    J_p[:, 1, 1] = iz
-    J_p[:, 0, 2] = -x * iz
-    J_p[:, 1, 2] = -y * iz
-    return uv, J_in, np.einsum("nij,njk->nik", J_xy, J_p)
+    if J_in.shape[0]:
+        J_in[:] = 0.0
+        J_in[0, 0], J_in[1, 1], J_in[0, 2], J_in[1, 3] = xd, yd, 1.0, 1.0
+        if with_skew:
+            J_in[0, 4] = yd
+        ku, kv = fx * x + s * y, fy * y
+        J_in[0, off], J_in[0, off + 1] = ku * r2, ku * r2 * r2
+        J_in[1, off], J_in[1, off + 1] = kv * r2, kv * r2 * r2
+        dd = 2.0 * (k1 + 2.0 * k2 * r2)  # d d / d x = dd * x, d d / d y = dd * y
+        dxd_dx, dxd_dy = d + dd * x * x, dd * x * y
+        dyd_dx, dyd_dy = dxd_dy, d + dd * y * y
+        # d (u, v) / d (X, Y, Z) = (d (u, v) / d (x, y)) (d (x, y) / d (X, Y, Z)), the latter [[1, 0, -x], [0, 1, -y]]/Z
+        du_dx, du_dy = fx * dxd_dx + s * dyd_dx, fx * dxd_dy + s * dyd_dy
+        dv_dx, dv_dy = fy * dyd_dx, fy * dyd_dy
+        J_p[0, 0], J_p[0, 1], J_p[0, 2] = du_dx * iz, du_dy * iz, -(du_dx * x + du_dy * y) * iz
+        J_p[1, 0], J_p[1, 1], J_p[1, 2] = dv_dx * iz, dv_dy * iz, -(dv_dx * x + dv_dy * y) * iz
+    return fx * xd + s * yd + cx, fy * yd + cy
+
+
+@numba.njit(cache=True)
+def _rotate(R, t, p, out):
+    """out = R p + t (3,)."""
+    for i in range(3):
+        out[i] = R[i, 0] * p[0] + R[i, 1] * p[1] + R[i, 2] * p[2] + t[i]
+
+
+@numba.njit(cache=True)
+def _rotation_derivative(dR, p, out):
+    """out[i, k] = d (R p)_i / d rvec_k (3, 3), from dR[k, i, j] = d R_ij / d rvec_k."""
+    for i in range(3):
+        for k in range(3):
+            out[i, k] = dR[k, i, 0] * p[0] + dR[k, i, 1] * p[1] + dR[k, i, 2] * p[2]
+
+
+@numba.njit(cache=True)
+def _camera_rows(intr, with_skew, R, dR, t, P, view, uv_obs, jac):
+    """Reprojection residuals of board points seen in their views, and their derivatives.
+
+    Args:
+        intr: as :func:`_pixel`'s.
+        R, dR, t: (n, 3, 3), (n, 3, 3, 3) and (n, 3): each view's ``X_CK`` and the rotation's derivative
+            (:func:`_rodrigues`).
+        P: (N, 3) board points; view: (N,) the view of each; uv_obs: (N, 2) measured pixels.
+        jac: compute the derivatives.
+
+    Returns:
+        r (2 N,): ``uv_model - uv_measured``, u then v per point; and (empty unless jac) d r / d intr (2 N, len(intr))
+        and d r / d (rvec, t) of the point's view (2 N, 6).
+    """
+    n, ni = P.shape[0], intr.shape[0]
+    rows = 2 * n if jac else 0
+    r, Jg, Jv = np.empty(2 * n), np.zeros((rows, ni)), np.zeros((rows, 6))
+    J_in, J_p = np.zeros((2 if jac else 0, ni)), np.zeros((2, 3))
+    p, dRP = np.empty(3), np.empty((3, 3))
+    for m in range(n):
+        v = view[m]
+        _rotate(R[v], t[v], P[m], p)
+        u, w = _pixel(intr, with_skew, p[0], p[1], p[2], J_in, J_p)
+        r[2 * m], r[2 * m + 1] = u - uv_obs[m, 0], w - uv_obs[m, 1]
+        if jac:
+            _rotation_derivative(dR[v], P[m], dRP)
+            for a in range(2):
+                Jg[2 * m + a] = J_in[a]
+                for k in range(3):
+                    Jv[2 * m + a, k] = J_p[a, 0] * dRP[0, k] + J_p[a, 1] * dRP[1, k] + J_p[a, 2] * dRP[2, k]
+                    Jv[2 * m + a, 3 + k] = J_p[a, k]
+    return r, Jg, Jv
+
+
+@numba.njit(cache=True)
+def _stereo_rows(intr_l, intr_r, free_intrinsics, R, dR, t, R_rl, dR_rl, t_rl, P, view, uv_l, uv_r, jac):
+    """Stereo reprojection residuals and their derivatives: board points P (N, 3) of views ``view`` at ``X_LK``
+    (R, dR, t per view as :func:`_camera_rows`'s) in L, and at ``X_RL X_LK`` in R (R_rl, dR_rl (3, 3, 3), t_rl).
+
+    Returns:
+        r (4 N,): the left image's residuals (u then v per point), then the right's; and (empty unless jac)
+        d r / d [intr_L, intr_R (if free_intrinsics), rvec_RL, t_RL] (4 N, g) and d r / d (rvec, t) of ``X_LK`` of
+        the point's view (4 N, 6).
+    """
+    n = P.shape[0]
+    c = 12 if free_intrinsics else 0  # the first column of (rvec_RL, t_RL)
+    rows = 4 * n if jac else 0
+    r, Jg, Jv = np.empty(4 * n), np.zeros((rows, c + 6)), np.zeros((rows, 6))
+    Jl_in, Jr_in = np.zeros((2 if jac else 0, 6)), np.zeros((2 if jac else 0, 6))
+    Jl_p, Jr_p, Jr_pL = np.zeros((2, 3)), np.zeros((2, 3)), np.zeros((2, 3))
+    p_L, p_R, dRP, dRP_rl = np.empty(3), np.empty(3), np.empty((3, 3)), np.empty((3, 3))
+    for m in range(n):
+        v = view[m]
+        _rotate(R[v], t[v], P[m], p_L)
+        _rotate(R_rl, t_rl, p_L, p_R)
+        u, w = _pixel(intr_l, False, p_L[0], p_L[1], p_L[2], Jl_in, Jl_p)
+        r[2 * m], r[2 * m + 1] = u - uv_l[m, 0], w - uv_l[m, 1]
+        u, w = _pixel(intr_r, False, p_R[0], p_R[1], p_R[2], Jr_in, Jr_p)
+        r[2 * n + 2 * m], r[2 * n + 2 * m + 1] = u - uv_r[m, 0], w - uv_r[m, 1]
+        if not jac:
+            continue
+        _rotation_derivative(dR[v], P[m], dRP)
+        _rotation_derivative(dR_rl, p_L, dRP_rl)
+        for a in range(2):
+            for k in range(3):  # d uv_R / d p_L
+                Jr_pL[a, k] = Jr_p[a, 0] * R_rl[0, k] + Jr_p[a, 1] * R_rl[1, k] + Jr_p[a, 2] * R_rl[2, k]
+        for a in range(2):
+            left, right = 2 * m + a, 2 * n + 2 * m + a
+            if free_intrinsics:
+                Jg[left, :6], Jg[right, 6:12] = Jl_in[a], Jr_in[a]
+            for k in range(3):
+                Jv[left, k] = Jl_p[a, 0] * dRP[0, k] + Jl_p[a, 1] * dRP[1, k] + Jl_p[a, 2] * dRP[2, k]
+                Jv[left, 3 + k] = Jl_p[a, k]
+                Jv[right, k] = Jr_pL[a, 0] * dRP[0, k] + Jr_pL[a, 1] * dRP[1, k] + Jr_pL[a, 2] * dRP[2, k]
+                Jv[right, 3 + k] = Jr_pL[a, k]
+                Jg[right, c + k] = Jr_p[a, 0] * dRP_rl[0, k] + Jr_p[a, 1] * dRP_rl[1, k] + Jr_p[a, 2] * dRP_rl[2, k]
+                Jg[right, c + 3 + k] = Jr_p[a, k]
+    return r, Jg, Jv
 
 
 def _intr_vector(K: np.ndarray, dist, with_skew: bool) -> np.ndarray:
@@ -312,9 +405,10 @@ def project_board_points(K, dist, rvec, tvec, p_KQ) -> np.ndarray:
     P = _array(p_KQ, "p_KQ").reshape(-1, np.asarray(p_KQ).shape[-1])
     if P.shape[1] == 2:
         P = np.column_stack((P, np.zeros(len(P))))
-    R = cv2.Rodrigues(np.asarray(rvec, float).reshape(3, 1))[0]
-    p_C = P @ R.T + np.asarray(tvec, float).reshape(3)
-    return _project(_intr_vector(K, dist, True), p_C, True, jac=False)
+    R, dR = _rodrigues(rvec)
+    n = len(P)
+    return _camera_rows(_intr_vector(K, dist, True), True, R, dR, np.asarray(tvec, float).reshape(1, 3), P,
+                        np.zeros(n, np.int64), np.zeros((n, 2)), False)[0].reshape(n, 2)
 
 
 # --------------------------------------------------------------------------
@@ -406,9 +500,10 @@ def estimate_homography(p_KQ, uv, *, refine: bool = True, name: str = "uv") -> n
     A[1::2, 3:5], A[1::2, 5] = a, 1.0
     A[0::2, 6:9] = -b[:, :1] * np.column_stack((a, np.ones(n)))
     A[1::2, 6:9] = -b[:, 1:2] * np.column_stack((a, np.ones(n)))
-    # Full V: with exactly 4 points A is 8 x 9 and the solution is the 9th right singular vector, which the
-    # reduced SVD leaves out; the 9th singular value is then 0.
-    _, s, Vt = np.linalg.svd(A, full_matrices=True)
+    # With exactly 4 points A is 8 x 9 and the solution is the 9th right singular vector, which the reduced SVD
+    # leaves out (the 9th singular value is then 0): the full V then. Otherwise the reduced SVD: the same V (to the
+    # bit), without the 2N x 2N U of the full one (4.5 ms at N = 54, 23 ms at Zhang's 256, against 0.05 and 0.3).
+    _, s, Vt = np.linalg.svd(A, full_matrices=len(A) < 9)
     s = np.concatenate([s, np.zeros(9 - len(s))])
     if s[-2] < _COLLINEAR_RATIO * s[0]:
         raise CalibrationError(f"{name}: the points are collinear (or fewer than 4 distinct): no homography")
@@ -513,7 +608,9 @@ def extrinsics_from_homography(K, H) -> tuple[np.ndarray, np.ndarray]:
     if a3[2] < 0:
         lam = -lam
     r1, r2 = lam * a1, lam * a2
-    R = project_to_so3(np.column_stack((r1, r2, np.cross(r1, r2))))
+    # r1 x r2, np.cross's arithmetic without its overhead (60 us for two 3-vectors)
+    r3 = [r1[1] * r2[2] - r1[2] * r2[1], r1[2] * r2[0] - r1[0] * r2[2], r1[0] * r2[1] - r1[1] * r2[0]]
+    R = project_to_so3(np.column_stack((r1, r2, r3)))
     return R, lam * a3
 
 
@@ -612,48 +709,143 @@ def _rms(residuals: np.ndarray) -> float:
     return float(np.sqrt(np.mean(np.einsum("ij,ij->i", r, r)))) if len(r) else 0.0
 
 
-def _camera_problem(objs, imgs, with_skew: bool, ni: int):
-    """Residuals and analytic Jacobian of the reprojection error over x = [intrinsics, (rvec_i, t_i) per view].
+@numba.njit(cache=True)
+def _normal_blocks(r, Jg, Jv, row_view, n_views):
+    """The blocks of ``J^T J`` and ``J^T r`` for ``J = [J_g, J_v]``, J_v's rows in the columns of their view.
 
-    The Jacobian is block-structured: a view's residuals depend on the intrinsics and on that view's 6 pose
-    parameters only (built dense here; at the tens of views of a calibration that is cheaper than sparse).
+    Loops rather than BLAS: on a busy machine OpenBLAS's threads made the one-hot (n x M) (M x 36) product that sums
+    the rows by view take 50 ms instead of 0.07 ms.
+
+    Returns:
+        ``U = J_g^T J_g`` (g, g); ``W[v] = J_g^T J_v`` over view v's rows (n, g, 6); ``V[v] = J_v^T J_v`` likewise
+        (n, 6, 6); ``J_g^T r`` (g,); ``J_v^T r`` per view (n, 6).
     """
-    counts = [len(o) for o in objs]
-    offsets = np.concatenate(([0], np.cumsum(counts))) * 2
-    P3 = [np.column_stack((o[:, :2], np.zeros(len(o)))) for o in objs]
-    uv_obs = np.concatenate([m.ravel() for m in imgs])
+    g = Jg.shape[1]
+    U, bg = np.zeros((g, g)), np.zeros(g)
+    W, V, bv = np.zeros((n_views, g, 6)), np.zeros((n_views, 6, 6)), np.zeros((n_views, 6))
+    for m in range(len(r)):
+        v, rm = row_view[m], r[m]
+        for a in range(g):
+            ja = Jg[m, a]
+            bg[a] += ja * rm
+            for b in range(a, g):
+                U[a, b] += ja * Jg[m, b]
+            for b in range(6):
+                W[v, a, b] += ja * Jv[m, b]
+        for a in range(6):
+            ja = Jv[m, a]
+            bv[v, a] += ja * rm
+            for b in range(a, 6):
+                V[v, a, b] += ja * Jv[m, b]
+    for a in range(g):
+        for b in range(a):
+            U[a, b] = U[b, a]
+    for v in range(n_views):
+        for a in range(6):
+            for b in range(a):
+                V[v, a, b] = V[v, b, a]
+    return U, W, V, bg, bv
 
-    def residuals(x):
-        intr, poses = x[:ni], x[ni:].reshape(-1, 6)
-        out = []
-        for P, pose in zip(P3, poses, strict=True):
-            R = cv2.Rodrigues(pose[:3].reshape(3, 1))[0]
-            out.append(_project(intr, P @ R.T + pose[3:], with_skew, jac=False).ravel())
-        return np.concatenate(out) - uv_obs
 
-    def jacobian(x):
-        intr, poses = x[:ni], x[ni:].reshape(-1, 6)
-        J = np.zeros((len(uv_obs), len(x)))
-        for i, (P, pose) in enumerate(zip(P3, poses, strict=True)):
-            _, RP, dRP = _rotate_with_jacobian(pose[:3], P)
-            _, J_in, J_p = _project(intr, RP + pose[3:], with_skew)
-            rows = slice(offsets[i], offsets[i + 1])
-            J[rows, :ni] = J_in.reshape(-1, ni)
-            c = ni + 6 * i
-            J[rows, c:c + 3] = np.einsum("nij,njk->nik", J_p, dRP).reshape(-1, 3)
-            J[rows, c + 3:c + 6] = J_p.reshape(-1, 3)
-        return J
+def _lm_views(evaluate, xg: np.ndarray, xv: np.ndarray, row_view: np.ndarray, max_nfev: int = 200):
+    """Levenberg-Marquardt for residuals that each depend on the global parameters and on one view's only.
 
-    return residuals, jacobian
+    The normal equations ``(J^T J + lam D^2) dx = -J^T r`` are built by blocks: the global block (g x g), each
+    view's coupling (g x 6) and its own 6 x 6 block; the views are eliminated by Schur complement, so a step costs
+    one g x g and n 6 x 6 solves instead of a (g + 6 n)-square one, and the dense M x (g + 6 n) J is never formed.
+    D holds the largest column norms of J seen so far (MINPACK's scaling, scipy's ``x_scale="jac"``); lam follows
+    Nielsen's rule on the gain ratio (cost decrease against the decrease the linear model predicts). Stops as
+    MINPACK's lmder does with xtol = ftol = gtol = _LSQ_TOL: a relative cost decrease (actual and predicted) below
+    it, a step below it relative to the scaled parameters, or the largest cosine between the residual and a column
+    of J below it.
+
+    Args:
+        evaluate: ``evaluate(xg, xv)`` -> residuals r (M,); ``evaluate(xg, xv, jac=True)`` -> (r, J_g (M, g),
+            J_v (M, 6)), J_v row m the derivative in the parameters of view ``row_view[m]``.
+        xg: (g,) initial global parameters.
+        xv: (n, 6) initial per-view parameters.
+        row_view: (M,) view of each residual.
+        max_nfev: cap on the residual evaluations.
+
+    Returns:
+        (xg, xv, r, nfev): the solution, its residuals and the residual evaluations used.
+    """
+    g, n = len(xg), len(xv)
+    eye_g, eye_v = np.eye(g), np.eye(6)
+    r, Jg, Jv = evaluate(xg, xv, jac=True)
+    cost, nfev = 0.5 * (r @ r), 1
+    dg, dv, lam, nu = np.zeros(g), np.zeros((n, 6)), 1e-3, 2.0
+    while nfev < max_nfev:
+        U, W, V, bg, bv = _normal_blocks(r, Jg, Jv, row_view, n)
+        ng, nv = np.sqrt(np.diagonal(U)), np.sqrt(np.diagonal(V, axis1=1, axis2=2))
+        norm_r = math.sqrt(2.0 * cost)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            cosines = np.abs(np.concatenate((bg / ng, (bv / nv).ravel()))) / norm_r
+        if norm_r == 0.0 or np.nanmax(cosines, initial=0.0) <= _LSQ_TOL:
+            break
+        dg, dv = np.maximum(dg, np.where(ng > 0, ng, 1.0)), np.maximum(dv, np.where(nv > 0, nv, 1.0))
+        Us, bgs = U / np.outer(dg, dg), bg / dg  # in the scaled variables y = D x: unit diagonal
+        Ws = W / (dg[None, :, None] * dv[:, None, :])
+        Vs = V / (dv[:, :, None] * dv[:, None, :])
+        bvs = bv / dv
+        x_norm = math.sqrt(float(np.sum((dg * xg) ** 2) + np.sum((dv * xv) ** 2)))
+        while True:
+            Z = np.linalg.solve(Vs + lam * eye_v, np.concatenate((Ws.transpose(0, 2, 1), bvs[:, :, None]), axis=2))
+            S = Us + lam * eye_g - np.einsum("nga,nah->gh", Ws, Z[:, :, :g])
+            yg = np.linalg.solve(S, np.einsum("nga,na->g", Ws, Z[:, :, g]) - bgs)
+            yv = -Z[:, :, g] - Z[:, :, :g] @ yg
+            y2 = float(yg @ yg + np.sum(yv * yv))
+            predicted = 0.5 * (lam * y2 - float(yg @ bgs + np.sum(yv * bvs)))
+            xg_new, xv_new = xg + yg / dg, xv + yv / dv
+            r_new = evaluate(xg_new, xv_new)
+            nfev += 1
+            cost_new = 0.5 * (r_new @ r_new)
+            actual = cost - cost_new
+            rho = actual / predicted if predicted > 0 else -1.0
+            if rho > 0:
+                lam *= max(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3)
+                nu = 2.0
+            else:
+                lam *= nu
+                nu *= 2.0
+            converged = (math.sqrt(y2) <= _LSQ_TOL * x_norm
+                         or (abs(actual) <= _LSQ_TOL * cost and predicted <= _LSQ_TOL * cost and rho <= 2.0))
+            if rho > 0 or converged or nfev >= max_nfev:
+                break
+        if rho > 0:
+            xg, xv, r, cost = xg_new, xv_new, r_new, cost_new
+        if converged:
+            break
+        if rho > 0:
+            _, Jg, Jv = evaluate(xg, xv, jac=True)
+    return xg, xv, r, nfev
+
+
+def _camera_problem(objs, imgs, with_skew: bool):
+    """The reprojection error of all views, its Jacobian by blocks, and each residual's view (for :func:`_lm_views`).
+
+    Returns:
+        ``evaluate(intr, poses, jac=False)``: residuals ``uv_model - uv_measured`` (M = 2 N,), views in order, u then
+        v per point; with jac, also d r / d intr (M, len(intr)) and d r / d pose of the point's view (M, 6), pose
+        ``(rvec, t)`` of ``X_CK``. And ``row_view`` (M,).
+    """
+    view = np.repeat(np.arange(len(objs)), [len(o) for o in objs])
+    P = np.column_stack((np.concatenate([o[:, :2] for o in objs]), np.zeros(len(view))))
+    uv_obs = np.concatenate(imgs)
+
+    def evaluate(intr, poses, jac: bool = False):
+        R, dR = _rodrigues(poses[:, :3])
+        out = _camera_rows(np.asarray(intr, float), with_skew, R, dR, np.ascontiguousarray(poses[:, 3:]), P, view,
+                           uv_obs, jac)
+        return out if jac else out[0]
+
+    return evaluate, np.repeat(view, 2)
 
 
 def _refine_camera(intr0, poses0, objs, imgs, with_skew: bool):
     """Levenberg-Marquardt on all parameters: [intrinsics, (rvec_i, t_i) per view], analytic Jacobian."""
-    ni = len(intr0)
-    residuals, jacobian = _camera_problem(objs, imgs, with_skew, ni)
-    sol = least_squares(residuals, np.concatenate([intr0, np.ravel(poses0)]), jac=jacobian, method="lm",
-                        x_scale="jac", xtol=_LSQ_TOL, ftol=_LSQ_TOL, gtol=_LSQ_TOL)
-    return sol.x[:ni], sol.x[ni:].reshape(-1, 6), sol.fun, sol.nfev
+    evaluate, row_view = _camera_problem(objs, imgs, with_skew)
+    return _lm_views(evaluate, np.asarray(intr0, float), np.asarray(poses0, float), row_view)
 
 
 def calibrate_camera(object_points, image_points, image_size, *, fix_skew: bool = True,
@@ -726,26 +918,34 @@ def estimate_board_pose(K, dist, p_KQ, uv) -> tuple[np.ndarray, np.ndarray]:
     Returns:
         (rvec (3,), tvec (3,)) of ``X_CK``.
     """
-    K = np.asarray(K, float)
-    xy = _board_points(p_KQ, "p_KQ")
-    uv = _image_points(uv, "uv")
-    H = estimate_homography(xy, _undistorted_normalised(K, dist, uv), name="uv")
-    R, t = extrinsics_from_homography(np.eye(3), H)
-    P = np.column_stack((xy, np.zeros(len(xy))))
-    intr = _intr_vector(K, dist, True)
-
-    def residuals(x):
-        R = cv2.Rodrigues(x[:3].reshape(3, 1))[0]
-        return (_project(intr, P @ R.T + x[3:], True, jac=False) - uv).ravel()
-
-    def jacobian(x):
-        _, RP, dRP = _rotate_with_jacobian(x[:3], P)
-        _, _, J_p = _project(intr, RP + x[3:], True)
-        return np.concatenate((np.einsum("nij,njk->nik", J_p, dRP), J_p), axis=2).reshape(-1, 6)
-
-    x = least_squares(residuals, np.concatenate((cv2.Rodrigues(R)[0].ravel(), t)), jac=jacobian, method="lm",
-                      xtol=_LSQ_TOL, ftol=_LSQ_TOL, gtol=_LSQ_TOL).x
+    x = _board_poses(K, dist, [_board_points(p_KQ, "p_KQ")], [_image_points(uv, "uv")])[0]
     return x[:3], x[3:]
+
+
+def _board_poses(K, dist, objs, imgs) -> np.ndarray:
+    """(n, 6) poses (rvec, t) of ``X_CK`` in n views, each as :func:`estimate_board_pose` finds it, from checked
+    (N_i, 2) board points and pixels.
+
+    The start is the DLT homography of the undistorted normalised points, not refined: the refinement of the pose by
+    reprojection error that follows reaches the same optimum. The views' refinements run as one (the block-diagonal
+    case of :func:`_lm_views`: no global parameters): 13 views in 8 ms, against 24 ms one by one.
+    """
+    K = np.asarray(K, float)
+    ends = np.cumsum([len(m) for m in imgs])[:-1]
+    poses = []
+    for xy, xy_n in zip(objs, np.split(_undistorted_normalised(K, dist, np.concatenate(imgs)), ends), strict=True):
+        R, t = extrinsics_from_homography(np.eye(3), estimate_homography(xy, xy_n, refine=False, name="uv"))
+        poses.append(np.concatenate((cv2.Rodrigues(R)[0].ravel(), t)))
+    intr = _intr_vector(K, dist, True)
+    evaluate, row_view = _camera_problem(objs, imgs, True)
+
+    def pose_problem(_, poses, jac: bool = False):  # the intrinsics held: no global parameters
+        if not jac:
+            return evaluate(intr, poses)
+        r, _, J_pose = evaluate(intr, poses, jac=True)
+        return r, np.zeros((len(r), 0)), J_pose
+
+    return _lm_views(pose_problem, np.zeros(0), np.array(poses), row_view)[1]
 
 
 # --------------------------------------------------------------------------
@@ -837,55 +1037,33 @@ def stereo_extrinsics_closed_form(X_LK, X_RK) -> np.ndarray:
 
 
 def _stereo_problem(objs, imgs_l, imgs_r, intr_l0, intr_r0, fix_intrinsics: bool):
-    """Residuals (left image, then right) and analytic Jacobian of the stereo reprojection error over
-    x = [(intr_L, intr_R unless fixed), rvec_RL, t_RL, (rvec_LK_i, t_LK_i) per view]; and the unpacking."""
+    """The stereo reprojection error (left image, then right), its Jacobian by blocks and each residual's view, for
+    :func:`_lm_views`: global parameters ``xg = [(intr_L, intr_R unless fixed), rvec_RL, t_RL]``, per view
+    ``(rvec_LK_i, t_LK_i)``.
+
+    Returns:
+        ``evaluate(xg, xv, jac=False)`` (as :func:`_camera_problem`'s), ``row_view`` (M,), and
+        ``unpack(xg) -> (intr_L, intr_R, rvec_RL, t_RL)``.
+    """
     ni = 0 if fix_intrinsics else 6
-    P3 = [np.column_stack((o[:, :2], np.zeros(len(o)))) for o in objs]
-    counts = [len(o) for o in objs]
-    offs = np.concatenate(([0], np.cumsum(counts))) * 2
-    n_l = offs[-1]
-    obs = np.concatenate([np.concatenate([m.ravel() for m in imgs_l]), np.concatenate([m.ravel() for m in imgs_r])])
-    c_rel = 2 * ni
+    view = np.repeat(np.arange(len(objs)), [len(o) for o in objs])
+    P = np.column_stack((np.concatenate([o[:, :2] for o in objs]), np.zeros(len(view))))
+    obs_l, obs_r = np.concatenate(imgs_l), np.concatenate(imgs_r)
 
-    def unpack(x):
-        if fix_intrinsics:
-            il, ir = intr_l0, intr_r0
-        else:
-            il, ir = x[:6], x[6:12]
-        return il, ir, x[c_rel:c_rel + 3], x[c_rel + 3:c_rel + 6], x[c_rel + 6:].reshape(-1, 6)
+    def unpack(xg):
+        il, ir = (intr_l0, intr_r0) if fix_intrinsics else (xg[:6], xg[6:12])
+        return il, ir, xg[2 * ni:2 * ni + 3], xg[2 * ni + 3:]
 
-    def model(x, jac: bool):
-        il, ir, r_rl, t_rl, poses = unpack(x)
-        R_rl = cv2.Rodrigues(np.asarray(r_rl, float).reshape(3, 1))[0]
-        uv = np.empty(len(obs))
-        J = np.zeros((len(obs), len(x))) if jac else None
-        for i, (P, pose) in enumerate(zip(P3, poses, strict=True)):
-            _, RP, dRP = _rotate_with_jacobian(pose[:3], P)
-            p_L = RP + pose[3:]
-            _, p_R_rot, dR_rl = _rotate_with_jacobian(r_rl, p_L)
-            p_R = p_R_rot + t_rl
-            rl, rr = slice(offs[i], offs[i + 1]), slice(n_l + offs[i], n_l + offs[i + 1])
-            c = c_rel + 6 + 6 * i
-            if not jac:
-                uv[rl] = _project(il, p_L, False, jac=False).ravel()
-                uv[rr] = _project(ir, p_R, False, jac=False).ravel()
-                continue
-            uv_l, Jl_in, Jl_p = _project(il, p_L, False)
-            uv_r, Jr_in, Jr_p = _project(ir, p_R, False)
-            uv[rl], uv[rr] = uv_l.ravel(), uv_r.ravel()
-            if not fix_intrinsics:
-                J[rl, 0:6] = Jl_in.reshape(-1, 6)
-                J[rr, 6:12] = Jr_in.reshape(-1, 6)
-            J[rl, c:c + 3] = np.einsum("nij,njk->nik", Jl_p, dRP).reshape(-1, 3)
-            J[rl, c + 3:c + 6] = Jl_p.reshape(-1, 3)
-            Jr_pL = Jr_p @ R_rl  # d uv_R / d p_L
-            J[rr, c:c + 3] = np.einsum("nij,njk->nik", Jr_pL, dRP).reshape(-1, 3)
-            J[rr, c + 3:c + 6] = Jr_pL.reshape(-1, 3)
-            J[rr, c_rel:c_rel + 3] = np.einsum("nij,njk->nik", Jr_p, dR_rl).reshape(-1, 3)
-            J[rr, c_rel + 3:c_rel + 6] = Jr_p.reshape(-1, 3)
-        return uv, J
+    def evaluate(xg, xv, jac: bool = False):
+        il, ir, r_rl, t_rl = unpack(np.asarray(xg, float))
+        R, dR = _rodrigues(xv[:, :3])
+        R_rl, dR_rl = _rodrigues(r_rl)
+        out = _stereo_rows(np.ascontiguousarray(il), np.ascontiguousarray(ir), not fix_intrinsics, R, dR,
+                           np.ascontiguousarray(xv[:, 3:]), R_rl[0], dR_rl[0], np.ascontiguousarray(t_rl), P, view,
+                           obs_l, obs_r, jac)
+        return out if jac else out[0]
 
-    return (lambda x: model(x, False)[0] - obs), (lambda x: model(x, True)[1]), unpack
+    return evaluate, np.tile(np.repeat(view, 2), 2), unpack
 
 
 def _check_baseline(baseline: float, fx: float, distance: float) -> None:
@@ -932,27 +1110,23 @@ def stereo_calibrate(object_points, image_points_left, image_points_right, image
             raise CalibrationError(f"{name}: stereo calibration uses zero-skew intrinsics (OpenCV's model)")
     left = left if left is not None else calibrate_camera(objs, imgs_l, size)
     right = right if right is not None else calibrate_camera(objs, imgs_r, size)
-    poses_l = [estimate_board_pose(left.K, left.dist, o, m) for o, m in zip(objs, imgs_l, strict=True)]
-    poses_r = [estimate_board_pose(right.K, right.dist, o, m) for o, m in zip(objs, imgs_r, strict=True)]
-    X_LK0 = np.array([pose_matrix(r, t) for r, t in poses_l])
-    X_RK0 = np.array([pose_matrix(r, t) for r, t in poses_r])
+    poses_l, poses_r = _board_poses(left.K, left.dist, objs, imgs_l), _board_poses(right.K, right.dist, objs, imgs_r)
+    X_LK0 = np.array([pose_matrix(p[:3], p[3:]) for p in poses_l])
+    X_RK0 = np.array([pose_matrix(p[:3], p[3:]) for p in poses_r])
     X_LR0 = stereo_extrinsics_closed_form(X_LK0, X_RK0)
     X_RL0 = invert_pose(X_LR0)
 
     intr_l0 = _intr_vector(left.K, left.dist, False)
     intr_r0 = _intr_vector(right.K, right.dist, False)
-    residuals, jacobian, unpack = _stereo_problem(objs, imgs_l, imgs_r, intr_l0, intr_r0, fix_intrinsics)
-    pose0 = np.array([np.concatenate((r, t)) for r, t in poses_l])
-    x0 = np.concatenate(([] if fix_intrinsics else np.concatenate((intr_l0, intr_r0)),
-                         cv2.Rodrigues(X_RL0[:3, :3])[0].ravel(), X_RL0[:3, 3], pose0.ravel()))
-    sol = least_squares(residuals, x0, jac=jacobian, method="lm", x_scale="jac", xtol=_LSQ_TOL, ftol=_LSQ_TOL,
-                        gtol=_LSQ_TOL)
-    il, ir, r_rl, t_rl, poses = unpack(sol.x)
+    evaluate, row_view, unpack = _stereo_problem(objs, imgs_l, imgs_r, intr_l0, intr_r0, fix_intrinsics)
+    xg0 = np.concatenate(([] if fix_intrinsics else np.concatenate((intr_l0, intr_r0)),
+                          cv2.Rodrigues(X_RL0[:3, :3])[0].ravel(), X_RL0[:3, 3]))
+    xg, poses, res, _ = _lm_views(evaluate, xg0, poses_l, row_view)
+    il, ir, r_rl, t_rl = unpack(xg)
     K_l, d_l = _K_dist(il, False)
     K_r, d_r = _K_dist(ir, False)
     X_RL = pose_matrix(r_rl, t_rl)
     _check_baseline(float(np.linalg.norm(t_rl)), K_l[0, 0], float(np.mean(np.linalg.norm(poses[:, 3:], axis=1))))
-    res = sol.fun
     n_l = 2 * sum(len(o) for o in objs)
     return StereoCalibration(
         K_left=K_l, dist_left=d_l, K_right=K_r, dist_right=d_r, image_size=size, X_LR=invert_pose(X_RL),

@@ -195,6 +195,111 @@ def test_stereo_same_images_as_left_and_right_is_an_error(stereo_corners):
 
 
 # --------------------------------------------------------------------------
+# The same optimum as OpenCV's and as the previous implementation's
+# --------------------------------------------------------------------------
+
+
+def as_float32(arrays):
+    """Points rounded to float32, as OpenCV takes them: then ours and OpenCV's minimise the same cost."""
+    return [np.asarray(a, np.float32).astype(float) for a in arrays]
+
+
+@pytest.fixture(scope="module")
+def opencv_corners():
+    """OpenCV 5.1's own corners of the 13 stereo pairs (corners_opencv.json; float32 values, so exact for both)."""
+    ref = json.loads((STEREO / "corners_opencv.json").read_text())["corners"]
+    left, right = ([as_points(ref[name]["after_cornerSubPix"]) for name in sorted(ref) if name.startswith(side)]
+                   for side in ("left", "right"))
+    assert len(left) == len(right) == 13 and all(np.array_equal(c, as_float32([c])[0]) for c in left + right)
+    return [chessboard_object_points((9, 6), 1.0)] * 13, left, right
+
+
+def test_same_optimum_as_opencv_on_the_same_float32_points(zhang, opencv_corners):
+    """Same model, cost and points as cv2.calibrateCamera: the same minimum, to what the two stopping rules leave.
+
+    OpenCV's standard deviations on these data are 0.9-1.4 px on the focal lengths (calibrateCameraExtended): the
+    bars below are a million times tighter, so they check the same minimum, not an equally good estimate. Measured:
+    K within 3.4e-9 relative (8e-7 px), k1, k2 within 2.7e-9, RMS within 3e-15 px, rvecs within 1.5e-9 rad and
+    tvecs within 2.4e-8 squares (the board is 12-17 squares away) on the stereo sample; 6e-10 px, 3e-12, 4e-16 px,
+    5e-13 rad and 1e-11 inch on Zhang's data. Bars: 1e-7 relative on K and absolute on k1, k2 and the rotations,
+    1e-12 px on the RMS, 1e-6 board units on the translations.
+    """
+    zhang_objs, zhang_imgs, _ = zhang
+    _, left, right = opencv_corners
+    cases = [(as_float32(zhang_objs), as_float32(zhang_imgs)), (opencv_corners[0], left), (opencv_corners[0], right)]
+    for objs, imgs in cases:
+        ours = cal.calibrate_camera(objs, imgs, SIZE)
+        rms_cv, K_cv, d_cv, rvecs_cv, tvecs_cv = cv_calibrate(objs, imgs)
+        np.testing.assert_allclose(ours.K, K_cv, rtol=1e-7, atol=1e-12)
+        np.testing.assert_allclose(ours.dist, d_cv[:2], rtol=0, atol=1e-7)
+        assert ours.rms_px == pytest.approx(rms_cv, abs=1e-12)
+        np.testing.assert_allclose(ours.rvecs, np.reshape(rvecs_cv, (-1, 3)), rtol=0, atol=1e-7)
+        np.testing.assert_allclose(ours.tvecs, np.reshape(tvecs_cv, (-1, 3)), rtol=0, atol=1e-6)
+
+
+def test_stereo_same_optimum_as_opencv_on_the_same_points(opencv_corners):
+    """cv2.stereoCalibrate with the same intrinsics held (CALIB_FIX_INTRINSIC), run to 1e-12 instead of its default
+    (30 iterations, 1e-6: it then stops 3e-6 squares and 2e-5 deg short). Measured: T within 1.4e-8 squares of a
+    3.35 baseline, R within 7.4e-8 deg, RMS within 7e-15 px. Bars: 1e-6 squares, 1e-6 deg, 1e-12 px."""
+    objs, left, right = opencv_corners
+    L, R = cal.calibrate_camera(objs, left, SIZE), cal.calibrate_camera(objs, right, SIZE)
+    ours = cal.stereo_calibrate(objs, left, right, SIZE, left=L, right=R)
+    out = cv2.stereoCalibrate(f32(objs), f32(left), f32(right), L.K, L.dist_opencv, R.K, R.dist_opencv, SIZE,
+                              flags=cv2.CALIB_FIX_INTRINSIC,
+                              criteria=(cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 100, 1e-12))
+    assert ours.rms_px == pytest.approx(out[0], abs=1e-12)
+    np.testing.assert_allclose(ours.T, out[6].ravel(), rtol=0, atol=1e-6)
+    assert cal.rotation_angle_deg(ours.R.T @ out[5]) < 1e-6
+
+
+# The previous implementation (the same steps, with scipy's MINPACK Levenberg-Marquardt on the dense Jacobian and
+# one refinement per view for the board poses; commit dc83e61) on the data's own points: per case [fx, fy, cx, cy,
+# skew, k1, k2, rms_px], and per stereo refinement [baseline, T (3), rms_px, rms_left_px, rms_right_px].
+PREVIOUS = {
+    "zhang": [832.2070134700616, 832.2425845853819, 304.0683643757323, 206.3724259369071, 0.0, -0.22853075366431633,
+              0.19100790298029138, 0.3368890395334395],
+    "zhang, skew free": [832.4997928999319, 832.529632019694, 303.9589021072326, 206.585244198511, 0.20449858207102253,
+                         -0.22860149197582325, 0.19035403415778235, 0.33643390303190496],
+    "left": [536.4482006984462, 536.7361702286282, 342.38527710156507, 234.32450290596157, 0.0, -0.2809619302606151,
+             0.07845156539211527, 0.41750692325267325],
+    "right": [541.4337791698837, 540.9635874660881, 328.11618824857135, 247.04482175189327, 0.0, -0.2834232017135213,
+              0.09307601455886617, 0.45958005713072425],
+}
+PREVIOUS_STEREO = {
+    True: [3.3459583693573784, -3.3455057795256744, 0.04453981675406588, 0.032321716484588286, 0.4547849122434701,
+           0.4341309806794181, 0.47454075106667953],
+    False: [3.339556637640342, -3.3392984900201794, 0.04098395432525148, 0.006666786668238198, 0.4509936554301577,
+            0.42946415554038136, 0.47154118969873543],
+}
+
+
+def test_same_results_as_the_previous_implementation(zhang, opencv_corners):
+    """The block-sparse refinement reaches the minimum the dense one did (both stop at xtol = ftol = gtol = 1e-12).
+
+    Measured: K within 6.4e-7 px (6e-9 relative; the skew-free fit on Zhang's 5 views is the least determined), k1,
+    k2 within 1.8e-8, RMS within 1.3e-15 px (flat at the minimum); stereo baselines within 3.6e-10 relative, T within
+    1.5e-9 squares, RMS within 1.4e-9 px (with the intrinsics held, the stereo RMS moves to first order with them,
+    and they moved by 1e-9 relative). Bars: 1e-5 px, 1e-7, 1e-12 px; 1e-8 relative, 1e-8 squares and 1e-8 px.
+    """
+    zhang_objs, zhang_imgs, _ = zhang
+    objs, left, right = opencv_corners
+    mono = {"zhang": cal.calibrate_camera(zhang_objs, zhang_imgs, SIZE),
+            "zhang, skew free": cal.calibrate_camera(zhang_objs, zhang_imgs, SIZE, fix_skew=False),
+            "left": cal.calibrate_camera(objs, left, SIZE), "right": cal.calibrate_camera(objs, right, SIZE)}
+    for case, res in mono.items():
+        fx, fy, cx, cy, skew, k1, k2, rms = PREVIOUS[case]
+        np.testing.assert_allclose(res.K, [[fx, skew, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]], rtol=0, atol=1e-5)
+        np.testing.assert_allclose(res.dist, [k1, k2], rtol=0, atol=1e-7)
+        assert res.rms_px == pytest.approx(rms, abs=1e-12), case
+    for fix, (baseline, *T, rms, rms_left, rms_right) in PREVIOUS_STEREO.items():
+        res = cal.stereo_calibrate(objs, left, right, SIZE, left=mono["left"], right=mono["right"], fix_intrinsics=fix)
+        assert res.baseline == pytest.approx(baseline, rel=1e-8)
+        np.testing.assert_allclose(res.T, T, rtol=0, atol=1e-8)
+        np.testing.assert_allclose([res.rms_px, res.rms_left_px, res.rms_right_px], [rms, rms_left, rms_right], rtol=0,
+                                   atol=1e-8)
+
+
+# --------------------------------------------------------------------------
 # Synthetic ground truth and noise sweeps
 # --------------------------------------------------------------------------
 
@@ -311,21 +416,37 @@ def numerical_jacobian(f, x, eps=1e-6):
 
 
 @pytest.mark.parametrize("with_skew", [False, True])
-def test_projection_jacobians_match_numerical(with_skew):
+def test_pixel_jacobians_match_numerical(with_skew):
     rng = np.random.default_rng(3)
     intr = np.array([800.0, 790.0, 330.0, 235.0] + ([0.7] if with_skew else []) + [-0.25, 0.12])
     p = np.column_stack((rng.uniform(-0.2, 0.2, 7), rng.uniform(-0.2, 0.2, 7), rng.uniform(0.4, 0.8, 7)))
-    _, J_in, J_p = cal._project(intr, p, with_skew)
-    num_in = numerical_jacobian(lambda x: cal._project(x, p, with_skew, jac=False), intr)
-    num_p = np.stack([numerical_jacobian(lambda q, i=i: cal._project(intr, q[None], with_skew, jac=False)[0], p[i])
-                      for i in range(len(p))])
-    # Central differences with eps = 1e-6 are accurate to ~1e-6 relative here.
-    np.testing.assert_allclose(J_in, num_in, rtol=1e-5, atol=1e-5)
-    np.testing.assert_allclose(J_p, num_p, rtol=1e-5, atol=1e-3)
-    rvec = np.array([0.3, -0.5, 0.2])
-    _, _, dRP = cal._rotate_with_jacobian(rvec, p)
-    num_r = numerical_jacobian(lambda r: p @ cv2.Rodrigues(r.reshape(3, 1))[0].T, rvec)
-    np.testing.assert_allclose(dRP, num_r, atol=1e-8)
+
+    def pixel(intr, q):
+        return np.array(cal._pixel(intr, with_skew, *q, np.zeros((0, len(intr))), np.zeros((2, 3))))
+
+    for q in p:
+        J_in, J_p = np.zeros((2, len(intr))), np.zeros((2, 3))
+        np.testing.assert_array_equal(cal._pixel(intr, with_skew, *q, J_in, J_p), pixel(intr, q))
+        # Central differences with eps = 1e-6 are accurate to ~1e-6 relative here.
+        np.testing.assert_allclose(J_in, numerical_jacobian(lambda x, q=q: pixel(x, q), intr), rtol=1e-5, atol=1e-5)
+        np.testing.assert_allclose(J_p, numerical_jacobian(lambda x: pixel(intr, x), q), rtol=1e-5, atol=1e-3)
+    # The model of the module docstring, written out once more.
+    x, y = p[:, 0] / p[:, 2], p[:, 1] / p[:, 2]
+    d = 1 + intr[-2] * (x * x + y * y) + intr[-1] * (x * x + y * y) ** 2
+    s = intr[4] if with_skew else 0.0
+    np.testing.assert_allclose([pixel(intr, q) for q in p],
+                               np.column_stack((intr[0] * x * d + s * y * d + intr[2], intr[1] * y * d + intr[3])),
+                               rtol=1e-14)
+
+
+def dense_jacobian(Jg, Jv, row_view):
+    """The full Jacobian [J_g, J_v in the 6 columns of each row's view] from :func:`cal._lm_views`'s blocks."""
+    n = int(row_view.max()) + 1
+    J = np.zeros((len(Jg), Jg.shape[1] + 6 * n))
+    J[:, :Jg.shape[1]] = Jg
+    for v in range(n):
+        J[row_view == v, Jg.shape[1] + 6 * v:Jg.shape[1] + 6 * v + 6] = Jv[row_view == v]
+    return J
 
 
 @pytest.mark.parametrize("with_skew", [False, True])
@@ -333,11 +454,15 @@ def test_camera_refinement_jacobian_matches_numerical(with_skew):
     rng = np.random.default_rng(13)
     objs, uvs, rvecs, tvecs = synthetic_views(rng, n=3, noise_px=0.5)
     intr = np.array([800.0, 790.0, 330.0, 235.0] + ([0.7] if with_skew else []) + [-0.25, 0.12])
-    residuals, jacobian = cal._camera_problem(objs, uvs, with_skew, len(intr))
+    evaluate, row_view = cal._camera_problem(objs, uvs, with_skew)
     x = np.concatenate((intr, np.column_stack((rvecs, tvecs)).ravel())) + rng.normal(scale=1e-3, size=len(intr) + 18)
+    ni = len(intr)
+    r, Jg, Jv = evaluate(x[:ni], x[ni:].reshape(-1, 6), jac=True)
+    np.testing.assert_array_equal(r, evaluate(x[:ni], x[ni:].reshape(-1, 6)))
     # Central differences (eps 1e-6) against the assembled block Jacobian: 1e-4 px per unit is far below the
     # 1e2-1e3 px per unit entries.
-    np.testing.assert_allclose(jacobian(x), numerical_jacobian(residuals, x), atol=1e-4)
+    num = numerical_jacobian(lambda x: evaluate(x[:ni], x[ni:].reshape(-1, 6)), x)
+    np.testing.assert_allclose(dense_jacobian(Jg, Jv, row_view), num, atol=1e-4)
 
 
 @pytest.mark.parametrize("fix_intrinsics", [True, False])
@@ -346,11 +471,34 @@ def test_stereo_refinement_jacobian_matches_numerical(fix_intrinsics):
     objs, uv_l, rvecs, tvecs = synthetic_views(rng, n=3, noise_px=0.5)
     uv_r = [u + 5.0 for u in uv_l]  # any data: the Jacobian does not depend on it
     intr = np.array([800.0, 790.0, 330.0, 235.0, -0.25, 0.12])
-    residuals, jacobian, unpack = cal._stereo_problem(objs, uv_l, uv_r, intr, intr * 1.01, fix_intrinsics)
+    evaluate, row_view, unpack = cal._stereo_problem(objs, uv_l, uv_r, intr, intr * 1.01, fix_intrinsics)
     head = [] if fix_intrinsics else np.r_[intr, intr * 1.01]
     x = np.concatenate((head, [0.01, -0.03, 0.005, -0.12, 0.002, 0.004], np.column_stack((rvecs, tvecs)).ravel()))
-    np.testing.assert_allclose(jacobian(x), numerical_jacobian(residuals, x), atol=1e-4)  # as above
-    assert unpack(x)[4].shape == (3, 6)
+    g = len(x) - 18
+    r, Jg, Jv = evaluate(x[:g], x[g:].reshape(-1, 6), jac=True)
+    np.testing.assert_array_equal(r, evaluate(x[:g], x[g:].reshape(-1, 6)))
+    num = numerical_jacobian(lambda x: evaluate(x[:g], x[g:].reshape(-1, 6)), x)
+    np.testing.assert_allclose(dense_jacobian(Jg, Jv, row_view), num, atol=1e-4)  # as above
+    il, ir, r_rl, t_rl = unpack(x[:g])
+    np.testing.assert_array_equal(ir, intr * 1.01)
+    np.testing.assert_array_equal(np.r_[r_rl, t_rl], x[g - 6:g])
+
+
+def test_normal_blocks_are_the_dense_normal_equations():
+    """The blocks _lm_views solves with are those of J^T J and J^T r, whatever the order of the views' rows."""
+    rng = np.random.default_rng(15)
+    row_view = rng.permutation(np.repeat(np.arange(4), 10))
+    Jg, Jv, r = rng.normal(size=(40, 5)), rng.normal(size=(40, 6)), rng.normal(size=40)
+    U, W, V, bg, bv = cal._normal_blocks(r, Jg, Jv, row_view, 4)
+    J = dense_jacobian(Jg, Jv, row_view)
+    A, b = J.T @ J, J.T @ r
+    np.testing.assert_allclose(U, A[:5, :5], atol=1e-12)
+    np.testing.assert_allclose(bg, b[:5], atol=1e-12)
+    for v in range(4):
+        c = slice(5 + 6 * v, 11 + 6 * v)
+        np.testing.assert_allclose(W[v], A[:5, c], atol=1e-12)
+        np.testing.assert_allclose(V[v], A[c, c], atol=1e-12)
+        np.testing.assert_allclose(bv[v], b[c], atol=1e-12)
 
 
 def test_homography_dlt_and_refinement_vs_opencv():
