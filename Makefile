@@ -7,7 +7,7 @@ DEBIAN_PACKAGES := libegl1 libegl-mesa0 libgl1 libgl1-mesa-dri graphviz xvfb xau
 OUT ?= out/demo
 DEMO ?= assembly-ibvs-eye-to-hand
 
-.PHONY: demo test bench lint system-deps clean
+.PHONY: demo test test-fast bench lint system-deps clean
 
 system-deps:
 	@missing=""; for p in $(DEBIAN_PACKAGES); do dpkg -s $$p >/dev/null 2>&1 || missing="$$missing $$p"; done; \
@@ -40,6 +40,11 @@ demo: system-deps $(STAMP)
 test: system-deps $(STAMP)
 	$(VENV)/bin/ruff check .
 	MPLBACKEND=Agg $(PY) -m pytest -q
+
+# The unit, port-contract, scenario and command-line tests: everything but the whole-task simulations.
+test-fast: system-deps $(STAMP)
+	$(VENV)/bin/ruff check .
+	MPLBACKEND=Agg $(PY) -m pytest -q -m "not simulation"
 
 bench: system-deps $(STAMP)
 	$(VENV)/bin/eyehand bench render

@@ -1,8 +1,27 @@
 """Shared fixtures: small scenarios built from YAML text, so tests state exactly what they use."""
 
+from pathlib import Path
+
 import pytest
 
 from eyehand.diagrams.scenario import load_scenario_text
+
+# Modules whose tests simulate whole tasks (closed loops, calibration procedures, sweeps, experiments, the
+# notebooks): marked "simulation". `make test` runs everything; `make test-fast` leaves these out and keeps the
+# unit, port-contract, scenario and command-line tests.
+SIMULATION_MODULES = {
+    "diagrams/test_analysis.py", "diagrams/test_assembly.py", "diagrams/test_bench_assembly.py",
+    "diagrams/test_calibration_experiment.py", "diagrams/test_calibration_run.py", "diagrams/test_experiments.py",
+    "diagrams/test_pbvs.py", "diagrams/test_run.py", "diagrams/test_sweep.py", "diagrams/test_workspace.py",
+    "notebooks/test_notebooks.py",
+}
+
+
+def pytest_collection_modifyitems(config, items):
+    tests = Path(__file__).parent
+    for item in items:
+        if Path(item.fspath).relative_to(tests).as_posix() in SIMULATION_MODULES:
+            item.add_marker(pytest.mark.simulation)
 
 # Two cameras 0.35 m above the shell with both optical centres over its top face: from there no side face of
 # the 3 mm shell is visible, so its silhouette corners are exactly its top-face corners.
