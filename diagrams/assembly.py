@@ -164,6 +164,7 @@ def _add_eye_in_hand_pbvs(builder, cell, scenario, perception, rig, X_GL, period
     builder.ExportOutput(controller.holding_output_port(), "pbvs.holding")
     builder.ExportOutput(estimator.converged_output_port(), "pbvs.converged")
     builder.ExportOutput(estimator.stage_output_port(), "pbvs.stage")
+    builder.ExportOutput(estimator.goal_kept_output_port(), "servo.goal_kept")
 
 
 def make_pbvs_diagram(scenario: Scenario, *, meshcat: Meshcat | None = None, exact_feedback: bool = False) -> Diagram:

@@ -61,6 +61,8 @@ def run_scenario(scenario: Scenario, *, name: str = "", out: Path | None = None,
     pose_port = diagram.GetOutputPort("pbvs.error") if scenario.task == "look_and_move" and diagram.HasOutputPort(
         "pbvs.error") else None
     servo_error = []  # the place servo's error during the align phase (px, or mm for a position-based one)
+    kept_port = diagram.GetOutputPort("servo.goal_kept") if diagram.HasOutputPort("servo.goal_kept") else None
+    kept_spans = []  # [start, end]: the servo steered on a goal kept from its last measurement
     tol_mm, tol_deg, tol_slip = (scenario.success.placement_error_mm, scenario.success.placement_error_deg,
                                  scenario.success.max_slip_mm)
     bar = progress_bar(total=scenario.t_max, enabled=progress,
@@ -87,6 +89,12 @@ def run_scenario(scenario: Scenario, *, name: str = "", out: Path | None = None,
             servo_error.append(float(max(servo_port.Eval(context))))
         if pose_port is not None and phase == "align":
             servo_error.append(1e3 * float(np.linalg.norm(pose_port.Eval(context)[:3])))
+        if kept_port is not None:
+            kept = kept_port.Eval(context)[0] > 0.5
+            if kept and not (kept_spans and kept_spans[-1][1] is None):
+                kept_spans.append([t, None])
+            elif not kept and kept_spans and kept_spans[-1][1] is None:
+                kept_spans[-1][1] = t
         if supervisor is not None:
             e_mm, e_deg = placement_error(plant.EvalBodyPoseInWorld(plant_context, phone).GetAsMatrix4(), X_WS)
             within = e_mm <= tol_mm and e_deg <= tol_deg
@@ -120,7 +128,7 @@ def run_scenario(scenario: Scenario, *, name: str = "", out: Path | None = None,
         "placement_error_deg": err_deg,
         "max_slip_mm": max_slip,
         "final_phase": phase,
-        "phases": [{"name": n, "start_s": s} for n, s in log],
+        "phases": _phase_log(log, kept_spans, context.get_time()),
     }
     if scenario.task == "hold":  # keep the start pose: nothing to miss
         report["success"], report["success_criteria"] = True, {}
@@ -158,6 +166,18 @@ def run_scenario(scenario: Scenario, *, name: str = "", out: Path | None = None,
         if frames is not None:
             (viewer or _Viewer(scenario, meshcat)).write_replay(frames, out / "replay.html")
     return report
+
+
+def _phase_log(log, kept_spans, t_end: float) -> list[dict]:
+    """The Supervisor's phases, each with notes on what its servo did unseen: the spans in which it steered on
+    a goal kept from its last measurement because the features were hidden."""
+    phases = [{"name": n, "start_s": s} for n, s in log]
+    for start, end in kept_spans:
+        entry = next(p for p in reversed(phases) if p["start_s"] <= start + 1e-9)
+        entry.setdefault("notes", []).append(
+            f"{start:.2f}-{t_end if end is None else end:.2f} s: features hidden; the servo went on towards the "
+            "goal kept from its last measurement (in a fixed frame)")
+    return phases
 
 
 def _failure(report: dict, supervisor_failure: str, t_max: float) -> str:

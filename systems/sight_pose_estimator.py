@@ -32,8 +32,9 @@ _STATE = {"X": slice(0, 16), "X_desired": slice(16, 32), "valid": 32, "active": 
           "stage": 36, "error": slice(37, 43), "probed": 43, "probe_p0": slice(44, 50), "probe_z0": 50,
           "drop": slice(51, 54), "drop_ok": 54, "coarse_W": slice(55, 71), "coarse_desired": slice(71, 87),
           "coarse_set": 87, "coarse_done": 88, "normal_W": slice(89, 92), "normal_set": 92, "pick_probed": 93,
-          "pick_p0": slice(94, 97), "pick_z0": 97, "pick_down": slice(98, 101), "pick_down_ok": 101}
-_SIZE = 102
+          "pick_p0": slice(94, 97), "pick_z0": 97, "pick_down": slice(98, 101), "pick_down_ok": 101,
+          "cup_L": slice(102, 105), "cup_set": 105, "shell_W": slice(106, 122), "shell_set": 122, "goal_kept": 123}
+_SIZE = 124
 PICK_PROBE_MODE = 4  # the Supervisor's servo_enable during the pick's probe (supervisor.pick_probe_height > 0)
 _SMOOTHING = 0.2  # weight of the newest sample in the running mean of the pose error (convergence test only)
 
@@ -78,6 +79,7 @@ class SightPoseEstimator(SightInputs, LeafSystem):
         - converged
         - error
         - stage
+        - goal_kept
 
     Frames: L, R the cameras on the tool G; S the shell; D the phone's pair of sight dots (origin at their
     midpoint, x from the magenta to the yellow dot, z the phone's normal); W the world. Every feature is
@@ -120,6 +122,11 @@ class SightPoseEstimator(SightInputs, LeafSystem):
       reconstruction, which an intrinsic error shears differently: 3.6 deg off, 5.5 mm at the shell under
       3 %).
 
+    In the pick, where the cup's bellows or the shell's features are hidden for some samples (the bellows over
+    a hole in each view, the outline cut), the cup's last position is kept in L (it rides with the cameras) and
+    the shell's last measured pose in W (it lies still), and the servo goes on towards them; ``goal_kept`` is 1
+    for such samples, which never count as converged (the run report notes them in its phase log).
+
     ``valid`` is 1 when the features needed were seen by both cameras and triangulated; ``active`` is 1 in
     place and pick (the controller's switch). ``converged`` is 1 once, for SETTLE_SAMPLES samples in a row,
     the running mean of the pose error (``error``, [p; theta u], m and rad) is within ``settle_m`` and
@@ -159,7 +166,8 @@ class SightPoseEstimator(SightInputs, LeafSystem):
             self._ports[name] = self.DeclareAbstractOutputPort(
                 name, lambda: AbstractValue.Make(RigidTransform()), self._pose(_STATE[key]),
                 prerequisites_of_calc=ticket)
-        for name, size in (("valid", 1), ("active", 1), ("converged", 1), ("error", 6), ("stage", 1)):
+        for name, size in (("valid", 1), ("active", 1), ("converged", 1), ("error", 6), ("stage", 1),
+                           ("goal_kept", 1)):
             self._ports[name] = self.DeclareVectorOutputPort(name, size, self._slice(_STATE[name]),
                                                              prerequisites_of_calc=ticket)
 
@@ -183,6 +191,9 @@ class SightPoseEstimator(SightInputs, LeafSystem):
 
     def stage_output_port(self):
         return self._ports["stage"]
+
+    def goal_kept_output_port(self):
+        return self._ports["goal_kept"]
 
     # Implementation.
     def _slice(self, index):
@@ -227,6 +238,7 @@ class SightPoseEstimator(SightInputs, LeafSystem):
         X_WG = self._X_WG_port.Eval(context).GetAsMatrix4()
         up_L = (X_WG[:3, :3] @ self._X_GL[:3, :3]).T @ [0.0, 0.0, 1.0]  # the world's vertical in L, as believed
         x[_STATE["valid"]], x[_STATE["active"]] = 0.0, float(mode in (PLACE_MODE, PICK_MODE))
+        x[_STATE["goal_kept"]] = 0.0
         if mode == PROBE_MODE:
             self._probe(context, x, X_WG)
             goal = None
@@ -240,7 +252,7 @@ class SightPoseEstimator(SightInputs, LeafSystem):
         else:
             goal = None
             x[_STATE["stage"]], x[_STATE["coarse_set"]], x[_STATE["coarse_done"]] = 0.0, 0.0, 0.0
-            x[_STATE["normal_set"]] = 0.0
+            x[_STATE["normal_set"]], x[_STATE["cup_set"]], x[_STATE["shell_set"]] = 0.0, 0.0, 0.0
         if mode not in (PLACE_MODE, PICK_MODE):
             x[_STATE["converged"]], x[_STATE["settled"]], x[_STATE["error"]] = 0.0, 0.0, 0.0
         if goal is not None:
@@ -335,43 +347,25 @@ class SightPoseEstimator(SightInputs, LeafSystem):
 
     def _pick(self, context, x, up_L):
         x[_STATE["stage"]] = 0.0
-        xy, seen = {}, {}
-        for side in SIDES:
-            cup_xy, cup_seen = self._normalized(context, "cup", 1, side)
-            holes_xy, holes_seen = self._normalized(context, "holes", 2, side)
-            if not cup_seen.all():
+        X_WL = self._X_WG_port.Eval(context).GetAsMatrix4() @ self._X_GL
+        measured = self._pick_measurement(context, up_L, X_WL)
+        p_cup, X_LS, both = measured if measured is not None else (None, None, False)
+        # A feature hidden for some samples (the bellows over a hole, the outline cut by the image's edge): the
+        # cup rides with the cameras, so its last triangulated position is kept in L; the shell lies still on
+        # the table, so its last measured pose is kept in W and seen through the arm's kinematics and the
+        # believed X_GL. Such a goal steers on but never counts as converged.
+        if p_cup is not None:
+            x[_STATE["cup_L"]], x[_STATE["cup_set"]] = p_cup, 1.0
+        if X_LS is not None:
+            x[_STATE["shell_W"]], x[_STATE["shell_set"]] = (X_WL @ X_LS).ravel(), 1.0
+        x[_STATE["goal_kept"]] = float(p_cup is None or X_LS is None)
+        if x[_STATE["goal_kept"]]:
+            if not (x[_STATE["cup_set"]] and x[_STATE["shell_set"]]):
                 return None
-            xy[side], seen[side] = np.vstack([cup_xy, holes_xy]), bool(holes_seen.all())
-        both = seen["left"] and seen["right"]
-        outline = self._shell_valid_port.Eval(context)[0] > 0.5
-        if not (seen["left"] or seen["right"] or outline):
-            return None
-        rows = 3 if both else 1
-        try:
-            points = triangulate_normalized(xy["left"][:rows], xy["right"][:rows], self._X_LR)
-        except StereoError:
-            return None
-        X_LS_outline = None
-        if both:
-            p_H0, p_H1 = points[1:]
-        elif outline:  # the shell's outline pose: its centre and x, with z the believed vertical
-            X_LS_hat = self._X_LS_port.Eval(context)
-            p, x_axis = X_LS_hat.translation(), X_LS_hat.rotation().matrix()[:, 0]
-            try:
-                X_LS_outline = pair_frame(p + x_axis, p - x_axis, up_L)
-            except ServoError:
-                return None
-        else:  # the shell's top face: up_L . p_L = its height in W minus the left camera's, as believed
-            side = "left" if seen["left"] else "right"
-            X_WL = self._X_WG_port.Eval(context).GetAsMatrix4() @ self._X_GL
-            try:
-                p_H0, p_H1 = ray_plane_points(xy[side][1:], np.eye(4) if side == "left" else self._X_LR, up_L,
-                                              parts.SHELL_SIZE[2] - X_WL[2, 3])
-            except ServoError:
-                return None
-        p_cup = points[0]
-        X_LS = X_LS_outline if X_LS_outline is not None else shell_from_holes(p_H0, p_H1, up_L)
-        R_WL = (self._X_WG_port.Eval(context).GetAsMatrix4() @ self._X_GL)[:3, :3]
+            p_cup = x[_STATE["cup_L"]]
+            X_LS = np.linalg.inv(X_WL) @ x[_STATE["shell_W"]].reshape(4, 4)
+            both = False
+        R_WL = X_WL[:3, :3]
         if self._shell_valid_port.Eval(context)[0] > 0.5:
             x[_STATE["normal_W"]] = R_WL @ self._X_LS_port.Eval(context).rotation().matrix()[:, 2]
             x[_STATE["normal_set"]] = 1.0
@@ -384,3 +378,46 @@ class SightPoseEstimator(SightInputs, LeafSystem):
             height = self._approach + (0.0 if x[_STATE["pick_probed"]] > 0.5 else self._pick_probe_m)
             X_LS_desired[:3, 3] = p_cup + (height - CUP_MARK_Z_G) * down_L
         return X_LS, X_LS_desired, self._pick_tol, both
+
+    def _pick_measurement(self, context, up_L, X_WL):
+        """(p_cup, X_LS, both) as this sample measures them, None where their features are hidden: the cup's
+        bellows triangulated; the shell from its two holes triangulated when both cameras see both (``both``),
+        else from its outline pose (its centre and x, z the believed vertical), else from the holes where the
+        rays of a camera that sees them meet the shell's top face (the table's plane plus the shell's
+        thickness, placed by the arm and the believed X_GL): both from one camera when one sees both, else
+        each from the camera that sees it (the bellows over a different hole in each view)."""
+        xy, seen, cup_seen = {}, {}, True
+        for side in SIDES:
+            c_xy, c_seen = self._normalized(context, "cup", 1, side)
+            h_xy, h_seen = self._normalized(context, "holes", 2, side)
+            cup_seen &= bool(c_seen.all())
+            xy[side], seen[side] = np.vstack([c_xy, h_xy]), h_seen
+        both = bool(seen["left"].all() and seen["right"].all())
+        rows = ([0] if cup_seen else []) + ([1, 2] if both else [])
+        points = None
+        if rows:
+            try:
+                points = triangulate_normalized(xy["left"][rows], xy["right"][rows], self._X_LR)
+            except StereoError:  # rays that do not meet in front of both cameras
+                points, both = None, False
+        p_cup = points[0] if points is not None and cup_seen else None
+        if both:
+            return p_cup, shell_from_holes(*points[-2:], up_L), True
+        if self._shell_valid_port.Eval(context)[0] > 0.5:
+            X_LS_hat = self._X_LS_port.Eval(context)
+            p, x_axis = X_LS_hat.translation(), X_LS_hat.rotation().matrix()[:, 0]
+            try:
+                return p_cup, pair_frame(p + x_axis, p - x_axis, up_L), False
+            except ServoError:
+                pass
+        one = next((side for side in SIDES if seen[side].all()), None)
+        sides = [one, one] if one else ["left" if seen["left"][k] else "right" if seen["right"][k] else None
+                                        for k in range(2)]
+        if None in sides:
+            return p_cup, None, False
+        try:
+            holes = [ray_plane_points(xy[side][1 + k], np.eye(4) if side == "left" else self._X_LR, up_L,
+                                      parts.SHELL_SIZE[2] - X_WL[2, 3])[0] for k, side in enumerate(sides)]
+        except ServoError:
+            return p_cup, None, False
+        return p_cup, shell_from_holes(holes[0], holes[1], up_L), False

@@ -141,3 +141,14 @@ def test_cli_run_writes_report_plots_and_a_replay_that_chromium_draws(tmp_path):
     orange = (image[..., 0] > 180) & (image[..., 1] > 60) & (image[..., 1] < 150) & (image[..., 2] < 80)
     assert orange.sum() > 300, orange.sum()
     assert np.ptp(image) > 100
+
+
+def test_the_phase_log_notes_where_the_servo_went_on_unseen():
+    from eyehand.diagrams.run import _phase_log
+
+    log = [("approach", 0.0), ("descend", 9.5), ("seal", 10.2)]
+    phases = _phase_log(log, [[4.25, 6.0], [9.6, None]], t_end=10.0)
+    assert [p["name"] for p in phases] == ["approach", "descend", "seal"]
+    assert phases[0]["notes"] == ["4.25-6.00 s: features hidden; the servo went on towards the goal kept from its "
+                                  "last measurement (in a fixed frame)"]
+    assert phases[1]["notes"][0].startswith("9.60-10.00 s: features hidden") and "notes" not in phases[2]

@@ -167,3 +167,61 @@ def test_the_pick_probe_measures_the_descent_that_the_believed_cup_axis_gets_wro
     _step(estimator, simulator, context, 4.0)
     e = _step(estimator, simulator, context, 2.0)
     assert abs(np.linalg.norm(e[:3]) - (-CUP_MARK_Z_G) * 2 * np.sin(np.radians(1.0))) < 2e-6
+
+
+def test_the_pick_keeps_the_shell_in_the_world_while_its_holes_are_hidden():
+    # The pick 75 mm above the shell with the exact X_GL; then the bellows hide both holes in both views and the
+    # outline is cut. Before, the estimator gave no goal there and the servo held where it was (under GL
+    # rendering the approach timed out so). Now the shell's last measured pose is kept in W: with the tool moved
+    # 10 mm along the world's x, the shell is where that motion puts it in L (to 1e-9 m: exact pixels and
+    # calibration), the goal (from the cup, seen as before) is unchanged, and the sample is marked goal_kept
+    # and never converged. Once the holes show again, the measurement takes over.
+    from eyehand.vision.marks import CUP_MARK_Z_G
+
+    estimator = SightPoseEstimator(rig=RIG, X_GL=X_GL, period_s=0.05, approach_m=0.05)
+    simulator = Simulator(estimator)
+    context = simulator.get_mutable_context()
+    X_WS = RigidTransform(RotationMatrix.MakeZRotation(np.radians(8.0)), [0.45, 0.06, THICK])
+    holes_W = transform_points(X_WS.GetAsMatrix4(), parts.sight_centers())
+    estimator.X_LS_hat_input_port().FixValue(context, RigidTransform())
+    estimator.shell_valid_input_port().FixValue(context, [0.0])
+    X_WG_over = RigidTransform((X_WS @ X_SG_GRASP).rotation(), X_WS.translation() + [0, 0, 0.075])
+
+    def show(X_WG, holes_seen):
+        for side, X_LC in (("left", np.eye(4)), ("right", X_LR)):
+            X_CW = np.linalg.inv(X_WG.GetAsMatrix4() @ X_GL.GetAsMatrix4() @ X_LC)
+            p_C = transform_points(X_CW, np.vstack([(X_WG @ [0, 0, CUP_MARK_Z_G])[None], holes_W]))
+            uv = ((p_C / p_C[:, 2:]) @ K.T)[:, :2]
+            estimator.uv_px_input_port("cup", side).FixValue(context, uv[0])
+            estimator.visible_input_port("cup", side).FixValue(context, [1.0])
+            estimator.uv_px_input_port("holes", side).FixValue(context, uv[1:].ravel())
+            estimator.visible_input_port("holes", side).FixValue(context, np.full(2, float(holes_seen)))
+            for target, rows in (("sight", 4), ("glimpses", 4), ("phone_dots", 2)):
+                estimator.uv_px_input_port(target, side).FixValue(context, np.zeros(2 * rows))
+                estimator.visible_input_port(target, side).FixValue(context, np.zeros(rows))
+        estimator.X_WG_input_port().FixValue(context, X_WG)
+
+    def outputs():
+        return (estimator.X_LO_hat_output_port().Eval(context).GetAsMatrix4(),
+                estimator.X_LO_desired_output_port().Eval(context).GetAsMatrix4(),
+                *(estimator.GetOutputPort(n).Eval(context)[0] for n in ("valid", "goal_kept", "converged")))
+
+    show(X_WG_over, True)
+    _step(estimator, simulator, context, 2.0)
+    X_LS, X_LS_desired, valid, kept, _ = outputs()
+    assert (valid, kept) == (1, 0)
+    X_WG_moved = RigidTransform([0.01, 0.0, 0.0]) @ X_WG_over
+    show(X_WG_moved, False)
+    for _ in range(5):
+        _step(estimator, simulator, context, 2.0)
+        X_LS_kept, X_LS_desired_kept, valid, kept, converged = outputs()
+        assert (valid, kept, converged) == (1, 1, 0)
+    X_WL = (X_WG_over @ X_GL).GetAsMatrix4()
+    X_WL_moved = (X_WG_moved @ X_GL).GetAsMatrix4()
+    np.testing.assert_allclose(X_LS_kept, np.linalg.inv(X_WL_moved) @ X_WL @ X_LS, atol=1e-9)
+    np.testing.assert_allclose(X_LS_desired_kept, X_LS_desired, atol=1e-9)
+    show(X_WG_moved, True)
+    _step(estimator, simulator, context, 2.0)
+    X_LS_seen, _, valid, kept, _ = outputs()
+    assert (valid, kept) == (1, 0)
+    np.testing.assert_allclose(X_LS_seen, X_LS_kept, atol=1e-9)  # the shell has not moved: the same pose
