@@ -192,7 +192,9 @@ def make_pbvs_diagram(scenario: Scenario, *, meshcat: Meshcat | None = None, exa
     period = 1.0 / scenario.cameras.fps
     controller = builder.AddNamedSystem("pbvs", PbvsPiController(
         X_CO_desired=pose(scenario.X_CO_desired), X_GC=X_GL, Kp=scenario.pbvs_kp, Ki=scenario.pbvs_ki,
-        period_s=period, offset_s=2 * DEFAULT_LATENCY_S))
+        period_s=period, offset_s=2 * DEFAULT_LATENCY_S,
+        predictor=None if scenario.pbvs_predictor is None else (scenario.pbvs_predictor.alpha,
+                                                                scenario.pbvs_predictor.beta)))
     if exact_feedback:
         if scenario.target_motion is not None:
             raise ValueError("target_motion: exact_feedback reads the target's body in the plant; a moving target "

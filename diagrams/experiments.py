@@ -27,8 +27,10 @@ seed001-stationary
 seed001-moving
     Seed 001 Figs 10-11 on the seed001-moving scenario: the target moved as a hand would (its
     ``target_motion``, eyehand.vision.target_motion), rendered where it is, the arm keeping it at the desired
-    pose with the PI law. Reports the maximum position and orientation tracking errors (overall and per axis)
-    beside the paper's 35.5 mm (X) and 16.5 deg (pitch), and the error a camera standing still would have seen.
+    pose with the PI law, alone (gains from the stability analysis) and with the target's motion predicted by an
+    alpha-beta filter and fed forward (``pbvs_predictor``). Reports the maximum position and orientation
+    tracking errors (overall and per axis) of both beside the paper's 35.5 mm (X) and 16.5 deg (pitch), and the
+    error a camera standing still would have seen.
 
 Errors (both seed 001 experiments): position p_CO - p_COd in the camera frame (mm); orientation the roll,
 pitch, yaw (about the camera's x, y, z) of R_CO R_COd^T, which is the seed's R_CT for its target frame T (ours,
@@ -391,6 +393,10 @@ def seed001_moving(out: Path, *, t_max: float | None = None) -> dict:
     """Seed 001 Figs 10-11 (see the module docstring); ``t_max`` shortens the run (default the scenario's)."""
     scenario = _scenario("seed001-moving", {}, t_max)
     run = track_relative_pose(scenario)
+    predicted = track_relative_pose(_scenario("seed001-moving", {"pbvs_predictor": "{}"}, t_max))
+    from eyehand.diagrams.scenario import TargetPredictor
+
+    predictor = TargetPredictor()
     p, rpy = np.abs(run["position_mm"]), np.abs(run["rpy_deg"])
     still_p = np.abs(run["still_position_mm"])
     m = scenario.target_motion
@@ -421,11 +427,21 @@ def seed001_moving(out: Path, *, t_max: float | None = None) -> dict:
                           "peak_rate_deg_s": float(np.degrees(np.max(np.abs(rates[:, 3:])))),
                           "law": "offset_i(t) = s(t / ramp_s) a_i sin(2 pi f_i t + phase_i), s minimum jerk, "
                                  "X_WO(t) = X_WO [Rz(yaw) Ry(pitch) Rx(roll), (x, y, z)]"},
+        "with_prediction": {
+            "max_position_error_mm": float(np.max(np.linalg.norm(predicted["position_mm"], axis=1))),
+            "max_orientation_error_deg": float(np.max(predicted["angle_deg"])),
+            "max_position_error_axis_mm": dict(zip("xyz", np.max(np.abs(predicted["position_mm"]), axis=0).tolist(),
+                                                   strict=True)),
+            "max_orientation_error_axis_deg": dict(zip(AXES[3:], np.max(np.abs(predicted["rpy_deg"]), axis=0).tolist(),
+                                                       strict=True)),
+            "target_lost_samples": _lost(predicted),
+            "alpha": predictor.alpha, "beta": predictor.beta},
         "gains": {"Kp": scenario.pbvs_kp, "Ki": scenario.pbvs_ki}, "fps": scenario.cameras.fps,
         "sim_time_s": float(run["t"][-1]), "wall_time_s": run["wall_time_s"],
     }
     out.mkdir(parents=True, exist_ok=True)
     (out / "report.json").write_text(json.dumps(report, indent=2) + "\n")
+    w = report["with_prediction"]
     axis_p = max(report["max_position_error_axis_mm"], key=report["max_position_error_axis_mm"].get)
     axis_r = max(report["max_orientation_error_axis_deg"], key=report["max_orientation_error_axis_deg"].get)
     paper_p = f"{PAPER_MOVING['max_position_error_mm']} mm ({PAPER_MOVING['position_axis']})"
@@ -434,26 +450,33 @@ def seed001_moving(out: Path, *, t_max: float | None = None) -> dict:
              "", f"Target motion: {m.amplitude_m} m, {m.amplitude_deg} deg (x y z, roll pitch yaw), "
              f"{m.frequency_hz} Hz, faded in over {m.ramp_s} s; Kp {scenario.pbvs_kp}, Ki {scenario.pbvs_ki}, "
              f"{scenario.cameras.fps:g} Hz camera; {report['sim_time_s']:.1f} s simulated.", "",
-             "| figure | paper | ours | a camera standing still |", "|---|---|---|---|",
+             f"PI alone: Kp and Ki from the stability analysis (gain margin 3 with a frame of delay). PI with "
+             f"prediction: an alpha-beta filter (alpha {predictor.alpha}, beta {predictor.beta}) of the target's "
+             "estimated pose feeds its motion forward into the same PI law (pbvs_predictor).", "",
+             "| figure | paper | PI alone | PI with prediction | a camera standing still |", "|---|---|---|---|---|",
              f"| max position error, largest axis (Fig. 10) | {paper_p} | "
              f"{report['max_position_error_axis_mm'][axis_p]:.1f} mm ({axis_p}) | "
+             f"{w['max_position_error_axis_mm'][axis_p]:.1f} mm ({axis_p}) | "
              f"{report['still_camera_max_position_error_axis_mm'][axis_p]:.1f} mm ({axis_p}) |",
              f"| max position error, x | {paper_p} | {report['max_position_error_axis_mm']['x']:.1f} mm | "
+             f"{w['max_position_error_axis_mm']['x']:.1f} mm | "
              f"{report['still_camera_max_position_error_axis_mm']['x']:.1f} mm |",
              f"| max orientation error, largest axis (Fig. 11) | {paper_r} | "
-             f"{report['max_orientation_error_axis_deg'][axis_r]:.1f} deg ({axis_r}) | |",
+             f"{report['max_orientation_error_axis_deg'][axis_r]:.1f} deg ({axis_r}) | "
+             f"{w['max_orientation_error_axis_deg'][axis_r]:.1f} deg ({axis_r}) | |",
              f"| max orientation error, pitch | {paper_r} | {report['max_orientation_error_axis_deg']['pitch']:.1f} deg"
-             " | |",
+             f" | {w['max_orientation_error_axis_deg']['pitch']:.1f} deg | |",
              f"| max position error, norm | | {report['max_position_error_mm']:.1f} mm | "
-             f"{report['still_camera_max_position_error_mm']:.1f} mm |",
+             f"{w['max_position_error_mm']:.1f} mm | {report['still_camera_max_position_error_mm']:.1f} mm |",
              f"| max orientation error, angle | | {report['max_orientation_error_deg']:.1f} deg | "
-             f"{report['still_camera_max_orientation_error_deg']:.1f} deg |",
-             f"| camera's max distance from where it should be | | {report['max_camera_lag_mm']:.1f} mm | "
+             f"{w['max_orientation_error_deg']:.1f} deg | {report['still_camera_max_orientation_error_deg']:.1f} deg |",
+             f"| camera's max distance from where it should be | | {report['max_camera_lag_mm']:.1f} mm | | "
              f"{report['max_camera_goal_travel_mm']:.1f} mm |",
              f"| planar pose estimate against the truth, median (max) | | "
              f"{report['median_estimate_error_mm']:.2f} mm, {report['median_estimate_error_deg']:.2f} deg "
-             f"({report['max_estimate_error_mm']:.2f} mm, {report['max_estimate_error_deg']:.2f} deg) | |",
-             f"| samples without a target estimate | | {report['target_lost_samples']} | |"]
+             f"({report['max_estimate_error_mm']:.2f} mm, {report['max_estimate_error_deg']:.2f} deg) | | |",
+             f"| samples without a target estimate | | {report['target_lost_samples']} | "
+             f"{w['target_lost_samples']} | |"]
     (out / "summary.md").write_text("\n".join(lines) + "\n")
     _plot_pose_error(run, out / "tracking_error.png", "moving target, PI control (Figs. 10-11 of seed 001)",
                      still=True)

@@ -111,6 +111,21 @@ class SuccessCriteria:
 
 
 @dc.dataclass
+class TargetPredictor:
+    """Task pbvs_track: predict the target's motion from its estimated poses and feed it forward into the PI
+    law (eyehand.systems.pbvs_pi_controller, ``predictor``).
+
+    The defaults are the steady-state Kalman filter of a target of constant velocity driven by white
+    acceleration, in Benedict and Bordner's pairing beta = alpha^2 / (2 - alpha), at the tracking index
+    lambda = sigma_a T^2 / sigma_n = 2 of a hand's acceleration (sigma_a ~ 0.1 m/s^2) seen at T = 50 ms by a
+    pose estimate good to sigma_n ~ 0.12 mm (seed001-moving's median), for which Kalman gives alpha = 0.86:
+    the estimate is precise, so the filter trusts it and follows manoeuvres closely."""
+
+    alpha: float = 0.8  # the share of the position and rotation residual taken at each sample (0, 1)
+    beta: float = 0.5333  # the share (over the camera period) taken into the velocities (0, 2)
+
+
+@dc.dataclass
 class IbvsOptions:
     """Task look_and_move: seed 000's binocular look-and-move place (eyehand.systems.ibvs_controller, or
     eyehand.systems.ibvs_eye_in_hand_controller with the cameras on the tool; there scheme and stage_px do not
@@ -210,6 +225,8 @@ class Scenario:
         default_factory=lambda: Transform(translation=[0.0, 0.0, 0.3], rotation=_rpy_deg([180, 0, 0])))
     pbvs_kp: float = 1.5
     pbvs_ki: float = 0.3
+    # Task pbvs_track: predict a moving target's motion and feed it forward (none: the PI law alone).
+    pbvs_predictor: TargetPredictor | None = None
     ibvs: IbvsOptions = dc.field(default_factory=IbvsOptions)
     # Task look_and_move with eye_in_hand cameras: the law of the closed pick and place, "ibvs" (seed 000's
     # binocular IBVS on the sight dots) or "pbvs_pi" (seed 001's PI law, gains pbvs_kp and pbvs_ki, on the dots'
@@ -263,6 +280,14 @@ class Scenario:
                     _check_positive(f"{group}.{f.name}", value)
         if self.target_motion is not None:
             _check_target_motion(self)
+        if self.pbvs_predictor is not None:
+            a, b = self.pbvs_predictor.alpha, self.pbvs_predictor.beta
+            if not 0 < a < 1:
+                raise ScenarioError(f"pbvs_predictor.alpha: must be in (0, 1) (got {a})")
+            if not 0 < b < 2:
+                raise ScenarioError(f"pbvs_predictor.beta: must be in (0, 2) (got {b})")
+            if self.task != "pbvs_track":
+                raise ScenarioError(f"pbvs_predictor: predicts the target of task pbvs_track (got task {self.task!r})")
         _check_positive("t_max", self.t_max)
         _check_positive("pbvs_kp", self.pbvs_kp)
         if not (math.isfinite(self.pbvs_ki) and self.pbvs_ki >= 0):

@@ -5,6 +5,7 @@ from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform
 from pydrake.systems.framework import BasicVector, LeafSystem
 
+from eyehand.vision.target_motion import ALPHA_BETA_STATE_SIZE, alpha_beta_pose_step, follow_twist
 from eyehand.vision.visual_servo import PiLaw, camera_to_tool_twist, pose_error_camera, saturate_twist
 
 
@@ -43,13 +44,23 @@ class PbvsPiController(LeafSystem):
     input ``active`` switches the law: while it is below 0.5 the output, the error and the integral are zero
     (another controller, or the Supervisor's pose commands, drive the arm; the next servo starts afresh).
     ``X_CO_desired`` is then only the input's default value.
+
+    With ``predictor`` = (alpha, beta) the target's motion is predicted and fed forward (for a moving target,
+    seed 001 Figs 10-11): each valid estimate, placed in W as X_WG X_GC X_CO_hat, updates an alpha-beta filter
+    of the target's pose and spatial velocity (eyehand.vision.target_motion.alpha_beta_pose_step), and the
+    camera twist that would move the camera with the target (follow_twist) is added to the PI law's before the
+    saturation: the PI law then corrects what the prediction misses instead of chasing the whole motion. The
+    filter starts again, at rest, after a sample without an estimate.
     """
 
     def __init__(self, *, X_CO_desired: RigidTransform, X_GC: RigidTransform, Kp, Ki, period_s: float,
                  offset_s: float = 0.0, v_max: float = 0.2, w_max: float = 0.8, windup_limit=(0.05,) * 3 + (0.2,) * 3,
-                 goal_input: bool = False):
+                 goal_input: bool = False, predictor: tuple[float, float] | None = None):
         super().__init__()
         self.period_s = period_s
+        if predictor is not None and not (0 < predictor[0] < 1 and 0 < predictor[1] < 2):
+            raise ValueError(f"predictor: (alpha, beta) must be in (0, 1) x (0, 2) (got {predictor})")
+        self._predictor = predictor
         self._X_COd = X_CO_desired.GetAsMatrix4()
         self._X_GC = X_GC.GetAsMatrix4()
         self._v_max, self._w_max = v_max, w_max
@@ -62,8 +73,8 @@ class PbvsPiController(LeafSystem):
         if goal_input:
             self._X_COd_port = self.DeclareAbstractInputPort("X_CO_desired", AbstractValue.Make(X_CO_desired))
             self._active_port = self.DeclareVectorInputPort("active", 1)
-        # State: [V_WG_command (6); error (6); integral (6); holding (1)].
-        self._state = self.DeclareDiscreteState(19)
+        # State: [V_WG_command (6); error (6); integral (6); holding (1); the predictor's filter (19)].
+        self._state = self.DeclareDiscreteState(19 + ALPHA_BETA_STATE_SIZE)
         self.DeclarePeriodicDiscreteUpdateEvent(period_s, offset_s, self._update)
         self._command_port = self.DeclareVectorOutputPort(
             "V_WG_command", 6, self._slice(0, 6), prerequisites_of_calc={self.discrete_state_ticket(self._state)})
@@ -114,12 +125,16 @@ class PbvsPiController(LeafSystem):
             x[:] = 0.0  # switched off: no command, and the next servo starts with an empty integral
         elif self._valid_port.Eval(context)[0] < 0.5 or not np.isfinite(X_CO).all():
             x[:6], x[18] = 0.0, 1.0  # no estimate: hold still, keep the integral
+            x[19:] = 0.0  # and predict afresh from the next one
         else:
             e = pose_error_camera(X_CO, X_COd)
             v_C, integral = self.law.step(e, x[12:18])
-            v_C = saturate_twist(v_C, self._v_max, self._w_max)
             X_WG = self._X_WG_port.Eval(context).GetAsMatrix4()
             X_WC = X_WG @ self._X_GC
+            if self._predictor is not None:
+                x[19:] = alpha_beta_pose_step(x[19:], X_WC @ X_CO, self.period_s, *self._predictor)
+                v_C = v_C + follow_twist(x[19:], X_WC[:3, 3], X_WC[:3, :3])
+            v_C = saturate_twist(v_C, self._v_max, self._w_max)
             # The tool's twist from the camera's (seed 001 eq 12): same body, shifted from C to G.
             x[:6] = camera_to_tool_twist(v_C, X_WC[:3, :3], X_WG[:3, 3] - X_WC[:3, 3])
             x[6:12], x[12:18], x[18] = e, integral, 0.0

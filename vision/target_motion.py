@@ -56,3 +56,51 @@ def offset_pose(offset) -> np.ndarray:
     X[:3, :3] = rotation_from_fixed_angles_xyz(*offset[3:])
     X[:3, 3] = offset[:3]
     return X
+
+
+# The state of alpha_beta_pose_step: [p_WO (3), v (3), R_WO row-major (9), w (3), initialised (1)].
+ALPHA_BETA_STATE_SIZE = 19
+
+
+def benedict_bordner_beta(alpha: float) -> float:
+    """The beta that pairs with ``alpha`` in Benedict and Bordner's alpha-beta filter, beta = alpha^2 / (2 - alpha):
+    the steady state of the Kalman filter of a constant-velocity body driven by white acceleration."""
+    if not 0 < alpha < 1:
+        raise ValueError(f"alpha: must be in (0, 1) (got {alpha})")
+    return alpha**2 / (2.0 - alpha)
+
+
+def alpha_beta_pose_step(state: np.ndarray, X_WO: np.ndarray, period: float, alpha: float,
+                         beta: float) -> np.ndarray:
+    """One pose measurement ``X_WO`` (4 x 4, m) of a moving body into an alpha-beta filter: returns the new state
+    (ALPHA_BETA_STATE_SIZE numbers), the body's filtered pose and spatial velocity in W (v in m/s at its origin,
+    w in rad/s). The filter predicts with the velocities over ``period`` (s), then moves the prediction by
+    ``alpha`` of the residual and the velocities by ``beta / period`` of it; the rotation's residual is the
+    rotation vector of R_meas R_pred^T. The first measurement starts it at rest."""
+    from eyehand.vision.planar_pose import exp_so3
+    from eyehand.vision.resolved_rate import rotation_log
+
+    s, X_WO = np.array(state, float), np.asarray(X_WO, float)
+    if s.shape != (ALPHA_BETA_STATE_SIZE,) or X_WO.shape != (4, 4) or not np.isfinite(X_WO).all():
+        raise ValueError("alpha_beta_pose_step: expected a state of 19 numbers and a finite 4 x 4 pose")
+    if s[18] < 0.5:
+        s[:] = 0.0
+        s[:3], s[6:15], s[18] = X_WO[:3, 3], X_WO[:3, :3].ravel(), 1.0
+        return s
+    p_pred = s[:3] + period * s[3:6]
+    R_pred = exp_so3(period * s[15:18]) @ s[6:15].reshape(3, 3)
+    r_p = X_WO[:3, 3] - p_pred
+    r_R = rotation_log(X_WO[:3, :3] @ R_pred.T)
+    s[:3], s[3:6] = p_pred + alpha * r_p, s[3:6] + beta / period * r_p
+    s[6:15], s[15:18] = (exp_so3(alpha * r_R) @ R_pred).ravel(), s[15:18] + beta / period * r_R
+    return s
+
+
+def follow_twist(state: np.ndarray, p_WC: np.ndarray, R_WC: np.ndarray) -> np.ndarray:
+    """The camera twist [v; w] in C (m/s, rad/s) that keeps a camera at ``p_WC``, ``R_WC`` fixed to the body
+    whose motion the alpha-beta ``state`` estimates: the body's angular velocity, and its velocity carried from
+    its origin to the camera's, v_C = v_O + w x (p_WC - p_WO)."""
+    s = np.asarray(state, float)
+    w = s[15:18]
+    v = s[3:6] + np.cross(w, np.asarray(p_WC, float) - s[:3])
+    return np.concatenate([R_WC.T @ v, R_WC.T @ w])

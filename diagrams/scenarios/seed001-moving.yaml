@@ -39,3 +39,9 @@ target_motion:
 X_CO_desired:
   translation: [0.0, 0.0, 0.3]
   rotation: !Rpy { deg: [180, 0, 0] }
+# The PI gains, from the stability analysis of this loop (`eyehand analyze stability seed001-moving --out DIR
+# --no-simulation --set pbvs_kp=5 --set pbvs_ki=1`): at 20 Hz its critical Kp (Ki/Kp = 0.2) is 42.8 /s with no
+# frame of delay and 15.7 /s with one, so Kp 5 /s keeps a gain margin of 3 even with a frame of delay (8.6
+# without). seed001-pbvs's 1.5 /s lags this hand by 48 mm; 5 /s by 27 mm, under the paper's 35.5 mm.
+pbvs_kp: 5.0
+pbvs_ki: 1.0

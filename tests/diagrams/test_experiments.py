@@ -19,7 +19,7 @@ from eyehand.diagrams.vs_arm import SCALE, scaled, servo_on_arm
 from eyehand.vision.free_camera import pose_from_translation_theta_u, se3_exp, servo
 
 # Measured maxima over the first 4 s of seed001-moving (`run_experiment("seed001-moving", out, t_max=4.0)`).
-MOVING_4S = {"position_mm": 43.4, "orientation_deg": 10.0}
+MOVING_4S = {"position_mm": 26.6, "orientation_deg": 5.0}
 
 
 def test_se3_exponential_of_a_screw_motion():
@@ -81,24 +81,30 @@ def test_seed001_stationary_kinematics_suffers_the_eye_hand_error_and_pi_does_no
 
 
 def test_seed001_moving_target_is_tracked_from_rendered_images(tmp_path):
-    # Seed 001 Figs 10-11, the first 4 s of the 12 (they hold the first peaks of x and pitch). The target moves
-    # 40 mm / 15 deg at up to 81 mm/s; the camera sees it only through the renderer and the planar pose estimate.
-    # Measured over these 4 s: 43.4 mm (x 39.4 mm), 10.0 deg (pitch 6.6 deg); the camera at most 78.7 mm from
-    # where it should be, a place that moved up to 126.9 mm (ratio 0.62); orientation error 0.53 of a still
-    # camera's (18.7 deg). (Its position error alone, 44.0 mm, is no smaller: following the target's tilt
-    # swings the camera, and the law's translation lags that swing.) Bounds: the target is never lost, the
-    # errors stay under 1.25 x the measured maxima (room for another machine's renderer, not for a lost target,
-    # which would grow them without bound), and the camera keeps up: its largest distance from where it should be
-    # is well under how far that place moves (a camera standing still would lag by all of it).
+    # Seed 001 Figs 10-11, the first 4 s of the 12 (they hold the run's maxima). The target moves 40 mm / 15 deg
+    # at up to 81 mm/s; the camera sees it only through the renderer and the planar pose estimate. PI alone, at
+    # the gains the stability analysis chose (Kp 5, Ki 1: a gain margin of 3 with a frame of delay), measured
+    # over these 4 s: 26.6 mm (x 24.3 mm), 5.0 deg (pitch 3.3 deg), under the paper's 35.5 mm (at Kp 1.5 it was
+    # 43.4 mm); the camera at most 46.2 mm from where it should be, a place that moved up to 126.9 mm (ratio
+    # 0.36); orientation error 0.27 of a still camera's (18.7 deg). With the target's motion predicted (an
+    # alpha-beta filter fed forward): 4.7 mm, 1.1 deg. Bounds: the target is never lost; PI alone stays under
+    # the paper's 35.5 mm and the prediction under the 10 mm and 5 deg it must reach; both under 1.25 x the
+    # measured maxima (room for another machine's renderer, not for a lost target, which would grow them without
+    # bound); and the camera keeps up: its largest distance from where it should be is well under how far that
+    # place moves (a camera standing still would lag by all of it).
     report = run_experiment("seed001-moving", tmp_path, t_max=4.0)
-    assert report["target_lost_samples"] == 0
+    assert report["target_lost_samples"] == 0 and report["with_prediction"]["target_lost_samples"] == 0
     assert set(report["max_position_error_axis_mm"]) == {"x", "y", "z"}
     assert set(report["max_orientation_error_axis_deg"]) == {"roll", "pitch", "yaw"}
     assert report["paper"]["max_position_error_mm"] == 35.5
+    assert report["max_position_error_axis_mm"]["x"] < 35.5
     assert report["max_position_error_mm"] < 1.25 * MOVING_4S["position_mm"]
     assert report["max_orientation_error_deg"] < 1.25 * MOVING_4S["orientation_deg"]
-    assert report["max_camera_lag_mm"] < 0.8 * report["max_camera_goal_travel_mm"]  # 0.62 measured
-    assert report["max_orientation_error_deg"] < 0.8 * report["still_camera_max_orientation_error_deg"]  # 0.53
+    predicted = report["with_prediction"]
+    assert predicted["max_position_error_mm"] < min(10.0, 1.25 * 4.7)
+    assert predicted["max_orientation_error_deg"] < min(5.0, 1.25 * 1.1)
+    assert report["max_camera_lag_mm"] < 0.5 * report["max_camera_goal_travel_mm"]  # 0.36 measured
+    assert report["max_orientation_error_deg"] < 0.4 * report["still_camera_max_orientation_error_deg"]  # 0.27
     # The cameras render the target where the ground truth says, when it says: the planar pose estimate agrees
     # with the true pose at each image's capture to 0.15 mm, 0.12 deg (median; measured). One frame of lag
     # would put it 2-4 mm off at these speeds, hence 0.5 mm and 0.4 deg. No frame is stale either: the maximum

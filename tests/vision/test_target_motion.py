@@ -48,3 +48,43 @@ def test_offset_pose_is_roll_pitch_yaw_about_fixed_axes():
 def test_bad_motion_is_named(args, field):
     with pytest.raises(ValueError, match=f"^{field}:"):
         hand_motion_offset(0.5, *args)
+
+
+def _pose(t, p0, v, w):
+    from eyehand.vision.planar_pose import exp_so3
+
+    X = np.eye(4)
+    X[:3, :3], X[:3, 3] = exp_so3(np.asarray(w) * t), np.asarray(p0) + np.asarray(v) * t
+    return X
+
+
+def test_alpha_beta_filter_finds_a_constant_velocity_and_the_camera_twist_that_follows_it():
+    # A body moving at constant v and spatial w, sampled every 50 ms: the filter's velocities converge on them
+    # (to 1e-9: the filter's error decays geometrically, exact arithmetic otherwise), and the camera twist that
+    # keeps a camera fixed to the body is its w and its v carried to the camera's origin, expressed in C.
+    from eyehand.vision.target_motion import (
+        ALPHA_BETA_STATE_SIZE,
+        alpha_beta_pose_step,
+        benedict_bordner_beta,
+        follow_twist,
+    )
+
+    v, w, p0, T, alpha = np.array([0.05, -0.02, 0.01]), np.array([0.1, 0.2, -0.05]), [0.6, 0.0, 0.1], 0.05, 0.8
+    beta = benedict_bordner_beta(alpha)
+    assert beta == pytest.approx(0.64 / 1.2)
+    state = np.zeros(ALPHA_BETA_STATE_SIZE)
+    for k in range(200):
+        state = alpha_beta_pose_step(state, _pose(k * T, p0, v, w), T, alpha, beta)
+    np.testing.assert_allclose(state[3:6], v, atol=1e-9)
+    np.testing.assert_allclose(state[15:18], w, atol=1e-9)
+    X_WO = _pose(199 * T, p0, v, w)
+    np.testing.assert_allclose(state[:3], X_WO[:3, 3], atol=1e-9)
+    R_WC = Rotation.from_euler("xyz", [170, 4, 0], degrees=True).as_matrix()
+    p_WC = X_WO[:3, 3] + [0.0, 0.05, 0.3]
+    twist = follow_twist(state, p_WC, R_WC)
+    np.testing.assert_allclose(R_WC @ twist[3:], w, atol=1e-9)
+    np.testing.assert_allclose(R_WC @ twist[:3], v + np.cross(w, p_WC - X_WO[:3, 3]), atol=1e-9)
+    with pytest.raises(ValueError, match="alpha: must be in"):
+        benedict_bordner_beta(1.0)
+    with pytest.raises(ValueError, match="finite 4 x 4 pose"):
+        alpha_beta_pose_step(state, np.full((4, 4), np.nan), T, alpha, beta)

@@ -1,0 +1,63 @@
+"""PbvsPiController on fixed inputs: the predictor's feed-forward is the twist that moves the camera with the
+target, added to the PI law's; without an estimate the arm holds and the prediction starts afresh."""
+
+import numpy as np
+from pydrake.math import RigidTransform, RollPitchYaw
+from pydrake.systems.analysis import Simulator
+
+from eyehand.systems.pbvs_pi_controller import PbvsPiController
+from eyehand.vision.planar_pose import exp_so3
+from eyehand.vision.target_motion import benedict_bordner_beta
+from eyehand.vision.visual_servo import camera_to_tool_twist
+
+X_CO_DESIRED = RigidTransform(RollPitchYaw(np.pi, 0, 0), [0.0, 0.0, 0.3])
+X_GC = RigidTransform(RollPitchYaw(np.radians(10), 0, 0), [0.0, 0.08, 0.0])
+X_WG = RigidTransform(RollPitchYaw(np.radians([170, 4, 0])), [0.66, 0.06, 0.3])
+V, W = np.array([0.04, -0.02, 0.01]), np.array([0.05, 0.1, -0.03])  # the target's motion in W (m/s, rad/s)
+T = 0.05
+
+
+def _controller(predictor):
+    c = PbvsPiController(X_CO_desired=X_CO_DESIRED, X_GC=X_GC, Kp=5.0, Ki=1.0, period_s=T, v_max=1.0, w_max=5.0,
+                         predictor=predictor)
+    simulator = Simulator(c)
+    c.X_WG_input_port().FixValue(simulator.get_mutable_context(), X_WG)
+    return c, simulator
+
+
+def _target(t):
+    """The target's true pose in the (still) camera at time t: starting at the desired pose, moving at V, W."""
+    X_WC = (X_WG @ X_GC).GetAsMatrix4()
+    X_WO0 = X_WC @ X_CO_DESIRED.GetAsMatrix4()
+    X_WO = np.eye(4)
+    X_WO[:3, :3], X_WO[:3, 3] = exp_so3(W * t) @ X_WO0[:3, :3], X_WO0[:3, 3] + V * t
+    return RigidTransform(np.linalg.inv(X_WC) @ X_WO)
+
+
+def test_the_prediction_adds_the_twist_that_moves_the_camera_with_the_target():
+    # The camera stands still while the target moves at a constant velocity: after 60 samples the filter has
+    # the velocity (to 1e-9), so the two controllers' commands differ by exactly the camera twist that would
+    # carry the camera along with the target (eq 12 to the tool), whatever the PI law says.
+    alpha = 0.8
+    with_p, sim_p = _controller((alpha, benedict_bordner_beta(alpha)))
+    alone, sim_a = _controller(None)
+    for k in range(61):
+        for c, sim in ((with_p, sim_p), (alone, sim_a)):
+            context = sim.get_mutable_context()
+            c.X_CO_hat_input_port().FixValue(context, _target(k * T))
+            c.valid_input_port().FixValue(context, [1.0])
+            sim.AdvanceTo(k * T + 1e-6)
+    difference = (with_p.V_WG_command_output_port().Eval(sim_p.get_context())
+                  - alone.V_WG_command_output_port().Eval(sim_a.get_context()))
+    X_WC = (X_WG @ X_GC).GetAsMatrix4()
+    p_WO = (X_WC @ _target(60 * T).GetAsMatrix4())[:3, 3]
+    v_C = X_WC[:3, :3].T @ (V + np.cross(W, X_WC[:3, 3] - p_WO))
+    expected = camera_to_tool_twist(np.concatenate([v_C, X_WC[:3, :3].T @ W]), X_WC[:3, :3],
+                                    X_WG.translation() - X_WC[:3, 3])
+    np.testing.assert_allclose(difference, expected, atol=1e-9)
+    # No estimate: the arm holds (a zero command), and the prediction starts again, at rest, from the next one.
+    context = sim_p.get_mutable_context()
+    with_p.valid_input_port().FixValue(context, [0.0])
+    sim_p.AdvanceTo(61 * T + 1e-6)
+    assert not with_p.V_WG_command_output_port().Eval(context).any()
+    assert with_p.holding_output_port().Eval(context)[0] == 1
