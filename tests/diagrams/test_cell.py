@@ -36,8 +36,9 @@ def test_builtin_scenario_builds_advances_and_sees_every_corner(name):
         expected.insert(-1, "supervisor.phase")
     if scenario.task == "look_and_move":
         expected.insert(-1, "supervisor.servo_enable")
-        expected += (["pbvs.error", "pbvs.holding", "pbvs.converged", "pbvs.stage"] if scenario.servo_law == "pbvs_pi"
-                     else ["ibvs.error_px", "ibvs.converged", "ibvs.holding", "ibvs.stage"])
+        expected += (["pbvs.error", "pbvs.holding", "pbvs.converged", "pbvs.stage", "servo.goal_kept"]
+                     if scenario.servo_law == "pbvs_pi" else ["ibvs.error_px", "ibvs.converged", "ibvs.holding",
+                                                              "ibvs.stage"])
     if scenario.task in ("look_then_move", "look_and_move"):
         expected += ["perception.shell_valid", "perception.X_WS_hat", "perception.phone_valid", "perception.X_WP_hat",
                      "look_then_move.u_grasp", "look_then_move.u_place"]
