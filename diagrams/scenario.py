@@ -421,7 +421,7 @@ def apply_overrides(scenario: Scenario, overrides) -> Scenario:
                 raise ScenarioError(f"{key}: {path} is not a list, so it has no [{index}]")
             if int(index) >= len(current):
                 raise ScenarioError(f"{key}: {path} has {len(current)} elements")
-            current = [_plain(x) for x in current]
+            current = [plain(x) for x in current]
             current[int(index)] = parsed
             parsed = current
         parts = path.split(".")
@@ -490,7 +490,8 @@ def _check_angles(path: str, value) -> None:
         raise ScenarioError(f"{path}: expected three finite angles [roll, pitch, yaw] in deg (got {value!r})")
 
 
-def _plain(x):
+def plain(x):
+    """A numpy scalar as the Python number it holds (YAML and JSON take those); anything else as it is."""
     return x.item() if isinstance(x, np.generic) else x
 
 

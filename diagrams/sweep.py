@@ -53,6 +53,7 @@ from eyehand.diagrams.scenario import (
     builtin_scenarios,
     field_value,
     load_scenario_text,
+    plain,
 )
 from eyehand.diagrams.sweep_report import is_number, summarize, write_plots, write_summary
 
@@ -462,13 +463,9 @@ def _parameter_overrides(spec: SweepSpec, values: dict, base: Scenario) -> list[
         value = values[p.name]
         if p.offset:
             current = field_value(base, p.field)
-            value = _plain(current if p.index is None else current[p.index]) + value
+            value = plain(current if p.index is None else current[p.index]) + value
         items.append((p.name, value))
     return _override_strings(items)
-
-
-def _plain(x):
-    return x.item() if isinstance(x, np.generic) else x
 
 
 def _override_strings(items: Iterable[tuple[str, object]]) -> list[str]:
@@ -527,7 +524,7 @@ def report_value(report: dict, key: str):
             value = value[int(part)]
         else:
             return None
-    value = _plain(value)
+    value = plain(value)
     return value if value is None or isinstance(value, bool | int | float | str) else json.dumps(value)
 
 
