@@ -78,6 +78,8 @@ def make_assembly_diagram(scenario: Scenario, *, meshcat: Meshcat | None = None,
     builder.Connect(cell.GetOutputPort("arm.X_WG"), planner.X_WG_input_port())
     builder.Connect(planner.X_WS_hat_output_port(), cell.GetInputPort("supervisor.X_WS"))
     builder.Connect(planner.X_WP_hat_output_port(), cell.GetInputPort("supervisor.X_WP"))
+    builder.Connect(planner.shell_valid_output_port(), cell.GetInputPort("supervisor.X_WS_valid"))
+    builder.Connect(planner.phone_valid_output_port(), cell.GetInputPort("supervisor.X_WP_valid"))
     export_outputs_of(builder, cell)
     if closed_loop:
         o = scenario.ibvs

@@ -26,8 +26,9 @@ Exported ports (stable names):
 
 The camera ports are absent when ``cameras.enabled`` is false. With task "calibrate" the Diagram has one
 input port, ``arm.X_WG_command`` (RigidTransform, the tool pose to go to), which the caller fixes. With task
-"look_then_move" it has two, ``supervisor.X_WS`` and ``supervisor.X_WP`` (the believed poses of the shell and
-phone in W), which :func:`eyehand.diagrams.assembly.make_assembly_diagram` feeds from perception. With task
+"look_then_move" it has four, ``supervisor.X_WS`` and ``supervisor.X_WP`` (the believed poses of the shell and
+phone in W) and ``supervisor.X_WS_valid``, ``supervisor.X_WP_valid`` (1 once each was measured), which
+:func:`eyehand.diagrams.assembly.make_assembly_diagram` feeds from perception. With task
 "pbvs_track" the inner loop takes a twist, ``arm.V_WG_command`` ([w; v] of G in W), fed by the PBVS controller;
 with task "target_look_then_move" a pose, ``arm.X_WG_command``, fed by the KinematicTargetPlanner. With
 ``target_motion`` the dot target is not in the plant: the subsystem "moving_target" (MovingTarget) draws it for
@@ -39,8 +40,11 @@ with :func:`make_simulator`, which also switches the weld constraint in the "wel
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses as dc
 import os
+import shutil
+import subprocess
 
 import numpy as np
 from pydrake.common.value import AbstractValue
@@ -116,6 +120,46 @@ def choose_renderer(requested: str) -> str:
     if requested == "auto":
         return "gl" if (kHasRenderEngineGl and os.environ.get("DISPLAY")) else "vtk"
     return requested
+
+
+@contextlib.contextmanager
+def virtual_display(needed: bool):
+    """With ``needed`` and no X display, an Xvfb server (its DISPLAY set in this process's environment, which
+    child processes inherit, until the block ends): RenderEngineGl needs one. RenderEngineVtk renders through
+    EGL with or without it (:func:`add_renderer`).
+
+    Raises:
+        ScenarioError: naming cameras.renderer, when Xvfb is not installed or does not start.
+    """
+    if not needed or os.environ.get("DISPLAY"):
+        yield
+        return
+    if shutil.which("Xvfb") is None:
+        raise ScenarioError("cameras.renderer: 'gl' needs an X display: install Xvfb (apt-get install xvfb), run "
+                            "under one, or use 'vtk'")
+    read, write = os.pipe()
+    server = subprocess.Popen(["Xvfb", "-displayfd", str(write), "-screen", "0", "1280x1024x24", "-nolisten", "tcp"],
+                              pass_fds=(write,), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                              start_new_session=True)
+    os.close(write)
+    with os.fdopen(read) as pipe:
+        number = pipe.readline().strip()  # Xvfb writes its display number once it accepts connections
+    if not number:
+        server.kill()
+        raise ScenarioError("cameras.renderer: 'gl' needs an X display, and the Xvfb server started for it did "
+                            "not start")
+    os.environ["DISPLAY"] = f":{number}"
+    try:
+        yield
+    finally:
+        del os.environ["DISPLAY"]
+        server.terminate()
+        server.wait()
+
+
+def needs_display(scenario: Scenario) -> bool:
+    """Whether ``scenario`` renders with RenderEngineGl (which needs an X display)."""
+    return scenario.cameras.enabled and scenario.cameras.renderer == "gl"
 
 
 def add_renderer(scene_graph: SceneGraph, kind: str) -> None:
@@ -362,6 +406,12 @@ def make_cell_diagram(scenario: Scenario, *, meshcat: Meshcat | None = None, twi
                 builder.Connect(plant.get_body_poses_output_port(), truth.body_poses_input_port())
                 builder.Connect(truth.X_WB_output_port(), port)
             else:  # the estimates come from outside the cell (eyehand.diagrams.assembly)
+                builder.ExportInput(port, f"supervisor.{port.get_name()}")
+        for port in (supervisor.X_WS_valid_input_port(), supervisor.X_WP_valid_input_port()):
+            if scenario.task == "pick_place_truth":  # the truth is always there
+                seen = builder.AddNamedSystem(f"{port.get_name()}_truth", ConstantVectorSource([1.0]))
+                builder.Connect(seen.get_output_port(), port)
+            else:
                 builder.ExportInput(port, f"supervisor.{port.get_name()}")
         builder.Connect(inner_loop.X_WG_output_port(), supervisor.X_WG_input_port())
         builder.Connect(gripper.status_output_port(), supervisor.suction_status_input_port())

@@ -25,6 +25,7 @@ a malformed field or option, named in the message); 130 interrupted by Ctrl-C.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import sys
 from pathlib import Path
@@ -32,6 +33,16 @@ from pathlib import Path
 from eyehand.diagrams.calibrate_cli import add_calibrate_parser
 from eyehand.diagrams.scenario import TARGET_TASKS, ScenarioError, builtin_scenarios, load_scenario
 from eyehand.diagrams.sweep_cli import add_bench_sweep_parser, add_sweep_parser
+
+
+def _load(args):
+    """The scenario the command names, with its --set overrides; one rendering with GL gets an X display
+    (an Xvfb server, when there is none) for the rest of the command."""
+    from eyehand.diagrams.cell import needs_display, virtual_display
+
+    scenario = load_scenario(args.scenario, args.set)
+    args.resources.enter_context(virtual_display(needs_display(scenario)))
+    return scenario
 
 
 def _cmd_scenarios(args) -> int:
@@ -51,7 +62,7 @@ def _cmd_describe(args) -> int:
     from eyehand.diagrams.assembly import make_task_diagram
     from eyehand.diagrams.describe import describe_diagram, write_diagram_picture
 
-    scenario = load_scenario(args.scenario, args.set)
+    scenario = _load(args)
     out = _out_dir(args.out)
     diagram = make_task_diagram(scenario)
     (out / "diagram.json").write_text(json.dumps(describe_diagram(diagram), indent=2) + "\n")
@@ -63,7 +74,7 @@ def _cmd_describe(args) -> int:
 def _cmd_snapshot(args) -> int:
     from eyehand.diagrams.snapshot import write_snapshot
 
-    scenario = load_scenario(args.scenario, args.set)
+    scenario = _load(args)
     out = _out_dir(args.out)
     for path in write_snapshot(scenario, out):
         print(f"wrote {path}")
@@ -73,7 +84,7 @@ def _cmd_snapshot(args) -> int:
 def _cmd_run(args) -> int:
     from eyehand.diagrams.run import run_scenario
 
-    scenario = load_scenario(args.scenario, args.set)
+    scenario = _load(args)
     out = _out_dir(args.out)
     meshcat = None
     if (args.meshcat or not args.no_replay) and scenario.task != "calibrate":
@@ -137,7 +148,7 @@ def _cmd_experiment(args) -> int:
 def _cmd_analyze(args) -> int:
     from eyehand.diagrams.analysis import stability_report
 
-    scenario = load_scenario(args.scenario, args.set)
+    scenario = _load(args)
     out = _out_dir(args.out)
     try:
         report = stability_report(scenario, simulate=() if args.no_simulation else (0, 1))
@@ -271,7 +282,8 @@ def make_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     args = make_parser().parse_args(argv)
     try:
-        return args.func(args)
+        with contextlib.ExitStack() as args.resources:
+            return args.func(args)
     except ScenarioError as e:
         print(f"eyehand: error: {e}", file=sys.stderr)
         return 2

@@ -128,7 +128,8 @@ def run_scenario(scenario: Scenario, *, name: str = "", out: Path | None = None,
         "placement_error_deg": err_deg,
         "max_slip_mm": max_slip,
         "final_phase": phase,
-        "phases": _phase_log(log, kept_spans, context.get_time()),
+        "phases": _phase_log(log, kept_spans, context.get_time(),
+                             supervisor.notes(supervisor.GetMyContextFromRoot(context)) if supervisor else ()),
     }
     if scenario.task == "hold":  # keep the start pose: nothing to miss
         report["success"], report["success_criteria"] = True, {}
@@ -168,10 +169,14 @@ def run_scenario(scenario: Scenario, *, name: str = "", out: Path | None = None,
     return report
 
 
-def _phase_log(log, kept_spans, t_end: float) -> list[dict]:
-    """The Supervisor's phases, each with notes on what its servo did unseen: the spans in which it steered on
-    a goal kept from its last measurement because the features were hidden."""
+def _phase_log(log, kept_spans, t_end: float, notes=()) -> list[dict]:
+    """The Supervisor's phases, each with notes on what it did unusually (``notes``: (time, text) pairs, such as
+    a part never seen) and on what its servo did unseen: the spans in which it steered on a goal kept from its
+    last measurement because the features were hidden."""
     phases = [{"name": n, "start_s": s} for n, s in log]
+    for t, text in notes:
+        entry = next(p for p in reversed(phases) if p["start_s"] <= t + 1e-9)
+        entry.setdefault("notes", []).append(f"{t:.2f} s: {text}")
     for start, end in kept_spans:
         entry = next(p for p in reversed(phases) if p["start_s"] <= start + 1e-9)
         entry.setdefault("notes", []).append(

@@ -27,7 +27,6 @@ import logging
 import os
 import queue
 import re
-import shutil
 import signal
 import socket
 import subprocess
@@ -427,33 +426,16 @@ def check_trials(trials: Iterable[Trial], texts: dict[str, str]) -> set[str]:
 
 
 @contextlib.contextmanager
-def virtual_display(needed: bool):
-    """With ``needed`` and no X display, an Xvfb server for the worker processes this sweep starts (its DISPLAY
-    set in this process's environment, which they inherit, until the sweep ends): RenderEngineGl needs one.
-    RenderEngineVtk renders through EGL with or without it (eyehand.diagrams.cell.add_renderer)."""
-    if not needed or os.environ.get("DISPLAY"):
-        yield
-        return
-    if shutil.which("Xvfb") is None:
-        raise SweepError("cameras.renderer: some trials use 'gl', which needs an X display: install Xvfb "
-                         "(apt-get install xvfb) or run the sweep under one")
-    read, write = os.pipe()
-    server = subprocess.Popen(["Xvfb", "-displayfd", str(write), "-screen", "0", "1280x1024x24", "-nolisten", "tcp"],
-                              pass_fds=(write,), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                              start_new_session=True)
-    os.close(write)
-    with os.fdopen(read) as pipe:
-        number = pipe.readline().strip()  # Xvfb writes its display number once it accepts connections
-    if not number:
-        server.kill()
-        raise SweepError("cameras.renderer: some trials use 'gl', and the Xvfb server for them did not start")
-    os.environ["DISPLAY"] = f":{number}"
+def _display_for_workers(needed: bool):
+    """An X display for the worker processes when some trials render with GL (see
+    :func:`eyehand.diagrams.cell.virtual_display`; they inherit this process's DISPLAY)."""
+    from eyehand.diagrams.cell import virtual_display
+
     try:
-        yield
-    finally:
-        del os.environ["DISPLAY"]
-        server.terminate()
-        server.wait()
+        with virtual_display(needed):
+            yield
+    except ScenarioError as e:
+        raise SweepError(f"{e} (some trials use it)") from None
 
 
 def _parameter_overrides(spec: SweepSpec, values: dict, base: Scenario) -> list[str]:
@@ -966,7 +948,7 @@ def run_sweep(spec: SweepSpec, out: Path, *, workers: int = 1, scheduler: str | 
             if t.index not in done_indices]
     start = time.perf_counter()
     # the folder is written only once the engine has started (a wrong --scheduler leaves it as it was)
-    with (virtual_display(bool(jobs) and "gl" in renderers and scheduler in (None, "local")),
+    with (_display_for_workers(bool(jobs) and "gl" in renderers and scheduler in (None, "local")),
           _open_engine(workers, scheduler) if jobs else contextlib.nullcontext() as engine):
         run_start = time.perf_counter()
         _record_state(out, state)

@@ -82,6 +82,8 @@ class _State:
     pick_step: int = 0  # servo_pick with pick_probe_height: 0 servo high, 1 probe down, 2 servo at the approach
     t_pick_probed: float | None = None  # when the pick's probe reached its depth
     t_sealed: float | None = None
+    waiting: str = ""  # what the phase holds still for (a part never seen), "" when it is not waiting
+    notes: tuple = ()  # ((time (s), text), ...): what the phases did unusually
     failure: str = ""
 
 
@@ -95,6 +97,8 @@ class Supervisor(LeafSystem):
         - X_WG
         - X_WS
         - X_WP
+        - X_WS_valid
+        - X_WP_valid
         - suction_status
         - servo_converged (servo_place only)
         output_ports:
@@ -121,6 +125,12 @@ class Supervisor(LeafSystem):
     look saw it), and the place target is
     X_WG = X_WP X_PS_seated X_SG_held, so a grasp offset does not become a placement error. ``phase`` is the
     phase index into PHASES; ``phase_log(context)`` gives each phase with its start time (s).
+
+    ``X_WS_valid`` and ``X_WP_valid`` are 1 once the part's believed pose has been measured. A phase that would
+    move towards a part never seen (the open-loop approach to the shell, the transfer to the phone) holds the
+    tool still until it is, and fails with that reason when it times out; a grasp measured when the shell's pose
+    was never estimated (a servo took the cup to it) is the nominal X_SG_GRASP. ``notes(context)`` lists each
+    such event with its time.
 
     With ``params.servo_place`` the align phase hands the tool to a visual servo in three steps: the servo
     (``servo_enable`` 1) to ``probe_height`` above the hover; when ``servo_converged``, a probe (``servo_enable``
@@ -155,6 +165,8 @@ class Supervisor(LeafSystem):
         self._X_WG_port = self.DeclareAbstractInputPort("X_WG", pose)
         self._X_WS_port = self.DeclareAbstractInputPort("X_WS", pose)
         self._X_WP_port = self.DeclareAbstractInputPort("X_WP", pose)
+        self._X_WS_valid_port = self.DeclareVectorInputPort("X_WS_valid", 1)
+        self._X_WP_valid_port = self.DeclareVectorInputPort("X_WP_valid", 1)
         self._status_port = self.DeclareVectorInputPort("suction_status", 5)
         servo = self.params.servo_place or self.params.servo_pick
         self._converged_port = self.DeclareVectorInputPort("servo_converged", 1) if servo else None
@@ -184,6 +196,12 @@ class Supervisor(LeafSystem):
     def X_WP_input_port(self):
         return self._X_WP_port
 
+    def X_WS_valid_input_port(self):
+        return self._X_WS_valid_port
+
+    def X_WP_valid_input_port(self):
+        return self._X_WP_valid_port
+
     def suction_status_input_port(self):
         return self._status_port
 
@@ -210,6 +228,10 @@ class Supervisor(LeafSystem):
     def phase_log(self, context) -> list[tuple[str, float]]:
         """Each phase entered, with its start time (s)."""
         return list(self._state(context).log)
+
+    def notes(self, context) -> list[tuple[float, str]]:
+        """What the phases did unusually (a part never seen, the nominal grasp assumed), with the time (s)."""
+        return list(self._state(context).notes)
 
     def failure(self, context) -> str:
         """Why the task failed, or "" when it has not."""
@@ -245,9 +267,22 @@ class Supervisor(LeafSystem):
                 return 2, t_probed
         return step, t_probed
 
+    def _unseen(self, context, s: _State) -> str:
+        """The part whose believed pose the phase of ``s`` would move towards but which has not been seen
+        ("the shell", "the phone"), or ""."""
+        p = self.params
+        open_loop_approach = not (p.servo_pick and (p.servo_pick_from_look or s.refining))
+        if s.phase == APPROACH and open_loop_approach and not self._X_WS_valid_port.Eval(context)[0] > 0.5:
+            return "the shell"
+        if s.phase == TRANSFER and not self._X_WP_valid_port.Eval(context)[0] > 0.5:
+            return "the phone"
+        return ""
+
     def _target(self, context, s: _State) -> RigidTransform:
         """The tool pose commanded in the phase of ``s``."""
         p = self.params
+        if self._unseen(context, s):
+            return self._X_WG_port.Eval(context)  # hold where the tool is until the part is seen
         X_WS = self._X_WS_port.Eval(context)
         X_WP = self._X_WP_port.Eval(context)
 
@@ -288,9 +323,26 @@ class Supervisor(LeafSystem):
             return
         t = context.get_time()
         p = self.params
+        if s.phase == APPROACH and t < p.look_time:
+            return  # look first: hold still until the estimates are in
+        unseen = self._unseen(context, s)
+        if unseen:
+            # Never move towards a part that was not seen: hold still until it is, or fail when the phase times
+            # out, saying why.
+            waiting = f"{unseen} has not been seen"
+            new = dc.replace(s, waiting=waiting)
+            if s.waiting != waiting:
+                new.notes = s.notes + ((t, f"{PHASES[s.phase]}: {waiting}; the tool holds still"),)
+            if t - s.t_start > p.timeout:
+                new.phase, new.failure = FAILED, f"{PHASES[s.phase]} timed out after {p.timeout} s: {waiting}"
+                new.t_start, new.log = t, s.log + ((PHASES[FAILED], t),)
+                state.get_mutable_abstract_state(self._X_WGd_index).set_value(self._target(context, new))
+            state.get_mutable_abstract_state(self._state_index).set_value(new)
+            return
+        if s.waiting:  # seen now: go on to the phase's target
+            s = dc.replace(s, waiting="")
+            state.get_mutable_abstract_state(self._X_WGd_index).set_value(self._target(context, s))
         if s.phase == APPROACH:
-            if t < p.look_time:
-                return  # look first: hold still until the estimates are in
             # The approach follows the shell's estimate (the shell is on the table, in view); every later phase
             # keeps the target it computed on entry.
             if not s.refining:
@@ -349,7 +401,12 @@ class Supervisor(LeafSystem):
             new.phase, new.failure = FAILED, f"the shell was dropped during {PHASES[s.phase]} at t = {t:.3f} s"
         elif advance:
             if s.phase == (SEAL if p.grasp_at_seal else LIFT):
-                new.X_SG_held = self._X_WS_port.Eval(context).inverse() @ X_WG
+                if self._X_WS_valid_port.Eval(context)[0] > 0.5:
+                    new.X_SG_held = self._X_WS_port.Eval(context).inverse() @ X_WG
+                else:  # the servo took the cup to the shell unseen by the estimate: assume the nominal grasp
+                    new.X_SG_held = X_SG_GRASP
+                    new.notes = s.notes + ((t, f"{PHASES[s.phase]}: the shell's pose was never estimated; the "
+                                               "place assumes the nominal grasp"),)
             if s.phase == ALIGN:
                 new.X_WG_servoed = RigidTransform(X_WG)
             if s.phase == APPROACH:

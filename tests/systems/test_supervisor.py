@@ -13,7 +13,7 @@ X_WS = RigidTransform([0.45, 0.06, 0.003])
 X_WP = RigidTransform([0.45, -0.07, 0.007])
 
 
-def _fixture(status=(0, 0, 0, 0, -1), params=None, X_WG0=None, converged=None):
+def _fixture(status=(0, 0, 0, 0, -1), params=None, X_WG0=None, converged=None, seen=(True, True)):
     """A standalone Supervisor with fixed inputs (the servo's convergence too, when given), run by its own
     Simulator (its events as in a Diagram)."""
     from pydrake.systems.analysis import Simulator
@@ -25,6 +25,9 @@ def _fixture(status=(0, 0, 0, 0, -1), params=None, X_WG0=None, converged=None):
     supervisor.X_WG_input_port().FixValue(context, X_WG0)
     supervisor.X_WS_input_port().FixValue(context, X_WS)
     supervisor.X_WP_input_port().FixValue(context, X_WP)
+    for port, part_seen in zip((supervisor.X_WS_valid_input_port(), supervisor.X_WP_valid_input_port()), seen,
+                               strict=True):
+        port.FixValue(context, [1.0 if part_seen else 0.0])
     supervisor.suction_status_input_port().FixValue(context, np.array(status, float))
     if converged is not None:
         supervisor.servo_converged_input_port().FixValue(context, [converged])
@@ -35,7 +38,7 @@ def _fixture(status=(0, 0, 0, 0, -1), params=None, X_WG0=None, converged=None):
 def test_port_contracts():
     supervisor, _, _ = _fixture()
     assert [supervisor.get_input_port(i).get_name() for i in range(supervisor.num_input_ports())] == [
-        "X_WG", "X_WS", "X_WP", "suction_status"]
+        "X_WG", "X_WS", "X_WP", "X_WS_valid", "X_WP_valid", "suction_status"]
     assert [supervisor.get_output_port(i).get_name() for i in range(supervisor.num_output_ports())] == [
         "X_WG_command", "suction_command", "phase", "servo_enable", "twist_active"]
     assert not supervisor.HasAnyDirectFeedthrough()
@@ -83,6 +86,53 @@ def test_times_out_into_failure_and_holds():
                                X_WG0.translation())  # holds where the tool is
 
 
+def test_a_part_never_seen_holds_the_tool_still_and_fails_saying_so():
+    # Regression (generalisation sweep, IBVS eye-in-hand repeat 7): the shell hidden by the cup in one view at
+    # the look, its believed pose was the identity, and the transfer went 240 mm past the phone. Now the
+    # open-loop approach waits for the shell, the transfer for the phone, each still; a timeout names the part.
+    supervisor, simulator, X_WG0 = _fixture(seen=(False, True))
+    context = simulator.get_mutable_context()
+    _apply(simulator, 1.0)
+    assert supervisor.phase(context) == "approach"
+    np.testing.assert_allclose(supervisor.X_WG_command_output_port().Eval(context).translation(),
+                               X_WG0.translation(), atol=1e-12)
+    assert [text for _, text in supervisor.notes(context)] == ["approach: the shell has not been seen; the tool "
+                                                                "holds still"]
+    supervisor.X_WS_valid_input_port().FixValue(context, [1.0])  # seen at last: the approach goes on
+    _apply(simulator, 1.05)
+    expected = X_WS @ X_SG_GRASP
+    np.testing.assert_allclose(supervisor.X_WG_command_output_port().Eval(context).translation(),
+                               expected.translation() + [0, 0, 0.05], atol=1e-12)
+    supervisor, simulator, _ = _fixture(seen=(False, True))
+    _apply(simulator, supervisor.params.timeout + 0.1)
+    assert supervisor.failure(simulator.get_context()) == "approach timed out after 6.0 s: the shell has not been seen"
+
+
+def test_the_transfer_waits_for_the_phone_and_a_grasp_unmeasured_is_the_nominal_one():
+    # A servo pick with the shell's pose never estimated: the grasp is the nominal one (noted), and with the
+    # phone never seen the transfer holds the lifted tool still, then fails naming the phone.
+    params = SupervisorParams(servo_pick=True, servo_pick_from_look=True, grasp_at_seal=True)
+    X_WG_top = RigidTransform([0.45, 0.06, 0.003])
+    supervisor, simulator, _ = _fixture(status=(1, 0, 20, 0, 3), params=params, X_WG0=X_WG_top, converged=1.0,
+                                        seen=(False, False))
+    context = simulator.get_mutable_context()
+    _apply(simulator, 0.5)  # approach (converged), descend (sealed), seal (dwell 0.2 s), lift, reached
+    log = [name for name, _ in supervisor.phase_log(context)]
+    assert log[:4] == ["approach", "descend", "seal", "lift"], log
+    assert "the place assumes the nominal grasp" in supervisor.notes(context)[0][1]
+    lift_target = supervisor.X_WG_command_output_port().Eval(context)
+    supervisor.X_WG_input_port().FixValue(context, RigidTransform(lift_target))  # the tool got there
+    _apply(simulator, 0.6)
+    assert supervisor.phase(context) == "transfer"
+    np.testing.assert_allclose(supervisor.X_WG_command_output_port().Eval(context).translation(),
+                               lift_target.translation(), atol=1e-12)  # still: the phone was never seen
+    supervisor.X_WP_valid_input_port().FixValue(context, [1.0])
+    _apply(simulator, 0.65)
+    seat = X_WP @ X_PS @ X_SG_GRASP
+    np.testing.assert_allclose(supervisor.X_WG_command_output_port().Eval(context).translation(),
+                               seat.translation() + [0, 0, params.transfer_height], atol=1e-12)
+
+
 def test_the_transfer_ends_offset_along_the_tool_and_a_bad_offset_is_named():
     # The transfer's target: above the seat by transfer_height, then transfer_offset along the tool's x and y
     # there (exact: the offset is applied to the pose the phase commands, no simulation in between).
@@ -93,6 +143,7 @@ def test_the_transfer_ends_offset_along_the_tool_and_a_bad_offset_is_named():
     context = supervisor.CreateDefaultContext()
     supervisor.X_WS_input_port().FixValue(context, X_WS)
     supervisor.X_WP_input_port().FixValue(context, X_WP)
+    supervisor.X_WP_valid_input_port().FixValue(context, [1.0])
     target = supervisor._target(context, _State(phase=TRANSFER, X_SG_held=X_SG_GRASP))
     seat = X_WP @ X_PS @ X_SG_GRASP
     expected = seat.translation() + [0, 0, params.transfer_height] + seat.rotation().matrix()[:, :2] @ [0.01, 0.04]
@@ -113,6 +164,8 @@ def test_the_pick_servo_can_start_at_the_look():
     supervisor.X_WG_input_port().FixValue(context, RigidTransform([0.3, 0.25, 0.25]))
     supervisor.X_WS_input_port().FixValue(context, X_WS)
     supervisor.X_WP_input_port().FixValue(context, X_WP)
+    for port in (supervisor.X_WS_valid_input_port(), supervisor.X_WP_valid_input_port()):
+        port.FixValue(context, [1.0])
     supervisor.suction_status_input_port().FixValue(context, np.array([0, 0, 0, 0, -1], float))
     supervisor.servo_converged_input_port().FixValue(context, [0.0])
     simulator.Initialize()
