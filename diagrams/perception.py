@@ -130,6 +130,8 @@ def add_perception(builder: DiagramBuilder, cell: Diagram, scenario: Scenario, *
         K=rig.K_right, dist=rig.dist_right, targets=("shell", "phone") + extra, period_s=period))
     builder.Connect(cell.GetOutputPort("camera.left_image"), left.image_input_port())
     builder.Connect(cell.GetOutputPort("camera.right_image"), right.image_input_port())
+    for extractor in (left, right):
+        builder.Connect(cell.GetOutputPort("camera.frame_stamp"), extractor.frame_stamp_input_port())
     stereo_source = builder.AddNamedSystem("stereo_calibration", ConstantValueSource(AbstractValue.Make(rig)))
 
     estimators = {}

@@ -34,6 +34,7 @@ class FeatureExtractor(LeafSystem):
         name: FeatureExtractor
         input_ports:
         - image
+        - frame_stamp
         output_ports:
         - shell_uv_px
         - shell_visible
@@ -45,7 +46,10 @@ class FeatureExtractor(LeafSystem):
     Only the targets given to the constructor have ports, in the order given. One instance serves one camera;
     a stereo pair uses two.
 
-    Ports: ``image`` (ImageRgba8U, the camera's lens-distorted image). ``<target>_uv_px``: the N features'
+    Ports: ``image`` (ImageRgba8U, the camera's lens-distorted image); ``frame_stamp`` (the StereoCamera's:
+    capture time (s) and frame index). An image whose index was read already (a lost capture, the previous
+    frame shown again) or is -1 (none yet) is no new measurement: every feature then reads not visible, so
+    that no consumer acts twice on one frame. ``<target>_uv_px``: the N features'
     pixels as [u0, v0, u1, v1, ...] (pixels, OpenCV's convention: the centre of the top-left pixel is (0, 0);
     distorted image coordinates, as seen); ``<target>_visible``: N flags, 1 where the feature was found and
     checked, else 0, and then its pixels read 0. For "shell" and "phone" N = 4, the top-face corners in the
@@ -93,6 +97,7 @@ class FeatureExtractor(LeafSystem):
         self.offset_s = float(offset_s)
 
         self._image_port = self.DeclareAbstractInputPort("image", AbstractValue.Make(ImageRgba8U()))
+        self._stamp_port = self.DeclareVectorInputPort("frame_stamp", 2)
         # State: for each target in order, its 2N pixels then its N flags.
         self._layout = {}
         start = 0
@@ -100,7 +105,9 @@ class FeatureExtractor(LeafSystem):
             n = TARGET_SIZES[t]
             self._layout[t] = (start, n)
             start += 3 * n
-        self._state_index = self.DeclareDiscreteState(start)
+        self._size = start
+        # The features, then the index of the frame they came from (-1: none yet).
+        self._state_index = self.DeclareDiscreteState(np.concatenate([np.zeros(start), [-1.0]]))
         self.DeclareInitializationDiscreteUpdateEvent(self._update)
         self.DeclarePeriodicDiscreteUpdateEvent(self.period_s, self.offset_s, self._update)
         ticket = {self.discrete_state_ticket(self._state_index)}
@@ -115,6 +122,9 @@ class FeatureExtractor(LeafSystem):
     # Port accessors (one spelling, never port numbers).
     def image_input_port(self):
         return self._image_port
+
+    def frame_stamp_input_port(self):
+        return self._stamp_port
 
     def shell_uv_px_output_port(self):
         return self._port("shell_uv_px")
@@ -156,8 +166,11 @@ class FeatureExtractor(LeafSystem):
 
     def _update(self, context, discrete_state):
         image = self._image_port.Eval(context)
-        values = np.zeros(discrete_state.get_vector(self._state_index).size())
-        if image.width() > 0 and image.height() > 0:
+        index = self._stamp_port.Eval(context)[1]
+        values = np.zeros(self._size + 1)
+        values[-1] = index
+        fresh = index >= 0 and index != context.get_discrete_state(self._state_index).value()[-1]
+        if fresh and image.width() > 0 and image.height() > 0:
             parts = tuple(t for t in self.targets if t not in _HSV_TARGETS)
             found = find_features(image.data, self._K, self._dist, parts) if parts else {}
             hsv = image_hsv(image.data) if _HSV_TARGETS & set(self.targets) else None  # one conversion

@@ -20,6 +20,7 @@ from eyehand.vision.visual_servo import (
     binocular_ibvs_twist,
     camera_to_tool_twist,
     saturate_twist,
+    task_jacobians,
 )
 
 SCHEMES = ("staged", "stacked")
@@ -86,11 +87,12 @@ class IbvsController(ServoInputs, LeafSystem):
     each leave the depth free, and the pair together fixes it). Scheme "stacked": all marks of both cameras
     in one task. The twist is saturated (direction kept) and moved to the tool (the shell is rigid with it):
     V_WG = [w; v] in W through the believed ``X_WL``. ``converged`` is 1 once, for SETTLE_SAMPLES samples in a
-    row, every task's RMS error is below ``tol_px`` (pixels) and the correction still to make at the shell
-    (twist / k moved to the desired shell centre, as a running mean over about 0.25 s, since the sub-pixel
-    centroids flicker as the marks move over the pixel grid) is below ``settle_m`` and ``settle_rad``: the
-    marks never agree to the last tenth of a pixel in both cameras, and that residual, which no motion
-    removes, is not a reason to wait.
+    row, every task's RMS error that the law still corrects (J V / k) is below ``tol_px`` (pixels) and the
+    correction still to make at the shell (twist / k moved to the desired shell centre, as a running mean over
+    about 0.25 s, since the sub-pixel centroids flicker as the marks move over the pixel grid) is below
+    ``settle_m`` and ``settle_rad``: the marks never agree exactly with one pose in both cameras (centroid
+    biases, and a goal made inconsistent by the believed calibration's errors), and that residual, which the
+    law leaves, is not a reason to wait.
 
     Probe (``enable`` = 3, between two place servos): the Supervisor moves the tool straight down by
     ``probe_m``; the marks' image motion per metre of descent, measured here, is the parallax of their height
@@ -353,9 +355,9 @@ class IbvsController(ServoInputs, LeafSystem):
                                               if stage == 2 else [])
         else:
             plan = [[("left", ALL), ("right", ALL)]]
-        tasks, rms = [], []
+        tasks, rms, scales = [], [], []
         for task_plan in plan:
-            blocks, squared = [], []
+            blocks, squared, scale = [], [], []
             for side, slots in task_plan:
                 uv = self._ports[f"{side}_uv"].Eval(context).reshape(4, 2)
                 seen = [k for k in slots if self._ports[f"{side}_visible"].Eval(context)[k] > 0.5]
@@ -368,10 +370,12 @@ class IbvsController(ServoInputs, LeafSystem):
                                "Z_desired": Z_desired[side][seen], "X_CL": X_CL[side]})
                 # The error in pixels, to first order (the focal lengths scale normalised coordinates).
                 squared.extend(np.sum(((xy - desired[side][seen]) * np.diag(Kc)[:2]) ** 2, axis=1))
+                scale.append(np.tile(np.diag(Kc)[:2], len(seen)))
             tasks.append(blocks)
             rms.append(float(np.sqrt(np.mean(squared))))
-        V_L, _ = binocular_ibvs_twist(tasks, gain=self.gain, interaction=self.interaction)
-        V_L = saturate_twist(V_L, self._v_max, self._w_max)
+            scales.append(np.concatenate(scale))
+        V_raw, _ = binocular_ibvs_twist(tasks, gain=self.gain, interaction=self.interaction)
+        V_L = saturate_twist(V_raw, self._v_max, self._w_max)
         if self.scheme == "stacked":
             rms = [rms[0], rms[0]]
         rms = rms + [0.0] * (2 - len(rms))
@@ -379,16 +383,22 @@ class IbvsController(ServoInputs, LeafSystem):
         if self.scheme == "staged" and stage == 1 and rms[0] < self._stage_px:
             stage = 2
         x[_STATE["stage"]] = stage
-        # Converged after SETTLE_SAMPLES samples in a row within tol_px and with the step left to make, the
-        # twist over the gain (what the law would still correct), below settle_m and settle_rad: the features
-        # of four marks in two cameras never agree exactly (sub-pixel centroid biases), so a residual floor
-        # remains that no motion removes and the twist ignores.
+        # Converged after SETTLE_SAMPLES samples in a row with the error the law still corrects (J V / k, in
+        # pixels: the features' change under the twist over the gain) within tol_px and that step at the shell
+        # below settle_m and settle_rad. The features of four marks in two cameras never agree exactly with one
+        # pose: sub-pixel centroid biases, and a believed calibration's errors (intrinsics, the pair's
+        # extrinsics) make the goal inconsistent by up to a few pixels; that residual the law does not correct
+        # (no motion removes it, or only one along a direction the damped null-space step leaves alone), so it
+        # is no part of the test (the generalisation sweep's align timeouts had 0.76 px of it, at rest).
+        Js, _ = task_jacobians(tasks, interaction=self.interaction)
+        removable = [float(np.sqrt(np.mean(np.sum((J @ V_raw / self.gain * scale).reshape(-1, 2) ** 2, axis=1))))
+                     for J, scale in zip(Js, scales, strict=True)]
         # Image noise makes each sample's twist jitter: judge its running mean (about 0.25 s of samples).
         # The correction at the shell (the twist is about L's origin, where a small turn reads as a big shift).
         at_shell = np.concatenate([V_L[:3] + np.cross(V_L[3:], X_LSd[:3, 3]), V_L[3:]]) / self.gain
         x[_STATE["remaining"]] = (1 - _SMOOTHING) * x[_STATE["remaining"]] + _SMOOTHING * at_shell
         remaining = x[_STATE["remaining"]]
-        within = ((self.scheme == "stacked" or len(tasks) == 2) and max(rms) < self._tol
+        within = ((self.scheme == "stacked" or len(tasks) == 2) and max(removable) < self._tol
                   and np.linalg.norm(remaining[:3]) < self._settle_m
                   and np.linalg.norm(remaining[3:]) < self._settle_rad)
         x[_STATE["settled"]] = x[_STATE["settled"]] + 1 if within else 0

@@ -45,6 +45,44 @@ class CameraIntrinsics:
         return (self.q1, self.q2)
 
 
+@dc.dataclass(frozen=True)
+class CameraFaults:
+    """Faults of a real camera pair, injected at capture (times in s of simulated time).
+
+    ``blackouts``: ((start_s, end_s, camera), ...) with camera "left", "right" or "both": a capture in
+    [start_s, end_s) delivers a black image from that camera (a lost video link, a covered lens).
+    ``drop_rate``: the probability that a capture is lost (drawn from (seed, frame index), so runs repeat): the
+    outputs keep the previous frame, its stamp too, so a consumer can tell that nothing new arrived.
+    ``noise_bursts``: ((start_s, end_s, std), ...): captures in [start_s, end_s) get Gaussian noise of ``std``
+    grey levels on top of the camera's own (combined in quadrature).
+    """
+
+    blackouts: tuple = ()
+    drop_rate: float = 0.0
+    noise_bursts: tuple = ()
+
+    def __post_init__(self):
+        for start, end, camera in self.blackouts:
+            if not 0 <= start <= end or camera not in ("left", "right", "both"):
+                raise ValueError(f"blackouts: expected (start_s <= end_s, 'left'|'right'|'both') "
+                                 f"(got {(start, end, camera)})")
+        if not 0 <= self.drop_rate < 1:
+            raise ValueError(f"drop_rate: must be in [0, 1) (got {self.drop_rate})")
+        for start, end, std in self.noise_bursts:
+            if not (0 <= start <= end and 0 <= std <= 128):
+                raise ValueError(f"noise_bursts: expected (start_s <= end_s, 0 <= std <= 128) "
+                                 f"(got {(start, end, std)})")
+
+    def black(self, t: float, camera: int) -> bool:
+        """Whether camera 0 (left) or 1 (right) delivers a black image at a capture at ``t``."""
+        return any(start <= t < end and side in ("both", ("left", "right")[camera])
+                   for start, end, side in self.blackouts)
+
+    def burst_std(self, t: float) -> float:
+        """The extra noise (grey levels) of a capture at ``t``."""
+        return float(np.sqrt(sum(std**2 for start, end, std in self.noise_bursts if start <= t < end)))
+
+
 @dc.dataclass
 class _Frame:
     """One stereo capture: RGBA images (H x W x 4 uint8), camera poses in W, capture time (s), index."""
@@ -83,6 +121,7 @@ class StereoCamera(LeafSystem):
     Images: the scene is rendered by an ideal pinhole camera with the given fx, fy over a canvas padded so that
     the radial distortion (q1, q2) can be applied by resampling, then Gaussian noise of ``noise_std`` grey
     levels is added, drawn from a generator seeded by (seed, frame index, camera), so that runs repeat.
+    ``faults`` (:class:`CameraFaults`) black out a camera, lose captures or add bursts of noise.
 
     Ports: ``left_image``, ``right_image`` (ImageRgba8U); ``X_WL``, ``X_WR`` (RigidTransform, the camera poses
     at capture time, m); ``frame_stamp`` (2-vector: capture time (s) and frame index of the images shown).
@@ -101,6 +140,7 @@ class StereoCamera(LeafSystem):
         seed: int = 0,
         renderer_name: str,
         clipping: tuple[float, float] = (0.03, 5.0),
+        faults: CameraFaults | None = None,
     ):
         super().__init__()
         if fps <= 0:
@@ -115,6 +155,7 @@ class StereoCamera(LeafSystem):
         self.delay_frames = delay_frames
         self._noise_std = noise_std
         self._seed = seed
+        self.faults = faults or CameraFaults()
 
         i = intrinsics
         self._map_x, self._map_y, pad = distortion_remap(i.width, i.height, i.K, i.dist)
@@ -136,6 +177,7 @@ class StereoCamera(LeafSystem):
         self._query_object_port = self.DeclareAbstractInputPort("query_object", AbstractValue.Make(QueryObject()))
         blank = self._blank_frame()
         self._buffer_index = self.DeclareAbstractState(AbstractValue.Make([blank] * (delay_frames + 1)))
+        self._count_index = self.DeclareAbstractState(AbstractValue.Make(-1))  # the last capture's index
         self.DeclareInitializationUnrestrictedUpdateEvent(self._capture)
         self.DeclarePeriodicUnrestrictedUpdateEvent(self.period_s, self.period_s, self._capture)
 
@@ -178,9 +220,9 @@ class StereoCamera(LeafSystem):
         return self._frame_stamp_port
 
     def captures_so_far(self, context) -> int:
-        """Number of stereo captures (each one renders both images) made up to this context's time."""
-        newest = self._buffer(context)[-1]
-        return newest.index + 1
+        """Number of stereo captures made up to this context's time (each one renders both images, unless
+        ``faults`` lost it)."""
+        return context.get_abstract_state(self._count_index).get_value() + 1
 
     def newest_frame(self, context) -> _Frame:
         """The most recent capture, whether or not the delay has released it to the outputs yet."""
@@ -203,27 +245,37 @@ class StereoCamera(LeafSystem):
         else:
             X_WP = query_object.GetPoseInWorld(self._parent_frame_id)
         buffer = self._buffer(context)
-        index = buffer[-1].index + 1
+        t = context.get_time()
+        index = context.get_abstract_state(self._count_index).get_value() + 1
+        if self.faults.drop_rate > 0 and np.random.default_rng([self._seed, index, 2]).random() < self.faults.drop_rate:
+            # Lost: nothing new arrives; the newest frame shows again when this capture's turn comes.
+            state.get_mutable_abstract_state(self._count_index).set_value(index)
+            state.get_mutable_abstract_state(self._buffer_index).set_value(buffer[1:] + [buffer[-1]])
+            return
         X_WL = X_WP @ self._X_PL
         X_WR = X_WP @ self._X_PR
         frame = _Frame(
-            left=self._image(query_object, X_WL, index, 0),
-            right=self._image(query_object, X_WR, index, 1),
+            left=self._image(query_object, X_WL, index, 0, t),
+            right=self._image(query_object, X_WR, index, 1, t),
             X_WL=X_WL,
             X_WR=X_WR,
-            time=context.get_time(),
+            time=t,
             index=index,
         )
+        state.get_mutable_abstract_state(self._count_index).set_value(index)
         state.get_mutable_abstract_state(self._buffer_index).set_value(buffer[1:] + [frame])
 
-    def _image(self, query_object, X_WC, index, camera) -> np.ndarray:
+    def _image(self, query_object, X_WC, index, camera, t) -> np.ndarray:
+        if self.faults.black(t, camera):
+            return self._blank_frame().left
         world = query_object.inspector().world_frame_id()
         ideal = np.array(query_object.RenderColorImage(self._render_camera, world, X_WC).data, copy=True)
         image = apply_distortion(ideal, self._map_x, self._map_y) if self._distorts else ideal
-        if self._noise_std > 0:
+        std = float(np.hypot(self._noise_std, self.faults.burst_std(t)))
+        if std > 0:
             rng = np.random.default_rng([self._seed, index, camera])
             noise = rng.standard_normal(image[..., :3].shape, dtype=np.float32)
-            noise *= self._noise_std
+            noise *= std
             noise += image[..., :3]
             image = image.copy()
             image[..., :3] = np.clip(np.rint(noise), 0, 255).astype(np.uint8)

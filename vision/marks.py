@@ -14,8 +14,11 @@ How (:func:`find_shell_marks`)
        a few pixels wider than the hole (mixed pixels at the rim count in proportion).
     4. Order: each assignment of 3 or 4 candidates to the model's marks gives an affine map from the shell's
        top face to the image (least squares); the assignment that predicts the window where it is, with a small
-       fit residual, wins. Marks without a candidate are reported not visible. Fewer than three marks, or no
-       window, means no marks at all (all not visible): an order that cannot be checked is not reported.
+       fit residual, wins. Where the window is not seen whole (an arm cutting into the face opens it), the two
+       through-holes take its place: both must be predicted at openings of the face (their 180-degree turn
+       is not, as they sit off the shell's centre line). Marks without a candidate are reported not visible.
+       Fewer than three marks, or neither the window nor two openings, means no marks at all (all not
+       visible): an order that cannot be checked is not reported.
 """
 
 from __future__ import annotations
@@ -78,18 +81,25 @@ def find_shell_marks(image: np.ndarray | None, *, hsv: np.ndarray | None = None)
     # The disc's expected area at the shell's apparent scale: the face's area in px per m^2 of top face.
     px_per_m2 = face.area / (parts.SHELL_SIZE[0] * parts.SHELL_SIZE[1])
     disc_px = px_per_m2 * np.pi * (parts.SHELL_MARK_DIAMETER / 2) ** 2
-    marks, window, window_area = [], None, 0
+    marks, window, window_area, openings = [], None, 0, []
     for i in range(1, len(face.hole_stats)):
         x0, y0, w, hh, area = face.hole_stats[i]
         member = face.holes[y0:y0 + hh, x0:x0 + w] == i
         is_blue = np.mean(blue[y0:y0 + hh, x0:x0 + w][member]) > 0.5
         if is_blue and _MARK_AREA_RANGE[0] * disc_px <= area <= _MARK_AREA_RANGE[1] * disc_px:
             marks.append(_weighted_centre(v, face, x0, y0, w, hh))
-        elif not is_blue and area > window_area and np.median(v[y0:y0 + hh, x0:x0 + w][member]) < 0.4 * face.v_top:
+            continue
+        if is_blue:
+            continue
+        # Not blue: the window (dark), a through-hole (dark over the phone, light over the table) or the cup.
+        box = face.holes[y0:y0 + hh, x0:x0 + w] == i
+        ys, xs = np.nonzero(box)
+        openings.append(np.array([x + x0 + xs.mean(), y + y0 + ys.mean()]))
+        if area > window_area and np.median(v[y0:y0 + hh, x0:x0 + w][member]) < 0.4 * face.v_top:
             window, window_area = _weighted_centre(v, face, x0, y0, w, hh), area
-    if window is None or len(marks) < 3:
+    if len(marks) < 3 or (window is None and len(openings) < 2):
         return PartFeatures.none(4)
-    return _order(np.array(marks), window)
+    return _order(np.array(marks), window, np.array(openings).reshape(-1, 2))
 
 
 def _weighted_centre(v: np.ndarray, face: _TopFace, x0: int, y0: int, w: int, h: int) -> np.ndarray:
@@ -108,10 +118,12 @@ def _weighted_centre(v: np.ndarray, face: _TopFace, x0: int, y0: int, w: int, h:
     return np.array([(weight * xs).sum() / total, (weight * ys).sum() / total])
 
 
-def _order(candidates: np.ndarray, window: np.ndarray) -> PartFeatures:
-    """Assigns candidates to the model's marks by the window's predicted position (see the module doc)."""
+def _order(candidates: np.ndarray, window: np.ndarray | None, openings: np.ndarray) -> PartFeatures:
+    """Assigns candidates to the model's marks by the asymmetric features' predicted positions (see the module
+    doc): the window where it is, or else both through-holes each at one of the face's ``openings``."""
     model = parts.shell_marks()[:, :2]
     window_model = np.array(parts.SHELL_WINDOW_CENTER)
+    holes_model = np.array(parts.SIGHT_CENTERS)
     spacing_m = 2 * abs(parts.SHELL_MARK_CENTERS[0][1])
     best = None
     k = min(4, len(candidates))
@@ -120,12 +132,21 @@ def _order(candidates: np.ndarray, window: np.ndarray) -> PartFeatures:
             A, residual = _affine(model[list(slots)], candidates[list(chosen)])
             if A is None:
                 continue
+            if np.linalg.det(A[:, :2]) >= 0:
+                continue  # a mirror image: seen from its front, the face keeps its turn (x, y to u, v down)
             scale = np.sqrt(abs(np.linalg.det(A[:, :2])))  # px per m
-            predicted = A[:, :2] @ window_model + A[:, 2]
-            window_err = np.linalg.norm(predicted - window) / (scale * spacing_m)
+            anchor_err = np.inf
+            if window is not None:
+                anchor_err = np.linalg.norm(A[:, :2] @ window_model + A[:, 2] - window) / (scale * spacing_m)
+            if len(openings) >= 2 and not anchor_err < _WINDOW_TOL:
+                # The window hidden or cut open by an occluder (the largest dark hole is then a through-hole
+                # over the phone): the two through-holes, each at an opening.
+                predicted = holes_model @ A[:, :2].T + A[:, 2]
+                gaps = np.linalg.norm(predicted[:, None, :] - openings[None, :, :], axis=2).min(axis=1)
+                anchor_err = gaps.max() / (scale * spacing_m)
             fit = residual / (scale * spacing_m)
-            if window_err < _WINDOW_TOL and fit < _MAX_FIT_RESIDUAL:
-                score = window_err + fit
+            if anchor_err < _WINDOW_TOL and fit < _MAX_FIT_RESIDUAL:
+                score = anchor_err + fit
                 if best is None or score < best[0]:
                     best = (score, chosen, slots)
     if best is None:

@@ -271,6 +271,37 @@ def sight_coarse_move(p_CD: np.ndarray, p_CH: np.ndarray, up_C, drop_m: float) -
     return T
 
 
+def task_jacobians(tasks, *, interaction: str = "current", moving: str = "part") -> tuple[list, list]:
+    """Each task's stacked Jacobian J (rows: its blocks' points, each x then y; columns: the twist [v; w] about L's
+    origin in L) and error e = s - s*, as :func:`binocular_ibvs_twist` takes them (same ``tasks``,
+    ``interaction`` and ``moving``): the features change by J V under the twist V.
+
+    Raises:
+        ServoError: a block's xy_desired of another shape than its xy, or no points.
+    """
+    Js, es = [], []
+    for i, task in enumerate(tasks):
+        J_rows, e_rows = [], []
+        for j, block in enumerate(task):
+            xy = np.asarray(block["xy"], float).reshape(-1, 2)
+            xy_d = np.asarray(block["xy_desired"], float).reshape(-1, 2)
+            if xy.shape != xy_d.shape or len(xy) == 0:
+                raise ServoError(f"tasks[{i}][{j}].xy_desired: shape {xy_d.shape} differs from xy's {xy.shape}")
+            X_CL = np.asarray(block["X_CL"], float)
+            if interaction == "current":
+                J = _stage_jacobian(xy, block["Z"], X_CL, moving)
+            elif interaction == "desired":
+                J = _stage_jacobian(xy_d, block["Z_desired"], X_CL, moving)
+            else:
+                J = 0.5 * (_stage_jacobian(xy, block["Z"], X_CL, moving)
+                           + _stage_jacobian(xy_d, block["Z_desired"], X_CL, moving))
+            J_rows.append(J)
+            e_rows.append((xy - xy_d).ravel())
+        Js.append(np.vstack(J_rows))
+        es.append(np.concatenate(e_rows))
+    return Js, es
+
+
 def binocular_ibvs_twist(tasks, *, gain: float, interaction: str = "current", moving: str = "part",
                          basis=None) -> tuple[np.ndarray, list]:
     """Seed 000 eq 24-28 on point features of two cameras: the twist of the part carried in front of static
@@ -301,26 +332,7 @@ def binocular_ibvs_twist(tasks, *, gain: float, interaction: str = "current", mo
         raise ServoError(f"gain: must be > 0 (got {gain})")
     if not 1 <= len(tasks) <= 2:
         raise ServoError(f"tasks: expected one or two (got {len(tasks)})")
-    Js, es = [], []
-    for i, task in enumerate(tasks):
-        J_rows, e_rows = [], []
-        for j, block in enumerate(task):
-            xy = np.asarray(block["xy"], float).reshape(-1, 2)
-            xy_d = np.asarray(block["xy_desired"], float).reshape(-1, 2)
-            if xy.shape != xy_d.shape or len(xy) == 0:
-                raise ServoError(f"tasks[{i}][{j}].xy_desired: shape {xy_d.shape} differs from xy's {xy.shape}")
-            X_CL = np.asarray(block["X_CL"], float)
-            if interaction == "current":
-                J = _stage_jacobian(xy, block["Z"], X_CL, moving)
-            elif interaction == "desired":
-                J = _stage_jacobian(xy_d, block["Z_desired"], X_CL, moving)
-            else:
-                J = 0.5 * (_stage_jacobian(xy, block["Z"], X_CL, moving)
-                           + _stage_jacobian(xy_d, block["Z_desired"], X_CL, moving))
-            J_rows.append(J)
-            e_rows.append((xy - xy_d).ravel())
-        Js.append(np.vstack(J_rows))
-        es.append(np.concatenate(e_rows))
+    Js, es = task_jacobians(tasks, interaction=interaction, moving=moving)
     if basis is not None:
         B = np.asarray(basis, float)
         if len(tasks) != 1 or B.ndim != 2 or B.shape[0] != 6:

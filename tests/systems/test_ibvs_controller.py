@@ -44,14 +44,15 @@ def _phone_px():
             for side in ("left", "right")}
 
 
-def _set_marks(controller, context, offset_px, visible):
+def _set_marks(controller, context, offset_px, visible, right_offset_px=None):
     phone = _phone_px()
     # Before the probe the servo aims probe_m (8 mm by default) above the 2 mm hover.
     desired = controller.desired_marks(phone, hover_m=0.010)
     for side in ("left", "right"):
         controller.phone_uv_px_input_port(side).FixValue(context, phone[side].ravel())
         uv = np.column_stack([desired[side], np.ones(4)]) @ K.T
-        controller.marks_uv_px_input_port(side).FixValue(context, (uv[:, :2] + offset_px).ravel())
+        offset = offset_px if side == "left" or right_offset_px is None else right_offset_px
+        controller.marks_uv_px_input_port(side).FixValue(context, (uv[:, :2] + offset).ravel())
         controller.marks_visible_input_port(side).FixValue(context, np.asarray(visible, float))
 
 
@@ -77,6 +78,28 @@ def test_feature_loss_holds_and_servoing_resumes(scheme):
     _set_marks(c, context, [5.0, -3.0], [1, 1, 1, 1])  # they return
     V, holding, _ = _step(c, context)
     assert holding == 0 and np.linalg.norm(V) > 0
+
+
+def test_an_error_no_motion_removes_does_not_keep_it_from_converging():
+    # Regression (generalisation sweep, IBVS eye-to-hand repeat 10: 2.6 % intrinsics error): the goal, moved to
+    # the images through a believed calibration, disagreed with every pose by 0.8 px, so the RMS error never
+    # fell below tol_px (0.5) and the align timed out with the tool at rest. Here the marks sit 0.8 px above
+    # their goal in the left image and 0.8 px below it in the right one: a vertical disparity, which no pose of
+    # the shell in front of a horizontal pair gives. The twist is nil and the servo converges.
+    from eyehand.systems.ibvs_controller import SETTLE_SAMPLES
+
+    c = IbvsController(rig=RIG, X_WL=RigidTransform(), period_s=0.05, scheme="stacked", latch_until_s=1.0)
+    context = _context(c)
+    _set_marks(c, context, [0.0, -0.8], [1, 1, 1, 1], right_offset_px=[0.0, 0.8])
+    for _ in range(SETTLE_SAMPLES):
+        V, holding, error = _step(c, context)
+    assert error[0] == pytest.approx(0.8, rel=1e-9)  # the error seen: above tol_px
+    assert holding == 0 and np.linalg.norm(V[3:]) < 1e-3 and np.linalg.norm(V[:3]) < 1e-4  # rad/s, m/s
+    assert c.converged_output_port().Eval(context)[0] == 1.0
+    _set_marks(c, context, [0.0, 0.8], [1, 1, 1, 1])  # 0.8 px in both: a shift some motion removes
+    for _ in range(2 * SETTLE_SAMPLES):
+        _step(c, context)
+    assert c.converged_output_port().Eval(context)[0] == 0.0
 
 
 def test_disabled_or_without_the_phone_it_outputs_zero():

@@ -57,7 +57,7 @@ def _rigid(X):
 
 def test_feature_extractor_ports():
     extractor = FeatureExtractor(K=K, dist=DIST, targets=("shell", "phone", "dots"), period_s=PERIOD)
-    assert _inputs(extractor) == ["image"]
+    assert _inputs(extractor) == ["image", "frame_stamp"]
     assert _outputs(extractor) == ["shell_uv_px", "shell_visible", "phone_uv_px", "phone_visible", "dots_uv_px",
                                    "dots_visible"]
     assert extractor.image_input_port().get_name() == "image"
@@ -98,6 +98,7 @@ def test_feature_extractor_samples_and_holds():
     simulator = Simulator(extractor)
     context = simulator.get_mutable_context()
     extractor.image_input_port().FixValue(context, _rgba(image))
+    extractor.frame_stamp_input_port().FixValue(context, [0.0, 0.0])
     simulator.Initialize()  # the initialisation sample
     expected = find_features(image, K, DIST)
     for name in ("shell", "phone"):
@@ -108,15 +109,23 @@ def test_feature_extractor_samples_and_holds():
     held = extractor.shell_uv_px_output_port().Eval(context).copy()
     # A new image: nothing changes before the next sample at t = 0.01 s ...
     extractor.image_input_port().FixValue(context, _rgba(other))
+    extractor.frame_stamp_input_port().FixValue(context, [0.01, 1.0])
     simulator.AdvanceTo(0.009)
     np.testing.assert_array_equal(extractor.shell_uv_px_output_port().Eval(context), held)
     # ... and after it the outputs are the new image's.
     simulator.AdvanceTo(0.011)
     np.testing.assert_array_equal(extractor.shell_uv_px_output_port().Eval(context),
                                   find_features(other, K, DIST)["shell"].uv_px.ravel())
-    # A blank image: flags and pixels go to zero at the next sample (t = 0.06 s).
-    extractor.image_input_port().FixValue(context, _rgba(np.full_like(image, 200)))
+    # The same frame again (a lost capture: its stamp has not moved): no new measurement, nothing visible.
     simulator.AdvanceTo(0.061)
+    np.testing.assert_array_equal(extractor.shell_visible_output_port().Eval(context), 0.0)
+    extractor.frame_stamp_input_port().FixValue(context, [0.11, 3.0])  # the next frame: seen again
+    simulator.AdvanceTo(0.111)
+    np.testing.assert_array_equal(extractor.shell_visible_output_port().Eval(context), 1.0)
+    # A blank image: flags and pixels go to zero at the next sample (t = 0.16 s).
+    extractor.image_input_port().FixValue(context, _rgba(np.full_like(image, 200)))
+    extractor.frame_stamp_input_port().FixValue(context, [0.16, 4.0])
+    simulator.AdvanceTo(0.161)
     np.testing.assert_array_equal(extractor.shell_visible_output_port().Eval(context), 0.0)
     np.testing.assert_array_equal(extractor.shell_uv_px_output_port().Eval(context), 0.0)
 

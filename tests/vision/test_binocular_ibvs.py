@@ -112,3 +112,19 @@ def test_bad_tasks_are_named():
         binocular_ibvs_twist(bad, gain=1.0)
     with pytest.raises(ServoError, match="Z"):
         binocular_ibvs_twist([[dict(tasks[0][0], Z=-np.ones(4))]], gain=1.0)
+
+
+def test_task_jacobians_predict_the_features_change_under_a_small_twist():
+    # J V against the features after moving the part by V for 1 ms (first order: the difference is second
+    # order in the step, below 1e-9 in normalised coordinates here, where the change is about 1e-5).
+    from eyehand.vision.visual_servo import task_jacobians
+
+    X_LS = np.eye(4)
+    X_LS[:3, 3] = [0.1, 0.0, 0.6]
+    (J,), (e,) = task_jacobians(_tasks(X_LS, X_LS, "stacked"), interaction="current")
+    assert J.shape == (16, 6) and not e.any()
+    V = np.array([0.002, -0.001, 0.003, 0.01, -0.02, 0.005])
+    (_,), (e_moved,) = task_jacobians(_tasks(_move_part(X_LS, V, 1e-3), X_LS, "stacked"))
+    np.testing.assert_allclose(e_moved, J @ V * 1e-3, atol=1e-9)
+    with pytest.raises(ServoError, match="xy_desired"):
+        task_jacobians([[dict(_tasks(X_LS, X_LS, "stacked")[0][0], xy_desired=np.zeros((3, 2)))]])

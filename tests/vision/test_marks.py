@@ -50,3 +50,25 @@ def test_no_shell_means_no_marks_and_bad_images_are_named():
         find_shell_marks(np.zeros((10, 10), np.uint8))
     with pytest.raises(FeatureError, match="image"):
         find_cup(np.zeros((10, 10, 3), np.float32))
+
+
+def test_an_occluder_cutting_into_the_window_leaves_the_holes_to_order_the_marks(rendered):
+    # Regression (generalisation sweep, IBVS eye-to-hand repeat 20): the arm, lying over the carried shell's
+    # edge, cut the camera window open, so no window was found and the marks were reported unseen: the servo
+    # held still until the align timed out, the shell 26 mm off. The two through-holes now order the marks
+    # (and a mirror image of them is refused). An orange band (the arm's colour) from the window over the
+    # face's +y edge; the marks must be found in their slots within the first test's 0.5 px.
+    for side, (image, truth) in rendered.items():
+        marks_px = np.array(truth["shell_marks_px"])
+        along_y = (marks_px[0] - marks_px[3]) / (2 * 0.024)  # px per m along the shell's +y
+        along_x = (marks_px[0] - marks_px[1]) / (2 * 0.069)
+        centre = marks_px.mean(axis=0)
+        painted = image.copy()
+        for t in np.linspace(0.0, 0.03, 200):  # from the window's centre (0.055, 0.020) to past the edge
+            for w in np.linspace(-0.002, 0.002, 9):
+                u, v = np.round(centre + (0.055 + w) * along_x + (0.020 + t) * along_y).astype(int)
+                painted[v, u, :3] = (230, 100, 20)
+        marks = find_shell_marks(painted)
+        assert marks.visible.all(), side
+        error = np.linalg.norm(marks.uv_px - marks_px, axis=1)
+        assert error.max() < 0.5, (side, error)
