@@ -80,7 +80,7 @@ from eyehand.models import models_dir
 from eyehand.systems.body_pose import BodyPose
 from eyehand.systems.inner_loop import InnerLoop
 from eyehand.systems.moving_target import MovingTarget
-from eyehand.systems.stereo_camera import CameraIntrinsics, StereoCamera
+from eyehand.systems.stereo_camera import CameraFaults, CameraIntrinsics, StereoCamera
 from eyehand.systems.suction_gripper import SuctionGripper, SuctionTarget
 from eyehand.systems.supervisor import X_SG_GRASP, Supervisor
 from eyehand.vision.parts import PHONE_SIZE, SHELL_SIZE, X_PS_SEATED
@@ -160,6 +160,23 @@ def virtual_display(needed: bool):
 def needs_display(scenario: Scenario) -> bool:
     """Whether ``scenario`` renders with RenderEngineGl (which needs an X display)."""
     return scenario.cameras.enabled and scenario.cameras.renderer == "gl"
+
+
+def camera_faults(scenario: Scenario) -> CameraFaults:
+    """The scenario's ``faults`` of the cameras, for the StereoCamera."""
+    f = scenario.faults
+    return CameraFaults(
+        blackouts=((f.blackout_start_s, f.blackout_start_s + f.blackout_s, f.blackout_camera),) if f.blackout_s else (),
+        drop_rate=f.frame_drop_rate,
+        noise_bursts=(((f.noise_burst_start_s, f.noise_burst_start_s + f.noise_burst_s, f.noise_burst_std),)
+                      if f.noise_burst_s else ()))
+
+
+def vacuum_drop(scenario: Scenario) -> tuple[float, float, float] | None:
+    """The scenario's vacuum fault (start_s, end_s, fraction), for the SuctionGripper, or None."""
+    f = scenario.faults
+    return ((f.vacuum_drop_start_s, f.vacuum_drop_start_s + f.vacuum_drop_s, f.vacuum_drop_fraction)
+            if f.vacuum_drop_s else None)
 
 
 def add_renderer(scene_graph: SceneGraph, kind: str) -> None:
@@ -373,7 +390,8 @@ def make_cell_diagram(scenario: Scenario, *, meshcat: Meshcat | None = None, twi
                              PHONE_SIZE[0] / 2, PHONE_SIZE[1] / 2)]
     gripper = builder.AddNamedSystem("suction_gripper", SuctionGripper(
         cup_body_index=cup_body.index(), X_BG=plant.GetFrameByName("G", models.cup).GetFixedPoseInBodyFrame(),
-        targets=targets, params=scenario.suction, apply_forces=scenario.suction_mode == "force"))
+        targets=targets, params=scenario.suction, apply_forces=scenario.suction_mode == "force",
+        vacuum_drop=vacuum_drop(scenario)))
     builder.Connect(plant.get_body_poses_output_port(), gripper.body_poses_input_port())
     builder.Connect(gripper.spatial_forces_output_port(), plant.get_applied_spatial_force_input_port())
 
@@ -447,6 +465,7 @@ def make_cell_diagram(scenario: Scenario, *, meshcat: Meshcat | None = None, twi
                 seed=scenario.random_seed,
                 renderer_name=RENDERER_NAME,
                 clipping=(c.near, c.far),
+                faults=camera_faults(scenario),
             ),
         )
         builder.Connect(scene_graph.get_query_output_port(), camera.query_object_input_port())

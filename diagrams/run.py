@@ -131,6 +131,8 @@ def run_scenario(scenario: Scenario, *, name: str = "", out: Path | None = None,
         "phases": _phase_log(log, kept_spans, context.get_time(),
                              supervisor.notes(supervisor.GetMyContextFromRoot(context)) if supervisor else ()),
     }
+    if scenario.faults.blackout_s > 0:
+        report["blind_motion_mm"] = blind_motion_mm(scenario, np.array(rows))
     if scenario.task == "hold":  # keep the start pose: nothing to miss
         report["success"], report["success_criteria"] = True, {}
     if supervisor is not None:
@@ -167,6 +169,19 @@ def run_scenario(scenario: Scenario, *, name: str = "", out: Path | None = None,
         if frames is not None:
             (viewer or _Viewer(scenario, meshcat)).write_replay(frames, out / "replay.html")
     return report
+
+
+def blind_motion_mm(scenario: Scenario, rows: np.ndarray) -> float | None:
+    """How far the tool moved (mm) while the blacked-out camera left the controllers blind: from the first
+    black frame's arrival (the next capture and its delay) and 0.25 s for the arm to stop (the inner loop, its
+    twist zeroed mid-motion, overshoots by some 0.5 mm and settles to 0.01 mm in that time) to the blackout's
+    end; None when the run ended before then. ``rows``: the run's records (t, ..., p_WG in the last three)."""
+    f, c = scenario.faults, scenario.cameras
+    t0 = f.blackout_start_s + (c.delay_frames + 1) / c.fps + 0.25
+    inside = rows[(rows[:, 0] >= t0) & (rows[:, 0] <= f.blackout_start_s + f.blackout_s)]
+    if len(inside) < 2:
+        return None
+    return 1e3 * float(np.max(np.linalg.norm(inside[:, -3:] - inside[0, -3:], axis=1)))
 
 
 def _phase_log(log, kept_spans, t_end: float, notes=()) -> list[dict]:

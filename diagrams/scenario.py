@@ -111,6 +111,23 @@ class SuccessCriteria:
 
 
 @dc.dataclass
+class Faults:
+    """Faults a real cell has, injected from the scenario (simulated time, s; a duration of 0 is no fault).
+    The loops hold still while blind and resume, or fail safe with the reason in the report."""
+
+    blackout_start_s: float = 0.0  # a camera's video goes black from here ...
+    blackout_s: float = 0.0  # ... for this long
+    blackout_camera: str = "both"  # "left", "right" or "both"
+    frame_drop_rate: float = 0.0  # the probability that a capture is lost, each one drawn from random_seed
+    noise_burst_start_s: float = 0.0  # both images get extra Gaussian noise from here ...
+    noise_burst_s: float = 0.0  # ... for this long
+    noise_burst_std: float = 30.0  # ... of this many grey levels (of 255)
+    vacuum_drop_start_s: float = 0.0  # the vacuum pressure falls from here ...
+    vacuum_drop_s: float = 0.0  # ... for this long
+    vacuum_drop_fraction: float = 0.1  # ... to this share of its nominal value
+
+
+@dc.dataclass
 class TargetPredictor:
     """Task pbvs_track: predict the target's motion from its estimated poses and feed it forward into the PI
     law (eyehand.systems.pbvs_pi_controller, ``predictor``).
@@ -236,6 +253,8 @@ class Scenario:
     calibration_error: CalibrationError = dc.field(default_factory=CalibrationError)
     # The bounds of a successful pick and place.
     success: SuccessCriteria = dc.field(default_factory=SuccessCriteria)
+    # Camera and vacuum faults injected into the run (none by default).
+    faults: Faults = dc.field(default_factory=Faults)
     # Simulated time after which `eyehand run` stops if the task has not ended (s).
     t_max: float = 20.0
     # Plant time step (s); 0 makes the plant continuous (integrated with error control).
@@ -288,6 +307,7 @@ class Scenario:
                 raise ScenarioError(f"pbvs_predictor.beta: must be in (0, 2) (got {b})")
             if self.task != "pbvs_track":
                 raise ScenarioError(f"pbvs_predictor: predicts the target of task pbvs_track (got task {self.task!r})")
+        _check_faults(self)
         _check_positive("t_max", self.t_max)
         _check_positive("pbvs_kp", self.pbvs_kp)
         if not (math.isfinite(self.pbvs_ki) and self.pbvs_ki >= 0):
@@ -347,6 +367,27 @@ def pose(transform: Transform) -> RigidTransform:
 
 def _rpy_deg(deg):
     return Rotation(RollPitchYaw(np.radians(deg)))
+
+
+def _check_faults(scenario: Scenario) -> None:
+    f = scenario.faults
+    for name in ("blackout_start_s", "blackout_s", "noise_burst_start_s", "noise_burst_s", "noise_burst_std",
+                 "vacuum_drop_start_s", "vacuum_drop_s", "vacuum_drop_fraction", "frame_drop_rate"):
+        value = getattr(f, name)
+        if not (math.isfinite(value) and value >= 0):
+            raise ScenarioError(f"faults.{name}: must be >= 0 (got {value})")
+    _check_choice("faults.blackout_camera", f.blackout_camera, ("left", "right", "both"))
+    if not f.frame_drop_rate < 1:
+        raise ScenarioError(f"faults.frame_drop_rate: must be < 1 (got {f.frame_drop_rate})")
+    if not f.noise_burst_std <= 128:
+        raise ScenarioError(f"faults.noise_burst_std: must be at most 128 grey levels (got {f.noise_burst_std})")
+    if not f.vacuum_drop_fraction < 1:
+        raise ScenarioError(f"faults.vacuum_drop_fraction: must be < 1 (got {f.vacuum_drop_fraction})")
+    if f.vacuum_drop_s > 0 and scenario.suction_mode != "force":
+        raise ScenarioError("faults.vacuum_drop_s: a vacuum fault needs suction_mode 'force' (a weld holds the "
+                            "part whatever the pressure)")
+    if (f.blackout_s > 0 or f.frame_drop_rate > 0 or f.noise_burst_s > 0) and not scenario.cameras.enabled:
+        raise ScenarioError("faults: camera faults need the cameras (cameras.enabled)")
 
 
 def _check_target_motion(scenario: Scenario) -> None:

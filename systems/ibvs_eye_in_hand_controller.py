@@ -65,6 +65,13 @@ class SightInputs(ServoInputs):
     def visible_input_port(self, target: str, side: str):
         return self._ports[f"{side}_{target}_visible"]
 
+    def blind(self, context) -> bool:
+        """Whether a camera shows none of its features, not even the cup (always in view, on the tool): a
+        blacked-out or lost frame. A servo then holds still, rather than steer on a goal kept in a fixed frame
+        (which is for a part hidden in some samples, not for a camera that sees nothing)."""
+        return any(not any((self._ports[f"{side}_{target}_visible"].Eval(context) > 0.5).any()
+                           for target in SIGHT_TARGETS) for side in SIDES)
+
 
 class IbvsEyeInHandController(SightInputs, LeafSystem):
     """u = -k L+ e on the phone's two sight dots, seen through the carried shell's two holes by both cameras.
@@ -246,7 +253,9 @@ class IbvsEyeInHandController(SightInputs, LeafSystem):
         x = context.get_discrete_state(self._state).get_value().copy()
         x[_STATE["V"]], x[_STATE["holding"]] = 0.0, 0.0
         mode = int(round(self._enable_port.Eval(context)[0]))
-        if mode == PROBE_MODE:
+        if mode in (PLACE_MODE, PICK_MODE) and self.blind(context):
+            x[_STATE["holding"]], x[_STATE["converged"]], x[_STATE["settled"]] = 1.0, 0.0, 0.0  # blind: hold
+        elif mode == PROBE_MODE:
             x[_STATE["converged"]], x[_STATE["settled"]], x[_STATE["remaining"]] = 0, 0, 0.0
             self._probe(context, x)
         elif mode == PICK_MODE:

@@ -125,7 +125,9 @@ class SightPoseEstimator(SightInputs, LeafSystem):
     In the pick, where the cup's bellows or the shell's features are hidden for some samples (the bellows over
     a hole in each view, the outline cut), the cup's last position is kept in L (it rides with the cameras) and
     the shell's last measured pose in W (it lies still), and the servo goes on towards them; ``goal_kept`` is 1
-    for such samples, which never count as converged (the run report notes them in its phase log).
+    for such samples, which never count as converged (the run report notes them in its phase log). A camera
+    that sees nothing at all (``blind``: a blacked-out or lost frame) is not a hidden part: ``valid`` is then 0
+    and the controller holds still until the camera sees again.
 
     ``valid`` is 1 when the features needed were seen by both cameras and triangulated; ``active`` is 1 in
     place and pick (the controller's switch). ``converged`` is 1 once, for SETTLE_SAMPLES samples in a row,
@@ -245,6 +247,8 @@ class SightPoseEstimator(SightInputs, LeafSystem):
         elif mode == PICK_PROBE_MODE:
             self._pick_probe(context, x, X_WG)
             goal = None
+        elif mode in (PLACE_MODE, PICK_MODE) and self.blind(context):
+            goal = None  # a camera sees nothing at all: the controller holds still until it does
         elif mode == PLACE_MODE:
             goal = self._place(context, x, up_L)
         elif mode == PICK_MODE:

@@ -75,12 +75,17 @@ class SuctionGripper(LeafSystem):
     ``spatial_forces`` (list of ExternallyAppliedSpatialForce) goes to the plant's applied_spatial_force input.
     ``status`` is [sealed (0 or 1), gap (m), pull (N), tilt (rad), index of the part pulled or -1]. With
     ``apply_forces=False`` (the weld mode, where a weld constraint holds the part) the status is computed the
-    same and no force is output.
+    same and no force is output. ``vacuum_drop`` = (start_s, end_s, fraction) injects a fault: between those
+    times the vacuum pressure, and so the pull, is that fraction of its nominal value.
     """
 
     def __init__(self, *, cup_body_index: BodyIndex, X_BG: RigidTransform, targets: list[SuctionTarget],
-                 params: SuctionParams, apply_forces: bool = True):
+                 params: SuctionParams, apply_forces: bool = True,
+                 vacuum_drop: tuple[float, float, float] | None = None):
         super().__init__()
+        if vacuum_drop is not None and not (0 <= vacuum_drop[0] <= vacuum_drop[1] and 0 <= vacuum_drop[2] < 1):
+            raise ValueError(f"vacuum_drop: expected (start_s <= end_s, fraction in [0, 1)) (got {vacuum_drop})")
+        self._vacuum_drop = vacuum_drop
         self._cup = cup_body_index
         self._X_BG_matrix = X_BG.GetAsMatrix4()
         self._seal_tilt = np.radians(params.seal_tilt_deg)
@@ -122,11 +127,16 @@ class SuctionGripper(LeafSystem):
             if not lateral_ok or gap >= best[1] or gap < -p.gap_range:
                 continue
             tilt = float(np.arccos(min(1.0, max(-1.0, -(R_WF[:, 2] @ X_WG[:3, 2])))))
-            pull = suction_pull(gap, tilt, lateral_ok, p) if on else 0.0
+            pull = suction_pull(gap, tilt, lateral_ok, p) * self._vacuum(context) if on else 0.0
             sealed = on and gap < p.seal_gap and tilt < self._seal_tilt
             p_WQ = X_WF[:3, 3] + R_WF[:, :2] @ p_FG[:2]  # the face point under the cup centre
             best = (sealed, gap, pull, tilt, k, (X_WF, X_WG, p_WQ))
         return best
+
+    def _vacuum(self, context) -> float:
+        """The share of the vacuum pressure the generator gives now (1 but in a ``vacuum_drop``)."""
+        d = self._vacuum_drop
+        return d[2] if d is not None and d[0] <= context.get_time() < d[1] else 1.0
 
     def _calc_status(self, context, output: BasicVector):
         sealed, gap, pull, tilt, k, _ = self.evaluate(context)

@@ -61,6 +61,9 @@ class SupervisorParams:
     probe_height: float = 0.008  # servo_place: the first servo hovers this much higher, then a straight probe down
     probe_dwell: float = 0.12  # at the probe's end, still this long so the cameras see it there (s)
     stall_speed: float = 0.005  # a descent slower than this has stopped on contact (m/s)
+    # Carrying the shell (lift to place) with the cup's pull below this fails the task at once, the tool held
+    # still: a vacuum fault, caught before the shell falls or is flung (N; nominal 20, the shell weighs 0.3).
+    min_pull: float = 5.0
     # Measure the grasp at the end of the seal (the shell still where it was seen: for X_WS from one look)
     # rather than at the end of the lift (for a live X_WS, which follows the carried shell).
     grasp_at_seal: bool = False
@@ -397,7 +400,11 @@ class Supervisor(LeafSystem):
             advance = elapsed >= p.release_dwell
         else:
             advance = reached
-        if s.phase in (LIFT, TRANSFER, ALIGN, PLACE) and not sealed:
+        pull = self._status_port.Eval(context)[2]
+        if s.phase in (LIFT, TRANSFER, ALIGN, PLACE) and sealed and pull < p.min_pull:
+            new.phase, new.failure = FAILED, (f"the suction's pull fell to {pull:.2f} N (under min_pull, "
+                                              f"{p.min_pull:g} N) during {PHASES[s.phase]} at t = {t:.3f} s")
+        elif s.phase in (LIFT, TRANSFER, ALIGN, PLACE) and not sealed:
             new.phase, new.failure = FAILED, f"the shell was dropped during {PHASES[s.phase]} at t = {t:.3f} s"
         elif advance:
             if s.phase == (SEAL if p.grasp_at_seal else LIFT):

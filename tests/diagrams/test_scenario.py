@@ -46,6 +46,14 @@ def test_builtins_load_and_validate():
         ("X_WS: {rotation: !Rpy {deg: [0, 18]}}", "X_WS.rotation.deg"),
         ("X_WP: {rotation: !Rpy {yaw: 18}}", "X_WP.rotation.yaw"),
         ("X_WS: {rotation: !AngleAxis {angle_deg: 10, axis: [0, 1]}}", "X_WS.rotation.axis"),
+        ("faults: {blackout_s: -1}", "faults.blackout_s"),
+        ("faults: {blackout_camera: middle}", "faults.blackout_camera"),
+        ("faults: {frame_drop_rate: 1.0}", "faults.frame_drop_rate"),
+        ("faults: {noise_burst_std: 300}", "faults.noise_burst_std"),
+        ("faults: {vacuum_drop_fraction: 1.5}", "faults.vacuum_drop_fraction"),
+        ("suction_mode: weld\nfaults: {vacuum_drop_s: 1}", "faults.vacuum_drop_s"),  # a weld ignores the vacuum
+        ("cameras: {enabled: false}\nfaults: {blackout_s: 1}", "faults"),
+        ("faults: {blackout: 1}", "faults.blackout"),
     ],
 )
 def test_bad_field_is_named(text, field):

@@ -316,3 +316,22 @@ def test_gl_trials_get_a_virtual_display(tmp_path, monkeypatch):
     outcome = run_sweep(spec, tmp_path / "gl", workers=1)
     assert [(r["status"], r["renderer"]) for r in outcome.rows] == [("ok", "vtk"), ("ok", "gl")], outcome.rows
     assert "DISPLAY" not in os.environ
+
+
+def test_the_generalisation_spec_shortened_places_the_shell_in_every_closed_loop(tmp_path):
+    # The built-in generalisation spec cut to its first repeat of the closed loops (one trial each: every
+    # scenario sees the same random placements, yaws, calibration errors and renderer), with the scenarios'
+    # own physics: test_assembly's shortcuts (the weld, a 2 ms plant step) move this repeat's placements by
+    # 0.1-2 mm (eye-to-hand 2.2 mm and 1.8 deg with the weld at 2 ms, eye-in-hand 0.27 mm with the force at
+    # 2 ms), more than the bounds leave. Each loop succeeds by its own bound (its scenario's success field:
+    # 0.5 mm / 0.5 deg eye-to-hand, 0.2 mm / 0.2 deg eye-in-hand). The full spec's figures are
+    # docs/results.md's.
+    data = yaml.safe_load(builtin_specs()["generalisation"].read_text())
+    closed_loops = ["assembly-ibvs-eye-to-hand", "assembly-ibvs-eye-in-hand", "assembly-pbvs-pi"]
+    data.update(scenarios=closed_loops, trials=3)
+    outcome = run_sweep(parse_spec(data, base_dir=builtin_specs()["generalisation"].parent), tmp_path / "g",
+                        workers=2)
+    rows = {r["scenario"]: r for r in outcome.rows}
+    assert set(rows) == set(closed_loops)
+    for name, row in rows.items():
+        assert row["status"] == "ok" and row["success"], (name, row["failure"], row["placement_error_mm"])

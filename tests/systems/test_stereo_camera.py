@@ -99,3 +99,43 @@ def test_eye_in_hand_cameras_ride_on_the_flange():
     assert np.linalg.norm(X_WL.translation() - X_WR.translation()) == pytest.approx(0.08, abs=1e-9)
     p_EL = (X_WE.inverse() @ X_WL).translation()
     np.testing.assert_allclose(p_EL, [-0.04, 0.08, 0.0], atol=1e-9)
+
+
+def test_injected_faults_black_out_lose_and_add_noise_to_frames():
+    # The scenario's faults reach the camera: the left camera black from 0.1 s for 0.1 s (its captures at 0.1
+    # and 0.15 s), a burst of 40 grey levels of noise from 0.3 s for 0.1 s, and half the captures lost, which
+    # show the previous frame again under its stamp. Exact: black is 0, and a lost capture's frame is the
+    # previous object itself; the burst's noise is measured against the same scene without it (the grey
+    # levels' standard deviation of the difference, 40 within 10 %, the clipping at 0 and 255 narrowing it).
+    import dataclasses as dc
+
+    base = scenario_from(OVERHEAD, fps=20.0)
+    faults = dc.replace(base.faults, blackout_start_s=0.1, blackout_s=0.1, blackout_camera="left",
+                        noise_burst_start_s=0.3, noise_burst_s=0.1, noise_burst_std=40.0)
+    diagram = make_cell_diagram(dc.replace(base, faults=faults).validate())
+    camera = diagram.GetSubsystemByName("stereo_camera")
+    simulator = make_simulator(diagram)
+    context = camera.GetMyContextFromRoot(simulator.get_context())
+    frames = {}
+    for k in range(10):
+        simulator.AdvanceTo(k * 0.05 + 0.001)
+        frames[k] = camera.newest_frame(context)
+    assert frames[2].left[..., :3].max() == 0 and frames[3].left[..., :3].max() == 0  # black
+    assert frames[2].right[..., :3].max() > 0 and frames[4].left[..., :3].max() > 0  # the right one, and after
+    clean = frames[5].right.astype(float)  # the scene is static: every clean frame is the same
+    np.testing.assert_array_equal(frames[9].right, frames[5].right)
+    burst = frames[6].right.astype(float)
+    assert np.std((burst - clean)[..., :3]) == pytest.approx(40.0, rel=0.1)
+    lossy = dc.replace(base, faults=dc.replace(base.faults, frame_drop_rate=0.5)).validate()
+    diagram = make_cell_diagram(lossy)
+    camera = diagram.GetSubsystemByName("stereo_camera")
+    simulator = make_simulator(diagram)
+    context = camera.GetMyContextFromRoot(simulator.get_context())
+    stamps = []
+    for k in range(1, 21):
+        simulator.AdvanceTo(k * 0.05 + 0.001)
+        stamps.append(camera.frame_stamp_output_port().Eval(context)[1])
+    assert camera.captures_so_far(context) == 21
+    lost = sum(1 for a, b in zip(stamps[:-1], stamps[1:], strict=True) if a == b)
+    assert 4 <= lost <= 16, stamps  # 19 chances at 0.5 (a 99.8 % binomial interval)
+    assert sorted(stamps) == stamps  # a lost capture never shows a newer frame than it had

@@ -202,3 +202,23 @@ def test_the_pick_probe_goes_straight_down_between_two_servos():
     assert supervisor.phase(context) == "descend"
     with pytest.raises(ValueError, match="pick_probe_height"):
         Supervisor(X_PS_seated=X_PS, params=SupervisorParams(pick_probe_height=-0.01))
+
+
+def test_a_vacuum_falling_while_carrying_fails_at_once_and_holds_the_tool():
+    # The cup still sealed but its pull down to 1 N (a vacuum fault; nominal 20 N): the task fails there, with
+    # the pull in the reason, and the tool holds where it is rather than carry on and fling the shell.
+    params = SupervisorParams(servo_pick=True, servo_pick_from_look=True, grasp_at_seal=True)
+    X_WG_top = RigidTransform([0.45, 0.06, 0.003])
+    supervisor, simulator, _ = _fixture(status=(1, 0, 20, 0, 3), params=params, X_WG0=X_WG_top, converged=1.0)
+    context = simulator.get_mutable_context()
+    _apply(simulator, 0.5)
+    assert supervisor.phase(context) == "lift"
+    X_WG_now = RigidTransform([0.45, 0.06, 0.03])
+    supervisor.X_WG_input_port().FixValue(context, X_WG_now)
+    supervisor.suction_status_input_port().FixValue(context, np.array([1, 0, 1.0, 0, 3], float))
+    _apply(simulator, 0.52)
+    assert supervisor.phase(context) == "failed"
+    assert supervisor.failure(context).startswith("the suction's pull fell to 1.00 N (under min_pull, 5 N) during "
+                                                  "lift"), supervisor.failure(context)
+    np.testing.assert_allclose(supervisor.X_WG_command_output_port().Eval(context).translation(),
+                               X_WG_now.translation(), atol=1e-12)
