@@ -18,6 +18,7 @@ from eyehand.vision.visual_servo import (
     ServoError,
     binocular_ibvs_twist,
     camera_to_tool_twist,
+    lies_flat,
     pair_frame,
     saturate_twist,
     shell_from_holes,
@@ -313,9 +314,9 @@ class IbvsEyeInHandController(SightInputs, LeafSystem):
         # measured by the outline pose whenever it is valid and kept in W for when it is not (close to the shell
         # the outline leaves the views). Along the believed vertical, a 3 deg hand-eye error would put the cup
         # 3 mm off the shell's centre from 55 mm up, and the shell, held off-centre, would hang 0.7 deg tilted.
-        if outline:
-            x[_STATE["normal_W"]] = R_WL @ self._X_LS_port.Eval(context).rotation().matrix()[:, 2]
-            x[_STATE["normal_set"]] = 1.0
+        normal_W = R_WL @ self._X_LS_port.Eval(context).rotation().matrix()[:, 2]
+        if outline and lies_flat(normal_W):  # (a normal leaning further is an outline cut by the bellows)
+            x[_STATE["normal_W"]], x[_STATE["normal_set"]] = normal_W, 1.0
         n_L = R_WL.T @ x[_STATE["normal_W"]] if x[_STATE["normal_set"]] else z_S
         e_L = p_LS + (self._approach - CUP_MARK_Z_G) * n_L - p_cup
         R_WGd = R_WL @ R_LS @ X_SG_GRASP.rotation().matrix()

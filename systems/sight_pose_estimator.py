@@ -21,6 +21,7 @@ from eyehand.vision.marks import CUP_MARK_Z_G
 from eyehand.vision.stereo import StereoError, triangulate, triangulate_normalized
 from eyehand.vision.visual_servo import (
     ServoError,
+    lies_flat,
     pair_frame,
     pose_error_camera,
     ray_plane_points,
@@ -125,7 +126,8 @@ class SightPoseEstimator(SightInputs, LeafSystem):
     In the pick, where the cup's bellows or the shell's features are hidden for some samples (the bellows over
     a hole in each view, the outline cut), the cup's last position is kept in L (it rides with the cameras) and
     the shell's last measured pose in W (it lies still), and the servo goes on towards them; ``goal_kept`` is 1
-    for such samples, which never count as converged (the run report notes them in its phase log). A camera
+    for such samples, which count as converged only before the pick's probe (which, 20 mm lower, measures
+    again; the run report notes them in its phase log). A camera
     that sees nothing at all (``blind``: a blacked-out or lost frame) is not a hidden part: ``valid`` is then 0
     and the controller holds still until the camera sees again.
 
@@ -357,7 +359,7 @@ class SightPoseEstimator(SightInputs, LeafSystem):
         # A feature hidden for some samples (the bellows over a hole, the outline cut by the image's edge): the
         # cup rides with the cameras, so its last triangulated position is kept in L; the shell lies still on
         # the table, so its last measured pose is kept in W and seen through the arm's kinematics and the
-        # believed X_GL. Such a goal steers on but never counts as converged.
+        # believed X_GL. Such a goal steers on but counts as converged only before the pick's probe.
         if p_cup is not None:
             x[_STATE["cup_L"]], x[_STATE["cup_set"]] = p_cup, 1.0
         if X_LS is not None:
@@ -370,9 +372,9 @@ class SightPoseEstimator(SightInputs, LeafSystem):
             X_LS = np.linalg.inv(X_WL) @ x[_STATE["shell_W"]].reshape(4, 4)
             both = False
         R_WL = X_WL[:3, :3]
-        if self._shell_valid_port.Eval(context)[0] > 0.5:
-            x[_STATE["normal_W"]] = R_WL @ self._X_LS_port.Eval(context).rotation().matrix()[:, 2]
-            x[_STATE["normal_set"]] = 1.0
+        normal_W = R_WL @ self._X_LS_port.Eval(context).rotation().matrix()[:, 2]
+        if self._shell_valid_port.Eval(context)[0] > 0.5 and lies_flat(normal_W):  # (else a cut outline's fit)
+            x[_STATE["normal_W"]], x[_STATE["normal_set"]] = normal_W, 1.0
         X_LS_desired = np.eye(4)
         X_LS_desired[:3, :3] = self._R_LS_grasp
         if x[_STATE["pick_down_ok"]] > 0.5:  # probed: the tool's straight descent, as the pair sees it
@@ -381,7 +383,12 @@ class SightPoseEstimator(SightInputs, LeafSystem):
             down_L = -(R_WL.T @ x[_STATE["normal_W"]]) if x[_STATE["normal_set"]] else self._z_G_L
             height = self._approach + (0.0 if x[_STATE["pick_probed"]] > 0.5 else self._pick_probe_m)
             X_LS_desired[:3, 3] = p_cup + (height - CUP_MARK_Z_G) * down_L
-        return X_LS, X_LS_desired, self._pick_tol, both
+        # Before the pick's probe any measurement may end the servo, a kept goal too: it only brings the tool
+        # over the shell, and the probe and the servo after it measure again, 20 mm lower, where the holes show
+        # wider of the bellows (under GL the bellows hid a different hole from each camera at the higher
+        # hover, and a servo that could not converge there timed out).
+        pre_probe = self._pick_probe_m > 0 and x[_STATE["pick_probed"]] < 0.5
+        return X_LS, X_LS_desired, self._pick_tol, both or pre_probe
 
     def _pick_measurement(self, context, up_L, X_WL):
         """(p_cup, X_LS, both) as this sample measures them, None where their features are hidden: the cup's
@@ -424,4 +431,8 @@ class SightPoseEstimator(SightInputs, LeafSystem):
                                       parts.SHELL_SIZE[2] - X_WL[2, 3])[0] for k, side in enumerate(sides)]
         except ServoError:
             return p_cup, None, False
-        return p_cup, shell_from_holes(holes[0], holes[1], up_L), False
+        # Each hole from the one camera that sees it (the bellows over the other in each view): no camera sees
+        # both, nor ever will at this hover, so this is the measurement the servo converges on (the top face's
+        # height comes through the believed X_GL: the shell is then grasped a few mm off under a hand-eye
+        # error, which the grasp measured at the seal and the place servo take up).
+        return p_cup, shell_from_holes(holes[0], holes[1], up_L), one is None

@@ -40,6 +40,7 @@ _MIN_TOP_AREA_PX = 400
 _MARK_AREA_RANGE = (0.35, 3.0)  # of the area the disc would have at the shell's apparent scale
 _WINDOW_TOL = 0.35  # predicted window position: error allowed, as a fraction of the mark spacing (short side)
 _MAX_FIT_RESIDUAL = 0.08  # affine fit residual allowed, as a fraction of the short mark spacing
+_LIGHT = 0.5  # of the top face's brightness: a hole lighter than this shows the table (the window is black)
 
 
 def image_hsv(image: np.ndarray) -> np.ndarray:
@@ -339,7 +340,10 @@ def find_shell_holes(image: np.ndarray | None, *, hsv: np.ndarray | None = None)
     have at least a quarter of the largest one's area (not the marks, a tenth of a through-hole); of those, the
     two through-holes are the pair of most nearly equal area, within 30 % (the camera window has 1.65 times
     their area). Order: hole 0 (S +x) is the one further left in the image (smaller u), as in the eye-in-hand
-    views, whose cameras' x axis runs along the held (or nearly grasped) shell's -x. No such pair: none.
+    views, whose cameras' x axis runs along the held (or nearly grasped) shell's -x. No such pair: where the
+    cup's bellows lies over the shell (its centroid within the face's columns) and hides one hole, the one
+    light candidate (the table seen through it; the window is black) is reported alone, hole 0 if it lies left
+    of the bellows, hole 1 if right (the cup hangs between the holes, over the shell's centre); else none.
     """
     hsv = image_hsv(image) if hsv is None else hsv
     face = _top_face(hsv)
@@ -355,9 +359,29 @@ def find_shell_holes(image: np.ndarray | None, *, hsv: np.ndarray | None = None)
         if ratio < 1.3 and (best is None or ratio < best[0]):
             best = (ratio, a, b)
     if best is None:
-        return PartFeatures.none(2)
+        return _single_hole(hsv, face, keep)
     uv = np.array([_hole_centroid(face, 1 + i) for i in best[1:]])
     return PartFeatures(uv[np.argsort(uv[:, 0])], np.ones(2, bool))
+
+
+def _single_hole(hsv: np.ndarray, face: _TopFace, keep) -> PartFeatures:
+    """One through-hole beside the bellows, in its slot (see :func:`find_shell_holes`), or none."""
+    cup = find_cup(None, hsv=hsv)
+    oy, ox = face.origin
+    if cup is None or not ox <= cup[0] < ox + face.mask.shape[1]:
+        return PartFeatures.none(2)
+    light = []
+    for i in keep:
+        x0, y0, w, h, _ = face.hole_stats[1 + i]
+        member = face.holes[y0:y0 + h, x0:x0 + w] == 1 + i
+        if np.median(hsv[oy + y0:oy + y0 + h, ox + x0:ox + x0 + w, 2][member]) > _LIGHT * face.v_top:
+            light.append(1 + i)
+    if len(light) != 1:
+        return PartFeatures.none(2)
+    uv, visible = np.zeros((2, 2)), np.zeros(2, bool)
+    slot = 0 if _hole_centroid(face, light[0])[0] < cup[0] else 1
+    uv[slot], visible[slot] = _hole_centroid(face, light[0]), True
+    return PartFeatures(uv, visible)
 
 
 def _hole_centroid(face: _TopFace, label: int) -> np.ndarray:

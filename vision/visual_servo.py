@@ -271,6 +271,19 @@ def sight_coarse_move(p_CD: np.ndarray, p_CH: np.ndarray, up_C, drop_m: float) -
     return T
 
 
+# A part lying on the table is flat to within the calibration's errors (3 deg of hand-eye rotation, some 4 deg
+# of shear from 3 % of intrinsic error): an outline pose whose face normal leans further is a bad fit (an
+# outline cut by the bellows), not a measurement of the part.
+MAX_FACE_TILT_DEG = 10.0
+
+
+def lies_flat(normal_W, max_tilt_deg: float = MAX_FACE_TILT_DEG) -> bool:
+    """Whether a face normal (in W) is within ``max_tilt_deg`` of the world's up."""
+    n = np.asarray(normal_W, float)
+    norm = np.linalg.norm(n)
+    return bool(np.isfinite(n).all() and norm > 0 and n[2] / norm >= np.cos(np.radians(max_tilt_deg)))
+
+
 def task_jacobians(tasks, *, interaction: str = "current", moving: str = "part") -> tuple[list, list]:
     """Each task's stacked Jacobian J (rows: its blocks' points, each x then y; columns: the twist [v; w] about L's
     origin in L) and error e = s - s*, as :func:`binocular_ibvs_twist` takes them (same ``tasks``,

@@ -22,14 +22,6 @@ X_WG_start:
   rotation: !Rpy { deg: [180, 0, 180] }
 cameras:
   mounting: eye_in_hand
-  # VTK, not "auto": a workaround, not a fix. Under RenderEngineGl (with a display, or --set
-  # cameras.renderer=gl) the pick's servo from the look takes another path, on which from some 0.22 m down
-  # the bellows hide a different hole from each camera and cut the shell's outline: find_shell_holes reports
-  # both holes of a view or neither, so no hole is measured. SightPoseEstimator then steers on towards the
-  # shell kept in W from its last measurement, but a kept goal never counts as converged, and the approach
-  # times out. The fix belongs in the hole detector (one hole seen is a measurement) and the pick's path; the
-  # generalisation sweep's GL trials with other placements pass. Every figure here is VTK's.
-  renderer: vtk
   # The rig of assembly-ibvs-eye-in-hand (the same cup, flange and shell): on a bracket 60 mm above the flange
   # face and 60 mm off the cup axis, pitched 19 deg back, the cameras 70 mm apart over the shell's two holes.
   X_parent_rig:

@@ -128,3 +128,13 @@ def test_task_jacobians_predict_the_features_change_under_a_small_twist():
     np.testing.assert_allclose(e_moved, J @ V * 1e-3, atol=1e-9)
     with pytest.raises(ServoError, match="xy_desired"):
         task_jacobians([[dict(_tasks(X_LS, X_LS, "stacked")[0][0], xy_desired=np.zeros((3, 2)))]])
+
+
+def test_a_face_lies_flat_within_the_calibration_errors():
+    # 10 deg: the hand-eye rotation error (3 deg) and an intrinsic error's shear (some 4 deg at 3 %) with margin.
+    from eyehand.vision.visual_servo import lies_flat
+
+    tilted = lambda deg: [np.sin(np.radians(deg)), 0.0, np.cos(np.radians(deg))]  # noqa: E731
+    assert lies_flat([0, 0, 2.0]) and lies_flat(tilted(9.9))
+    assert not lies_flat(tilted(10.1)) and not lies_flat([0, 0, -1.0])
+    assert not lies_flat([0, 0, 0]) and not lies_flat([np.nan, 0, 1])

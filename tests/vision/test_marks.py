@@ -72,3 +72,32 @@ def test_an_occluder_cutting_into_the_window_leaves_the_holes_to_order_the_marks
         assert marks.visible.all(), side
         error = np.linalg.norm(marks.uv_px - marks_px, axis=1)
         assert error.max() < 0.5, (side, error)
+
+
+def test_one_hole_beside_the_bellows_is_reported_in_its_slot(rendered):
+    # Regression (assembly-pbvs-pi under GL, the pick's hover): the bellows hid a different hole from each
+    # camera and find_shell_holes reported none, so the pick servo never measured the shell there and timed
+    # out. Paint a green band (the bellows' colour) over the hole further right in the image and past the
+    # shell's -y edge (so that, as the real bellows, it is no hole of the face): the other hole is reported
+    # alone, in slot 0 (left of the bellows), at the pixel the unpainted image gives it (0.01 px: the same
+    # pixels of the same hole), and none is reported without the bellows over the shell.
+    from eyehand.vision.marks import find_shell_holes
+
+    for side, (image, truth) in rendered.items():
+        both = find_shell_holes(image)
+        assert both.visible.all(), side
+        marks_px = np.array(truth["shell_marks_px"])
+        along_y = (marks_px[0] - marks_px[3]) / (2 * 0.024)
+        along_x = (marks_px[0] - marks_px[1]) / (2 * 0.069)
+        centre = marks_px.mean(axis=0)
+        hx = max((0.035, -0.035), key=lambda x: (centre + x * along_x - 0.012 * along_y)[0])  # the right one
+        painted = image.copy()
+        for y in np.linspace(-0.045, -0.001, 300):
+            for x in np.linspace(hx - 0.0095, hx + 0.0095, 80):
+                u, v = np.round(centre + x * along_x + y * along_y).astype(int)
+                painted[v, u, :3] = (30, 170, 40)
+        one = find_shell_holes(painted)
+        assert one.visible.tolist() == [True, False], side
+        np.testing.assert_allclose(one.uv_px[0], both.uv_px[0], atol=0.01)
+        painted[np.all(painted[..., :3] == (30, 170, 40), axis=-1), :3] = image[5, 5, :3]  # the table, no cup
+        assert not find_shell_holes(painted).visible.any(), side
