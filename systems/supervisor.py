@@ -270,6 +270,19 @@ class Supervisor(LeafSystem):
                 return 2, t_probed
         return step, t_probed
 
+    def _carrying_fault(self, context, s: _State, t: float) -> str:
+        """Why the shell, carried in the phase of ``s``, is no longer held safely, or "": the cup unsealed (the
+        shell dropped), or its pull under min_pull (a vacuum fault, caught before the shell falls)."""
+        if s.phase not in (LIFT, TRANSFER, ALIGN, PLACE):
+            return ""
+        status = self._status_port.Eval(context)
+        if status[0] <= 0.5:
+            return f"the shell was dropped during {PHASES[s.phase]} at t = {t:.3f} s"
+        if status[2] < self.params.min_pull:
+            return (f"the suction's pull fell to {status[2]:.2f} N (under min_pull, {self.params.min_pull:g} N) "
+                    f"during {PHASES[s.phase]} at t = {t:.3f} s")
+        return ""
+
     def _unseen(self, context, s: _State) -> str:
         """The part whose believed pose the phase of ``s`` would move towards but which has not been seen
         ("the shell", "the phone"), or ""."""
@@ -336,8 +349,10 @@ class Supervisor(LeafSystem):
             new = dc.replace(s, waiting=waiting)
             if s.waiting != waiting:
                 new.notes = s.notes + ((t, f"{PHASES[s.phase]}: {waiting}; the tool holds still"),)
-            if t - s.t_start > p.timeout:
-                new.phase, new.failure = FAILED, f"{PHASES[s.phase]} timed out after {p.timeout} s: {waiting}"
+            fault = self._carrying_fault(context, s, t)
+            if fault or t - s.t_start > p.timeout:
+                new.phase = FAILED
+                new.failure = fault or f"{PHASES[s.phase]} timed out after {p.timeout} s: {waiting}"
                 new.t_start, new.log = t, s.log + ((PHASES[FAILED], t),)
                 state.get_mutable_abstract_state(self._X_WGd_index).set_value(self._target(context, new))
             state.get_mutable_abstract_state(self._state_index).set_value(new)
@@ -400,12 +415,9 @@ class Supervisor(LeafSystem):
             advance = elapsed >= p.release_dwell
         else:
             advance = reached
-        pull = self._status_port.Eval(context)[2]
-        if s.phase in (LIFT, TRANSFER, ALIGN, PLACE) and sealed and pull < p.min_pull:
-            new.phase, new.failure = FAILED, (f"the suction's pull fell to {pull:.2f} N (under min_pull, "
-                                              f"{p.min_pull:g} N) during {PHASES[s.phase]} at t = {t:.3f} s")
-        elif s.phase in (LIFT, TRANSFER, ALIGN, PLACE) and not sealed:
-            new.phase, new.failure = FAILED, f"the shell was dropped during {PHASES[s.phase]} at t = {t:.3f} s"
+        fault = self._carrying_fault(context, s, t)
+        if fault:
+            new.phase, new.failure = FAILED, fault
         elif advance:
             if s.phase == (SEAL if p.grasp_at_seal else LIFT):
                 if self._X_WS_valid_port.Eval(context)[0] > 0.5:

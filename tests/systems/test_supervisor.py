@@ -222,3 +222,18 @@ def test_a_vacuum_falling_while_carrying_fails_at_once_and_holds_the_tool():
                                                   "lift"), supervisor.failure(context)
     np.testing.assert_allclose(supervisor.X_WG_command_output_port().Eval(context).translation(),
                                X_WG_now.translation(), atol=1e-12)
+
+
+def test_a_shell_dropped_while_the_transfer_waits_for_the_phone_still_fails_the_task():
+    # Holding still for a part not yet seen does not stop the carried shell's checks.
+    params = SupervisorParams(servo_pick=True, servo_pick_from_look=True, grasp_at_seal=True)
+    supervisor, simulator, _ = _fixture(status=(1, 0, 20, 0, 3), params=params,
+                                        X_WG0=RigidTransform([0.45, 0.06, 0.003]), converged=1.0, seen=(True, False))
+    context = simulator.get_mutable_context()
+    _apply(simulator, 0.5)
+    supervisor.X_WG_input_port().FixValue(context, RigidTransform(supervisor.X_WG_command_output_port().Eval(context)))
+    _apply(simulator, 0.6)
+    assert supervisor.phase(context) == "transfer"
+    supervisor.suction_status_input_port().FixValue(context, np.array([0, 0.004, 0, 0, -1], float))
+    _apply(simulator, 0.62)
+    assert supervisor.failure(context).startswith("the shell was dropped during transfer"), supervisor.failure(context)
