@@ -24,6 +24,7 @@ from eyehand.vision.visual_servo import (
     shell_from_holes,
     sight_coarse_move,
     sight_goal,
+    task_jacobians,
 )
 
 SIDES = ("left", "right")
@@ -138,7 +139,8 @@ class IbvsEyeInHandController(SightInputs, LeafSystem):
     (target "glimpses": their visible part's centroid, biased but on the right side: a coarse capture of some 10 mm
     after the coarse stage). ``stage`` is 1 while fewer than all four (dot, camera) features are seen (a far hole's
     dot hides behind its wall when high), 2 with all four. ``converged`` is 1 once, for SETTLE_SAMPLES samples in a
-    row, all four are seen, their RMS error is below ``tol_px`` (before the probe below 3 px, the modelled
+    row, all four are seen, the RMS error the law still corrects (J V / k, each camera's) is below ``tol_px``
+    (before the probe below 3 px, the modelled
     parallax's residual) and the correction still to make at the shell (twist / k, a running mean) is below
     ``settle_m`` and ``settle_rad``.
 
@@ -357,7 +359,7 @@ class IbvsEyeInHandController(SightInputs, LeafSystem):
         X_WG = self._X_WG_port.Eval(context).GetAsMatrix4()
         X_WL = X_WG @ self._X_GL
         down_W = np.array([0.0, 0.0, -1.0])
-        blocks, rms, dots_seen = [], [0.0, 0.0], set()
+        blocks, block_cameras, rms, dots_seen = [], [], [0.0, 0.0], set()
         for c, side in enumerate(SIDES):
             dot_xy, rim_xy, seen = sight[side]
             k = np.flatnonzero(seen)
@@ -375,6 +377,7 @@ class IbvsEyeInHandController(SightInputs, LeafSystem):
             Z = Z_rim + drop * down_C[2]
             blocks.append({"xy": dot_xy[k], "xy_desired": desired, "Z": Z, "Z_desired": Z,
                            "X_CL": self._X_CL[side]})
+            block_cameras.append(c)
             Kc, _ = self._intrinsics(side)
             rms[c] = float(np.sqrt(np.mean(np.sum(((dot_xy[k] - desired) * np.diag(Kc)[:2]) ** 2, axis=1))))
             dots_seen.update(k.tolist())
@@ -390,10 +393,22 @@ class IbvsEyeInHandController(SightInputs, LeafSystem):
         # believes it); the tilt is levelled by kinematics below.
         basis = np.zeros((6, 4))
         basis[:3, :3], basis[3:, 3] = np.eye(3), X_WL[:3, :3].T @ [0.0, 0.0, 1.0]
-        V_L, _ = binocular_ibvs_twist([blocks], gain=self.gain, interaction=self.interaction, moving="cameras",
-                                      basis=basis)
-        V_L = saturate_twist(V_L, self._v_max, self._w_max)
+        V_raw, _ = binocular_ibvs_twist([blocks], gain=self.gain, interaction=self.interaction, moving="cameras",
+                                        basis=basis)
+        V_L = saturate_twist(V_raw, self._v_max, self._w_max)
         x[_STATE["error_px"]], x[_STATE["stage"]] = rms, 2.0 if full else 1.0
+        # The error the law still corrects (J V / k, pixels, each camera's RMS): the four features never agree
+        # exactly with one levelled pose (a shell held a little tilted on the cup face, a believed calibration's
+        # errors), and that residual no motion of the four degrees of freedom removes (the generalisation sweep's
+        # align timeouts had 0.9 px of it, at rest over the seat), so it is no part of the test.
+        (J,), _ = task_jacobians([blocks], interaction=self.interaction, moving="cameras")
+        change = (J @ V_raw / self.gain).reshape(-1, 2)
+        removable, row = [0.0, 0.0], 0
+        for block, c in zip(blocks, block_cameras, strict=True):
+            n = len(block["xy"])
+            Kc, _ = self._intrinsics(SIDES[c])
+            removable[c] = float(np.sqrt(np.mean(np.sum((change[row:row + n] * np.diag(Kc)[:2]) ** 2, axis=1))))
+            row += n
         # The correction at the shell's centre (the twist is about L's origin, where a small turn reads as a big
         # shift), as a running mean over about 0.25 s of samples: image noise makes each sample's twist jitter.
         p_LS = transform_points(np.linalg.inv(self._X_GL) @ X_SG_GRASP.inverse().GetAsMatrix4(), np.zeros((1, 3)))[0]
@@ -401,7 +416,7 @@ class IbvsEyeInHandController(SightInputs, LeafSystem):
         x[_STATE["remaining"]] = (1 - _SMOOTHING) * x[_STATE["remaining"]] + _SMOOTHING * at_shell
         remaining = x[_STATE["remaining"]]
         tol = self._tol if probed.any() else max(self._tol, _UNPROBED_TOL_PX)
-        within = (full and max(rms) < tol and np.linalg.norm(remaining[:3]) < self._settle_m
+        within = (full and max(removable) < tol and np.linalg.norm(remaining[:3]) < self._settle_m
                   and np.linalg.norm(remaining[3:]) < self._settle_rad)
         x[_STATE["settled"]] = x[_STATE["settled"]] + 1 if within else 0
         x[_STATE["converged"]] = float(x[_STATE["settled"]] >= SETTLE_SAMPLES)

@@ -5,7 +5,7 @@ from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform
 from pydrake.systems.framework import BasicVector, LeafSystem
 
-from eyehand.vision.look_then_move import camera_in_base, grasp_command, place_command, pose_command
+from eyehand.vision.look_then_move import camera_in_base, grasp_command, part_in_base, place_command, pose_command
 from eyehand.vision.parts import X_PS_SEATED
 
 MOUNTINGS = ("eye_to_hand", "eye_in_hand")
@@ -39,7 +39,10 @@ class LookThenMovePlanner(LeafSystem):
     measured pose when the estimate is taken). The look lasts until ``look_until_s``: every valid estimate up to
     then replaces the last, and afterwards the poses are held (look, then move; the parts do not move until the
     arm takes them, and a carried or covered part is no longer seen reliably). An invalid estimate never
-    replaces a valid one; ``<part>_valid`` is 1 once a part has been seen.
+    replaces a valid one; ``<part>_valid`` is 1 once a part has been seen. With ``resting`` (the default) the
+    parts lie flat on the horizontal table, so a believed pose keeps only the estimate's yaw about the world's
+    vertical (:func:`eyehand.vision.look_then_move.part_in_base`): the tilt a wrong calibration gives a stereo
+    estimate (some 10 deg under 2.4 % of intrinsic error, eye-in-hand) never reaches the tool.
 
     ``u_grasp`` and ``u_place`` are seed 000's eq 23 u = [x y z alpha beta gamma] (m; X-Y-Z fixed angles, rad)
     of the tool in the base for the grasp X_WS X_SG_grasp and the nominal place X_WP X_PS_seated X_SG_grasp
@@ -48,7 +51,8 @@ class LookThenMovePlanner(LeafSystem):
     """
 
     def __init__(self, *, mounting: str, X_SG_grasp: RigidTransform, period_s: float, offset_s: float = 0.0,
-                 look_until_s: float = 0.1, X_WL: RigidTransform | None = None, X_GL: RigidTransform | None = None):
+                 look_until_s: float = 0.1, X_WL: RigidTransform | None = None, X_GL: RigidTransform | None = None,
+                 resting: bool = True):
         super().__init__()
         if mounting not in MOUNTINGS:
             raise ValueError(f"mounting: must be one of {', '.join(MOUNTINGS)} (got {mounting!r})")
@@ -57,6 +61,7 @@ class LookThenMovePlanner(LeafSystem):
         if not period_s > 0:
             raise ValueError(f"period_s: must be > 0 (got {period_s})")
         self.mounting, self.period_s, self._look_until = mounting, period_s, look_until_s
+        self._resting = resting
         self._X_WL = None if X_WL is None else X_WL.GetAsMatrix4()
         self._X_GL = None if X_GL is None else X_GL.GetAsMatrix4()
         self._X_SG = X_SG_grasp.GetAsMatrix4()
@@ -137,11 +142,13 @@ class LookThenMovePlanner(LeafSystem):
                                                 ("P", self._X_LP_port, self._phone_valid_port)):
                 X_L = pose_port.Eval(context).GetAsMatrix4()
                 if valid_port.Eval(context)[0] > 0.5 and np.isfinite(X_L).all():
-                    x[_STATE[f"X_W{part}"]] = (X_WL @ X_L).ravel()
+                    x[_STATE[f"X_W{part}"]] = part_in_base(X_WL, X_L, resting=self._resting).ravel()
                     if part == "S":
                         x[_STATE["shell_valid"]] = 1.0
-                        x[_STATE["u_grasp"]] = pose_command(grasp_command(X_WL, X_L, self._X_SG))
+                        x[_STATE["u_grasp"]] = pose_command(grasp_command(X_WL, X_L, self._X_SG,
+                                                                          resting=self._resting))
                     else:
                         x[_STATE["phone_valid"]] = 1.0
-                        x[_STATE["u_place"]] = pose_command(place_command(X_WL, X_L, X_PS_SEATED, self._X_SG))
+                        x[_STATE["u_place"]] = pose_command(place_command(X_WL, X_L, X_PS_SEATED, self._X_SG,
+                                                                          resting=self._resting))
         discrete_state.get_mutable_vector(self._state).SetFromVector(x)

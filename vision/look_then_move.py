@@ -27,14 +27,34 @@ def pose_command(X_AG: np.ndarray) -> np.ndarray:
     return np.concatenate([X_AG[:3, 3], fixed_angles_xyz(X_AG[:3, :3])])
 
 
-def grasp_command(X_AL: np.ndarray, X_LS_hat: np.ndarray, X_SG: np.ndarray) -> np.ndarray:
-    """The tool pose X_AG that grasps the shell seen at X_LS_hat: X_AL X_LS_hat X_SG."""
-    return X_AL @ X_LS_hat @ X_SG
+def part_in_base(X_AL: np.ndarray, X_LB_hat: np.ndarray, *, resting: bool = False) -> np.ndarray:
+    """X_AB of a part B seen at X_LB_hat: X_AL X_LB_hat. With ``resting`` the part lies on the horizontal table
+    (its face up, as the shell and phone do before the arm takes them), so only its yaw about A's z is kept:
+    the rotation about z nearest X_AB's (least squares). A stereo estimate through a wrong calibration tilts a
+    part that is flat (some 10 deg under 2.4 % of intrinsic error at 0.4 m: the disparity error grows across the
+    image); a tool sent to such a tilt rams the carried shell's edge into the phone."""
+    X_AB = np.asarray(X_AL, float) @ np.asarray(X_LB_hat, float)
+    if not resting:
+        return X_AB
+    R = X_AB[:3, :3]
+    yaw = np.arctan2(R[1, 0] - R[0, 1], R[0, 0] + R[1, 1])
+    c, s = np.cos(yaw), np.sin(yaw)
+    X_level = X_AB.copy()
+    X_level[:3, :3] = [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]
+    return X_level
 
 
-def place_command(X_AL: np.ndarray, X_LP_hat: np.ndarray, X_PS_seated: np.ndarray, X_SG_held: np.ndarray) -> np.ndarray:
-    """The tool pose X_AG that seats the held shell on the phone seen at X_LP_hat: X_AL X_LP X_PS X_SG."""
-    return X_AL @ X_LP_hat @ X_PS_seated @ X_SG_held
+def grasp_command(X_AL: np.ndarray, X_LS_hat: np.ndarray, X_SG: np.ndarray, *, resting: bool = False) -> np.ndarray:
+    """The tool pose X_AG that grasps the shell seen at X_LS_hat: X_AL X_LS_hat X_SG (``resting``: see
+    :func:`part_in_base`)."""
+    return part_in_base(X_AL, X_LS_hat, resting=resting) @ X_SG
+
+
+def place_command(X_AL: np.ndarray, X_LP_hat: np.ndarray, X_PS_seated: np.ndarray, X_SG_held: np.ndarray, *,
+                  resting: bool = False) -> np.ndarray:
+    """The tool pose X_AG that seats the held shell on the phone seen at X_LP_hat: X_AL X_LP X_PS X_SG
+    (``resting``: see :func:`part_in_base`)."""
+    return part_in_base(X_AL, X_LP_hat, resting=resting) @ X_PS_seated @ X_SG_held
 
 
 def relative_pose_goal(X_AG_capture: np.ndarray, X_GC: np.ndarray, X_CO_hat: np.ndarray,

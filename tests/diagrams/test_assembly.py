@@ -114,3 +114,34 @@ def test_pbvs_pi_eye_in_hand_seats_the_shell_within_a_fifth_of_a_mm_under_calibr
     assert r["placement_error_mm"] <= 0.2 and r["placement_error_deg"] <= 0.2, r
     assert r["servo_final_error_mm"] < 0.1 and r["convergence_time_s"] is not None
     assert r["calibration_error"]["hand_eye"]["mm"] == 10.0 and r["calibration_error"]["intrinsics_pct"] == 3.0
+
+
+def test_the_look_believes_the_phone_level_when_a_wrong_calibration_tilts_its_stereo_estimate():
+    # Generalisation sweep trial 81: eye-in-hand, 2.4 % of intrinsic error (fy low, fx and cx high) tilted the
+    # look's stereo estimate of the phone by 10-11 deg (the disparity error grows across the image); the
+    # transfer sent the tool to that tilt and the carried shell's edge came down on the phone (transfer timed out).
+    # The phone lies flat on the table: the believed pose is level, its yaw within 3 deg of the true -2.2 deg
+    # (the intrinsic error's share). 0.2 s of the look only (the tool has left the look at 0.1 s).
+    import numpy as np
+    from pydrake.systems.analysis import Simulator
+
+    from eyehand.diagrams.assembly import make_task_diagram
+
+    scenario = load_scenario("assembly-ibvs-eye-in-hand", [
+        "X_WS.translation[0]=0.4524", "X_WS.translation[1]=0.0772", "X_WS.rotation.deg[2]=13.08",
+        "X_WP.translation[0]=0.4463", "X_WP.translation[1]=-0.0557", "X_WP.rotation.deg[2]=-2.20",
+        "calibration_error.hand_eye_mm=0", "calibration_error.hand_eye_deg=0",
+        "calibration_error.intrinsics_pct=2.4433020213536443", "cameras.renderer=vtk", "random_seed=1013476761"])
+    diagram = make_task_diagram(scenario)
+    simulator = Simulator(diagram)
+    simulator.AdvanceTo(0.2)
+    context = simulator.get_context()
+    assert diagram.GetOutputPort("perception.phone_valid").Eval(context)[0] == 1.0
+    estimator = diagram.GetSubsystemByName("phone_pose")
+    X_LP = estimator.X_LP_hat_output_port().Eval(estimator.GetMyContextFromRoot(context)).GetAsMatrix4()
+    X_WG = diagram.GetOutputPort("arm.X_WG").Eval(context).GetAsMatrix4()  # still at the look
+    X_WP_estimated = X_WG @ diagram.GetSubsystemByName("look_then_move")._X_GL @ X_LP
+    assert np.degrees(np.arccos(X_WP_estimated[2, 2])) > 5.0  # the case reproduces: the estimate is tilted
+    X_WP = diagram.GetOutputPort("perception.X_WP_hat").Eval(context).GetAsMatrix4()
+    np.testing.assert_allclose(X_WP[:3, 2], [0, 0, 1], atol=1e-12)
+    assert abs(np.degrees(np.arctan2(X_WP[1, 0], X_WP[0, 0])) - -2.20) < 3.0

@@ -34,8 +34,9 @@ def _context(controller, enable=1.0):
     return simulator, context
 
 
-def _set_sight(controller, context, offset_px, visible):
-    """Rims where the nominal grasp puts them; dots offset_px from where the (modelled) goal wants them."""
+def _set_sight(controller, context, offset_px, visible, right_offset_px=None):
+    """Rims where the nominal grasp puts them; dots offset_px (right camera: right_offset_px, default the same)
+    from where the (modelled) goal wants them."""
     p_GH = transform_points(X_SG_GRASP.inverse().GetAsMatrix4(), parts.sight_centers())
     X_WL = X_WG.GetAsMatrix4() @ X_GL.GetAsMatrix4()
     for side in ("left", "right"):
@@ -47,7 +48,8 @@ def _set_sight(controller, context, offset_px, visible):
         goal = sight_goal(rim_xy, parts.SHELL_SIZE[2] + 0.002 + 0.005, down_C=down_C, Z_rim=p_CH[:, 2])
         dots = np.column_stack([goal, np.ones(2)]) @ K.T
         rims = np.column_stack([rim_xy, np.ones(2)]) @ K.T
-        uv = np.vstack([dots[:, :2] + offset_px, rims[:, :2]])
+        shift = offset_px if side == "left" or right_offset_px is None else right_offset_px
+        uv = np.vstack([dots[:, :2] + shift, rims[:, :2]])
         for name in ("sight", "glimpses"):  # whole dots, and the same as glimpses (no dot partly hidden)
             controller.uv_px_input_port(name, side).FixValue(context, uv.ravel())
             controller.visible_input_port(name, side).FixValue(context, np.asarray(visible * 2, float))
@@ -72,6 +74,24 @@ def test_feature_loss_holds_and_servoing_resumes():
     _set_sight(c, context, [5.0, -3.0], [1, 1])  # it returns
     V, holding, _, _ = _step(c, simulator, context)
     assert holding == 0 and np.linalg.norm(V) > 0
+
+
+def test_it_converges_on_the_error_the_law_corrects_not_on_a_residual_no_motion_removes():
+    # The pair is displaced along its x only, so a point's y is the same in both images whatever the motion: dots
+    # seen 4 px lower in the left image and 4 px higher in the right (a vertical disparity, as a shell held a
+    # little tilted and a wrong calibration leave) are an error no motion removes. The servo converges on it
+    # (the RMS error, 4 px, is over the pre-probe tolerance of 3 px: the generalisation sweep's align timed out
+    # at 0.9 px of such a residual after the probe). An error the law does correct, 4 px along x in both
+    # images, keeps it from converging.
+    for right, expected in (([0.0, -4.0], 1.0), ([4.0, 0.0], 0.0)):
+        c = _controller()
+        simulator, context = _context(c)
+        _set_sight(c, context, [right[0], -right[1]] if right[1] else right, [1, 1], right_offset_px=right)
+        for _ in range(6):
+            V, holding, error, stage = _step(c, simulator, context)
+        assert holding == 0 and stage == 2
+        np.testing.assert_allclose(error, [4.0, 4.0], rtol=1e-9)
+        assert c.converged_output_port().Eval(context)[0] == expected, right
 
 
 def test_the_tool_moves_the_way_that_reduces_the_error():

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from eyehand.vision.look_then_move import camera_in_base, grasp_command, place_command, pose_command
+from eyehand.vision.look_then_move import camera_in_base, grasp_command, part_in_base, place_command, pose_command
 from eyehand.vision.stereo import rotation_from_fixed_angles_xyz
 
 
@@ -69,3 +69,17 @@ def test_relative_pose_goal_reaches_the_desired_pose_only_with_the_true_eye_hand
     # No move, no error: a target already at the desired pose stays there whatever the belief.
     goal = relative_pose_goal(X_AG, X_GC @ np.linalg.inv(D), X_COd, X_COd)
     np.testing.assert_allclose(goal, X_AG, atol=1e-12)
+
+
+def test_a_resting_part_is_levelled_with_its_yaw_kept():
+    # Least squares among rotations about z: a part tilted 8 deg about its own x, yawed 25 deg, keeps 25 deg.
+    yaw, tilt = np.radians(25.0), np.radians(8.0)
+    c, s = np.cos(yaw), np.sin(yaw)
+    R_z = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]])
+    R_x = np.array([[1.0, 0, 0], [0, np.cos(tilt), -np.sin(tilt)], [0, np.sin(tilt), np.cos(tilt)]])
+    X_LB = np.eye(4)
+    X_LB[:3, :3], X_LB[:3, 3] = R_z @ R_x, [0.1, -0.2, 0.01]
+    X_AB = part_in_base(np.eye(4), X_LB, resting=True)
+    np.testing.assert_allclose(X_AB[:3, :3], R_z, atol=1e-12)
+    np.testing.assert_allclose(X_AB[:3, 3], X_LB[:3, 3], atol=1e-15)
+    np.testing.assert_allclose(part_in_base(np.eye(4), X_LB), X_LB, atol=1e-15)  # not resting: as estimated
