@@ -34,7 +34,8 @@ with task "target_look_then_move" a pose, ``arm.X_WG_command``, fed by the Kinem
 ``target_motion`` the dot target is not in the plant: the subsystem "moving_target" (MovingTarget) draws it for
 SceneGraph along its path, and :func:`target_pose` gives its true pose either way.
 Task "look_and_move" has the look_then_move inputs plus ``arm.V_WG_command`` (the place servo's twist, used
-while the supervisor's ``supervisor.servo_enable`` output is 1) and ``supervisor.servo_converged``. Simulate
+while the supervisor's ``supervisor.servo_enable`` output is 1), ``supervisor.servo_converged`` and
+``supervisor.servo_lost`` (1 while the place servo has nothing to steer on: the align phase searches). Simulate
 with :func:`make_simulator`, which also switches the weld constraint in the "weld" suction mode.
 """
 
@@ -439,6 +440,7 @@ def make_cell_diagram(scenario: Scenario, *, meshcat: Meshcat | None = None, twi
             builder.Connect(supervisor.twist_active_output_port(), inner_loop.twist_active_input_port())
             builder.ExportInput(inner_loop.V_WG_command_input_port(), "arm.V_WG_command")
             builder.ExportInput(supervisor.servo_converged_input_port(), "supervisor.servo_converged")
+            builder.ExportInput(supervisor.servo_lost_input_port(), "supervisor.servo_lost")
 
     if scenario.target_motion is not None:
         m = scenario.target_motion

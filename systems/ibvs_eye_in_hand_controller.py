@@ -34,8 +34,8 @@ SIGHT_TARGETS = ("sight", "glimpses", "holes", "cup", "phone_dots")
 _STATE = {"V": slice(0, 6), "error_px": slice(6, 8), "converged": 8, "holding": 9, "stage": 10, "settled": 11,
           "remaining": slice(12, 18), "probed": 18, "probe_xy0": slice(19, 27), "probe_seen0": slice(27, 31),
           "shift": slice(31, 39), "shift_ok": slice(39, 43), "probe_z0": 43, "coarse_goal": slice(44, 56),
-          "coarse_set": 56, "coarse_done": 57, "normal_W": slice(58, 61), "normal_set": 61}
-_SIZE = 62
+          "coarse_set": 56, "coarse_done": 57, "normal_W": slice(58, 61), "normal_set": 61, "lost": 62}
+_SIZE = 63
 SETTLE_SAMPLES = 3
 _SMOOTHING = 0.2  # weight of the newest sample in the running mean of the correction still to make
 # Before the probe the goal's parallax is modelled through the believed X_GL: with it 3 deg off, translation and
@@ -112,6 +112,7 @@ class IbvsEyeInHandController(SightInputs, LeafSystem):
         - converged
         - holding
         - stage
+        - lost
 
     Frames: L, R the cameras, carried by the tool G (eye-in-hand); S the shell, held by the cup; P the phone;
     W the world. ``<side>_sight_*`` are the FeatureExtractor's target "sight"
@@ -170,7 +171,8 @@ class IbvsEyeInHandController(SightInputs, LeafSystem):
 
     Feature loss: without both dots seen by some camera (yaw needs two) and no coarse goal to reach (or once the
     servo on the dots has started), the output is zero (the arm holds),
-    ``holding`` is 1, and servoing resumes when they return. While ``enable`` is 0 the output is zero. Outputs
+    ``holding`` is 1, and servoing resumes when they return; ``lost`` is 1 while, in the coarse stage, no dot was
+    seen anywhere and no goal is kept (the Supervisor then searches). While ``enable`` is 0 the output is zero. Outputs
     are held between samples and never NaN. ``error_px`` is the RMS error of the [left, right] camera's dots
     (pixels; 0 for a camera that sees none).
     """
@@ -203,7 +205,7 @@ class IbvsEyeInHandController(SightInputs, LeafSystem):
         self.DeclarePeriodicDiscreteUpdateEvent(period_s, offset_s, self._update)
         ticket = {self.discrete_state_ticket(self._state)}
         for name, key, size in (("V_WG_command", "V", 6), ("error_px", "error_px", 2), ("converged", "converged", 1),
-                                ("holding", "holding", 1), ("stage", "stage", 1)):
+                                ("holding", "holding", 1), ("stage", "stage", 1), ("lost", "lost", 1)):
             self._ports[name] = self.DeclareVectorOutputPort(name, size, self._slice(_STATE[key]),
                                                              prerequisites_of_calc=ticket)
 
@@ -221,6 +223,9 @@ class IbvsEyeInHandController(SightInputs, LeafSystem):
 
     def stage_output_port(self):
         return self._ports["stage"]
+
+    def lost_output_port(self):
+        return self._ports["lost"]
 
     # Implementation.
     def _slice(self, index):
@@ -254,7 +259,7 @@ class IbvsEyeInHandController(SightInputs, LeafSystem):
 
     def _update(self, context, discrete_state):
         x = context.get_discrete_state(self._state).get_value().copy()
-        x[_STATE["V"]], x[_STATE["holding"]] = 0.0, 0.0
+        x[_STATE["V"]], x[_STATE["holding"]], x[_STATE["lost"]] = 0.0, 0.0, 0.0
         mode = int(round(self._enable_port.Eval(context)[0]))
         if mode in (PLACE_MODE, PICK_MODE) and self.blind(context):
             x[_STATE["holding"]], x[_STATE["converged"]], x[_STATE["settled"]] = 1.0, 0.0, 0.0  # blind: hold
@@ -449,7 +454,9 @@ class IbvsEyeInHandController(SightInputs, LeafSystem):
                 x[_STATE["coarse_goal"]] = np.concatenate([X_WGd[:3, :3].ravel(), X_WGd[:3, 3]])
                 x[_STATE["coarse_set"]] = 1.0
         if not x[_STATE["coarse_set"]]:
-            x[_STATE["holding"]] = 1.0  # neither the dots through the holes nor beside the shell: hold
+            # Neither the dots through the holes nor beside the shell, and no goal kept: hold, lost (the
+            # Supervisor may search).
+            x[_STATE["holding"]], x[_STATE["lost"]] = 1.0, 1.0
             return
         X_WGd = np.eye(4)
         goal = x[_STATE["coarse_goal"]]

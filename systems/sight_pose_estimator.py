@@ -34,8 +34,8 @@ _STATE = {"X": slice(0, 16), "X_desired": slice(16, 32), "valid": 32, "active": 
           "drop": slice(51, 54), "drop_ok": 54, "coarse_W": slice(55, 71), "coarse_desired": slice(71, 87),
           "coarse_set": 87, "coarse_done": 88, "normal_W": slice(89, 92), "normal_set": 92, "pick_probed": 93,
           "pick_p0": slice(94, 97), "pick_z0": 97, "pick_down": slice(98, 101), "pick_down_ok": 101,
-          "cup_L": slice(102, 105), "cup_set": 105, "shell_W": slice(106, 122), "shell_set": 122, "goal_kept": 123}
-_SIZE = 124
+          "cup_L": slice(102, 105), "cup_set": 105, "shell_W": slice(106, 122), "shell_set": 122, "goal_kept": 123, "lost": 124}
+_SIZE = 125
 PICK_PROBE_MODE = 4  # the Supervisor's servo_enable during the pick's probe (supervisor.pick_probe_height > 0)
 _SMOOTHING = 0.2  # weight of the newest sample in the running mean of the pose error (convergence test only)
 
@@ -81,6 +81,7 @@ class SightPoseEstimator(SightInputs, LeafSystem):
         - error
         - stage
         - goal_kept
+        - lost
 
     Frames: L, R the cameras on the tool G; S the shell; D the phone's pair of sight dots (origin at their
     midpoint, x from the magenta to the yellow dot, z the phone's normal); W the world. Every feature is
@@ -129,7 +130,8 @@ class SightPoseEstimator(SightInputs, LeafSystem):
     for such samples, which count as converged only before the pick's probe (which, 20 mm lower, measures
     again; the run report notes them in its phase log). A camera
     that sees nothing at all (``blind``: a blacked-out or lost frame) is not a hidden part: ``valid`` is then 0
-    and the controller holds still until the camera sees again.
+    and the controller holds still until the camera sees again. ``lost`` is 1 while, in the place's coarse stage,
+    no dot was seen anywhere and no goal is kept (``valid`` 0; the Supervisor then searches).
 
     ``valid`` is 1 when the features needed were seen by both cameras and triangulated; ``active`` is 1 in
     place and pick (the controller's switch). ``converged`` is 1 once, for SETTLE_SAMPLES samples in a row,
@@ -171,7 +173,7 @@ class SightPoseEstimator(SightInputs, LeafSystem):
                 name, lambda: AbstractValue.Make(RigidTransform()), self._pose(_STATE[key]),
                 prerequisites_of_calc=ticket)
         for name, size in (("valid", 1), ("active", 1), ("converged", 1), ("error", 6), ("stage", 1),
-                           ("goal_kept", 1)):
+                           ("goal_kept", 1), ("lost", 1)):
             self._ports[name] = self.DeclareVectorOutputPort(name, size, self._slice(_STATE[name]),
                                                              prerequisites_of_calc=ticket)
 
@@ -198,6 +200,9 @@ class SightPoseEstimator(SightInputs, LeafSystem):
 
     def goal_kept_output_port(self):
         return self._ports["goal_kept"]
+
+    def lost_output_port(self):
+        return self._ports["lost"]
 
     # Implementation.
     def _slice(self, index):
@@ -242,7 +247,7 @@ class SightPoseEstimator(SightInputs, LeafSystem):
         X_WG = self._X_WG_port.Eval(context).GetAsMatrix4()
         up_L = (X_WG[:3, :3] @ self._X_GL[:3, :3]).T @ [0.0, 0.0, 1.0]  # the world's vertical in L, as believed
         x[_STATE["valid"]], x[_STATE["active"]] = 0.0, float(mode in (PLACE_MODE, PICK_MODE))
-        x[_STATE["goal_kept"]] = 0.0
+        x[_STATE["goal_kept"]], x[_STATE["lost"]] = 0.0, 0.0
         if mode == PROBE_MODE:
             self._probe(context, x, X_WG)
             goal = None
@@ -308,6 +313,7 @@ class SightPoseEstimator(SightInputs, LeafSystem):
                 x[_STATE["coarse_W"]], x[_STATE["coarse_desired"]] = (X_WL @ X).ravel(), X_desired.ravel()
                 x[_STATE["coarse_set"]] = 1.0
         if not x[_STATE["coarse_set"]]:
+            x[_STATE["lost"]] = 1.0  # no dot seen anywhere, no goal kept: the Supervisor may search
             return None
         X = np.linalg.inv(X_WL) @ x[_STATE["coarse_W"]].reshape(4, 4)
         return X, x[_STATE["coarse_desired"]].reshape(4, 4), self._settle, False

@@ -64,6 +64,15 @@ class SupervisorParams:
     # Carrying the shell (lift to place) with the cup's pull below this fails the task at once, the tool held
     # still: a vacuum fault, caught before the shell falls or is flung (N; nominal 20, the shell weighs 0.3).
     min_pull: float = 5.0
+    # servo_place with a transfer_offset: while the place servo has nothing to steer on (its servo_lost input: the
+    # phone's dots neither through the holes nor beside the shell, no goal kept) for search_dwell s at the start of
+    # the align phase, the tool searches along the offset's line about where the transfer ended, search_step (m)
+    # back, then forward, then twice as far back, ... (the phone nearer than believed, the shell covering its dots;
+    # or further, its dots out of view), up to search_max (m) either way; then the task fails, saying so.
+    # 0 turns the search off.
+    search_step: float = 0.01
+    search_dwell: float = 0.3
+    search_max: float = 0.04
     # Measure the grasp at the end of the seal (the shell still where it was seen: for X_WS from one look)
     # rather than at the end of the lift (for a live X_WS, which follows the carried shell).
     grasp_at_seal: bool = False
@@ -85,6 +94,12 @@ class _State:
     pick_step: int = 0  # servo_pick with pick_probe_height: 0 servo high, 1 probe down, 2 servo at the approach
     t_pick_probed: float | None = None  # when the pick's probe reached its depth
     t_sealed: float | None = None
+    searched: int = 0  # servo_place: how many search steps the align phase has taken
+    X_WG_search0: RigidTransform | None = None  # where the search started (the transfer's end)
+    searching: bool = False  # a search step under way (pose control; the servo off)
+    t_lost: float | None = None  # since when the place servo has had nothing to steer on
+    t_seen: float | None = None  # since when it has had something (after a search step)
+    found: bool = False  # the search found the servo's target
     waiting: str = ""  # what the phase holds still for (a part never seen), "" when it is not waiting
     notes: tuple = ()  # ((time (s), text), ...): what the phases did unusually
     failure: str = ""
@@ -103,7 +118,8 @@ class Supervisor(LeafSystem):
         - X_WS_valid
         - X_WP_valid
         - suction_status
-        - servo_converged (servo_place only)
+        - servo_converged (servo_place or servo_pick)
+        - servo_lost (servo_place or servo_pick)
         output_ports:
         - X_WG_command
         - suction_command
@@ -150,7 +166,13 @@ class Supervisor(LeafSystem):
     and the servo takes over again until it converges; the descent then runs straight down until the cup seals,
     and the seal and lift start from that contact pose. The believed poses, wrong by the calibration error,
     then enter only the coarse moves. The transfer ends ``transfer_offset`` (along the tool's x and y) from
-    above the believed seat.
+    above the believed seat. The believed seat can be some 30 mm off under a wrong calibration (10 mm and 3 deg
+    of hand-eye error at 0.4 m): when the place servo then has nothing to steer on (``servo_lost``: the carried
+    shell covers the phone's dots, or they lie out of view) for ``search_dwell``, the align phase searches along
+    the offset's line under pose control (``servo_enable`` 0), ``search_step`` back from where the transfer ended,
+    then as far forward, then twice as far back, and so on, each step noted, until the servo sees its target (the
+    phase's clock then restarts: the search was progress) or ``search_max`` is spent either way (then the task
+    fails, saying so).
     """
 
     def __init__(self, *, X_PS_seated: RigidTransform, params: SupervisorParams | None = None):
@@ -161,6 +183,11 @@ class Supervisor(LeafSystem):
             raise ValueError(f"transfer_offset: expected 2 finite numbers (m) (got {self.params.transfer_offset})")
         if not self.params.pick_probe_height >= 0:
             raise ValueError(f"pick_probe_height: must be >= 0 (got {self.params.pick_probe_height})")
+        for name in ("search_step", "search_dwell", "search_max"):
+            value = getattr(self.params, name)
+            if not (np.isfinite(value) and value >= 0):
+                raise ValueError(f"{name}: must be a finite number >= 0 (got {value})")
+        self._search = self.params.servo_place and self.params.search_step > 0 and np.linalg.norm(offset) > 0
 
         self.period_s = self.params.period
         self._X_PS_seated = X_PS_seated
@@ -173,6 +200,7 @@ class Supervisor(LeafSystem):
         self._status_port = self.DeclareVectorInputPort("suction_status", 5)
         servo = self.params.servo_place or self.params.servo_pick
         self._converged_port = self.DeclareVectorInputPort("servo_converged", 1) if servo else None
+        self._lost_port = self.DeclareVectorInputPort("servo_lost", 1) if servo else None
         self._state_index = self.DeclareAbstractState(AbstractValue.Make(_State()))
         self.DeclareInitializationUnrestrictedUpdateEvent(self._initialize)
         self.DeclarePeriodicUnrestrictedUpdateEvent(self.period_s, 0.0, self._update)
@@ -228,6 +256,11 @@ class Supervisor(LeafSystem):
             raise RuntimeError("servo_converged: this Supervisor was made without servo_place or servo_pick")
         return self._converged_port
 
+    def servo_lost_input_port(self):
+        if self._lost_port is None:
+            raise RuntimeError("servo_lost: this Supervisor was made without servo_place or servo_pick")
+        return self._lost_port
+
     def phase_log(self, context) -> list[tuple[str, float]]:
         """Each phase entered, with its start time (s)."""
         return list(self._state(context).log)
@@ -269,6 +302,41 @@ class Supervisor(LeafSystem):
             if t_probed is not None and t - t_probed >= p.probe_dwell:
                 return 2, t_probed
         return step, t_probed
+
+    def _search_step(self, context, state, new: _State, X_WG: RigidTransform, t: float) -> None:
+        """The align phase's search (see the class docstring): updates ``new`` and, for a step, the command."""
+        p = self.params
+        if not self._lost_port.Eval(context)[0] > 0.5:
+            new.t_lost = None
+            new.t_seen = new.t_seen if new.t_seen is not None else t
+            if new.searched and not new.found and t - new.t_seen >= p.search_dwell:
+                new.found, new.t_start = True, t  # the servo has the phase's whole time again
+                new.notes = new.notes + ((t, "align: the search found the servo's target"),)
+            return
+        new.t_seen = None
+        new.t_lost = new.t_lost if new.t_lost is not None else t
+        if t - new.t_lost < p.search_dwell:
+            return
+        k = new.searched + 1
+        distance = (k + 1) // 2 * p.search_step * (1.0 if k % 2 else -1.0)  # back 1, forward 1, back 2, ...
+        if abs(distance) > p.search_max + 1e-9:
+            searched_mm = 1e3 * (k // 2) * p.search_step
+            new.phase = FAILED
+            new.failure = (f"align: the servo saw nothing to steer on after a search of {searched_mm:.0f} mm either "
+                           "way along the transfer's offset")
+            return
+        if new.X_WG_search0 is None:
+            new.X_WG_search0 = RigidTransform(X_WG)
+        X0 = new.X_WG_search0
+        offset = np.asarray(p.transfer_offset, float)
+        step = X0.rotation().matrix()[:, :2] @ (distance * offset / np.linalg.norm(offset))
+        state.get_mutable_abstract_state(self._X_WGd_index).set_value(
+            RigidTransform(X0.rotation(), X0.translation() + [step[0], step[1], 0.0]))
+        new.searched, new.searching, new.t_lost = k, True, None
+        new.t_start = t  # each step is progress: the phase's timeout is for the servo
+        new.notes = new.notes + ((t, f"align: the servo has nothing to steer on; search {k}: the tool "
+                                     f"{1e3 * abs(distance):.0f} mm {'back' if distance > 0 else 'forward'} "
+                                     "along the transfer's offset"),)
 
     def _carrying_fault(self, context, s: _State, t: float) -> str:
         """Why the shell, carried in the phase of ``s``, is no longer held safely, or "": the cup unsealed (the
@@ -370,7 +438,8 @@ class Supervisor(LeafSystem):
         sealed = self._status_port.Eval(context)[0] > 0.5
         err_m = np.linalg.norm(X_WG.translation() - X_WGd.translation())
         err_deg = np.degrees(np.linalg.norm(rotation_log((X_WGd.rotation() @ X_WG.rotation().inverse()).matrix())))
-        tol, tol_deg = (p.align_tol, p.align_tol_deg) if s.phase == ALIGN else (p.reach_tol, p.reach_tol_deg)
+        tol, tol_deg = ((p.align_tol, p.align_tol_deg) if s.phase == ALIGN and not s.searching
+                        else (p.reach_tol, p.reach_tol_deg))
         reached = err_m < tol and err_deg < tol_deg
         elapsed = t - s.t_start
         new = dc.replace(s)
@@ -392,11 +461,15 @@ class Supervisor(LeafSystem):
                 new.pick_step, new.t_pick_probed = self._probe(
                     state, X_WG, err_m, t, s.pick_step, s.t_pick_probed, p.pick_probe_height, converged)
             advance = converged and (p.pick_probe_height == 0 or s.pick_step == 2)
+        elif s.phase == ALIGN and p.servo_place and s.searching:
+            new.searching = not reached  # the step done: the servo again
         elif s.phase == ALIGN and p.servo_place:
             converged = self._converged_port.Eval(context)[0] > 0.5
             new.align_step, new.t_probed = self._probe(
                 state, X_WG, err_m, t, s.align_step, s.t_probed, p.probe_height, converged)
             advance = s.align_step == 2 and converged
+            if self._search and s.align_step == 0:
+                self._search_step(context, state, new, X_WG, t)
         elif s.phase == PLACE and p.servo_place:
             # Seated: the descent has stalled on contact, below the servo's hover.
             z = X_WG.translation()[2]
@@ -451,7 +524,8 @@ class Supervisor(LeafSystem):
     def _calc_servo(self, context, output: BasicVector):
         p, phase = self.params, self._state(context).phase
         if p.servo_place and phase == ALIGN:
-            output.SetFromVector([3.0 if self._state(context).align_step == 1 else 1.0])
+            s = self._state(context)
+            output.SetFromVector([0.0 if s.searching else 3.0 if s.align_step == 1 else 1.0])
         elif p.servo_pick and phase == APPROACH and self._state(context).refining:
             output.SetFromVector([4.0 if self._state(context).pick_step == 1 else 2.0])
         else:

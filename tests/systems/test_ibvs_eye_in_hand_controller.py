@@ -155,9 +155,16 @@ def test_the_coarse_stage_moves_the_holes_towards_the_dots_seen_beside_the_shell
     np.testing.assert_allclose(V_kept, V, atol=1e-12)
 
 
-def test_with_no_dots_seen_anywhere_it_holds():
+def test_with_no_dots_seen_anywhere_it_holds_and_is_lost_until_it_sees_them():
     c = _controller()
     simulator, context = _context(c)
     _set_beside(c, context, np.zeros(3), dots_visible=False)
     V, holding, _, _ = _step(c, simulator, context)
     assert holding == 1 and not V.any()
+    assert c.lost_output_port().Eval(context)[0] == 1.0  # the Supervisor may search
+    _set_beside(c, context, np.array([0.0, -0.03, 0.0]), dots_visible=True)
+    _step(c, simulator, context)
+    assert c.lost_output_port().Eval(context)[0] == 0.0
+    _set_beside(c, context, np.zeros(3), dots_visible=False)  # covered again: the goal is kept, not lost
+    _, holding, _, _ = _step(c, simulator, context)
+    assert holding == 0 and c.lost_output_port().Eval(context)[0] == 0.0

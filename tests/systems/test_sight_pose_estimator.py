@@ -97,21 +97,30 @@ def test_a_dot_seen_by_one_camera_only_is_no_estimate():
 def test_the_coarse_stage_takes_the_dots_beside_the_shell_and_keeps_them_in_the_world():
     # No dot through the holes; both dots seen beside the shell, 30 mm along the world's -y of where the holes
     # would be over them (at the first goal's height), the rims seen as holes. D's error must be that 30 mm
-    # (to 1e-9 m: exact pixels and calibration); hidden afterwards (the shell over them), D is kept.
+    # (to 1e-9 m: exact pixels and calibration); hidden afterwards (the shell over them), D is kept. Before any
+    # is seen, the estimator is lost.
     estimator = SightPoseEstimator(rig=RIG, X_GL=X_GL, period_s=0.05, hover_m=HOVER, probe_m=PROBE)
     simulator = Simulator(estimator)
     context = simulator.get_mutable_context()
     _show(estimator, context, X_WG)
     shift = np.array([0.0, -0.03, 0.0])
-    for side, X_LC in (("left", np.eye(4)), ("right", X_LR)):
-        X_CW = np.linalg.inv(X_WG.GetAsMatrix4() @ X_GL.GetAsMatrix4() @ X_LC)
-        dots, rims = (transform_points(X_CW, p) for p in (DOTS_W + shift, _rims_W(X_WG)))
-        for target in ("sight", "glimpses"):
-            estimator.visible_input_port(target, side).FixValue(context, np.zeros(4))
-        estimator.uv_px_input_port("phone_dots", side).FixValue(context, ((dots / dots[:, 2:]) @ K.T)[:, :2].ravel())
-        estimator.visible_input_port("phone_dots", side).FixValue(context, np.ones(2))
-        estimator.uv_px_input_port("holes", side).FixValue(context, ((rims / rims[:, 2:]) @ K.T)[:, :2].ravel())
-        estimator.visible_input_port("holes", side).FixValue(context, np.ones(2))
+
+    def show_beside(dots_seen):
+        for side, X_LC in (("left", np.eye(4)), ("right", X_LR)):
+            X_CW = np.linalg.inv(X_WG.GetAsMatrix4() @ X_GL.GetAsMatrix4() @ X_LC)
+            dots, rims = (transform_points(X_CW, p) for p in (DOTS_W + shift, _rims_W(X_WG)))
+            for target in ("sight", "glimpses"):
+                estimator.visible_input_port(target, side).FixValue(context, np.zeros(4))
+            estimator.uv_px_input_port("phone_dots", side).FixValue(context,
+                                                                   ((dots / dots[:, 2:]) @ K.T)[:, :2].ravel())
+            estimator.visible_input_port("phone_dots", side).FixValue(context, np.full(2, float(dots_seen)))
+            estimator.uv_px_input_port("holes", side).FixValue(context, ((rims / rims[:, 2:]) @ K.T)[:, :2].ravel())
+            estimator.visible_input_port("holes", side).FixValue(context, np.ones(2))
+
+    show_beside(False)  # the holes seen, no dot anywhere (the shell over them): no estimate, lost
+    _step(estimator, simulator, context, 1.0)
+    assert estimator.valid_output_port().Eval(context)[0] == 0 and estimator.lost_output_port().Eval(context)[0] == 1
+    show_beside(True)
     e = _step(estimator, simulator, context, 1.0)
     assert estimator.valid_output_port().Eval(context)[0] == 1 and estimator.stage_output_port().Eval(context)[0] == 0
     X_WL = X_WG.GetAsMatrix4() @ X_GL.GetAsMatrix4()
@@ -121,6 +130,7 @@ def test_the_coarse_stage_takes_the_dots_beside_the_shell_and_keeps_them_in_the_
         estimator.visible_input_port("phone_dots", side).FixValue(context, np.zeros(2))
     np.testing.assert_allclose(_step(estimator, simulator, context, 1.0), e, atol=1e-12)
     assert estimator.converged_output_port().Eval(context)[0] == 0  # a coarse goal never counts as converged
+    assert estimator.lost_output_port().Eval(context)[0] == 0  # a kept goal: not lost
 
 
 def test_the_pick_probe_measures_the_descent_that_the_believed_cup_axis_gets_wrong():

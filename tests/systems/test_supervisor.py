@@ -237,3 +237,86 @@ def test_a_shell_dropped_while_the_transfer_waits_for_the_phone_still_fails_the_
     supervisor.suction_status_input_port().FixValue(context, np.array([0, 0.004, 0, 0, -1], float))
     _apply(simulator, 0.62)
     assert supervisor.failure(context).startswith("the shell was dropped during transfer"), supervisor.failure(context)
+
+
+def test_a_place_servo_with_nothing_to_steer_on_searches_along_the_offset_then_fails_saying_so():
+    # Generalisation trials 85 and 86 (10 mm, 2.9 deg of hand-eye error): the phone some 20 mm further than
+    # believed, its dots lay out of view at the transfer's end and the servo held still until the align timed out
+    # (nearer than believed, the carried shell covers them). Lost for search_dwell, the tool steps along the
+    # offset's line (the tool's y here) about the transfer's end, 10 mm back, 10 forward, 20 back, ..., under pose
+    # control (servo off), the servo again at each; past search_max either way, the task fails, saying so. Exact:
+    # fixed inputs, the tool put where each phase commands.
+    params = SupervisorParams(servo_pick=True, servo_pick_from_look=True, servo_place=True, grasp_at_seal=True,
+                              transfer_offset=[0.0, 0.04])
+    supervisor, simulator, _ = _fixture(status=(1, 0, 20, 0, 3), params=params,
+                                        X_WG0=RigidTransform([0.45, 0.06, 0.003]), converged=1.0)
+    context = simulator.get_mutable_context()
+    supervisor.servo_lost_input_port().FixValue(context, [1.0])
+    _apply(simulator, 0.5)  # approach (converged), descend (sealed), seal, lift
+    supervisor.servo_converged_input_port().FixValue(context, [0.0])
+    for phase in ("lift", "transfer"):
+        assert supervisor.phase(context) == phase
+        supervisor.X_WG_input_port().FixValue(context, supervisor.X_WG_command_output_port().Eval(context))
+        _apply(simulator, context.get_time() + 0.02)
+    assert supervisor.phase(context) == "align" and supervisor.servo_enable_output_port().Eval(context)[0] == 1.0
+    X_WG = RigidTransform(supervisor.X_WG_input_port().Eval(context))  # a copy: FixValue reuses the value
+    for step, distance in enumerate((10, -10, 20, -20, 30, -30, 40, -40), start=1):
+        _apply(simulator, context.get_time() + params.search_dwell + 0.05)
+        assert supervisor.servo_enable_output_port().Eval(context)[0] == 0.0, step  # searching: pose control
+        supervisor.servo_lost_input_port().FixValue(context, [0.0])  # a servo switched off is not lost
+        command = supervisor.X_WG_command_output_port().Eval(context)
+        expected = X_WG.translation() + 1e-3 * distance * X_WG.rotation().matrix()[:, 1]
+        np.testing.assert_allclose(command.translation(), expected, atol=1e-12)
+        supervisor.X_WG_input_port().FixValue(context, command)
+        _apply(simulator, context.get_time() + 0.02)
+        assert supervisor.servo_enable_output_port().Eval(context)[0] == 1.0, step  # there: the servo again
+        _apply(simulator, context.get_time() + 0.04)  # its first sample, then lost again
+        supervisor.servo_lost_input_port().FixValue(context, [1.0])
+    _apply(simulator, context.get_time() + params.search_dwell + 0.05)
+    assert supervisor.phase(context) == "failed"
+    assert supervisor.failure(context) == ("align: the servo saw nothing to steer on after a search of 40 mm either "
+                                           "way along the transfer's offset")
+    notes = [text for _, text in supervisor.notes(context)]
+    assert len(notes) == 8 and "search 1: the tool 10 mm back" in notes[0] and "40 mm forward" in notes[-1], notes
+
+
+def test_a_search_ends_when_the_servo_sees_its_target():
+    params = SupervisorParams(servo_pick=True, servo_pick_from_look=True, servo_place=True, grasp_at_seal=True,
+                              transfer_offset=[0.0, 0.04])
+    supervisor, simulator, _ = _fixture(status=(1, 0, 20, 0, 3), params=params,
+                                        X_WG0=RigidTransform([0.45, 0.06, 0.003]), converged=1.0)
+    context = simulator.get_mutable_context()
+    supervisor.servo_lost_input_port().FixValue(context, [1.0])
+    _apply(simulator, 0.5)
+    supervisor.servo_converged_input_port().FixValue(context, [0.0])
+    for _ in ("lift", "transfer"):
+        supervisor.X_WG_input_port().FixValue(context, supervisor.X_WG_command_output_port().Eval(context))
+        _apply(simulator, context.get_time() + 0.02)
+    _apply(simulator, context.get_time() + params.search_dwell + 0.02)
+    supervisor.X_WG_input_port().FixValue(context, supervisor.X_WG_command_output_port().Eval(context))
+    supervisor.servo_lost_input_port().FixValue(context, [0.0])  # there, the servo sees the dots
+    _apply(simulator, context.get_time() + 0.02)
+    t_found = context.get_time()
+    _apply(simulator, t_found + 2.0)
+    assert supervisor.phase(context) == "align" and supervisor.servo_enable_output_port().Eval(context)[0] == 1.0
+    assert supervisor.notes(context)[-1][1] == "align: the search found the servo's target"
+    assert [phase for phase, _ in supervisor.phase_log(context)][-1] == "align"
+
+
+def test_a_place_servo_that_sees_its_target_is_not_searched_for():
+    params = SupervisorParams(servo_pick=True, servo_pick_from_look=True, servo_place=True, grasp_at_seal=True,
+                              transfer_offset=[0.0, 0.04])
+    supervisor, simulator, _ = _fixture(status=(1, 0, 20, 0, 3), params=params,
+                                        X_WG0=RigidTransform([0.45, 0.06, 0.003]), converged=1.0)
+    context = simulator.get_mutable_context()
+    supervisor.servo_lost_input_port().FixValue(context, [0.0])
+    _apply(simulator, 0.5)
+    supervisor.servo_converged_input_port().FixValue(context, [0.0])
+    for _ in ("lift", "transfer"):
+        supervisor.X_WG_input_port().FixValue(context, supervisor.X_WG_command_output_port().Eval(context))
+        _apply(simulator, context.get_time() + 0.02)
+    _apply(simulator, context.get_time() + 2.0)
+    assert supervisor.phase(context) == "align" and supervisor.servo_enable_output_port().Eval(context)[0] == 1.0
+    assert not supervisor.notes(context)
+    with pytest.raises(ValueError, match="search_step"):
+        Supervisor(X_PS_seated=X_PS, params=SupervisorParams(search_step=float("nan")))
