@@ -19,8 +19,10 @@ from eyehand.vision.visual_servo import (
     ServoError,
     binocular_ibvs_twist,
     camera_to_tool_twist,
+    level_rotation_vector,
     saturate_twist,
     task_jacobians,
+    yaw_and_translation_basis,
 )
 
 SCHEMES = ("staged", "stacked")
@@ -85,8 +87,11 @@ class IbvsController(ServoInputs, LeafSystem):
     with the left camera; once its RMS error is below ``stage_px``, stage 2 servos the right side with the right
     camera in the null space of stage 1 (its task also holds every mark in both images: two marks in one camera
     each leave the depth free, and the pair together fixes it). Scheme "stacked": all marks of both cameras
-    in one task. The twist is saturated (direction kept) and moved to the tool (the shell is rigid with it):
-    V_WG = [w; v] in W through the believed ``X_WL``. ``converged`` is 1 once, for SETTLE_SAMPLES samples in a
+    in one task. The law has four degrees of freedom, translation and the turn about the world's vertical (as
+    the believed ``X_WL`` puts it in L); the tilt is the arm's own, the cup face turned level at the gain by
+    kinematics (the phone lies flat and the seal holds the shell flat on the cup face). The twist is saturated
+    (direction kept) and moved to the tool (the shell is rigid with it): V_WG = [w; v] in W through the believed
+    ``X_WL``. ``converged`` is 1 once, for SETTLE_SAMPLES samples in a
     row, every task's RMS error that the law still corrects (J V / k) is below ``tol_px`` (pixels) and the
     correction still to make at the shell (twist / k moved to the desired shell centre, as a running mean over
     about 0.25 s, since the sub-pixel centroids flicker as the marks move over the pixel grid) is below
@@ -355,26 +360,48 @@ class IbvsController(ServoInputs, LeafSystem):
                                               if stage == 2 else [])
         else:
             plan = [[("left", ALL), ("right", ALL)]]
-        tasks, rms, scales = [], [], []
-        for task_plan in plan:
-            blocks, squared, scale = [], [], []
-            for side, slots in task_plan:
-                uv = self._ports[f"{side}_uv"].Eval(context).reshape(4, 2)
-                seen = [k for k in slots if self._ports[f"{side}_visible"].Eval(context)[k] > 0.5]
-                if len(seen) < 2:
-                    x[_STATE["holding"]] = 1.0  # marks lost: hold still until they return
-                    return
-                Kc, dist = self._intrinsics(side)
-                xy = pixels_to_normalized(uv[seen], Kc, dist)
-                blocks.append({"xy": xy, "xy_desired": desired[side][seen], "Z": Z_desired[side][seen],
-                               "Z_desired": Z_desired[side][seen], "X_CL": X_CL[side]})
-                # The error in pixels, to first order (the focal lengths scale normalised coordinates).
-                squared.extend(np.sum(((xy - desired[side][seen]) * np.diag(Kc)[:2]) ** 2, axis=1))
-                scale.append(np.tile(np.diag(Kc)[:2], len(seen)))
-            tasks.append(blocks)
-            rms.append(float(np.sqrt(np.mean(squared))))
-            scales.append(np.concatenate(scale))
-        V_raw, _ = binocular_ibvs_twist(tasks, gain=self.gain, interaction=self.interaction)
+
+        def build(plan):
+            """The tasks of ``plan`` (their blocks, RMS errors in pixels, focal lengths per row); None when a block
+            sees fewer than two of its marks."""
+            tasks, rms, scales = [], [], []
+            for task_plan in plan:
+                blocks, squared, scale = [], [], []
+                for side, slots in task_plan:
+                    uv = self._ports[f"{side}_uv"].Eval(context).reshape(4, 2)
+                    seen = [k for k in slots if self._ports[f"{side}_visible"].Eval(context)[k] > 0.5]
+                    if len(seen) < 2:
+                        return None
+                    Kc, dist = self._intrinsics(side)
+                    xy = pixels_to_normalized(uv[seen], Kc, dist)
+                    blocks.append({"xy": xy, "xy_desired": desired[side][seen], "Z": Z_desired[side][seen],
+                                   "Z_desired": Z_desired[side][seen], "X_CL": X_CL[side]})
+                    # The error in pixels, to first order (the focal lengths scale normalised coordinates).
+                    squared.extend(np.sum(((xy - desired[side][seen]) * np.diag(Kc)[:2]) ** 2, axis=1))
+                    scale.append(np.tile(np.diag(Kc)[:2], len(seen)))
+                tasks.append(blocks)
+                rms.append(float(np.sqrt(np.mean(squared))))
+                scales.append(np.concatenate(scale))
+            return tasks, rms, scales
+
+        built = build(plan)
+        final = self.scheme == "stacked" or stage == 2
+        law = build([[("left", ALL), ("right", ALL)]]) if final and self.scheme == "staged" else built
+        if built is None or law is None:
+            x[_STATE["holding"]] = 1.0  # marks lost: hold still until they return
+            return
+        tasks, rms, scales = built
+        if final:
+            # The final fit: every mark both cameras see, in one task, on four degrees of freedom: translation and
+            # the turn about the world's vertical (as the calibration believes it); the tilt is levelled by
+            # kinematics below. With all six, a believed calibration's errors (the goal's marks disagree with
+            # every pose) spread over a tilt of some 1 deg and a yaw, which the seat's contact, pressing the shell
+            # flat, left as 0.6 deg of yaw error (generalisation trials 64 and 92). Stage 1 (seed 000's left side
+            # with the left camera) takes all six: two marks in one camera would leave no freedom to level.
+            basis = yaw_and_translation_basis(self._X_WL[:3, :3].T @ [0.0, 0.0, 1.0])
+            V_raw, _ = binocular_ibvs_twist(law[0], gain=self.gain, interaction=self.interaction, basis=basis)
+        else:
+            V_raw, _ = binocular_ibvs_twist(tasks, gain=self.gain, interaction=self.interaction)
         V_L = saturate_twist(V_raw, self._v_max, self._w_max)
         if self.scheme == "stacked":
             rms = [rms[0], rms[0]]
@@ -398,12 +425,15 @@ class IbvsController(ServoInputs, LeafSystem):
         at_shell = np.concatenate([V_L[:3] + np.cross(V_L[3:], X_LSd[:3, 3]), V_L[3:]]) / self.gain
         x[_STATE["remaining"]] = (1 - _SMOOTHING) * x[_STATE["remaining"]] + _SMOOTHING * at_shell
         remaining = x[_STATE["remaining"]]
-        within = ((self.scheme == "stacked" or len(tasks) == 2) and max(removable) < self._tol
+        within = (final and max(removable) < self._tol
                   and np.linalg.norm(remaining[:3]) < self._settle_m
                   and np.linalg.norm(remaining[3:]) < self._settle_rad)
         x[_STATE["settled"]] = x[_STATE["settled"]] + 1 if within else 0
         x[_STATE["converged"]] = float(x[_STATE["settled"]] >= SETTLE_SAMPLES)
         X_WG = self._X_WG_port.Eval(context).GetAsMatrix4()
         # The shell, the tool and their twist: one rigid body; move the twist from L's origin to G.
-        x[_STATE["V"]] = camera_to_tool_twist(V_L, self._X_WL[:3, :3], X_WG[:3, 3] - self._X_WL[:3, 3])
+        V_WG = camera_to_tool_twist(V_L, self._X_WL[:3, :3], X_WG[:3, 3] - self._X_WL[:3, 3])
+        if final:  # the tilt is the arm's own: the cup face turns level at the servo's gain, by kinematics, about G
+            V_WG[:3] += self.gain * level_rotation_vector(X_WG[:3, :3])
+        x[_STATE["V"]] = V_WG
 

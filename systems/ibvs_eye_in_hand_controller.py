@@ -24,7 +24,9 @@ from eyehand.vision.visual_servo import (
     shell_from_holes,
     sight_coarse_move,
     sight_goal,
+    level_rotation_vector,
     task_jacobians,
+    yaw_and_translation_basis,
 )
 
 SIDES = ("left", "right")
@@ -396,8 +398,7 @@ class IbvsEyeInHandController(SightInputs, LeafSystem):
         x[_STATE["coarse_done"]] = 1.0
         # Four degrees of freedom: translation, and the turn about the world's vertical (as the calibration
         # believes it); the tilt is levelled by kinematics below.
-        basis = np.zeros((6, 4))
-        basis[:3, :3], basis[3:, 3] = np.eye(3), X_WL[:3, :3].T @ [0.0, 0.0, 1.0]
+        basis = yaw_and_translation_basis(X_WL[:3, :3].T @ [0.0, 0.0, 1.0])
         V_raw, _ = binocular_ibvs_twist([blocks], gain=self.gain, interaction=self.interaction, moving="cameras",
                                         basis=basis)
         V_L = saturate_twist(V_raw, self._v_max, self._w_max)
@@ -434,7 +435,7 @@ class IbvsEyeInHandController(SightInputs, LeafSystem):
 
     def _levelling(self, X_WG) -> np.ndarray:
         """The angular velocity (W, rad/s) that turns the cup face level at the servo's gain."""
-        return self.gain * _level_rotation_vector(X_WG[:3, :3])
+        return self.gain * level_rotation_vector(X_WG[:3, :3])
 
     def _coarse(self, context, x, X_WG, drop):
         """The coarse stage: renew the goal from the dots seen beside the shell, if both cameras see both dots
@@ -479,16 +480,6 @@ def dots_and_holes(ports: dict, context):
     return tuple(uv)
 
 
-def _level_rotation_vector(R_WG: np.ndarray) -> np.ndarray:
-    """The rotation vector (W, rad) of the least turn that points the cup axis z_G straight down."""
-    z_G, down_W = R_WG[:, 2], np.array([0.0, 0.0, -1.0])
-    axis = np.cross(z_G, down_W)
-    sin = np.linalg.norm(axis)
-    if sin < 1e-12:
-        return np.zeros(3)
-    return np.arctan2(sin, z_G @ down_W) * axis / sin
-
-
 def _levelled(R_WG: np.ndarray) -> np.ndarray:
     """R_WG turned by the least rotation that points the cup axis z_G straight down."""
-    return exp_so3(_level_rotation_vector(R_WG)) @ R_WG
+    return exp_so3(level_rotation_vector(R_WG)) @ R_WG

@@ -328,10 +328,13 @@ def binocular_ibvs_twist(tasks, *, gain: float, interaction: str = "current", mo
     the first's null space (task priority, Siciliano & Slotine), V = J1+ (-k e1) + (J2 P1)# (-k e2 - J2 J1+
     (-k e1)), P1 = I - J1+ J1, with the damped pseudo-inverse (damping 0.1 of the largest singular value):
     seed 000's staged scheme keeps the left side on target while the right side is servoed. ``interaction``
-    picks L at the current features, the desired ones or their mean. ``basis`` (6 x m, one task only) restricts
-    the twist to the span of its columns, V = B (J B)+ (-k e): the law on the m degrees of freedom it names
-    (eye-in-hand, two dots leave the turn about the line through them nearly unseen, and a plain
-    pseudo-inverse answers a residual with a fast spin about it; the seat's contact sets that turn).
+    picks L at the current features, the desired ones or their mean. ``basis`` (6 x m) restricts the twist to
+    the span of its columns: every task's J becomes J B, the law runs on the m degrees of freedom it names, and
+    V = B z (one task: V = B (J B)+ (-k e)). The servos use translation and the turn about the world's vertical,
+    the tilt levelled by kinematics (:func:`level_rotation_vector`): eye-in-hand, two dots leave the turn about
+    the line through them nearly unseen, and a plain pseudo-inverse answers a residual with a fast spin about it;
+    eye-to-hand, a believed calibration's errors make the goal's marks disagree with every pose, and a six-DOF
+    law spreads that residual over a tilt and a yaw the seat's contact then turns into a yaw error.
 
     Returns:
         (V_L = [v; w] of the part (or of the cameras) about L's origin, in L (m/s, rad/s); [e_1, e_2] the
@@ -346,27 +349,46 @@ def binocular_ibvs_twist(tasks, *, gain: float, interaction: str = "current", mo
     if not 1 <= len(tasks) <= 2:
         raise ServoError(f"tasks: expected one or two (got {len(tasks)})")
     Js, es = task_jacobians(tasks, interaction=interaction, moving=moving)
+    B = np.eye(6)
     if basis is not None:
         B = np.asarray(basis, float)
-        if len(tasks) != 1 or B.ndim != 2 or B.shape[0] != 6:
-            raise ServoError(f"basis: expected a 6 x m matrix and one task (got shape {B.shape}, {len(tasks)} tasks)")
-        V = B @ np.linalg.pinv(Js[0] @ B) @ (-gain * es[0])
-        if not np.isfinite(V).all():
-            raise ServoError("the interaction matrix is singular for these features")
-        return V, es
+        if B.ndim != 2 or B.shape[0] != 6 or not np.isfinite(B).all():
+            raise ServoError(f"basis: expected a finite 6 x m matrix (got shape {B.shape})")
+        Js = [J @ B for J in Js]
     J1_pinv = np.linalg.pinv(Js[0])
     V = J1_pinv @ (-gain * es[0])
     if len(tasks) == 2:
-        P1 = np.eye(6) - J1_pinv @ Js[0]
+        P1 = np.eye(B.shape[1]) - J1_pinv @ Js[0]
         A = Js[1] @ P1
         # Damped least squares: near the first task's goal some null-space directions barely move the second
         # task's features, and a plain pseudo-inverse would command large motions along them.
         damping = _NULL_SPACE_DAMPING * np.linalg.norm(A, 2)
-        A_pinv = A.T @ np.linalg.inv(A @ A.T + damping**2 * np.eye(len(A)))
-        V = V + A_pinv @ (-gain * es[1] - Js[1] @ V)
+        if damping > 1e-9 * _NULL_SPACE_DAMPING * np.linalg.norm(Js[1], 2):  # else the first task takes every DOF
+            A_pinv = A.T @ np.linalg.inv(A @ A.T + damping**2 * np.eye(len(A)))
+            V = V + A_pinv @ (-gain * es[1] - Js[1] @ V)
+    V = B @ V
     if not np.isfinite(V).all():
         raise ServoError("the interaction matrix is singular for these features")
     return V, es
+
+
+def level_rotation_vector(R_WG) -> np.ndarray:
+    """The rotation vector (W, rad) of the least turn that points the cup axis z_G straight down (the phone lies
+    flat: a tool levelled by the arm's exact kinematics holds the shell flat over it)."""
+    z_G, down_W = np.asarray(R_WG, float)[:, 2], np.array([0.0, 0.0, -1.0])
+    axis = np.cross(z_G, down_W)
+    sin = np.linalg.norm(axis)
+    if sin < 1e-12:
+        return np.zeros(3)
+    return np.arctan2(sin, z_G @ down_W) * axis / sin
+
+
+def yaw_and_translation_basis(up_L) -> np.ndarray:
+    """The 6 x 4 basis of twists [v; w] in L with translation and the turn about ``up_L`` (the world's vertical in
+    L) only, for :func:`binocular_ibvs_twist`."""
+    basis = np.zeros((6, 4))
+    basis[:3, :3], basis[3:, 3] = np.eye(3), np.asarray(up_L, float)
+    return basis
 
 
 def pair_frame(p_a, p_b, z) -> np.ndarray:

@@ -34,9 +34,10 @@ ERROR = ["calibration_error.hand_eye_mm=10", "calibration_error.hand_eye_deg=3",
 
 def test_ibvs_places_the_shell_within_half_a_mm_eye_to_hand():
     # Exact calibration: the issue's eye-to-hand bound for the closed loop is 0.5 mm and 0.5 deg. Measured
-    # 0.02-0.10 mm and 0.23-0.25 deg; the marks' centroids (0.1-0.3 px at 0.7 m) set the floor. The servo's last
-    # error is below its convergence threshold (0.5 px RMS; 0.17-0.33 px measured: the features of four marks
-    # in two cameras never agree exactly).
+    # 0.25 mm and 0.09 deg (0.28 mm, 0.08 deg under GL): the final fit levels the cup face by kinematics, and the
+    # shell hangs a little tilted on the cup, which the seat presses flat (the six-DOF fit gave 0.02-0.10 mm but
+    # 0.23-0.25 deg, and 0.6 deg under calibration error). The servo's last error is below its convergence
+    # threshold (0.5 px RMS: the features of four marks in two cameras never agree exactly).
     r = run_scenario(load_scenario("assembly-ibvs-eye-to-hand"), name="assembly-ibvs-eye-to-hand")
     assert r["success"] and r["final_phase"] == "done", r
     assert r["placement_error_mm"] <= 0.5 and r["placement_error_deg"] <= 0.5
@@ -45,8 +46,7 @@ def test_ibvs_places_the_shell_within_half_a_mm_eye_to_hand():
 
 def test_the_closed_loop_keeps_its_precision_under_calibration_error_and_the_open_loop_does_not():
     # Seed 000's central claim: 10 mm / 3 deg hand-eye and 3 % intrinsic error. The closed loop (pick by the
-    # cup's image, place by the marks, the parallax probed) still seats within 0.5 mm, 0.5 deg (measured
-    # 0.17 mm, 0.13 deg); look-then-move misses the shell (its believed pose is some 30 mm off) and never picks
+    # cup's image, place by the marks, the parallax probed) still seats within 0.5 mm, 0.5 deg; look-then-move misses the shell (its believed pose is some 30 mm off) and never picks
     # it.
     closed = run_scenario(load_scenario("assembly-ibvs-eye-to-hand", ERROR), name="ibvs")
     assert closed["success"], closed

@@ -138,3 +138,41 @@ def test_a_face_lies_flat_within_the_calibration_errors():
     assert lies_flat([0, 0, 2.0]) and lies_flat(tilted(9.9))
     assert not lies_flat(tilted(10.1)) and not lies_flat([0, 0, -1.0])
     assert not lies_flat([0, 0, 0]) and not lies_flat([np.nan, 0, 1])
+
+
+@pytest.mark.parametrize("scheme", ["staged", "stacked"])
+def test_a_basis_restricts_every_task_to_its_degrees_of_freedom(scheme):
+    # Translation and the turn about an axis u (the world's vertical in L): the twist lies in that span, one task
+    # or two, and it is the unrestricted law run on the reduced Jacobians J B (mapped back by B). From a goal
+    # off by a yaw about u and a translation only, the restricted law still converges (to 1e-6 px).
+    from eyehand.vision.visual_servo import task_jacobians, yaw_and_translation_basis
+
+    u = np.array([0.05, -0.99, 0.1])
+    u /= np.linalg.norm(u)
+    B = yaw_and_translation_basis(u)
+    X_LSd = _goal()
+    X_LS = X_LSd.copy()
+    X_LS[:3, :3] = _exp(0.1 * u) @ X_LSd[:3, :3]
+    X_LS[:3, 3] += [0.01, -0.02, 0.015]
+    V, _ = binocular_ibvs_twist(_tasks(X_LS, X_LSd, scheme), gain=1.0, interaction="current", basis=B)
+    z, *_ = np.linalg.lstsq(B, V, rcond=None)
+    np.testing.assert_allclose(B @ z, V, atol=1e-12)
+    if scheme == "stacked":
+        (J,), (e,) = task_jacobians(_tasks(X_LS, X_LSd, scheme), interaction="current")
+        np.testing.assert_allclose(V, B @ np.linalg.pinv(J @ B) @ -e, atol=1e-12)
+    for _ in range(400):
+        V, es = binocular_ibvs_twist(_tasks(X_LS, X_LSd, scheme), gain=1.0, interaction="current", basis=B)
+        X_LS = _move_part(X_LS, V, 0.05)
+    assert max(np.abs(e).max() for e in es) * 800 < 1e-6
+    with pytest.raises(ServoError, match="basis"):
+        binocular_ibvs_twist(_tasks(X_LS, X_LSd, scheme), gain=1.0, basis=np.ones((5, 4)))
+
+
+def test_the_levelling_turn_points_the_cup_axis_down():
+    from eyehand.vision.visual_servo import level_rotation_vector
+
+    R = _exp([0.03, -0.02, 0.4]) @ _exp([np.pi, 0, 0])  # cup axis down, then tilted and yawed
+    w = level_rotation_vector(R)
+    np.testing.assert_allclose((_exp(w) @ R)[:, 2], [0, 0, -1], atol=1e-12)
+    assert abs(w[2]) < 1e-12  # the least turn: no yaw
+    np.testing.assert_array_equal(level_rotation_vector(_exp([np.pi, 0, 0])), 0.0)
