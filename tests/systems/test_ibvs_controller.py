@@ -102,6 +102,32 @@ def test_an_error_no_motion_removes_does_not_keep_it_from_converging():
     assert c.converged_output_port().Eval(context)[0] == 0.0
 
 
+@pytest.mark.parametrize("scheme", ["staged", "stacked"])
+def test_the_final_fit_turns_only_about_the_vertical_and_keeps_the_cup_level(scheme):
+    # Generalisation trials 64 and 92 (2.6 % intrinsic error, 9 mm hand-eye): the six-DOF fit answered a goal the
+    # marks could not all meet with a 1 deg tilt and a yaw; the seat pressed the shell flat and left 0.6 deg of
+    # yaw. Here the left image's marks are 1 px apart from their goal in a pattern the right image does not
+    # share (up at the shell's +x end, down at its -x end): the final fit (stage 2, or stacked) turns the level
+    # tool about the world's vertical only, with no tilt (1e-12 rad/s); a tilted tool is turned level.
+    X_WG_level = RigidTransform(RotationMatrix.MakeXRotation(np.pi), [0.45, 0.0, 0.1])
+    c = IbvsController(rig=RIG, X_WL=RigidTransform(), period_s=0.05, scheme=scheme, latch_until_s=1.0,
+                       stage_px=5.0)
+    context = _context(c)
+    c.X_WG_input_port().FixValue(context, X_WG_level)
+    _set_marks(c, context, [0.0, 0.0], [1, 1, 1, 1])
+    left = c.marks_uv_px_input_port("left").Eval(context).reshape(4, 2).copy()
+    left[:, 1] += np.where(parts.shell_marks()[:, 0] > 0, 1.0, -1.0)
+    c.marks_uv_px_input_port("left").FixValue(context, left.ravel())
+    for _ in range(2):  # staged: stage 1, then (its error under stage_px) stage 2
+        V, holding, _ = _step(c, context)
+    assert holding == 0 and np.linalg.norm(V) > 1e-6
+    np.testing.assert_allclose(V[:2], 0.0, atol=1e-12)  # w in W: about z only
+    c.X_WG_input_port().FixValue(context, RigidTransform(RotationMatrix.MakeXRotation(np.pi - 0.02),
+                                                        [0.45, 0.0, 0.1]))
+    V, _, _ = _step(c, context)
+    assert V[0] == pytest.approx(0.02 * c.gain, rel=1e-6)  # levelled at the gain, about x back to level
+
+
 def test_disabled_or_without_the_phone_it_outputs_zero():
     c = IbvsController(rig=RIG, X_WL=RigidTransform(), period_s=0.05)
     context = _context(c, enable=0.0)
