@@ -34,7 +34,8 @@ _STATE = {"X": slice(0, 16), "X_desired": slice(16, 32), "valid": 32, "active": 
           "drop": slice(51, 54), "drop_ok": 54, "coarse_W": slice(55, 71), "coarse_desired": slice(71, 87),
           "coarse_set": 87, "coarse_done": 88, "normal_W": slice(89, 92), "normal_set": 92, "pick_probed": 93,
           "pick_p0": slice(94, 97), "pick_z0": 97, "pick_down": slice(98, 101), "pick_down_ok": 101,
-          "cup_L": slice(102, 105), "cup_set": 105, "shell_W": slice(106, 122), "shell_set": 122, "goal_kept": 123, "lost": 124}
+          "cup_L": slice(102, 105), "cup_set": 105, "shell_W": slice(106, 122), "shell_set": 122, "goal_kept": 123,
+          "lost": 124}
 _SIZE = 125
 PICK_PROBE_MODE = 4  # the Supervisor's servo_enable during the pick's probe (supervisor.pick_probe_height > 0)
 _SMOOTHING = 0.2  # weight of the newest sample in the running mean of the pose error (convergence test only)

@@ -46,8 +46,8 @@ def test_ibvs_places_the_shell_within_half_a_mm_eye_to_hand():
 
 def test_the_closed_loop_keeps_its_precision_under_calibration_error_and_the_open_loop_does_not():
     # Seed 000's central claim: 10 mm / 3 deg hand-eye and 3 % intrinsic error. The closed loop (pick by the
-    # cup's image, place by the marks, the parallax probed) still seats within 0.5 mm, 0.5 deg; look-then-move misses the shell (its believed pose is some 30 mm off) and never picks
-    # it.
+    # cup's image, place by the marks, the parallax probed) still seats within 0.5 mm, 0.5 deg; look-then-move
+    # misses the shell (its believed pose is some 30 mm off) and never picks it.
     closed = run_scenario(load_scenario("assembly-ibvs-eye-to-hand", ERROR), name="ibvs")
     assert closed["success"], closed
     assert closed["placement_error_mm"] <= 0.5 and closed["placement_error_deg"] <= 0.5
