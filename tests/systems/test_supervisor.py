@@ -239,6 +239,24 @@ def test_a_shell_dropped_while_the_transfer_waits_for_the_phone_still_fails_the_
     assert supervisor.failure(context).startswith("the shell was dropped during transfer"), supervisor.failure(context)
 
 
+def _to_the_align(lost):
+    """A servoed pick and place (offset transfer) taken to the start of its align phase, the servo's lost input
+    fixed at ``lost``: (params, supervisor, simulator, context)."""
+    params = SupervisorParams(servo_pick=True, servo_pick_from_look=True, servo_place=True, grasp_at_seal=True,
+                              transfer_offset=[0.0, 0.04])
+    supervisor, simulator, _ = _fixture(status=(1, 0, 20, 0, 3), params=params,
+                                        X_WG0=RigidTransform([0.45, 0.06, 0.003]), converged=1.0)
+    context = simulator.get_mutable_context()
+    supervisor.servo_lost_input_port().FixValue(context, [lost])
+    _apply(simulator, 0.5)  # approach (converged), descend (sealed), seal, lift
+    supervisor.servo_converged_input_port().FixValue(context, [0.0])
+    for phase in ("lift", "transfer"):
+        assert supervisor.phase(context) == phase
+        supervisor.X_WG_input_port().FixValue(context, supervisor.X_WG_command_output_port().Eval(context))
+        _apply(simulator, context.get_time() + 0.02)
+    return params, supervisor, simulator, context
+
+
 def test_a_place_servo_with_nothing_to_steer_on_searches_along_the_offset_then_fails_saying_so():
     # Generalisation trials 85 and 86 (10 mm, 2.9 deg of hand-eye error): the phone some 20 mm further than
     # believed, its dots lay out of view at the transfer's end and the servo held still until the align timed out
@@ -246,18 +264,7 @@ def test_a_place_servo_with_nothing_to_steer_on_searches_along_the_offset_then_f
     # offset's line (the tool's y here) about the transfer's end, 10 mm back, 10 forward, 20 back, ..., under pose
     # control (servo off), the servo again at each; past search_max either way, the task fails, saying so. Exact:
     # fixed inputs, the tool put where each phase commands.
-    params = SupervisorParams(servo_pick=True, servo_pick_from_look=True, servo_place=True, grasp_at_seal=True,
-                              transfer_offset=[0.0, 0.04])
-    supervisor, simulator, _ = _fixture(status=(1, 0, 20, 0, 3), params=params,
-                                        X_WG0=RigidTransform([0.45, 0.06, 0.003]), converged=1.0)
-    context = simulator.get_mutable_context()
-    supervisor.servo_lost_input_port().FixValue(context, [1.0])
-    _apply(simulator, 0.5)  # approach (converged), descend (sealed), seal, lift
-    supervisor.servo_converged_input_port().FixValue(context, [0.0])
-    for phase in ("lift", "transfer"):
-        assert supervisor.phase(context) == phase
-        supervisor.X_WG_input_port().FixValue(context, supervisor.X_WG_command_output_port().Eval(context))
-        _apply(simulator, context.get_time() + 0.02)
+    params, supervisor, simulator, context = _to_the_align(lost=1.0)
     assert supervisor.phase(context) == "align" and supervisor.servo_enable_output_port().Eval(context)[0] == 1.0
     X_WG = RigidTransform(supervisor.X_WG_input_port().Eval(context))  # a copy: FixValue reuses the value
     for step, distance in enumerate((10, -10, 20, -20, 30, -30, 40, -40), start=1):
@@ -281,17 +288,7 @@ def test_a_place_servo_with_nothing_to_steer_on_searches_along_the_offset_then_f
 
 
 def test_a_search_ends_when_the_servo_sees_its_target():
-    params = SupervisorParams(servo_pick=True, servo_pick_from_look=True, servo_place=True, grasp_at_seal=True,
-                              transfer_offset=[0.0, 0.04])
-    supervisor, simulator, _ = _fixture(status=(1, 0, 20, 0, 3), params=params,
-                                        X_WG0=RigidTransform([0.45, 0.06, 0.003]), converged=1.0)
-    context = simulator.get_mutable_context()
-    supervisor.servo_lost_input_port().FixValue(context, [1.0])
-    _apply(simulator, 0.5)
-    supervisor.servo_converged_input_port().FixValue(context, [0.0])
-    for _ in ("lift", "transfer"):
-        supervisor.X_WG_input_port().FixValue(context, supervisor.X_WG_command_output_port().Eval(context))
-        _apply(simulator, context.get_time() + 0.02)
+    params, supervisor, simulator, context = _to_the_align(lost=1.0)
     _apply(simulator, context.get_time() + params.search_dwell + 0.02)
     supervisor.X_WG_input_port().FixValue(context, supervisor.X_WG_command_output_port().Eval(context))
     supervisor.servo_lost_input_port().FixValue(context, [0.0])  # there, the servo sees the dots
@@ -304,17 +301,7 @@ def test_a_search_ends_when_the_servo_sees_its_target():
 
 
 def test_a_place_servo_that_sees_its_target_is_not_searched_for():
-    params = SupervisorParams(servo_pick=True, servo_pick_from_look=True, servo_place=True, grasp_at_seal=True,
-                              transfer_offset=[0.0, 0.04])
-    supervisor, simulator, _ = _fixture(status=(1, 0, 20, 0, 3), params=params,
-                                        X_WG0=RigidTransform([0.45, 0.06, 0.003]), converged=1.0)
-    context = simulator.get_mutable_context()
-    supervisor.servo_lost_input_port().FixValue(context, [0.0])
-    _apply(simulator, 0.5)
-    supervisor.servo_converged_input_port().FixValue(context, [0.0])
-    for _ in ("lift", "transfer"):
-        supervisor.X_WG_input_port().FixValue(context, supervisor.X_WG_command_output_port().Eval(context))
-        _apply(simulator, context.get_time() + 0.02)
+    params, supervisor, simulator, context = _to_the_align(lost=0.0)
     _apply(simulator, context.get_time() + 2.0)
     assert supervisor.phase(context) == "align" and supervisor.servo_enable_output_port().Eval(context)[0] == 1.0
     assert not supervisor.notes(context)
