@@ -23,3 +23,10 @@ X_WS:
 X_WP:
   translation: [0.45, -0.07, 0.007]
   rotation: !Rpy { deg: [0, 0, -5] }
+# Success: the open loop's bound, 1 mm and 1 deg (the closed loops' are 0.5 and 0.2). Its place has no measurement at
+# the seat: the tool goes to the believed seat and presses, and a shell landing flat there slides some 0.3-0.4 mm as
+# it is pressed (0.54 mm measured eye-in-hand with exact calibration; 0.23 mm when the believed phone carried its
+# stereo estimate's 0.1 deg tilt and the shell landed on an edge first).
+success:
+  placement_error_mm: 1.0
+  placement_error_deg: 1.0

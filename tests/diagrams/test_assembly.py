@@ -57,8 +57,9 @@ def test_the_closed_loop_keeps_its_precision_under_calibration_error_and_the_ope
 
 
 def test_look_then_move_eye_in_hand_places_the_shell():
-    # One look from 0.3 m above with the pair on the tool, exact calibration: within the open loop's 1 mm
-    # (measured 0.22 mm).
+    # One look from 0.3 m above with the pair on the tool, exact calibration: within the open loop's 1 mm (its
+    # scenario's bound; measured 0.54 mm: the shell, believed and placed level, slides some 0.4 mm as it is pressed
+    # on the seat).
     r = run_scenario(load_scenario("assembly-look-then-move-eye-in-hand"), name="eye-in-hand")
     assert r["success"], r
     assert r["placement_error_mm"] <= 1.0 and r["placement_error_deg"] <= 1.0
