@@ -408,7 +408,7 @@ def _check_choice(path, value, choices):
         raise ScenarioError(f"{path}: must be one of {', '.join(choices)} (got {value!r})")
 
 
-_MAY_BE_ZERO = ("pick_probe_height",)  # fields of the suction, inner_loop and supervisor groups where 0 means "none"
+_MAY_BE_ZERO = ("pick_probe_height", "search_step")  # suction, inner_loop, supervisor fields where 0 means "none"
 
 
 def _check_positive(path, value):

@@ -42,6 +42,8 @@ def test_builtins_load_and_validate():
         ("task: look_and_move\nservo_law: pbvs_pi", "servo_law"),  # the eye-in-hand place only
         ("task: look_and_move\nshell_fixed: true", "shell_fixed"),  # a welded shell cannot be picked
         ("supervisor: {pick_probe_height: -0.01}", "supervisor.pick_probe_height"),  # 0 (none) is allowed
+        ("supervisor: {search_step: -0.01}", "supervisor.search_step"),  # 0 (no search) is allowed
+        ("supervisor: {search_max: 0}", "supervisor.search_max"),
         ("X_WS: {rotation: !Rpy {deg: 18}}", "X_WS.rotation.deg"),  # one angle where three are needed
         ("X_WS: {rotation: !Rpy {deg: [0, 18]}}", "X_WS.rotation.deg"),
         ("X_WP: {rotation: !Rpy {yaw: 18}}", "X_WP.rotation.yaw"),
@@ -156,3 +158,15 @@ def test_a_fixed_shell_is_welded_where_it_lies():
         # (1e-12 m: the pose composed through the table's frame, in floating point)
         np.testing.assert_allclose(p_WS, scenario.X_WS.translation, atol=1e-12)
     assert free.shell_fixed is False and load_scenario("seed001-pbvs").shell_fixed
+
+
+def test_a_zero_search_step_turns_the_align_search_off():
+    # 0 means "no search" (supervisor.search_step): the scenario takes it, and the task's Supervisor never searches.
+    from eyehand.diagrams.assembly import make_task_diagram
+    from eyehand.diagrams.cell import cell_of
+
+    def searches(overrides):
+        diagram = make_task_diagram(load_scenario("assembly-ibvs-eye-in-hand", overrides))
+        return cell_of(diagram).GetSubsystemByName("supervisor")._search
+
+    assert searches([]) and not searches(["supervisor.search_step=0"])
