@@ -99,11 +99,7 @@ def make_assembly_diagram(scenario: Scenario, *, meshcat: Meshcat | None = None,
             builder.Connect(cell.GetOutputPort("supervisor.servo_enable"), servo.enable_input_port())
             builder.Connect(servo.V_WG_command_output_port(), cell.GetInputPort("arm.V_WG_command"))
             builder.Connect(servo.converged_output_port(), cell.GetInputPort("supervisor.servo_converged"))
-            if eye_to_hand:  # the fixed pair sees the whole cell: the servo is never lost, no search
-                never = builder.AddNamedSystem("servo_never_lost", ConstantVectorSource([0.0]))
-                builder.Connect(never.get_output_port(), cell.GetInputPort("supervisor.servo_lost"))
-            else:
-                builder.Connect(servo.lost_output_port(), cell.GetInputPort("supervisor.servo_lost"))
+            builder.Connect(servo.lost_output_port(), cell.GetInputPort("supervisor.servo_lost"))
             for name in ("error_px", "converged", "holding", "stage"):
                 builder.ExportOutput(servo.GetOutputPort(name), f"ibvs.{name}")
     for part, est, frame in (("shell", perception.shell_pose, "S"), ("phone", perception.phone_pose, "P")):

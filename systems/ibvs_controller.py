@@ -32,7 +32,7 @@ LEFT_SIDE, RIGHT_SIDE = (1, 2), (0, 3)
 _STATE = {"V": slice(0, 6), "error_px": slice(6, 8), "converged": 8, "holding": 9, "stage": 10, "latched": 11,
           "X_LP": slice(12, 28), "shell_latched": 28, "X_LS": slice(29, 45), "phone_uv": slice(45, 61), "settled": 61,
           "remaining": slice(62, 68), "probed": 68, "probe_z0": 69, "probe_xy0": slice(70, 86),
-          "probe_seen0": slice(86, 94), "slope": slice(94, 110), "slope_ok": slice(110, 118)}
+          "probe_seen0": slice(86, 94), "slope": slice(94, 110), "slope_ok": slice(110, 118), "lost": 118}
 SETTLE_SAMPLES = 3
 _SMOOTHING = 0.2  # weight of the newest sample in the running mean of the correction still to make
 PLACE_MODE, PICK_MODE, PROBE_MODE = 1, 2, 3  # values of the enable input
@@ -67,6 +67,7 @@ class IbvsController(ServoInputs, LeafSystem):
         - converged
         - holding
         - stage
+        - lost
 
     Frames: L, R the left and right cameras (static: eye-to-hand); P the phone; S the shell; G the tool; W the
     world. Endpoint-closed: the error is between the carried shell's marks as seen and where the phone, as seen
@@ -113,7 +114,8 @@ class IbvsController(ServoInputs, LeafSystem):
     error in mm.
 
     Feature loss: when a task lacks the marks it needs (at least 2 per camera used), the output is zero (the arm
-    holds), ``holding`` is 1, and servoing resumes when they return. While ``enable`` is 0 the output is zero.
+    holds), ``holding`` is 1, and servoing resumes when they return; in place mode ``lost`` is then 1 too (nothing
+    to steer on: the Supervisor may search, as for the eye-in-hand servos). While ``enable`` is 0 the output is zero.
     Outputs are held between samples and never NaN. ``error_px`` is the RMS error of [left task, right task]
     (pixels; 0 for a task not running), ``stage`` is 0 (off), 1 or 2.
     """
@@ -153,11 +155,11 @@ class IbvsController(ServoInputs, LeafSystem):
             self._ports[f"{side}_cup_uv"] = self.DeclareVectorInputPort(f"{side}_cup_uv_px", 2)
             self._ports[f"{side}_cup_visible"] = self.DeclareVectorInputPort(f"{side}_cup_visible", 1)
         self._declare_servo_inputs()
-        self._state = self.DeclareDiscreteState(118)
+        self._state = self.DeclareDiscreteState(119)
         self.DeclarePeriodicDiscreteUpdateEvent(period_s, offset_s, self._update)
         ticket = {self.discrete_state_ticket(self._state)}
         for name, key, size in (("V_WG_command", "V", 6), ("error_px", "error_px", 2), ("converged", "converged", 1),
-                                ("holding", "holding", 1), ("stage", "stage", 1)):
+                                ("holding", "holding", 1), ("stage", "stage", 1), ("lost", "lost", 1)):
             self._ports[name] = self.DeclareVectorOutputPort(name, size, self._slice(_STATE[key]),
                                                              prerequisites_of_calc=ticket)
 
@@ -196,6 +198,9 @@ class IbvsController(ServoInputs, LeafSystem):
 
     def stage_output_port(self):
         return self._ports["stage"]
+
+    def lost_output_port(self):
+        return self._ports["lost"]
 
     def desired_marks(self, phone_uv: dict, *, hover_m: float | None = None, slope=None) -> dict[str, np.ndarray]:
         """Where the marks must be seen (4 x 2 normalised, undistorted points per camera) for the phone seen at
@@ -264,7 +269,7 @@ class IbvsController(ServoInputs, LeafSystem):
                     if key == "X_LP":  # the phone's corners as each camera saw them (the estimate used them all)
                         x[_STATE["phone_uv"]] = np.concatenate([self._ports[f"{side}_phone_uv"].Eval(context)
                                                                 for side in ("left", "right")])
-        x[_STATE["V"]], x[_STATE["holding"]] = 0.0, 0.0
+        x[_STATE["V"]], x[_STATE["holding"]], x[_STATE["lost"]] = 0.0, 0.0, 0.0
         mode = int(round(self._enable_port.Eval(context)[0]))
         if mode == PROBE_MODE:
             x[_STATE["converged"]], x[_STATE["settled"]], x[_STATE["remaining"]] = 0, 0, 0.0
@@ -274,6 +279,7 @@ class IbvsController(ServoInputs, LeafSystem):
             x[_STATE["remaining"]] = 0.0
         elif x[_STATE["latched" if mode == PLACE_MODE else "shell_latched"]] < 0.5:
             x[_STATE["holding"]] = 1.0  # the part was never seen: nothing to servo to
+            x[_STATE["lost"]] = float(mode == PLACE_MODE)
         elif mode == PLACE_MODE:
             try:
                 self._servo(context, x)
@@ -388,7 +394,7 @@ class IbvsController(ServoInputs, LeafSystem):
         final = self.scheme == "stacked" or stage == 2
         law = build([[("left", ALL), ("right", ALL)]]) if final and self.scheme == "staged" else built
         if built is None or law is None:
-            x[_STATE["holding"]] = 1.0  # marks lost: hold still until they return
+            x[_STATE["holding"]], x[_STATE["lost"]] = 1.0, 1.0  # marks lost: hold still until they return
             return
         tasks, rms, scales = built
         if final:

@@ -363,7 +363,10 @@ def binocular_ibvs_twist(tasks, *, gain: float, interaction: str = "current", mo
         # Damped least squares: near the first task's goal some null-space directions barely move the second
         # task's features, and a plain pseudo-inverse would command large motions along them.
         damping = _NULL_SPACE_DAMPING * np.linalg.norm(A, 2)
-        if damping > 1e-9 * _NULL_SPACE_DAMPING * np.linalg.norm(Js[1], 2):  # else the first task takes every DOF
+        # With a basis the first task can take every degree of freedom (two marks in one camera, four DOF): A is
+        # then rounding noise, some 1e-16 of J2, and its pseudo-inverse would blow it up; 1e-9 of J2 is far above
+        # that and far below any direction a task leaves free.
+        if damping > 1e-9 * _NULL_SPACE_DAMPING * np.linalg.norm(Js[1], 2):
             A_pinv = A.T @ np.linalg.inv(A @ A.T + damping**2 * np.eye(len(A)))
             V = V + A_pinv @ (-gain * es[1] - Js[1] @ V)
     V = B @ V

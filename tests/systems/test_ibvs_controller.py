@@ -80,6 +80,24 @@ def test_feature_loss_holds_and_servoing_resumes(scheme):
     assert holding == 0 and np.linalg.norm(V) > 0
 
 
+def test_without_its_marks_or_the_phone_the_place_servo_is_lost():
+    # The Supervisor searches on `lost` (one interface with the eye-in-hand servos): 1 while the place servo holds
+    # for lack of what it steers on, 0 once it sees the marks again, and 0 when the phone was never seen in pick.
+    c = IbvsController(rig=RIG, X_WL=RigidTransform(), period_s=0.05, scheme="stacked", latch_until_s=1.0)
+    context = _context(c)
+    _set_marks(c, context, [5.0, -3.0], [1, 0, 0, 0])
+    _, holding, _ = _step(c, context)
+    assert holding == 1 and c.lost_output_port().Eval(context)[0] == 1.0
+    _set_marks(c, context, [5.0, -3.0], [1, 1, 1, 1])
+    _, holding, _ = _step(c, context)
+    assert holding == 0 and c.lost_output_port().Eval(context)[0] == 0.0
+    unseen = IbvsController(rig=RIG, X_WL=RigidTransform(), period_s=0.05, latch_until_s=1.0)
+    context = _context(unseen, phone_valid=0.0)
+    _set_marks(unseen, context, [0.0, 0.0], [1, 1, 1, 1])
+    _step(unseen, context)
+    assert unseen.lost_output_port().Eval(context)[0] == 1.0  # the phone never seen: nothing to steer on
+
+
 def test_an_error_no_motion_removes_does_not_keep_it_from_converging():
     # Regression (generalisation sweep, IBVS eye-to-hand repeat 10: 2.6 % intrinsics error): the goal, moved to
     # the images through a believed calibration, disagreed with every pose by 0.8 px, so the RMS error never

@@ -163,7 +163,7 @@ def test_a_basis_restricts_every_task_to_its_degrees_of_freedom(scheme):
     for _ in range(400):
         V, es = binocular_ibvs_twist(_tasks(X_LS, X_LSd, scheme), gain=1.0, interaction="current", basis=B)
         X_LS = _move_part(X_LS, V, 0.05)
-    assert max(np.abs(e).max() for e in es) * 800 < 1e-6
+    assert max(np.abs(e).max() for e in es) * 800 < 1e-6  # normalised error times an 800 px focal length
     with pytest.raises(ServoError, match="basis"):
         binocular_ibvs_twist(_tasks(X_LS, X_LSd, scheme), gain=1.0, basis=np.ones((5, 4)))
 
