@@ -5,7 +5,7 @@ from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform
 from pydrake.systems.framework import BasicVector, LeafSystem
 
-from eyehand.systems.servo_inputs import ServoInputs
+from eyehand.systems.servo_inputs import ServoInputs, set_fields, state_layout
 from eyehand.systems.supervisor import X_SG_GRASP
 from eyehand.vision import parts
 from eyehand.vision.calibration import CalibrationError, estimate_homography
@@ -20,6 +20,7 @@ from eyehand.vision.visual_servo import (
     binocular_ibvs_twist,
     camera_to_tool_twist,
     level_rotation_vector,
+    probe_sample,
     saturate_twist,
     task_jacobians,
     yaw_and_translation_basis,
@@ -29,10 +30,11 @@ SCHEMES = ("staged", "stacked")
 # Seed 000's staged scheme: the left camera servos the shell's left side (its -x marks, nearer the left camera
 # of a rig whose baseline runs along the shell), then the right camera the right side (+x marks).
 LEFT_SIDE, RIGHT_SIDE = (1, 2), (0, 3)
-_STATE = {"V": slice(0, 6), "error_px": slice(6, 8), "converged": 8, "holding": 9, "stage": 10, "latched": 11,
-          "X_LP": slice(12, 28), "shell_latched": 28, "X_LS": slice(29, 45), "phone_uv": slice(45, 61), "settled": 61,
-          "remaining": slice(62, 68), "probed": 68, "probe_z0": 69, "probe_xy0": slice(70, 86),
-          "probe_seen0": slice(86, 94), "slope": slice(94, 110), "slope_ok": slice(110, 118), "lost": 118}
+# The discrete state's fields and sizes (1: a scalar), laid out in this order.
+_STATE, _SIZE = state_layout((
+    ("V", 6), ("error_px", 2), ("converged", 1), ("holding", 1), ("stage", 1), ("latched", 1), ("X_LP", 16),
+    ("shell_latched", 1), ("X_LS", 16), ("phone_uv", 16), ("settled", 1), ("remaining", 6), ("probe_z0", 8),
+    ("probe_xy0", 16), ("probe_seen0", 8), ("slope", 16), ("slope_ok", 8), ("lost", 1)))
 SETTLE_SAMPLES = 3
 _SMOOTHING = 0.2  # weight of the newest sample in the running mean of the correction still to make
 PLACE_MODE, PICK_MODE, PROBE_MODE = 1, 2, 3  # values of the enable input
@@ -155,7 +157,7 @@ class IbvsController(ServoInputs, LeafSystem):
             self._ports[f"{side}_cup_uv"] = self.DeclareVectorInputPort(f"{side}_cup_uv_px", 2)
             self._ports[f"{side}_cup_visible"] = self.DeclareVectorInputPort(f"{side}_cup_visible", 1)
         self._declare_servo_inputs()
-        self._state = self.DeclareDiscreteState(119)
+        self._state = self.DeclareDiscreteState(_SIZE)
         self.DeclarePeriodicDiscreteUpdateEvent(period_s, offset_s, self._update)
         ticket = {self.discrete_state_ticket(self._state)}
         for name, key, size in (("V_WG_command", "V", 6), ("error_px", "error_px", 2), ("converged", "converged", 1),
@@ -281,6 +283,8 @@ class IbvsController(ServoInputs, LeafSystem):
             x[_STATE["holding"]] = 1.0  # the part was never seen: nothing to servo to
             x[_STATE["lost"]] = float(mode == PLACE_MODE)
         elif mode == PLACE_MODE:
+            if not (x[_STATE["slope_ok"]] > 0.5).any():
+                self._probe(context, x, rest=True)  # the converged servo's last sample starts the probe
             try:
                 self._servo(context, x)
             except (ServoError, CalibrationError, PlanarPoseError):
@@ -298,21 +302,16 @@ class IbvsController(ServoInputs, LeafSystem):
             seen.append(self._ports[f"{side}_visible"].Eval(context) > 0.5)
         return np.vstack(xy), np.concatenate(seen)
 
-    def _probe(self, context, x):
+    def _probe(self, context, x, *, rest: bool = False):
         """The tool goes straight down (the Supervisor's kinematic move): the marks' image motion per metre of
-        descent, measured here, is the parallax of height above the phone, with no calibration in it."""
+        descent, measured here (:func:`eyehand.vision.visual_servo.probe_sample`), is the parallax of height
+        above the phone, with no calibration in it. With ``rest`` (the servo before the probe) the marks seen
+        become the probe's references."""
         xy, seen = self._marks_xy(context)
         z = self._X_WG_port.Eval(context).GetAsMatrix4()[2, 3]
-        if x[_STATE["probed"]] < 0.5:
-            x[_STATE["probe_xy0"]], x[_STATE["probe_seen0"]], x[_STATE["probe_z0"]] = xy.ravel(), seen, z
-            x[_STATE["probed"]] = 1.0
-            return
-        dz = z - x[_STATE["probe_z0"]]
-        if abs(dz) > 0.5 * self._probe_m:
-            ok = seen & (x[_STATE["probe_seen0"]] > 0.5)
-            slope = (xy - x[_STATE["probe_xy0"]].reshape(8, 2)) / dz
-            x[_STATE["slope"]] = np.where(ok[:, None], slope, 0.0).ravel()
-            x[_STATE["slope_ok"]] = ok
+        keys = ("probe_xy0", "probe_seen0", "probe_z0", "slope", "slope_ok")
+        measured = probe_sample(xy, seen, z, *(x[_STATE[k]] for k in keys), min_dz=0.5 * self._probe_m, rest=rest)
+        set_fields(x, _STATE, keys, measured)
 
     def _pick(self, context, x):
         uv, seen = {}, True

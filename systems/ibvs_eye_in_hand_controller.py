@@ -5,7 +5,7 @@ from pydrake.math import RigidTransform
 from pydrake.systems.framework import BasicVector, LeafSystem
 
 from eyehand.systems.feature_extractor import TARGET_SIZES
-from eyehand.systems.servo_inputs import ServoInputs
+from eyehand.systems.servo_inputs import ServoInputs, set_fields, state_layout
 from eyehand.systems.supervisor import X_SG_GRASP
 from eyehand.vision import parts
 from eyehand.vision.camera_model import pixels_to_normalized, transform_points
@@ -21,6 +21,7 @@ from eyehand.vision.visual_servo import (
     level_rotation_vector,
     lies_flat,
     pair_frame,
+    probe_sample,
     saturate_twist,
     shell_from_holes,
     sight_coarse_move,
@@ -33,11 +34,11 @@ SIDES = ("left", "right")
 # The FeatureExtractor targets both eye-in-hand servos read from each camera (this controller and the
 # SightPoseEstimator), as inputs <side>_<target>_uv_px and <side>_<target>_visible.
 SIGHT_TARGETS = ("sight", "glimpses", "holes", "cup", "phone_dots")
-_STATE = {"V": slice(0, 6), "error_px": slice(6, 8), "converged": 8, "holding": 9, "stage": 10, "settled": 11,
-          "remaining": slice(12, 18), "probed": 18, "probe_xy0": slice(19, 27), "probe_seen0": slice(27, 31),
-          "shift": slice(31, 39), "shift_ok": slice(39, 43), "probe_z0": 43, "coarse_goal": slice(44, 56),
-          "coarse_set": 56, "coarse_done": 57, "normal_W": slice(58, 61), "normal_set": 61, "lost": 62}
-_SIZE = 63
+# The discrete state's fields and sizes (1: a scalar), laid out in this order.
+_STATE, _SIZE = state_layout((
+    ("V", 6), ("error_px", 2), ("converged", 1), ("holding", 1), ("stage", 1), ("settled", 1), ("remaining", 6),
+    ("probe_z0", 4), ("probe_xy0", 8), ("probe_seen0", 4), ("slope", 8), ("slope_ok", 4), ("coarse_goal", 12),
+    ("coarse_set", 1), ("coarse_done", 1), ("normal_W", 3), ("normal_set", 1), ("lost", 1)))
 SETTLE_SAMPLES = 3
 _SMOOTHING = 0.2  # weight of the newest sample in the running mean of the correction still to make
 # Before the probe the goal's parallax is modelled through the believed X_GL: with it 3 deg off, translation and
@@ -275,6 +276,8 @@ class IbvsEyeInHandController(SightInputs, LeafSystem):
             x[_STATE["remaining"]], x[_STATE["coarse_set"]], x[_STATE["coarse_done"]] = 0.0, 0.0, 0.0
             x[_STATE["normal_set"]] = 0.0
         else:
+            if not (x[_STATE["slope_ok"]] > 0.5).any():
+                self._probe(context, x, rest=True)  # the converged servo's last sample starts the probe
             try:
                 self._servo(context, x)
             except ServoError:
@@ -335,32 +338,25 @@ class IbvsEyeInHandController(SightInputs, LeafSystem):
         x[_STATE["error_px"]] = [1e3 * np.linalg.norm(e_L), 0.0]
         x[_STATE["converged"]] = float(np.linalg.norm(e_L) < self._pick_tol)
 
-    def _probe(self, context, x):
+    def _probe(self, context, x, *, rest: bool = False):
         """The tool goes straight down by probe_m (the Supervisor's kinematic move): each dot's image motion
-        over it, measured here, is the parallax of the hover goal."""
+        over it, measured here (:func:`eyehand.vision.visual_servo.probe_sample`), is the parallax of the hover
+        goal. With ``rest`` (the servo before the probe) the dots seen become the probe's references."""
         sight = self._sight(context)
         dots = np.vstack([sight[side][0] for side in SIDES])
         seen = np.concatenate([sight[side][2] for side in SIDES])
         z = self._X_WG_port.Eval(context).GetAsMatrix4()[2, 3]
-        if x[_STATE["probed"]] < 0.5:
-            x[_STATE["probe_xy0"]], x[_STATE["probe_seen0"]] = dots.ravel(), seen
-            x[_STATE["probed"]] = 1.0
-            x[_STATE["shift_ok"]], x[_STATE["probe_z0"]] = 0.0, z
-            return
-        dz = abs(z - x[_STATE["probe_z0"]])
-        if dz > 0.5 * self._probe_m:
-            ok = seen & (x[_STATE["probe_seen0"]] > 0.5)
-            # Scaled to exactly probe_m of descent (the Supervisor's move ends within its tolerance).
-            shift = (dots - x[_STATE["probe_xy0"]].reshape(4, 2)) * (self._probe_m / dz)
-            x[_STATE["shift"]] = np.where(ok[:, None], shift, 0.0).ravel()
-            x[_STATE["shift_ok"]] = ok
+        keys = ("probe_xy0", "probe_seen0", "probe_z0", "slope", "slope_ok")
+        measured = probe_sample(dots, seen, z, *(x[_STATE[k]] for k in keys), min_dz=0.5 * self._probe_m,
+                                rest=rest)
+        set_fields(x, _STATE, keys, measured)
 
     def _servo(self, context, x):
         whole = self._sight(context)
         # Until every dot shows whole in both cameras, the dots partly hidden by their holes steer too (coarse).
         full = all(whole[side][2].all() for side in SIDES)
         sight = whole if full else self._sight(context, glimpses=True)
-        probed = x[_STATE["shift_ok"]].reshape(2, 2) > 0.5
+        probed = x[_STATE["slope_ok"]].reshape(2, 2) > 0.5
         thickness = parts.SHELL_SIZE[2]
         drop = thickness + self._hover + (0.0 if probed.any() else self._probe_m)
         X_WG = self._X_WG_port.Eval(context).GetAsMatrix4()
@@ -378,7 +374,9 @@ class IbvsEyeInHandController(SightInputs, LeafSystem):
             desired = sight_goal(rim_xy[k], drop, down_C=down_C, Z_rim=Z_rim)
             measured = probed[c, k]
             if measured.any():
-                shift = x[_STATE["shift"]].reshape(2, 2, 2)[c, k[measured]]
+                # The dots' image motion over exactly probe_m of descent (the Supervisor's move ends within its
+                # tolerance): minus the slope per metre of height, times probe_m.
+                shift = -self._probe_m * x[_STATE["slope"]].reshape(2, 2, 2)[c, k[measured]]
                 desired[measured] = sight_goal(rim_xy[k[measured]], drop, down_C=down_C, Z_rim=Z_rim[measured],
                                                probe_shift=shift, probe_m=self._probe_m)
             Z = Z_rim + drop * down_C[2]

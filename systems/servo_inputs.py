@@ -1,7 +1,24 @@
 """ServoInputs: the inputs every visual servo that carries the shell reads, and their accessors (a mixin)."""
 
+import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform
+
+
+def state_layout(fields) -> tuple[dict, int]:
+    """The layout of a servo's discrete state from its (name, size) fields, in order: {name: index (size 1) or
+    slice}, and the total size."""
+    offsets = np.cumsum([0] + [size for _, size in fields])
+    layout = {name: (int(start) if size == 1 else slice(int(start), int(start) + size))
+              for (name, size), start in zip(fields, offsets, strict=False)}
+    return layout, int(offsets[-1])
+
+
+def set_fields(x: np.ndarray, layout: dict, keys, values) -> None:
+    """Writes ``values`` into the fields ``keys`` of the state vector ``x`` laid out by :func:`state_layout`."""
+    for key, value in zip(keys, values, strict=True):
+        value = np.ravel(value)
+        x[layout[key]] = value if isinstance(layout[key], slice) else value.item()
 
 
 class ServoInputs:

@@ -14,6 +14,7 @@ from eyehand.systems.ibvs_eye_in_hand_controller import (
     SightInputs,
     dots_and_holes,
 )
+from eyehand.systems.servo_inputs import set_fields, state_layout
 from eyehand.systems.supervisor import X_SG_GRASP
 from eyehand.vision import parts
 from eyehand.vision.camera_model import pixels_to_normalized
@@ -24,19 +25,20 @@ from eyehand.vision.visual_servo import (
     lies_flat,
     pair_frame,
     pose_error_camera,
+    probe_sample,
     ray_plane_points,
     shell_from_holes,
     sight_pose_goal,
 )
 
-_STATE = {"X": slice(0, 16), "X_desired": slice(16, 32), "valid": 32, "active": 33, "converged": 34, "settled": 35,
-          "stage": 36, "error": slice(37, 43), "probed": 43, "probe_p0": slice(44, 50), "probe_z0": 50,
-          "drop": slice(51, 54), "drop_ok": 54, "coarse_W": slice(55, 71), "coarse_desired": slice(71, 87),
-          "coarse_set": 87, "coarse_done": 88, "normal_W": slice(89, 92), "normal_set": 92, "pick_probed": 93,
-          "pick_p0": slice(94, 97), "pick_z0": 97, "pick_down": slice(98, 101), "pick_down_ok": 101,
-          "cup_L": slice(102, 105), "cup_set": 105, "shell_W": slice(106, 122), "shell_set": 122, "goal_kept": 123,
-          "lost": 124}
-_SIZE = 125
+# The discrete state's fields and sizes (1: a scalar), laid out in this order.
+_FIELDS = (("X", 16), ("X_desired", 16), ("valid", 1), ("active", 1), ("converged", 1), ("settled", 1),
+           ("stage", 1), ("error", 6), ("probed", 1), ("probe_p0", 6), ("probe_seen0", 1), ("probe_z0", 1),
+           ("drop", 6), ("drop_ok", 1), ("coarse_W", 16), ("coarse_desired", 16), ("coarse_set", 1),
+           ("coarse_done", 1), ("normal_W", 3), ("normal_set", 1), ("pick_probed", 1), ("pick_p0", 3),
+           ("pick_seen0", 1), ("pick_z0", 1), ("pick_down", 3), ("pick_down_ok", 1), ("cup_L", 3), ("cup_set", 1),
+           ("shell_W", 16), ("shell_set", 1), ("goal_kept", 1), ("lost", 1))
+_STATE, _SIZE = state_layout(_FIELDS)
 PICK_PROBE_MODE = 4  # the Supervisor's servo_enable during the pick's probe (supervisor.pick_probe_height > 0)
 _SMOOTHING = 0.2  # weight of the newest sample in the running mean of the pose error (convergence test only)
 
@@ -258,8 +260,12 @@ class SightPoseEstimator(SightInputs, LeafSystem):
         elif mode in (PLACE_MODE, PICK_MODE) and self.blind(context):
             goal = None  # a camera sees nothing at all: the controller holds still until it does
         elif mode == PLACE_MODE:
+            if x[_STATE["probed"]] < 0.5:
+                self._probe(context, x, X_WG, rest=True)  # the converged servo's last sample starts the probe
             goal = self._place(context, x, up_L)
         elif mode == PICK_MODE:
+            if self._pick_probe_m > 0 and x[_STATE["pick_probed"]] < 0.5:
+                self._pick_probe(context, x, X_WG, rest=True)
             goal = self._pick(context, x, up_L)
         else:
             goal = None
@@ -291,7 +297,9 @@ class SightPoseEstimator(SightInputs, LeafSystem):
         normal_L = -self._z_G_L  # the shell's face normal: the cup holds it flat on its face
         drop = parts.SHELL_SIZE[2] + self._hover
         if x[_STATE["drop_ok"]] > 0.5:
-            drop_L = drop * x[_STATE["drop"]]
+            # The dots' motion per metre of the tool's height (both alike): the world's down as the believed rig
+            # reconstructs it, since the tool went straight down.
+            drop_L = drop * x[_STATE["drop"]].reshape(2, 3).mean(axis=0)
         else:  # modelled: before the probe (probe_m higher), or after one that did not see the dots throughout
             drop_L = -(drop + (0.0 if x[_STATE["probed"]] > 0.5 else self._probe_m)) * normal_L
         X, X_desired = sight_pose_goal(p[:2], p[2:], up=up_L, normal=normal_L, drop=drop_L)
@@ -319,21 +327,18 @@ class SightPoseEstimator(SightInputs, LeafSystem):
         X = np.linalg.inv(X_WL) @ x[_STATE["coarse_W"]].reshape(4, 4)
         return X, x[_STATE["coarse_desired"]].reshape(4, 4), self._settle, False
 
-    def _probe(self, context, x, X_WG):
+    def _probe(self, context, x, X_WG, *, rest: bool = False):
         """The tool goes straight down by probe_m: the dots' triangulated motion per metre of descent is the
         world's up as the believed rig reconstructs it; the goal's drop is then along minus that."""
         p, whole = self._dots_and_rims(context)
-        z = X_WG[2, 3]
-        if x[_STATE["probed"]] < 0.5:
-            x[_STATE["probed"]], x[_STATE["drop_ok"]], x[_STATE["probe_z0"]] = 1.0, 0.0, z
-            x[_STATE["probe_p0"]] = p[:2].ravel() if p is not None and whole else np.nan
-            return
-        dz = x[_STATE["probe_z0"]] - z
-        if p is not None and whole and dz > 0.5 * self._probe_m and np.isfinite(x[_STATE["probe_p0"]]).all():
-            motion = (p[:2] - x[_STATE["probe_p0"]].reshape(2, 3)).mean(axis=0) / dz
-            x[_STATE["drop"]], x[_STATE["drop_ok"]] = -motion, 1.0
+        x[_STATE["probed"]] = float(not rest)
+        seen = p is not None and whole
+        keys = ("probe_p0", "probe_seen0", "probe_z0", "drop", "drop_ok")
+        measured = probe_sample(p[:2].reshape(1, 6) if seen else np.zeros((1, 6)), [seen], X_WG[2, 3],
+                                *(x[_STATE[k]] for k in keys), min_dz=0.5 * self._probe_m, rest=rest)
+        set_fields(x, _STATE, keys, measured)
 
-    def _pick_probe(self, context, x, X_WG):
+    def _pick_probe(self, context, x, X_WG, *, rest: bool = False):
         """The tool goes straight down by pick_probe_m over the shell: the holes' triangulated motion per metre of
         descent is the world's up as the believed rig reconstructs it; the approach point then lies along minus
         that from the cup, where the tool's straight descent takes it."""
@@ -348,15 +353,11 @@ class SightPoseEstimator(SightInputs, LeafSystem):
                 p = triangulate_normalized(xy["left"], xy["right"], self._X_LR).mean(axis=0)
             except StereoError:
                 p = None
-        z = X_WG[2, 3]
-        if x[_STATE["pick_probed"]] < 0.5:
-            x[_STATE["pick_probed"]], x[_STATE["pick_down_ok"]], x[_STATE["pick_z0"]] = 1.0, 0.0, z
-            x[_STATE["pick_p0"]] = p if p is not None else np.nan
-            return
-        dz = x[_STATE["pick_z0"]] - z
-        if p is not None and dz > 0.5 * self._pick_probe_m and np.isfinite(x[_STATE["pick_p0"]]).all():
-            x[_STATE["pick_down"]] = -(p - x[_STATE["pick_p0"]]) / dz
-            x[_STATE["pick_down_ok"]] = 1.0
+        x[_STATE["pick_probed"]] = float(not rest)
+        keys = ("pick_p0", "pick_seen0", "pick_z0", "pick_down", "pick_down_ok")
+        measured = probe_sample(np.zeros((1, 3)) if p is None else p.reshape(1, 3), [p is not None], X_WG[2, 3],
+                                *(x[_STATE[k]] for k in keys), min_dz=0.5 * self._pick_probe_m, rest=rest)
+        set_fields(x, _STATE, keys, measured)
 
     def _pick(self, context, x, up_L):
         x[_STATE["stage"]] = 0.0

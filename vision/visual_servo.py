@@ -460,3 +460,39 @@ def ray_plane_points(xy, X_LC, normal, offset) -> np.ndarray:
     if (s <= 0).any():
         raise ServoError("ray_plane_points: the plane lies behind the camera")
     return X_LC[:3, 3] + s[:, None] * d
+
+
+def probe_sample(xy, seen, z, xy0, seen0, z0, slope, slope_ok, *, min_dz: float, rest: bool = False):
+    """One sample of a straight probe (the tool moved along the world's vertical, the features watched): each
+    feature's motion per metre of the tool's height (in the image: the parallax a servo's goal needs; or
+    triangulated: the world's vertical as the believed rig sees it).
+
+    ``xy``, ``seen`` (N x D features in any consistent unit, N flags) and ``z`` (m, the tool's height) are this
+    sample's; ``xy0``, ``seen0``, ``z0`` (N each) every feature's reference, ``slope`` (N x D, per metre) and
+    ``slope_ok`` (N) its measurement so far; all start at zero. With ``rest`` the tool stands still before the
+    probe (the servo converged): each feature seen there becomes its reference, the last such sample counting,
+    and nothing is measured. In the probe a feature with no reference takes the first sample that sees it; each
+    sample that sees it at least ``min_dz`` away measures its slope again (the last, at the probe's end where
+    the tool stands still, counts); a sample that does not see it keeps what was measured. So a lost frame
+    (nothing seen) at either end costs nothing: trials 22 and 24 of the ``faults`` sweep began their probe on
+    a lost frame, took it as the reference and measured nothing. Returns the new (xy0, seen0, z0, slope,
+    slope_ok).
+    """
+    seen, seen0, slope_ok = (np.asarray(a, float).ravel() > 0.5 for a in (seen, seen0, slope_ok))
+    z0 = np.asarray(z0, float).ravel().copy()
+    xy, xy0, slope = (np.asarray(a, float) for a in (xy, xy0, slope))
+    n = len(seen)
+    if not (len(seen0) == len(slope_ok) == len(z0) == n and n > 0 and xy.size == xy0.size == slope.size
+            and xy.size % n == 0):
+        raise ServoError(f"probe_sample: expected one row per feature (got {xy.size} values for {n} flags, "
+                         f"{len(seen0)} references)")
+    xy, xy0, slope = (a.reshape(n, -1) for a in (xy, xy0, slope))
+    if not min_dz > 0:
+        raise ServoError(f"min_dz: must be > 0 (got {min_dz})")
+    start = seen if rest else seen & ~seen0
+    xy0, z0 = np.where(start[:, None], xy, xy0), np.where(start, z, z0)
+    seen0 = seen0 | start
+    dz = z - z0
+    measure = seen & seen0 & (np.abs(dz) >= min_dz) & (not rest)
+    slope = np.where(measure[:, None], (xy - xy0) / np.where(measure, dz, 1.0)[:, None], slope)
+    return xy0, seen0.astype(float), z0, slope, (slope_ok | measure).astype(float)

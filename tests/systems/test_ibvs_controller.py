@@ -193,3 +193,41 @@ def test_desired_marks_are_the_seated_marks_as_each_camera_sees_them():
     for side, X_CL in (("left", np.eye(4)), ("right", np.linalg.inv(X_LR))):
         p = transform_points(X_CL @ X_LP.GetAsMatrix4() @ parts.X_PS_SEATED @ X_Z, parts.shell_marks())
         np.testing.assert_allclose(desired[side], p[:, :2] / p[:, 2:], atol=1e-9)
+
+
+def test_a_probe_that_starts_on_a_lost_frame_still_measures_the_parallax():
+    # Regression (faults sweep trial 24: 18 % of frames lost): the probe's first sample was a lost frame (every
+    # mark unseen), it was taken as the reference all the same, nothing was measured, and the servo went back
+    # to the pre-probe goal and finished 2 mm off (taking the first frame that sees the marks instead did not
+    # do: two frames lost, and the tool was past half the probe). The reference is now the converged servo's
+    # last sample, at rest before the probe.
+    c = IbvsController(rig=RIG, X_WL=RigidTransform(), period_s=0.05, scheme="stacked", latch_until_s=1.0)
+    context = _context(c)
+    _set_marks(c, context, [0.0, 0.0], [1, 1, 1, 1])  # at the pre-probe goal, 10 mm above the seat
+    _step(c, context)
+    c.enable_input_port().FixValue(context, [3.0])  # the probe
+    _set_marks(c, context, [0.0, 0.0], [0, 0, 0, 0])  # two lost frames: no mark seen
+    _step(c, context)
+    _step(c, context)
+    # The tool 8 mm lower; the marks where they show 2 mm above the seat, then a lost frame at the probe's end.
+    c.X_WG_input_port().FixValue(context, RigidTransform([0.45, 0.0, 0.1 - 0.008]))
+    phone = _phone_px()
+    low = c.desired_marks(phone, hover_m=0.002)
+    for side in ("left", "right"):
+        uv = np.column_stack([low[side], np.ones(4)]) @ K.T
+        c.marks_uv_px_input_port(side).FixValue(context, uv[:, :2].ravel())
+        c.marks_visible_input_port(side).FixValue(context, np.ones(4))
+    _step(c, context)
+    for side in ("left", "right"):
+        c.marks_visible_input_port(side).FixValue(context, np.zeros(4))
+    _step(c, context)
+    for side in ("left", "right"):
+        c.marks_visible_input_port(side).FixValue(context, np.ones(4))
+    c.enable_input_port().FixValue(context, [1.0])
+    _, holding, error = _step(c, context)
+    # The goal is now 2 mm above the seat with the measured parallax: the marks, shown at the modelled one, are
+    # on it within 0.1 px (the parallax is linear in height to some 0.01 px over these 10 mm); the pre-probe
+    # goal, 8 mm higher, is over 1 px away.
+    high = c.desired_marks(phone, hover_m=0.010)
+    assert np.sqrt(np.mean(np.sum(((low["left"] - high["left"]) * 1000.0) ** 2, axis=1))) > 1.0
+    assert holding == 0 and error[0] < 0.1

@@ -11,6 +11,7 @@ from eyehand.vision.visual_servo import (
     ibvs_twist,
     point_interaction_matrix,
     pose_error_camera,
+    probe_sample,
     saturate_twist,
     vw_to_wv,
     wv_to_vw,
@@ -129,3 +130,60 @@ def test_bad_inputs_are_named():
         ibvs_twist(np.zeros((4, 2)), np.zeros((4, 2)), 1.0, 1.0, gain=1.0, interaction="best")
     with pytest.raises(ServoError, match="gain"):
         ibvs_twist(np.zeros((4, 2)), np.zeros((4, 2)), 1.0, 1.0, gain=0.0)
+
+
+def _probe_run(samples, n=2, min_dz=0.004):
+    """Runs probe_sample over (xy, seen, z) samples from zero state."""
+    state = (np.zeros((n, 2)), np.zeros(n), np.zeros(n), np.zeros((n, 2)), np.zeros(n))
+    for xy, seen, z in samples:
+        state = probe_sample(xy, seen, z, *state, min_dz=min_dz)
+    return state
+
+
+def test_the_probe_takes_its_reference_from_the_first_frame_that_sees_a_feature():
+    # Two features moving by (1, -2) and (3, 0) per 8 mm of descent (exact, in any unit). A lost frame first
+    # (nothing seen, its points zero), then feature 1 only, then both; the tool goes down 8 mm; a lost frame at
+    # the end keeps what was measured.
+    slope = np.array([[1.0, -2.0], [3.0, 0.0]]) / -0.008
+    at = lambda z: np.array([[10.0, 20.0], [30.0, 40.0]]) + slope * (z - 0.1)  # noqa: E731
+    samples = [(np.zeros((2, 2)), [0, 0], 0.1), (at(0.1), [0, 1], 0.1), (at(0.099), [1, 1], 0.099),
+               (at(0.092), [1, 1], 0.092), (np.zeros((2, 2)), [0, 0], 0.092)]
+    xy0, seen0, z0, measured, ok = _probe_run(samples)
+    np.testing.assert_array_equal(seen0, [1, 1])
+    np.testing.assert_allclose(z0, [0.099, 0.1])
+    np.testing.assert_array_equal(ok, [1, 1])
+    np.testing.assert_allclose(measured, slope, rtol=1e-9)
+
+
+def test_the_probe_measures_nothing_short_of_min_dz_and_keeps_a_feature_it_never_saw_unmeasured():
+    at = lambda z: np.full((2, 2), 5.0) + 100.0 * (z - 0.1)  # noqa: E731
+    _, seen0, _, measured, ok = _probe_run([(at(0.1), [1, 0], 0.1), (at(0.097), [1, 0], 0.097)])
+    np.testing.assert_array_equal(ok, [0, 0])  # 3 mm: short of min_dz (4 mm)
+    _, seen0, _, measured, ok = _probe_run([(at(0.1), [1, 0], 0.1), (at(0.092), [1, 0], 0.092)])
+    np.testing.assert_array_equal(ok, [1, 0])
+    np.testing.assert_array_equal(seen0, [1, 0])
+    np.testing.assert_allclose(measured[0], [100.0, 100.0], rtol=1e-9)
+    assert not measured[1].any()
+
+
+def test_at_rest_before_the_probe_the_last_sample_seeing_a_feature_is_its_reference():
+    xy = lambda v: np.full((2, 2), v)  # noqa: E731
+    state = (np.zeros((2, 2)), np.zeros(2), np.zeros(2), np.zeros((2, 2)), np.zeros(2))
+    for v, seen, z in ((1.0, [1, 1], 0.2), (2.0, [1, 0], 0.1)):  # the servo's samples, the tool at rest
+        state = probe_sample(xy(v), seen, z, *state, min_dz=0.004, rest=True)
+    xy0, seen0, z0, _, ok = state
+    np.testing.assert_array_equal(xy0, [[2.0, 2.0], [1.0, 1.0]])
+    np.testing.assert_allclose(z0, [0.1, 0.2])
+    np.testing.assert_array_equal(ok, [0, 0])  # at rest nothing is measured
+    state = probe_sample(xy(0.0), [0, 0], 0.1, *state, min_dz=0.004)  # the probe's first frame is lost
+    state = probe_sample(xy(2.8), [1, 0], 0.092, *state, min_dz=0.004)  # its end: feature 0 moved 0.8 in 8 mm
+    np.testing.assert_allclose(state[3][0], [-100.0, -100.0], rtol=1e-9)
+    np.testing.assert_array_equal(state[4], [1, 0])
+
+
+def test_probe_sample_names_a_mismatch_and_a_bad_min_dz():
+    zeros = (np.zeros((2, 2)), np.zeros(2), np.zeros(2), np.zeros((2, 2)), np.zeros(2))
+    with pytest.raises(ServoError, match="one row per feature"):
+        probe_sample(np.zeros((3, 2)), [1, 1, 1], 0.1, *zeros, min_dz=0.004)
+    with pytest.raises(ServoError, match="min_dz"):
+        probe_sample(np.zeros((2, 2)), [1, 1], 0.1, *zeros, min_dz=0.0)
