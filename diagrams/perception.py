@@ -124,10 +124,11 @@ def add_perception(builder: DiagramBuilder, cell: Diagram, scenario: Scenario, *
     sight_targets = ("sight", "glimpses", "holes", "cup", "phone_dots")
     extra = (("marks", "cup") if marks else ()) + (sight_targets if sight and not marks else ())
     left_targets = ("shell", "phone", "dots") if has_target else ("shell", "phone")
+    jump_px = scenario.cameras.jump_px
     left = builder.AddNamedSystem("left_features", FeatureExtractor(
-        K=rig.K_left, dist=rig.dist_left, targets=left_targets + extra, period_s=period))
+        K=rig.K_left, dist=rig.dist_left, targets=left_targets + extra, period_s=period, jump_px=jump_px))
     right = builder.AddNamedSystem("right_features", FeatureExtractor(
-        K=rig.K_right, dist=rig.dist_right, targets=("shell", "phone") + extra, period_s=period))
+        K=rig.K_right, dist=rig.dist_right, targets=("shell", "phone") + extra, period_s=period, jump_px=jump_px))
     builder.Connect(cell.GetOutputPort("camera.left_image"), left.image_input_port())
     builder.Connect(cell.GetOutputPort("camera.right_image"), right.image_input_port())
     for extractor in (left, right):

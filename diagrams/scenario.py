@@ -79,6 +79,10 @@ class StereoCameraConfig:
     delay_frames: int = 0
     # Standard deviation of additive Gaussian image noise (grey levels of 255).
     noise_std: float = 0.0
+    # The feature extractors hold back a detection this far (pixels) from where its track predicts it, until a
+    # second frame confirms it (eyehand.vision.feature_gate: one noisy frame's false mark is no measurement);
+    # 0 keeps every detection.
+    jump_px: float = 20.0
     # Clipping range of the renderer (m).
     near: float = 0.03
     far: float = 5.0
@@ -335,6 +339,8 @@ class Scenario:
             raise ScenarioError(f"cameras.delay_frames: must be >= 0 (got {c.delay_frames})")
         if not 0 <= c.noise_std <= 128:
             raise ScenarioError(f"cameras.noise_std: must be in [0, 128] grey levels (got {c.noise_std})")
+        if not c.jump_px >= 0:
+            raise ScenarioError(f"cameras.jump_px: must be >= 0 pixels (got {c.jump_px})")
         if abs(c.vergence_deg) >= 45:
             raise ScenarioError(f"cameras.vergence_deg: must be within (-45, 45) (got {c.vergence_deg})")
         for name in ("q1", "q2"):

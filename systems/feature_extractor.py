@@ -7,6 +7,7 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, LeafSystem
 from pydrake.systems.sensors import ImageRgba8U
 
+from eyehand.vision.feature_gate import TRACK_COLUMNS, gate_jumps, new_tracks
 from eyehand.vision.features import USED_DOTS, PartFeatures, find_features
 from eyehand.vision.marks import (
     find_cup,
@@ -52,7 +53,10 @@ class FeatureExtractor(LeafSystem):
     that no consumer acts twice on one frame. ``<target>_uv_px``: the N features'
     pixels as [u0, v0, u1, v1, ...] (pixels, OpenCV's convention: the centre of the top-left pixel is (0, 0);
     distorted image coordinates, as seen); ``<target>_visible``: N flags, 1 where the feature was found and
-    checked, else 0, and then its pixels read 0. For "shell" and "phone" N = 4, the top-face corners in the
+    checked, else 0, and then its pixels read 0. A detection further than ``jump_px`` from where the feature's
+    track predicts it is held back (reads not visible) until a second frame confirms it
+    (:func:`eyehand.vision.feature_gate.gate_jumps`; 0 keeps every detection). For "shell" and "phone" N = 4,
+    the top-face corners in the
     order of ``eyehand.vision.parts.outline_corners``; for "dots" N = 8, the used dots in the order of
     ``eyehand.vision.features.dot_target_points`` (see ``eyehand.vision.features`` for the method); for
     "marks" N = 4, the shell's servo marks in the order of ``eyehand.vision.parts.shell_marks`` (see
@@ -76,7 +80,7 @@ class FeatureExtractor(LeafSystem):
     """
 
     def __init__(self, *, K, dist=(0.0, 0.0), targets=("shell", "phone"), period_s: float,
-                 offset_s: float | None = None):
+                 offset_s: float | None = None, jump_px: float = 20.0):
         super().__init__()
         targets = tuple(targets)
         unknown = [t for t in targets if t not in TARGET_SIZES]
@@ -108,6 +112,12 @@ class FeatureExtractor(LeafSystem):
         self._size = start
         # The features, then the index of the frame they came from (-1: none yet).
         self._state_index = self.DeclareDiscreteState(np.concatenate([np.zeros(start), [-1.0]]))
+        # Each feature's track for the jump gate (eyehand.vision.feature_gate), targets in order.
+        if not jump_px >= 0:
+            raise ValueError(f"jump_px: must be >= 0 (got {jump_px})")
+        self.jump_px = float(jump_px)
+        self._tracks_index = self.DeclareDiscreteState(
+            new_tracks(sum(TARGET_SIZES[t] for t in targets)).ravel())
         self.DeclareInitializationDiscreteUpdateEvent(self._update)
         self.DeclarePeriodicDiscreteUpdateEvent(self.period_s, self.offset_s, self._update)
         ticket = {self.discrete_state_ticket(self._state_index)}
@@ -187,7 +197,13 @@ class FeatureExtractor(LeafSystem):
                 found["holes"] = find_shell_holes(None, hsv=hsv)
             if "phone_dots" in self.targets:
                 found["phone_dots"] = find_phone_dots(None, hsv=hsv)
+            tracks = context.get_discrete_state(self._tracks_index).value().reshape(-1, TRACK_COLUMNS).copy()
+            row = 0
             for t, (start, n) in self._layout.items():
-                values[start:start + 2 * n] = found[t].uv_px.ravel()
-                values[start + 2 * n:start + 3 * n] = found[t].visible
+                keep, tracks[row:row + n] = gate_jumps(found[t].uv_px, found[t].visible, int(index),
+                                                       tracks[row:row + n], jump_px=self.jump_px)
+                values[start:start + 2 * n] = np.where(keep[:, None], found[t].uv_px, 0.0).ravel()
+                values[start + 2 * n:start + 3 * n] = keep
+                row += n
+            discrete_state.get_mutable_vector(self._tracks_index).SetFromVector(tracks.ravel())
         discrete_state.get_mutable_vector(self._state_index).SetFromVector(values)

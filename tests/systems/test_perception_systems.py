@@ -94,7 +94,9 @@ def test_feature_extractor_arguments():
 def test_feature_extractor_samples_and_holds():
     image, truth = scene()
     other, _ = scene(shell_xy_yaw=(0.03, 0.08, 40.0))
-    extractor = FeatureExtractor(K=K, dist=DIST, period_s=PERIOD, offset_s=0.01)
+    # (jump_px 0: the other image moves the shell by 30 mm and 40 deg between two frames; the gate's own test
+    # is below)
+    extractor = FeatureExtractor(K=K, dist=DIST, period_s=PERIOD, offset_s=0.01, jump_px=0.0)
     simulator = Simulator(extractor)
     context = simulator.get_mutable_context()
     extractor.image_input_port().FixValue(context, _rgba(image))
@@ -128,6 +130,30 @@ def test_feature_extractor_samples_and_holds():
     simulator.AdvanceTo(0.161)
     np.testing.assert_array_equal(extractor.shell_visible_output_port().Eval(context), 0.0)
     np.testing.assert_array_equal(extractor.shell_uv_px_output_port().Eval(context), 0.0)
+
+
+def test_feature_extractor_holds_back_a_jump_until_a_second_frame_confirms_it():
+    # The shell shows 30 mm and 40 deg away from one frame to the next (a noisy frame's false detection looks
+    # so to the extractor): its corners read not visible for that frame, then, seen there again in the next
+    # frame, visible (the track restarts). The phone, which did not move, stays visible throughout.
+    image, _ = scene()
+    other, _ = scene(shell_xy_yaw=(0.03, 0.08, 40.0))
+    extractor = FeatureExtractor(K=K, dist=DIST, period_s=PERIOD, offset_s=0.01)
+    assert extractor.jump_px == 20.0
+    simulator = Simulator(extractor)
+    context = simulator.get_mutable_context()
+    extractor.image_input_port().FixValue(context, _rgba(image))
+    extractor.frame_stamp_input_port().FixValue(context, [0.0, 0.0])
+    simulator.Initialize()
+    np.testing.assert_array_equal(extractor.shell_visible_output_port().Eval(context), 1.0)
+    for k, (picture, shell_seen) in enumerate(((other, 0.0), (other, 1.0), (image, 0.0)), start=1):
+        extractor.image_input_port().FixValue(context, _rgba(picture))
+        extractor.frame_stamp_input_port().FixValue(context, [0.01 + PERIOD * (k - 1), float(k)])
+        simulator.AdvanceTo(0.011 + PERIOD * (k - 1))
+        np.testing.assert_array_equal(extractor.shell_visible_output_port().Eval(context), shell_seen)
+        np.testing.assert_array_equal(extractor.phone_visible_output_port().Eval(context), 1.0)
+    with pytest.raises(ValueError, match="jump_px"):
+        FeatureExtractor(K=K, dist=DIST, period_s=PERIOD, jump_px=-1.0)
 
 
 # --------------------------------------------------------------------------
