@@ -45,10 +45,11 @@ from eyehand.diagrams.cell import (
 )
 from eyehand.diagrams.perception import DEFAULT_LATENCY_S
 from eyehand.diagrams.scenario import Scenario, apply_overrides, pose
-from eyehand.systems.ibvs_controller import LEFT_SIDE, PLACE_MODE, RIGHT_SIDE, IbvsController
+from eyehand.systems.ibvs_controller import LEFT_SIDE, RIGHT_SIDE, IbvsController
 from eyehand.systems.inner_loop import InnerLoop
 from eyehand.systems.projected_points import ProjectedPoints
 from eyehand.systems.relative_pose import RelativePose
+from eyehand.systems.servo_inputs import ServoMode
 from eyehand.systems.supervisor import X_SG_GRASP
 from eyehand.vision import parts
 from eyehand.vision.camera_model import intrinsic_matrix, transform_points
@@ -369,7 +370,7 @@ def make_place_servo_diagram(scenario: Scenario, *, gain: float | None = None,
     builder.Connect(body_poses, X_LP.body_poses_input_port())
     builder.Connect(X_LP.X_CB_output_port(), servo.X_LP_hat_input_port())
     for port, value in ((servo.phone_valid_input_port(), 1.0), (servo.shell_valid_input_port(), 0.0),
-                        (servo.enable_input_port(), float(PLACE_MODE))):
+                        (servo.enable_input_port(), float(ServoMode.PLACE))):
         builder.Connect(builder.AddSystem(ConstantVectorSource([value])).get_output_port(), port)
     shell = builder.AddSystem(ConstantValueSource(AbstractValue.Make(RigidTransform())))
     builder.Connect(shell.get_output_port(), servo.X_LS_hat_input_port())

@@ -74,14 +74,7 @@ from eyehand.diagrams.cell import (
 )
 from eyehand.diagrams.scenario import Scenario, pose
 from eyehand.vision import parts
-from eyehand.vision.calibration import (
-    calibrate_camera,
-    invert_pose,
-    pose_matrix,
-    rotation_angle_deg,
-    save_calibration,
-    stereo_calibrate,
-)
+from eyehand.vision.calibration import calibrate_camera, save_calibration, stereo_calibrate
 from eyehand.vision.camera_model import pixels_to_normalized, project_points, transform_points
 from eyehand.vision.chessboard import find_chessboard_corners
 from eyehand.vision.hand_eye import (
@@ -91,6 +84,7 @@ from eyehand.vision.hand_eye import (
     fit_rigid_kabsch,
     fit_rigid_linear,
 )
+from eyehand.vision.se3 import exp_so3, invert_pose, pose_matrix, rotation_angle_deg, rotation_log
 from eyehand.vision.stereo import StereoError, triangulate
 
 __all__ = ["run_calibration", "collect_calibration_data", "estimate_calibration", "calibration_errors",
@@ -192,11 +186,6 @@ def _pattern_outline() -> np.ndarray:
 
 def _rotation_error_deg(R_a: np.ndarray, R_b: np.ndarray) -> float:
     return float(rotation_angle_deg(R_a.T @ R_b))
-
-
-def _axis_angle(axis, angle: float) -> np.ndarray:
-    """The rotation by ``angle`` (rad) about the unit ``axis``."""
-    return cv2.Rodrigues(np.asarray(axis, float).reshape(3, 1) * angle)[0]
 
 
 # --------------------------------------------------------------------------
@@ -370,8 +359,8 @@ class _Planner:
         p = np.array([fraction * s.offset[0] * math.cos(direction) * depth,
                       fraction * s.offset[1] * math.sin(direction) * depth, depth])
         # Facing V: K z = -V z; then the in-plane roll about K z, then the tilt about an axis of V's image plane.
-        R_facing = np.diag([1.0, -1.0, -1.0]) @ _axis_angle([0, 0, 1], roll)
-        R_tilt = _axis_angle([math.cos(azimuth), math.sin(azimuth), 0.0], tilt)
+        R_facing = np.diag([1.0, -1.0, -1.0]) @ exp_so3(np.array([0.0, 0.0, roll]))
+        R_tilt = exp_so3(tilt * np.array([math.cos(azimuth), math.sin(azimuth), 0.0]))
         return pose_matrix(R_tilt @ R_facing, p)
 
     def tool_pose(self, X_VK: np.ndarray) -> np.ndarray:
@@ -471,14 +460,8 @@ class _Planner:
 
 def _rig_pose(X_WL: np.ndarray, X_WR: np.ndarray) -> np.ndarray:
     """The rig frame V: midway between the optical centres, rotation midway between the two cameras'."""
-    R = X_WL[:3, :3] @ _axis_angle(*_half_rotation(X_WL[:3, :3].T @ X_WR[:3, :3]))
+    R = X_WL[:3, :3] @ exp_so3(rotation_log(X_WL[:3, :3].T @ X_WR[:3, :3]) / 2)
     return pose_matrix(R, (X_WL[:3, 3] + X_WR[:3, 3]) / 2)
-
-
-def _half_rotation(R: np.ndarray):
-    rvec = cv2.Rodrigues(R)[0].ravel()
-    angle = float(np.linalg.norm(rvec))
-    return ((rvec / angle) if angle > 0 else np.array([1.0, 0.0, 0.0])), angle / 2
 
 
 # --------------------------------------------------------------------------

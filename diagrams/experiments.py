@@ -46,7 +46,7 @@ from pathlib import Path
 import numpy as np
 
 from eyehand.vision.free_camera import pose_from_translation_theta_u, servo
-from eyehand.vision.resolved_rate import rotation_log
+from eyehand.vision.se3 import rotation_log
 from eyehand.vision.stereo import fixed_angles_xyz
 from eyehand.vision.target_motion import AXES, hand_motion_offset
 

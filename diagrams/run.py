@@ -14,7 +14,7 @@ from eyehand.diagrams.progress import progress_bar
 from eyehand.diagrams.scenario import TARGET_TASKS, Scenario, pose
 from eyehand.systems.supervisor import LIFT, PHASES, PLACE
 from eyehand.vision.parts import X_PS_SEATED
-from eyehand.vision.resolved_rate import rotation_log
+from eyehand.vision.se3 import rotation_log
 
 RECORD_PERIOD = 0.01  # the runner advances and records in steps of this (s)
 

@@ -5,14 +5,13 @@ from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform
 from pydrake.systems.framework import BasicVector, LeafSystem
 
-from eyehand.systems.servo_inputs import ServoInputs, set_fields, state_layout
-from eyehand.systems.supervisor import X_SG_GRASP
+from eyehand.systems.servo_inputs import ServoInputs, ServoMode, set_fields, state_layout
 from eyehand.vision import parts
 from eyehand.vision.calibration import CalibrationError, estimate_homography
 from eyehand.vision.camera_model import pixels_to_normalized, transform_points
 from eyehand.vision.marks import CUP_MARK_Z_G
 from eyehand.vision.planar_pose import PlanarPoseError, planar_pose
-from eyehand.vision.resolved_rate import rotation_log
+from eyehand.vision.se3 import rotation_log
 from eyehand.vision.stereo import StereoError, triangulate_normalized
 from eyehand.vision.visual_servo import (
     INTERACTION_CHOICES,
@@ -37,7 +36,6 @@ _STATE, _SIZE = state_layout((
     ("probe_xy0", 16), ("probe_seen0", 8), ("slope", 16), ("slope_ok", 8), ("lost", 1)))
 SETTLE_SAMPLES = 3
 _SMOOTHING = 0.2  # weight of the newest sample in the running mean of the correction still to make
-PLACE_MODE, PICK_MODE, PROBE_MODE = 1, 2, 3  # values of the enable input
 
 
 class IbvsController(ServoInputs, LeafSystem):
@@ -273,16 +271,16 @@ class IbvsController(ServoInputs, LeafSystem):
                                                                 for side in ("left", "right")])
         x[_STATE["V"]], x[_STATE["holding"]], x[_STATE["lost"]] = 0.0, 0.0, 0.0
         mode = int(round(self._enable_port.Eval(context)[0]))
-        if mode == PROBE_MODE:
+        if mode == ServoMode.PROBE:
             x[_STATE["converged"]], x[_STATE["settled"]], x[_STATE["remaining"]] = 0, 0, 0.0
             self._probe(context, x)
-        elif mode not in (PLACE_MODE, PICK_MODE):
+        elif mode not in (ServoMode.PLACE, ServoMode.PICK):
             x[_STATE["stage"]], x[_STATE["converged"]], x[_STATE["error_px"]], x[_STATE["settled"]] = 0, 0, 0, 0
             x[_STATE["remaining"]] = 0.0
-        elif x[_STATE["latched" if mode == PLACE_MODE else "shell_latched"]] < 0.5:
+        elif x[_STATE["latched" if mode == ServoMode.PLACE else "shell_latched"]] < 0.5:
             x[_STATE["holding"]] = 1.0  # the part was never seen: nothing to servo to
-            x[_STATE["lost"]] = float(mode == PLACE_MODE)
-        elif mode == PLACE_MODE:
+            x[_STATE["lost"]] = float(mode == ServoMode.PLACE)
+        elif mode == ServoMode.PLACE:
             if not (x[_STATE["slope_ok"]] > 0.5).any():
                 self._probe(context, x, rest=True)  # the converged servo's last sample starts the probe
             try:
@@ -333,7 +331,7 @@ class IbvsController(ServoInputs, LeafSystem):
         p_Ld = transform_points(X_LS, np.array([[0.0, 0.0, self._approach - CUP_MARK_Z_G]]))[0]
         e_L = p_Ld - p_L
         X_WG = self._X_WG_port.Eval(context).GetAsMatrix4()
-        R_WGd = self._X_WL[:3, :3] @ X_LS[:3, :3] @ X_SG_GRASP.rotation().matrix()
+        R_WGd = self._X_WL[:3, :3] @ X_LS[:3, :3] @ parts.X_SG_GRASP[:3, :3]
         w_W = self.gain * rotation_log(R_WGd @ X_WG[:3, :3].T)
         v_W = self._X_WL[:3, :3] @ (self.gain * e_L)
         V_vw = saturate_twist(np.concatenate([v_W, w_W]), self._v_max, self._w_max)

@@ -5,13 +5,12 @@ from pydrake.math import RigidTransform
 from pydrake.systems.framework import BasicVector, LeafSystem
 
 from eyehand.systems.feature_extractor import TARGET_SIZES
-from eyehand.systems.servo_inputs import ServoInputs, set_fields, state_layout
-from eyehand.systems.supervisor import X_SG_GRASP
+from eyehand.systems.servo_inputs import ServoInputs, ServoMode, set_fields, state_layout
 from eyehand.vision import parts
 from eyehand.vision.camera_model import pixels_to_normalized, transform_points
 from eyehand.vision.marks import CUP_MARK_Z_G
-from eyehand.vision.planar_pose import exp_so3
-from eyehand.vision.resolved_rate import pose_error_twist, rotation_log
+from eyehand.vision.resolved_rate import pose_error_twist
+from eyehand.vision.se3 import exp_so3, invert_pose, rotation_log
 from eyehand.vision.stereo import StereoError, triangulate, triangulate_normalized
 from eyehand.vision.visual_servo import (
     INTERACTION_CHOICES,
@@ -44,7 +43,6 @@ _SMOOTHING = 0.2  # weight of the newest sample in the running mean of the corre
 # Before the probe the goal's parallax is modelled through the believed X_GL: with it 3 deg off, translation and
 # yaw leave some 0.5 px of the four dots' error they cannot null; that servo only brings the probe's start.
 _UNPROBED_TOL_PX = 3.0
-PLACE_MODE, PICK_MODE, PROBE_MODE = 1, 2, 3  # values of the enable input (the Supervisor's servo_enable)
 
 
 class SightInputs(ServoInputs):
@@ -200,7 +198,7 @@ class IbvsEyeInHandController(SightInputs, LeafSystem):
         self._v_max, self._w_max, self._settle_m, self._settle_rad = v_max, w_max, settle_m, settle_rad
         self._approach, self._pick_tol, self._pick_v_max = approach_m, pick_tol_m, pick_v_max
         # The rims' centres in each camera with the shell at the nominal grasp (depths of the goal only).
-        X_GS = X_SG_GRASP.inverse().GetAsMatrix4()
+        X_GS = invert_pose(parts.X_SG_GRASP)
         p_GH = transform_points(X_GS, parts.sight_centers())
         self._p_CH = {side: transform_points(self._X_CL[side] @ np.linalg.inv(self._X_GL), p_GH) for side in SIDES}
         self._declare_sight_inputs()
@@ -264,14 +262,14 @@ class IbvsEyeInHandController(SightInputs, LeafSystem):
         x = context.get_discrete_state(self._state).get_value().copy()
         x[_STATE["V"]], x[_STATE["holding"]], x[_STATE["lost"]] = 0.0, 0.0, 0.0
         mode = int(round(self._enable_port.Eval(context)[0]))
-        if mode in (PLACE_MODE, PICK_MODE) and self.blind(context):
+        if mode in (ServoMode.PLACE, ServoMode.PICK) and self.blind(context):
             x[_STATE["holding"]], x[_STATE["converged"]], x[_STATE["settled"]] = 1.0, 0.0, 0.0  # blind: hold
-        elif mode == PROBE_MODE:
+        elif mode == ServoMode.PROBE:
             x[_STATE["converged"]], x[_STATE["settled"]], x[_STATE["remaining"]] = 0, 0, 0.0
             self._probe(context, x)
-        elif mode == PICK_MODE:
+        elif mode == ServoMode.PICK:
             self._pick(context, x)
-        elif mode != PLACE_MODE:
+        elif mode != ServoMode.PLACE:
             x[_STATE["stage"]], x[_STATE["converged"]], x[_STATE["error_px"]], x[_STATE["settled"]] = 0, 0, 0, 0
             x[_STATE["remaining"]], x[_STATE["coarse_set"]], x[_STATE["coarse_done"]] = 0.0, 0.0, 0.0
             x[_STATE["normal_set"]] = 0.0
@@ -331,7 +329,7 @@ class IbvsEyeInHandController(SightInputs, LeafSystem):
             x[_STATE["normal_W"]], x[_STATE["normal_set"]] = normal_W, 1.0
         n_L = R_WL.T @ x[_STATE["normal_W"]] if x[_STATE["normal_set"]] else z_S
         e_L = p_LS + (self._approach - CUP_MARK_Z_G) * n_L - p_cup
-        R_WGd = R_WL @ R_LS @ X_SG_GRASP.rotation().matrix()
+        R_WGd = R_WL @ R_LS @ parts.X_SG_GRASP[:3, :3]
         w_W = self.gain * rotation_log(R_WGd @ X_WG[:3, :3].T)
         V_vw = saturate_twist(np.concatenate([R_WL @ (self.gain * e_L), w_W]), self._pick_v_max, self._w_max)
         x[_STATE["V"]] = np.concatenate([V_vw[3:], V_vw[:3]])
@@ -415,7 +413,7 @@ class IbvsEyeInHandController(SightInputs, LeafSystem):
             row += n
         # The correction at the shell's centre (the twist is about L's origin, where a small turn reads as a big
         # shift), as a running mean over about 0.25 s of samples: image noise makes each sample's twist jitter.
-        p_LS = transform_points(np.linalg.inv(self._X_GL) @ X_SG_GRASP.inverse().GetAsMatrix4(), np.zeros((1, 3)))[0]
+        p_LS = transform_points(np.linalg.inv(self._X_GL) @ invert_pose(parts.X_SG_GRASP), np.zeros((1, 3)))[0]
         at_shell = np.concatenate([V_L[:3] + np.cross(V_L[3:], p_LS), V_L[3:]]) / self.gain
         x[_STATE["remaining"]] = (1 - _SMOOTHING) * x[_STATE["remaining"]] + _SMOOTHING * at_shell
         remaining = x[_STATE["remaining"]]

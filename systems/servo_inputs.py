@@ -1,8 +1,21 @@
-"""ServoInputs: the inputs every visual servo that carries the shell reads, and their accessors (a mixin)."""
+"""ServoInputs: the inputs every visual servo that carries the shell reads, and their accessors (a mixin); the
+servo modes the Supervisor sends them; the layout of a servo's discrete state."""
+
+import enum
 
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform
+
+
+class ServoMode(enum.IntEnum):
+    """The values of the Supervisor's ``servo_enable`` output, each servo's ``enable`` input."""
+
+    OFF = 0
+    PLACE = 1  # the closed-loop place's servo (the align phase)
+    PICK = 2  # the closed-loop pick's servo (the approach phase)
+    PROBE = 3  # the place's probe: the tool goes straight down under pose control, the servo watching
+    PICK_PROBE = 4  # the pick's probe, likewise
 
 
 def state_layout(fields) -> tuple[dict, int]:

@@ -6,16 +6,12 @@ from pydrake.math import RigidTransform
 from pydrake.systems.framework import BasicVector, LeafSystem
 
 from eyehand.systems.ibvs_eye_in_hand_controller import (
-    PICK_MODE,
-    PLACE_MODE,
-    PROBE_MODE,
     SETTLE_SAMPLES,
     SIDES,
     SightInputs,
     dots_and_holes,
 )
-from eyehand.systems.servo_inputs import set_fields, state_layout
-from eyehand.systems.supervisor import X_SG_GRASP
+from eyehand.systems.servo_inputs import ServoMode, set_fields, state_layout
 from eyehand.vision import parts
 from eyehand.vision.camera_model import pixels_to_normalized
 from eyehand.vision.marks import CUP_MARK_Z_G
@@ -39,7 +35,6 @@ _FIELDS = (("X", 16), ("X_desired", 16), ("valid", 1), ("active", 1), ("converge
            ("pick_seen0", 1), ("pick_z0", 1), ("pick_down", 3), ("pick_down_ok", 1), ("cup_L", 3), ("cup_set", 1),
            ("shell_W", 16), ("shell_set", 1), ("goal_kept", 1), ("lost", 1))
 _STATE, _SIZE = state_layout(_FIELDS)
-PICK_PROBE_MODE = 4  # the Supervisor's servo_enable during the pick's probe (supervisor.pick_probe_height > 0)
 _SMOOTHING = 0.2  # weight of the newest sample in the running mean of the pose error (convergence test only)
 
 
@@ -113,7 +108,7 @@ class SightPoseEstimator(SightInputs, LeafSystem):
       is S ``approach_m`` below the cup's bellows (seen by the same cameras) along the shell's own normal, as
       its outline pose (``X_LS_hat`` while ``shell_valid``) measures it and kept in W from its last valid
       sample (along the cup's axis as believed until then: a 3 deg hand-eye error would put the cup 3 mm off
-      the shell's centre, and an off-centre shell hangs tilted on the cup), turned as the grasp X_SG_GRASP
+      the shell's centre, and an off-centre shell hangs tilted on the cup), turned as the grasp parts.X_SG_GRASP
       says. While the bellows hides a hole from one camera (the open-loop approach, under
       calibration error, can end with the cup over one), the holes come from the other camera alone, where its
       rays meet the shell's top face (the table's plane plus the shell's thickness) as the arm and the believed
@@ -164,7 +159,7 @@ class SightPoseEstimator(SightInputs, LeafSystem):
         self._settle, self._pick_tol = (settle_m, settle_rad), (pick_tol_m, pick_tol_rad)
         R_LG = self._X_GL[:3, :3].T
         self._z_G_L = R_LG[:, 2]  # the cup's axis (out of the cup) in L
-        self._R_LS_grasp = R_LG @ X_SG_GRASP.inverse().rotation().matrix()
+        self._R_LS_grasp = R_LG @ parts.X_SG_GRASP[:3, :3].T
         self._declare_sight_inputs()
         x0 = np.zeros(_SIZE)
         x0[_STATE["X"]] = x0[_STATE["X_desired"]] = np.eye(4).ravel()
@@ -249,21 +244,21 @@ class SightPoseEstimator(SightInputs, LeafSystem):
         mode = int(round(self._enable_port.Eval(context)[0]))
         X_WG = self._X_WG_port.Eval(context).GetAsMatrix4()
         up_L = (X_WG[:3, :3] @ self._X_GL[:3, :3]).T @ [0.0, 0.0, 1.0]  # the world's vertical in L, as believed
-        x[_STATE["valid"]], x[_STATE["active"]] = 0.0, float(mode in (PLACE_MODE, PICK_MODE))
+        x[_STATE["valid"]], x[_STATE["active"]] = 0.0, float(mode in (ServoMode.PLACE, ServoMode.PICK))
         x[_STATE["goal_kept"]], x[_STATE["lost"]] = 0.0, 0.0
-        if mode == PROBE_MODE:
+        if mode == ServoMode.PROBE:
             self._probe(context, x, X_WG)
             goal = None
-        elif mode == PICK_PROBE_MODE:
+        elif mode == ServoMode.PICK_PROBE:
             self._pick_probe(context, x, X_WG)
             goal = None
-        elif mode in (PLACE_MODE, PICK_MODE) and self.blind(context):
+        elif mode in (ServoMode.PLACE, ServoMode.PICK) and self.blind(context):
             goal = None  # a camera sees nothing at all: the controller holds still until it does
-        elif mode == PLACE_MODE:
+        elif mode == ServoMode.PLACE:
             if x[_STATE["probed"]] < 0.5:
                 self._probe(context, x, X_WG, rest=True)  # the converged servo's last sample starts the probe
             goal = self._place(context, x, up_L)
-        elif mode == PICK_MODE:
+        elif mode == ServoMode.PICK:
             if self._pick_probe_m > 0 and x[_STATE["pick_probed"]] < 0.5:
                 self._pick_probe(context, x, X_WG, rest=True)
             goal = self._pick(context, x, up_L)
@@ -271,7 +266,7 @@ class SightPoseEstimator(SightInputs, LeafSystem):
             goal = None
             x[_STATE["stage"]], x[_STATE["coarse_set"]], x[_STATE["coarse_done"]] = 0.0, 0.0, 0.0
             x[_STATE["normal_set"]], x[_STATE["cup_set"]], x[_STATE["shell_set"]] = 0.0, 0.0, 0.0
-        if mode not in (PLACE_MODE, PICK_MODE):
+        if mode not in (ServoMode.PLACE, ServoMode.PICK):
             x[_STATE["converged"]], x[_STATE["settled"]], x[_STATE["error"]] = 0.0, 0.0, 0.0
         if goal is not None:
             X, X_desired, tol, full = goal
@@ -282,7 +277,7 @@ class SightPoseEstimator(SightInputs, LeafSystem):
             mean = x[_STATE["error"]]
             within = full and np.linalg.norm(mean[:3]) < tol[0] and np.linalg.norm(mean[3:]) < tol[1]
             x[_STATE["settled"]] = x[_STATE["settled"]] + 1 if within else 0
-        elif mode in (PLACE_MODE, PICK_MODE):
+        elif mode in (ServoMode.PLACE, ServoMode.PICK):
             x[_STATE["settled"]] = 0  # features lost: the controller holds
         x[_STATE["converged"]] = float(x[_STATE["settled"]] >= SETTLE_SAMPLES)
         discrete_state.get_mutable_vector(self._state).SetFromVector(x)

@@ -4,18 +4,19 @@ import dataclasses as dc
 
 import numpy as np
 from pydrake.common.value import AbstractValue
-from pydrake.math import RigidTransform, RotationMatrix
+from pydrake.math import RigidTransform
 from pydrake.systems.framework import BasicVector, LeafSystem
 
-from eyehand.vision.resolved_rate import rotation_log
+from eyehand.systems.servo_inputs import ServoMode
+from eyehand.vision import parts
+from eyehand.vision.se3 import rotation_log
 
 PHASES = ("approach", "descend", "seal", "lift", "transfer", "align", "descend", "release", "retreat", "done",
           "failed")
 APPROACH, DESCEND, SEAL, LIFT, TRANSFER, ALIGN, PLACE, RELEASE, RETREAT, DONE, FAILED = range(len(PHASES))
 
-# The tool's grasp of the shell: cup face G on the shell's top-face centre S, cup axis into the face
-# (z_G = -z_S), x_G = -x_S (the arm's natural wrist orientation over a part lying along the world x axis).
-X_SG_GRASP = RigidTransform(RotationMatrix.MakeZRotation(np.pi) @ RotationMatrix.MakeXRotation(np.pi), [0, 0, 0])
+# The tool's grasp of the shell (eyehand.vision.parts.X_SG_GRASP), as a RigidTransform.
+X_SG_GRASP = RigidTransform(parts.X_SG_GRASP)
 
 
 @dc.dataclass
@@ -525,11 +526,12 @@ class Supervisor(LeafSystem):
         p, phase = self.params, self._state(context).phase
         if p.servo_place and phase == ALIGN:
             s = self._state(context)
-            output.SetFromVector([0.0 if s.searching else 3.0 if s.align_step == 1 else 1.0])
+            mode = ServoMode.OFF if s.searching else ServoMode.PROBE if s.align_step == 1 else ServoMode.PLACE
         elif p.servo_pick and phase == APPROACH and self._state(context).refining:
-            output.SetFromVector([4.0 if self._state(context).pick_step == 1 else 2.0])
+            mode = ServoMode.PICK_PROBE if self._state(context).pick_step == 1 else ServoMode.PICK
         else:
-            output.SetFromVector([0.0])
+            mode = ServoMode.OFF
+        output.SetFromVector([float(mode)])
 
     def _calc_phase(self, context, output: BasicVector):
         output.SetFromVector([self._state(context).phase])

@@ -52,6 +52,7 @@ import numba
 import numpy as np
 
 from eyehand.vision.camera_model import undistort_normalized
+from eyehand.vision.se3 import invert_pose, mean_rotation, pose_matrix, project_to_so3, rotation_angle_deg
 
 __all__ = [
     "CalibrationError",
@@ -104,46 +105,6 @@ class CalibrationError(ValueError):
 # --------------------------------------------------------------------------
 # Rotations and poses
 # --------------------------------------------------------------------------
-
-
-def pose_matrix(R, t) -> np.ndarray:
-    """The 4x4 rigid transform ``[[R, t], [0, 1]]`` from a rotation (3x3) or rotation vector (3,) and t (3,)."""
-    R = np.asarray(R, float)
-    if R.shape == (3,) or R.shape == (3, 1):
-        R = cv2.Rodrigues(R.reshape(3, 1))[0]
-    X = np.eye(4)
-    X[:3, :3] = R
-    X[:3, 3] = np.asarray(t, float).reshape(3)
-    return X
-
-
-def invert_pose(X) -> np.ndarray:
-    """Inverse of a 4x4 rigid transform: ``X_BA`` from ``X_AB``."""
-    X = np.asarray(X, float)
-    R, t = X[:3, :3], X[:3, 3]
-    out = np.eye(4)
-    out[:3, :3] = R.T
-    out[:3, 3] = -R.T @ t
-    return out
-
-
-def project_to_so3(M) -> np.ndarray:
-    """The rotation closest to a 3x3 matrix in the Frobenius norm: ``U diag(1, 1, det(U V^T)) V^T``."""
-    U, _, Vt = np.linalg.svd(np.asarray(M, float))
-    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt)) or 1.0])
-    return U @ D @ Vt
-
-
-def mean_rotation(rotations) -> np.ndarray:
-    """Chordal L2 mean of rotations: the projection onto SO(3) of their arithmetic mean."""
-    return project_to_so3(np.mean(np.asarray(rotations, float), axis=0))
-
-
-def rotation_angle_deg(R) -> float:
-    """Angle of a rotation matrix, in degrees (0..180), by atan2 of sin and cos (accurate near 0, unlike acos)."""
-    R = np.asarray(R, float)
-    s = 0.5 * np.linalg.norm([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
-    return math.degrees(math.atan2(s, (np.trace(R) - 1.0) / 2.0))
 
 
 def _rodrigues(rvecs) -> tuple[np.ndarray, np.ndarray]:

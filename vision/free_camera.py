@@ -8,8 +8,8 @@ in its z = 0 plane), C the camera (+z forward). Twists are [v; w] in C (visual-s
 import dataclasses as dc
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
+from eyehand.vision.se3 import pose_matrix, se3_exp
 from eyehand.vision.visual_servo import ServoError, ibvs_twist, pose_error_camera
 
 SQUARE_4 = np.array([[-0.1, -0.1, 0.0], [0.1, -0.1, 0.0], [0.1, 0.1, 0.0], [-0.1, 0.1, 0.0]])  # ViSP's target (m)
@@ -17,25 +17,7 @@ SQUARE_4 = np.array([[-0.1, -0.1, 0.0], [0.1, -0.1, 0.0], [0.1, 0.1, 0.0], [-0.1
 
 def pose_from_translation_theta_u(t, theta_u) -> np.ndarray:
     """4 x 4 pose from a translation (m) and a rotation vector theta u (rad): ViSP's vpHomogeneousMatrix(t, tu)."""
-    X = np.eye(4)
-    X[:3, :3] = Rotation.from_rotvec(theta_u).as_matrix()
-    X[:3, 3] = t
-    return X
-
-
-def se3_exp(V_vw: np.ndarray, dt: float) -> np.ndarray:
-    """The pose reached from the identity moving with the constant twist [v; w] (in the moving frame) for dt."""
-    v, w = np.asarray(V_vw[:3], float) * dt, np.asarray(V_vw[3:], float) * dt
-    theta = np.linalg.norm(w)
-    W = np.array([[0, -w[2], w[1]], [w[2], 0, -w[0]], [-w[1], w[0], 0]])
-    if theta < 1e-12:
-        R, Vm = np.eye(3) + W, np.eye(3) + 0.5 * W
-    else:
-        R = Rotation.from_rotvec(w).as_matrix()
-        Vm = (np.eye(3) + (1 - np.cos(theta)) / theta**2 * W + (theta - np.sin(theta)) / theta**3 * W @ W)
-    X = np.eye(4)
-    X[:3, :3], X[:3, 3] = R, Vm @ v
-    return X
+    return pose_matrix(np.asarray(theta_u, float).reshape(3), t)
 
 
 @dc.dataclass

@@ -53,16 +53,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from eyehand.vision.calibration import (
-    CalibrationError,
-    _node_matrix,
-    _read_storage,
-    invert_pose,
-    mean_rotation,
-    pose_matrix,
-    project_to_so3,
-    rotation_angle_deg,
-)
+from eyehand.vision.calibration import CalibrationError, _node_matrix, _read_storage
+from eyehand.vision.se3 import invert_pose, mean_rotation, pose_matrix, project_to_so3, rotation_angle_deg, skew
 
 __all__ = [
     "RigidFit",
@@ -322,16 +314,6 @@ def calibrate_hand_eye_touched_points(p_LQ, p_AQ, *, setup: str, X_AG=None, meth
 # --------------------------------------------------------------------------
 
 
-def _skew(v: np.ndarray) -> np.ndarray:
-    """(n, 3) -> (n, 3, 3) cross-product matrices."""
-    v = np.atleast_2d(v)
-    S = np.zeros((len(v), 3, 3))
-    S[:, 0, 1], S[:, 0, 2] = -v[:, 2], v[:, 1]
-    S[:, 1, 0], S[:, 1, 2] = v[:, 2], -v[:, 0]
-    S[:, 2, 0], S[:, 2, 1] = -v[:, 1], v[:, 0]
-    return S
-
-
 _SYM_INDEX = {(0, 1): 0, (0, 2): 1, (1, 2): 2}  # position of R_ij + R_ji in _quaternions' `sym`
 
 
@@ -426,10 +408,10 @@ def _check_motions(A: np.ndarray, min_rotation_deg: float, min_axis_spread_deg: 
 def _tsai_rotation(RA: np.ndarray, RB: np.ndarray) -> np.ndarray:
     PA, PB = _modified_rodrigues(RA), _modified_rodrigues(RB)
     # skew(P_A + P_B) P' = P_B - P_A, with P' = P_X / sqrt(4 - |P_X|^2) (Tsai-Lenz eq 12).
-    Pp = np.linalg.lstsq(_skew(PA + PB).reshape(-1, 3), (PB - PA).ravel(), rcond=None)[0]
+    Pp = np.linalg.lstsq(skew(PA + PB).reshape(-1, 3), (PB - PA).ravel(), rcond=None)[0]
     P = 2.0 * Pp / math.sqrt(1.0 + Pp @ Pp)
     n2 = P @ P
-    R = (1.0 - n2 / 2.0) * np.eye(3) + 0.5 * (np.outer(P, P) + math.sqrt(max(4.0 - n2, 0.0)) * _skew(P)[0])
+    R = (1.0 - n2 / 2.0) * np.eye(3) + 0.5 * (np.outer(P, P) + math.sqrt(max(4.0 - n2, 0.0)) * skew(P))
     return project_to_so3(R)
 
 

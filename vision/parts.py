@@ -31,6 +31,9 @@ SIGHT_DOT_DIAMETER = 0.005
 
 # The shell seated on the phone: shell bottom on phone top, outlines aligned.
 X_PS_SEATED = np.array([[1.0, 0, 0, 0], [0, 1.0, 0, 0], [0, 0, 1.0, SHELL_SIZE[2]], [0, 0, 0, 1.0]])
+# The tool's grasp of the shell: cup face G on the shell's top-face centre S, cup axis into the face
+# (z_G = -z_S), x_G = -x_S (the arm's natural wrist orientation over a part lying along the world x axis).
+X_SG_GRASP = np.diag([-1.0, 1.0, -1.0, 1.0])
 
 DOT_PITCH = 0.040  # spacing of the 3 x 3 dot grid of the target O (m)
 DOT_DIAMETER = 0.012  # (m); the dot at (+pitch, +pitch) is larger, the asymmetric one

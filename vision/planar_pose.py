@@ -47,6 +47,7 @@ import math
 import numpy as np
 
 from eyehand.vision.camera_model import pixels_to_normalized
+from eyehand.vision.se3 import exp_so3, invert_pose, project_to_so3
 
 __all__ = [
     "PlanarPoseError",
@@ -174,20 +175,8 @@ def _plane_frame(p_OQ: np.ndarray) -> np.ndarray:
     return X_OQ
 
 
-def _orthonormalize(M: np.ndarray) -> np.ndarray:
-    U, _, Vt = np.linalg.svd(M)
-    return U @ np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))]) @ Vt
-
-
 def _transform(X: np.ndarray, p: np.ndarray) -> np.ndarray:
     return p @ X[:3, :3].T + X[:3, 3]
-
-
-def _invert(X: np.ndarray) -> np.ndarray:
-    Xi = np.eye(4)
-    Xi[:3, :3] = X[:3, :3].T
-    Xi[:3, 3] = -X[:3, :3].T @ X[:3, 3]
-    return Xi
 
 
 def _normalized(uv, K, dist) -> np.ndarray:
@@ -245,7 +234,7 @@ def _closed_form_xy(xy_Q: np.ndarray, ixy: np.ndarray, fx: float, fy: float):
     Z = 0.5 * (Z1 + Z2)
     r1 = np.array([M[0], M[2], M[4]]) * Z
     r2 = np.array([M[1], M[3], M[5]]) * Z
-    R = _orthonormalize(np.column_stack((r1, r2, np.cross(r1, r2))))
+    R = project_to_so3(np.column_stack((r1, r2, np.cross(r1, r2))))
     X_CQ = np.eye(4)
     X_CQ[:3, :3] = R
     X_CQ[:3, 3] = [M[6] * Z, M[7] * Z, Z]
@@ -274,7 +263,7 @@ def planar_pose_closed_form(p_OQ, uv, K, dist=(0.0, 0.0)) -> PlanarPose:
     dist = _dist(dist)
     X_OQ = _plane_frame(p_OQ)
     _coincident(uv, "uv")
-    p_QQi = _transform(_invert(X_OQ), p_OQ)
+    p_QQi = _transform(invert_pose(X_OQ), p_OQ)
     xy = _normalized(uv, K, dist)
     _, s, _ = np.linalg.svd(xy - xy.mean(axis=0))
     if s[1] <= _COLLINEAR_RTOL * s[0]:
@@ -282,7 +271,7 @@ def planar_pose_closed_form(p_OQ, uv, K, dist=(0.0, 0.0)) -> PlanarPose:
             "uv: the image points are collinear (the target's plane seen edge-on): the linear system A M = B "
             "of seed eq 6 is singular")
     X_CQ, Z1, Z2 = _closed_form_xy(p_QQi[:, :2], xy * [fx, fy], fx, fy)
-    X_CO = X_CQ @ _invert(X_OQ)
+    X_CO = X_CQ @ invert_pose(X_OQ)
     _check_in_front(X_CO, p_OQ)
     residuals = reprojection_residuals(X_CO, p_OQ, xy, fx, fy)
     return PlanarPose(X_CO, float(np.sqrt(np.mean(residuals**2) * 2)), (Z1, Z2), 0)
@@ -332,15 +321,6 @@ def residuals_and_jacobian(R, t, p_OQ, xy, fx, fy):
     return r, J
 
 
-def exp_so3(w: np.ndarray) -> np.ndarray:
-    """The rotation matrix exp([w]x) of a rotation vector w (rad), by Rodrigues' formula."""
-    theta = float(np.linalg.norm(w))
-    W = np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
-    if theta < 1e-12:
-        return np.eye(3) + W
-    return np.eye(3) + math.sin(theta) / theta * W + (1.0 - math.cos(theta)) / theta**2 * (W @ W)
-
-
 def refine_planar_pose(X_CO, p_OQ, uv, K, dist=(0.0, 0.0), *, max_iter: int = _LM_MAX_ITER) -> PlanarPose:
     """Refines a pose by Levenberg-Marquardt on the reprojection error (undistorted pixels).
 
@@ -368,7 +348,7 @@ def refine_planar_pose(X_CO, p_OQ, uv, K, dist=(0.0, 0.0), *, max_iter: int = _L
     if X0.shape != (4, 4) or not np.isfinite(X0).all():
         raise PlanarPoseError(f"X_CO: must be a finite 4x4 transform, got shape {X0.shape}")
     _check_in_front(X0, p_OQ)
-    R, t = _orthonormalize(X0[:3, :3]), X0[:3, 3].copy()
+    R, t = project_to_so3(X0[:3, :3]), X0[:3, 3].copy()
     r, J = residuals_and_jacobian(R, t, p_OQ, xy, fx, fy)
     cost = float(r @ r)
     lam = 1e-3

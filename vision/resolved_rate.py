@@ -9,6 +9,8 @@ loop evaluates them at every 1 ms step, where numpy's per-call overhead was most
 import numba
 import numpy as np
 
+from eyehand.vision.se3 import rotation_log_compiled
+
 
 def damped_pseudo_inverse(J: np.ndarray, damping: float, *, manipulability_threshold: float = 0.0) -> np.ndarray:
     """Damped least-squares inverse J^T (J J^T + lambda^2 I)^-1, from one SVD of J.
@@ -92,31 +94,6 @@ def _resolved_rates(J, V, q, q_nominal, q_lower, q_upper, v_max, damping, thresh
     return _limit_joint_rates(qdot, q, q_lower, q_upper, v_max, margin)
 
 
-def rotation_log(R: np.ndarray) -> np.ndarray:
-    """The rotation vector (axis times angle, rad) of a rotation matrix, robust near 0 and pi."""
-    return _rotation_log(np.ascontiguousarray(R, float))
-
-
-@numba.njit(cache=True)
-def _rotation_log(R):
-    cos = min(max((np.trace(R) - 1.0) / 2.0, -1.0), 1.0)
-    angle = np.arccos(cos)
-    axis_sin = 0.5 * np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
-    if angle < 1e-7:
-        return axis_sin  # sin(angle) ~ angle
-    if np.pi - angle < 1e-4:
-        # Near pi the skew part vanishes: take the axis from the symmetric part.
-        B = (R + np.eye(3)) / 2.0
-        axis = np.sqrt(np.maximum(np.diag(B), 0.0))
-        k = np.argmax(axis)
-        axis = B[k] / axis[k]
-        axis /= np.linalg.norm(axis)
-        if np.dot(axis, axis_sin) < 0:
-            axis = -axis
-        return angle * axis
-    return angle / np.sin(angle) * axis_sin
-
-
 def pose_error_twist(X_WG: np.ndarray, X_WGd: np.ndarray, *, k_angular: float, k_linear: float,
                      w_max: float, v_max: float) -> np.ndarray:
     """A proportional tool twist V_WG = [w; v] (rad/s, m/s) that drives G towards the desired pose Gd.
@@ -131,6 +108,6 @@ def pose_error_twist(X_WG: np.ndarray, X_WGd: np.ndarray, *, k_angular: float, k
 @numba.njit(cache=True)
 def _pose_error_twist(X_WG, X_WGd, k_angular, k_linear, w_max, v_max):
     R = np.ascontiguousarray(X_WGd[:3, :3]) @ np.ascontiguousarray(X_WG[:3, :3].T)
-    w = k_angular * _rotation_log(R)
+    w = k_angular * rotation_log_compiled(R)
     v = k_linear * (X_WGd[:3, 3] - X_WG[:3, 3])
     return np.concatenate((_saturate(w, w_max), _saturate(v, v_max)))

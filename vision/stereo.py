@@ -41,7 +41,8 @@ import numba
 import numpy as np
 
 from eyehand.vision.camera_model import _newton_undistort, pixels_to_normalized, pixels_to_normalized_newton
-from eyehand.vision.planar_pose import _orthonormalize, exp_so3, residuals_and_jacobian
+from eyehand.vision.planar_pose import residuals_and_jacobian
+from eyehand.vision.se3 import exp_so3, exp_so3_compiled, project_to_so3
 
 __all__ = [
     "StereoError",
@@ -452,7 +453,7 @@ def diagonal_intersection(xy, name: str = "xy") -> np.ndarray:
 def orthonormalize(M) -> np.ndarray:
     """The rotation matrix nearest to M in the Frobenius norm (polar factor by SVD, determinant +1; the planar
     pose's own)."""
-    return _orthonormalize(np.asarray(M, float))
+    return project_to_so3(np.asarray(M, float))
 
 
 def fixed_angles_xyz(R) -> tuple[float, float, float]:
@@ -619,21 +620,6 @@ def _mm(A, B):
 
 
 @numba.njit(cache=True)
-def _exp_so3(w0, w1, w2):
-    """exp([w]x) by Rodrigues' formula (as planar_pose.exp_so3)."""
-    theta = math.sqrt(w0 * w0 + w1 * w1 + w2 * w2)
-    if theta < 1e-12:
-        a, b = 1.0, 0.0
-    else:
-        a, b = math.sin(theta) / theta, (1.0 - math.cos(theta)) / (theta * theta)
-    return np.array([
-        [1.0 - b * (w1 * w1 + w2 * w2), b * w0 * w1 - a * w2, b * w0 * w2 + a * w1],
-        [b * w0 * w1 + a * w2, 1.0 - b * (w0 * w0 + w2 * w2), b * w1 * w2 - a * w0],
-        [b * w0 * w2 - a * w1, b * w1 * w2 + a * w0, 1.0 - b * (w0 * w0 + w1 * w1)],
-    ])
-
-
-@numba.njit(cache=True)
 def _in_front(R, t, p_SQ, R_RL, t_RL):
     """Whether the model points of the pose (R, t) of S in L lie in front of both cameras."""
     for i in range(len(p_SQ)):
@@ -734,7 +720,7 @@ def _gauss_newton(R, t, p_SQ, xy_L, xy_R, f_L, f_R, R_RL, t_RL, max_iter):
         step, ok = _cholesky_solve(JtJ, Jtr)
         if not (ok and np.isfinite(step).all()):
             break
-        R, t = _mm(_exp_so3(-step[0], -step[1], -step[2]), R), t - step[3:]
+        R, t = _mm(exp_so3_compiled(-step[0], -step[1], -step[2]), R), t - step[3:]
         if np.abs(step).max() < _GN_STEP_TOL:
             X = np.eye(4)
             X[:3, :3], X[:3, 3] = R, t

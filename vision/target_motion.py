@@ -77,8 +77,7 @@ def alpha_beta_pose_step(state: np.ndarray, X_WO: np.ndarray, period: float, alp
     w in rad/s). The filter predicts with the velocities over ``period`` (s), then moves the prediction by
     ``alpha`` of the residual and the velocities by ``beta / period`` of it; the rotation's residual is the
     rotation vector of R_meas R_pred^T. The first measurement starts it at rest."""
-    from eyehand.vision.planar_pose import exp_so3
-    from eyehand.vision.resolved_rate import rotation_log
+    from eyehand.vision.se3 import exp_so3, rotation_log
 
     s, X_WO = np.array(state, float), np.asarray(X_WO, float)
     if s.shape != (ALPHA_BETA_STATE_SIZE,) or X_WO.shape != (4, 4) or not np.isfinite(X_WO).all():

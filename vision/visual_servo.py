@@ -12,8 +12,7 @@ right, +y down).
 import numpy as np
 
 from eyehand.vision.parts import SIGHT_CENTERS
-from eyehand.vision.planar_pose import exp_so3
-from eyehand.vision.resolved_rate import rotation_log
+from eyehand.vision.se3 import exp_so3, rotation_log
 
 INTERACTION_CHOICES = ("current", "desired", "mean")
 MOVING_CHOICES = ("part", "cameras")

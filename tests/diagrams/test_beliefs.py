@@ -6,7 +6,7 @@ import pytest
 from eyehand.diagrams.beliefs import believed_calibration
 from eyehand.diagrams.cell import camera_mounting, cell_models, make_cell_diagram
 from eyehand.diagrams.scenario import ScenarioError, load_scenario
-from eyehand.vision.resolved_rate import rotation_log
+from eyehand.vision.se3 import rotation_log
 
 ERR = ["calibration_error.hand_eye_mm=10", "calibration_error.hand_eye_deg=3", "calibration_error.intrinsics_pct=3",
        "calibration_error.stereo_mm=1", "calibration_error.stereo_deg=0.5"]

@@ -12,8 +12,8 @@ import pytest
 
 from eyehand.diagrams.calibrate_cli import add_calibrate_parser, plain_text
 from eyehand.diagrams.cli import main
-from eyehand.vision.calibration import invert_pose
 from eyehand.vision.hand_eye import load_poses
+from eyehand.vision.se3 import invert_pose
 
 DATA = Path(__file__).resolve().parents[1] / "data"
 STEREO = DATA / "opencv_stereo"

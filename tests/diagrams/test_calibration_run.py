@@ -189,8 +189,8 @@ def test_corners_come_in_the_board_order_whatever_its_roll(roll_deg):
     # order is restored from the board's colouring (the square beyond corner 0 is black, beyond 53 white).
     from eyehand.diagrams.calibration_run import _detect
     from eyehand.vision import parts
-    from eyehand.vision.calibration import pose_matrix
     from eyehand.vision.camera_model import intrinsic_matrix, project_points, transform_points
+    from eyehand.vision.se3 import pose_matrix
 
     K = intrinsic_matrix(600.0, 600.0, 319.5, 239.5)
     roll, tilt = np.radians(roll_deg), np.radians(20.0)

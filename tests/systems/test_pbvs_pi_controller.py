@@ -6,7 +6,7 @@ from pydrake.math import RigidTransform, RollPitchYaw
 from pydrake.systems.analysis import Simulator
 
 from eyehand.systems.pbvs_pi_controller import PbvsPiController
-from eyehand.vision.planar_pose import exp_so3
+from eyehand.vision.se3 import exp_so3
 from eyehand.vision.target_motion import benedict_bordner_beta
 from eyehand.vision.visual_servo import camera_to_tool_twist
 

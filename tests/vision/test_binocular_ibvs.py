@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from eyehand.vision.resolved_rate import rotation_log
+from eyehand.vision.se3 import rotation_log
 from eyehand.vision.visual_servo import ServoError, _stage_jacobian, binocular_ibvs_twist, twist_transform
 
 

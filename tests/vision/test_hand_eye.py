@@ -11,7 +11,8 @@ import pytest
 
 from eyehand.vision import calibration as cal
 from eyehand.vision import hand_eye as he
-from eyehand.vision.calibration import CalibrationError, invert_pose, pose_matrix, rotation_angle_deg
+from eyehand.vision.calibration import CalibrationError
+from eyehand.vision.se3 import invert_pose, pose_matrix, rotation_angle_deg
 
 CAMODOCAL = Path(__file__).resolve().parents[1] / "data" / "camodocal_handeye" / "TransformPairsOutput.yml"
 X_AL_TRUE = pose_matrix([2.5, 0.3, -0.4], [0.6, -0.1, 0.9])

@@ -11,12 +11,12 @@ from eyehand.vision.camera_model import intrinsic_matrix, project_points, transf
 from eyehand.vision.features import dot_target_points
 from eyehand.vision.planar_pose import (
     PlanarPoseError,
-    exp_so3,
     planar_pose,
     planar_pose_closed_form,
     refine_planar_pose,
     residuals_and_jacobian,
 )
+from eyehand.vision.se3 import exp_so3
 from eyehand.vision.stereo import rotation_from_fixed_angles_xyz
 from tests.conftest import pose_xyz_rpy
 

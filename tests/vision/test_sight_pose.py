@@ -6,7 +6,7 @@ import pytest
 
 from eyehand.vision import parts
 from eyehand.vision.camera_model import transform_points
-from eyehand.vision.resolved_rate import rotation_log
+from eyehand.vision.se3 import rotation_log
 from eyehand.vision.visual_servo import (
     PiLaw,
     ServoError,

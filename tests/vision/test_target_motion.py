@@ -51,7 +51,7 @@ def test_bad_motion_is_named(args, field):
 
 
 def _pose(t, p0, v, w):
-    from eyehand.vision.planar_pose import exp_so3
+    from eyehand.vision.se3 import exp_so3
 
     X = np.eye(4)
     X[:3, :3], X[:3, 3] = exp_so3(np.asarray(w) * t), np.asarray(p0) + np.asarray(v) * t
