@@ -384,11 +384,6 @@ def _hartley(points: np.ndarray) -> np.ndarray:
     return np.array([[scale, 0.0, -scale * c[0]], [0.0, scale, -scale * c[1]], [0.0, 0.0, 1.0]])
 
 
-def _apply_h(H: np.ndarray, xy: np.ndarray) -> np.ndarray:
-    q = xy @ H[:, :2].T + H[:, 2]
-    return q[:, :2] / q[:, 2:3]
-
-
 def _refine_homography(H: np.ndarray, a: np.ndarray, b: np.ndarray, max_iter: int = 20) -> np.ndarray:
     """Gauss-Newton on the image distance |b - H(a)|, with step halving when the cost does not decrease.
 

@@ -41,11 +41,6 @@ def _damped_pseudo_inverse(J, damping, threshold):
     return (Vt.T * (sigma / (sigma**2 + lam**2))) @ U.T
 
 
-def saturate(vector: np.ndarray, limit: float) -> np.ndarray:
-    """Scales ``vector`` down so that its norm is at most ``limit``, keeping its direction."""
-    return _saturate(np.asarray(vector, float), float(limit))
-
-
 @numba.njit(cache=True)
 def _saturate(vector, limit):
     norm = np.linalg.norm(vector)
