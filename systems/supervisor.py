@@ -11,7 +11,7 @@ from eyehand.systems.servo_inputs import ServoMode
 from eyehand.vision import parts
 from eyehand.vision.se3 import rotation_log
 
-PHASES = ("approach", "descend", "seal", "lift", "transfer", "align", "descend", "release", "retreat", "done",
+PHASES = ("approach", "descend", "seal", "lift", "transfer", "align", "place", "release", "retreat", "done",
           "failed")
 APPROACH, DESCEND, SEAL, LIFT, TRANSFER, ALIGN, PLACE, RELEASE, RETREAT, DONE, FAILED = range(len(PHASES))
 
@@ -461,6 +461,7 @@ class Supervisor(LeafSystem):
             if p.pick_probe_height > 0:
                 new.pick_step, new.t_pick_probed = self._probe(
                     state, X_WG, err_m, t, s.pick_step, s.t_pick_probed, p.pick_probe_height, converged)
+                new.notes = new.notes + _probe_notes("approach", s.pick_step, new.pick_step, p.pick_probe_height, t)
             advance = converged and (p.pick_probe_height == 0 or s.pick_step == 2)
         elif s.phase == ALIGN and p.servo_place and s.searching:
             new.searching = not reached  # the step done: the servo again
@@ -468,6 +469,7 @@ class Supervisor(LeafSystem):
             converged = self._converged_port.Eval(context)[0] > 0.5
             new.align_step, new.t_probed = self._probe(
                 state, X_WG, err_m, t, s.align_step, s.t_probed, p.probe_height, converged)
+            new.notes = new.notes + _probe_notes("align", s.align_step, new.align_step, p.probe_height, t)
             advance = s.align_step == 2 and converged
             if self._search and s.align_step == 0:
                 self._search_step(context, state, new, X_WG, t)
@@ -535,3 +537,13 @@ class Supervisor(LeafSystem):
 
     def _calc_phase(self, context, output: BasicVector):
         output.SetFromVector([self._state(context).phase])
+
+
+def _probe_notes(phase: str, step: int, new_step: int, height: float, t: float) -> tuple:
+    """The phase log's notes of a probe's steps (:meth:`Supervisor._probe`): its start and its end."""
+    if (step, new_step) == (0, 1):
+        return ((t, f"{phase}: the servo converged; probe: the tool straight down {1e3 * height:.1f} mm, the "
+                    "cameras watching"),)
+    if (step, new_step) == (1, 2):
+        return ((t, f"{phase}: probe done; the servo again"),)
+    return ()

@@ -39,7 +39,7 @@ def test_default_configuration_places_the_shell(default_report):
     assert r["placement_error_mm"] <= PLACE_MM and r["placement_error_deg"] <= PLACE_DEG
     assert r["max_slip_mm"] <= SLIP_MM
     names = [p["name"] for p in r["phases"]]
-    assert names == ["approach", "descend", "seal", "lift", "transfer", "align", "descend", "release", "retreat",
+    assert names == ["approach", "descend", "seal", "lift", "transfer", "align", "place", "release", "retreat",
                      "done"]
     starts = [p["start_s"] for p in r["phases"]]
     assert starts == sorted(starts) and starts[0] == 0.0

@@ -200,6 +200,10 @@ def test_the_pick_probe_goes_straight_down_between_two_servos():
     supervisor.servo_converged_input_port().FixValue(context, [1.0])
     _apply(simulator, 0.155 + params.probe_dwell)
     assert supervisor.phase(context) == "descend"
+    # The probe's steps are in the phase log's notes.
+    notes = [text for _, text in supervisor.notes(context)]
+    assert any(n.startswith("approach: the servo converged; probe: the tool straight down 20.0 mm") for n in notes)
+    assert "approach: probe done; the servo again" in notes, notes
     with pytest.raises(ValueError, match="pick_probe_height"):
         Supervisor(X_PS_seated=X_PS, params=SupervisorParams(pick_probe_height=-0.01))
 
