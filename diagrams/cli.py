@@ -32,7 +32,7 @@ from pathlib import Path
 
 from eyehand.diagrams.calibrate_cli import add_calibrate_parser
 from eyehand.diagrams.scenario import TARGET_TASKS, ScenarioError, builtin_scenarios, load_scenario
-from eyehand.diagrams.sweep_cli import add_bench_sweep_parser, add_sweep_parser
+from eyehand.diagrams.sweep.commands import add_bench_sweep_parser, add_sweep_parser
 
 
 def _load(args):
@@ -126,7 +126,7 @@ def _meshcat():
 
 
 def _cmd_experiment(args) -> int:
-    from eyehand.diagrams.experiments import EXPERIMENTS, run_experiment
+    from eyehand.diagrams.experiments.papers import EXPERIMENTS, run_experiment
 
     if args.name is None:
         for name, text in EXPERIMENTS.items():
@@ -166,25 +166,25 @@ def _cmd_analyze(args) -> int:
 
 
 def _cmd_bench(args) -> int:
-    from eyehand.diagrams import bench
+    from eyehand.diagrams.bench import render
 
     if args.bench == "render":
-        bench.bench_render(sim_seconds=args.sim_seconds, frames=args.frames,
+        render.bench_render(sim_seconds=args.sim_seconds, frames=args.frames,
                            renderers=args.renderers.split(",") if args.renderers else None)
     elif args.bench == "physics":
-        bench.bench_physics()
+        render.bench_physics()
     elif args.bench == "assembly":
-        from eyehand.diagrams.bench_assembly import DEFAULT_SCENARIOS, bench_assembly
+        from eyehand.diagrams.bench.assembly import DEFAULT_SCENARIOS, bench_assembly
 
         names = args.scenarios.split(",") if args.scenarios else DEFAULT_SCENARIOS
         bench_assembly(names, renderers=args.renderers.split(","), overrides=args.set, profile=not args.no_profile,
                        out=_out_dir(args.out) if args.out else None, rows_only=args.rows_only)
     elif args.bench == "vision":
-        from eyehand.diagrams.bench_vision import bench_vision
+        from eyehand.diagrams.bench.vision import bench_vision
 
         bench_vision(_out_dir(args.out), trials=args.trials)
     else:
-        from eyehand.diagrams.bench_calibration import bench_calibration
+        from eyehand.diagrams.bench.calibration import bench_calibration
 
         bench_calibration(repeats=5, seed=0)
     return 0

@@ -2,7 +2,7 @@
 
 import importlib
 
-from eyehand.diagrams.bench_assembly import _CALLBACKS, KINDS, CallbackTimer, measure
+from eyehand.diagrams.bench.assembly import _CALLBACKS, KINDS, CallbackTimer, measure
 
 
 def test_timer_wraps_every_callback_and_restores_it():

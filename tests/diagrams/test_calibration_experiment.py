@@ -2,7 +2,7 @@
 
 import json
 
-from eyehand.diagrams.calibration_experiment import FULL, seed000_calibration, settings
+from eyehand.diagrams.experiments.calibration import FULL, seed000_calibration, settings
 
 
 def test_settings_ramp_all_errors_together_then_each_alone():

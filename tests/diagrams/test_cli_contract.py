@@ -169,7 +169,7 @@ def test_the_package_builds_without_warnings_and_ships_the_yaml(tmp_path):
     names = zipfile.ZipFile(wheel).namelist()
     for scenario in builtin_scenarios():
         assert f"eyehand/diagrams/scenarios/{scenario}.yaml" in names
-    assert "eyehand/diagrams/sweeps/placement-spread.yaml" in names
+    assert "eyehand/diagrams/sweep/specs/placement-spread.yaml" in names
 
 
 def test_meshcat_option_says_where_to_watch(tmp_path):

@@ -7,15 +7,15 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from eyehand.diagrams.cli import main
-from eyehand.diagrams.experiments import (
+from eyehand.diagrams.experiments.papers import (
     max_retreat,
     run_experiment,
     seed001_stationary,
     track_relative_pose,
     vs_canonical,
 )
+from eyehand.diagrams.experiments.vs_arm import SCALE, scaled, servo_on_arm
 from eyehand.diagrams.scenario import load_scenario
-from eyehand.diagrams.vs_arm import SCALE, scaled, servo_on_arm
 from eyehand.vision.free_camera import pose_from_translation_theta_u, servo
 from eyehand.vision.se3 import se3_exp
 

@@ -10,7 +10,7 @@ from pydrake.common.schema import Rotation, Transform
 from pydrake.math import RollPitchYaw
 from pydrake.systems.analysis import Simulator
 
-from eyehand.diagrams.bench_vision import CONFIGURATIONS, METHODS, bench_vision
+from eyehand.diagrams.bench.vision import CONFIGURATIONS, METHODS, bench_vision
 from eyehand.diagrams.perception import make_perception_diagram, true_poses
 from eyehand.diagrams.scenario import builtin_scenarios, load_scenario
 from eyehand.vision import parts

@@ -17,7 +17,7 @@ import pytest
 import yaml
 
 from eyehand.diagrams.scenario import apply_overrides
-from eyehand.diagrams.sweep import (
+from eyehand.diagrams.sweep.engine import (
     JOURNAL,
     SweepError,
     base_scenarios,
@@ -31,7 +31,7 @@ from eyehand.diagrams.sweep import (
     scenario_texts,
     trial_seed,
 )
-from eyehand.diagrams.sweep_report import summarize
+from eyehand.diagrams.sweep.report import summarize
 
 TINY = """
 description: tiny sweep of the tests

@@ -4,7 +4,7 @@ import json
 
 import pytest
 
-from eyehand.diagrams.workspace import POS_BOUND_MM, ROT_BOUND_DEG, seed000_workspace
+from eyehand.diagrams.experiments.workspace import POS_BOUND_MM, ROT_BOUND_DEG, seed000_workspace
 
 
 @pytest.fixture(scope="module")

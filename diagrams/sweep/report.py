@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 if TYPE_CHECKING:
-    from eyehand.diagrams.sweep import SweepSpec
+    from eyehand.diagrams.sweep.engine import SweepSpec
 
 
 def is_number(x) -> bool:

@@ -7,7 +7,7 @@ with precision despite only approximate calibration". Here every assembly scenar
 rendered images, with what its controllers believe perturbed by ``calibration_error`` (the simulator keeps the
 truth): the three errors together at fractions ``levels`` of FULL (10 mm and 3 deg of hand-eye error, 3 % on
 the intrinsics, the visual control issue's figures), and, with ``singles``, each of the three alone at its full
-size. Each setting is a sweep (eyehand.diagrams.sweep: worker processes, a timeout, a journal) over the
+size. Each setting is a sweep (eyehand.diagrams.sweep.engine: worker processes, a timeout, a journal) over the
 scenarios, with the same seeded error directions for every controller. The placement error is the shell's
 final pose against its seat (the report's ``placement_error_mm`` / ``_deg``); a run whose task fails (the
 shell missed, dropped or never placed) is marked so.
@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from eyehand.diagrams.scenario import builtin_scenarios
-from eyehand.diagrams.sweep import parse_spec, run_sweep
+from eyehand.diagrams.sweep.engine import parse_spec, run_sweep
 
 FULL = {"hand_eye_mm": 10.0, "hand_eye_deg": 3.0, "intrinsics_pct": 3.0}
 LEVELS = (0.0, 0.25, 0.5, 1.0)

@@ -28,7 +28,7 @@ from pathlib import Path
 import yaml as pyyaml
 
 from eyehand.diagrams.scenario import builtin_scenarios
-from eyehand.diagrams.sweep import (
+from eyehand.diagrams.sweep.engine import (
     RESULTS,
     SweepError,
     builtin_specs,
@@ -39,7 +39,7 @@ from eyehand.diagrams.sweep import (
     stored_spec,
     with_trials,
 )
-from eyehand.diagrams.sweep_report import format_summary, summarize
+from eyehand.diagrams.sweep.report import format_summary, summarize
 
 # The benchmark's study: ground-truth pick and place (a few seconds a trial, no rendering), shell spread.
 BENCH_SPEC = """

@@ -22,7 +22,7 @@ from eyehand.vision import calibration as cal
 from eyehand.vision import hand_eye as he
 from eyehand.vision.chessboard import as_points, chessboard_object_points, detect_in_files
 
-DATA_DIR = Path(__file__).resolve().parents[1] / "tests" / "data"
+DATA_DIR = Path(__file__).resolve().parents[2] / "tests" / "data"
 RADIAL = cv2.CALIB_ZERO_TANGENT_DIST | cv2.CALIB_FIX_K3  # OpenCV flags for our model (k1, k2, zero skew)
 SIZE = (640, 480)
 TIME_RATIO_BAR = 3.0  # issue 20: camera and stereo calibration at most 3 times OpenCV's time on the same corners

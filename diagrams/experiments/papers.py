@@ -83,9 +83,9 @@ def max_retreat(run) -> float:
 
 
 def _arm_runs(t_max: float | None):
-    """The canonical cases on the arm (eyehand.diagrams.vs_arm), each within ``t_max`` s (default 12 s, 15 s for
-    the turns about the optical axis: 300 and 375 samples)."""
-    from eyehand.diagrams.vs_arm import scaled, servo_on_arm
+    """The canonical cases on the arm (eyehand.diagrams.experiments.vs_arm), each within ``t_max`` s (default 12 s,
+    15 s for the turns about the optical axis: 300 and 375 samples)."""
+    from eyehand.diagrams.experiments.vs_arm import scaled, servo_on_arm
 
     goal = scaled(pose_from_translation_theta_u([0.0, 0.0, 0.75], [0.0, 0.0, 0.0]))
     start = scaled(pose_from_translation_theta_u([0.15, -0.1, 1.0], np.radians([10.0, -10.0, 50.0])))
@@ -119,7 +119,7 @@ def vs_canonical(out: Path, *, arm: bool = True, arm_t_max: float | None = None)
     report = {"experiment": "vs-canonical", "dt_s": 0.04, "gain": 0.5, "threshold_error_norm_sq": 1e-4,
               "visp_iterations_current": VISP_ITERATIONS, "runs": rows, "arm": arm_rows}
     if arm:
-        from eyehand.diagrams.vs_arm import SCALE
+        from eyehand.diagrams.experiments.vs_arm import SCALE
 
         report["arm_setup"] = {"scenario": "seed001-pbvs at 25 Hz", "square_half_side_m": 0.1 * SCALE,
                                "scale_of_visp_case": SCALE, "features": "rendered dots (0, +-40 mm), (+-40 mm, 0)",
@@ -129,7 +129,8 @@ def vs_canonical(out: Path, *, arm: bool = True, arm_t_max: float | None = None)
     lines = ["# vs-canonical: the classic visual servoing cases on a free-flying camera and on the arm", "",
              "Four points of a 0.2 m square, 25 Hz, gain 0.5, converged when ||e||^2 < 1e-4. On the arm: seed 001's "
              "7-DOF arm and eye-in-hand camera, the nine-dot target's four edge dots (the same images at 0.283 of "
-             "the scale), rendered and measured, through the inner loop and the plant (eyehand.diagrams.vs_arm).", "",
+             "the scale), rendered and measured, through the inner loop and the plant "
+             "(eyehand.diagrams.experiments.vs_arm).", "",
              "| case | published | free camera: samples | max retreat (m) | arm: samples "
              "| max retreat (m, x 1/0.283) |", "|---|---|---|---|---|---|"]
     published = {"ibvs_current": f"{VISP_ITERATIONS} (ViSP tutorial-ibvs-4pts)",
@@ -545,11 +546,11 @@ def run_experiment(name: str, out: Path, *, t_max: float | None = None) -> dict:
     if t_max is not None and name in ("seed000-workspace", "seed000-calibration"):
         raise ValueError(f"t_max: {name} runs whole tasks or no timed simulation; it has no t_max")
     if name == "seed000-calibration":
-        from eyehand.diagrams.calibration_experiment import seed000_calibration
+        from eyehand.diagrams.experiments.calibration import seed000_calibration
 
         return seed000_calibration(out)
     if name == "seed000-workspace":
-        from eyehand.diagrams.workspace import seed000_workspace
+        from eyehand.diagrams.experiments.workspace import seed000_workspace
 
         return seed000_workspace(out)
     if name == "seed001-stationary":

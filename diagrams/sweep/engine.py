@@ -54,9 +54,9 @@ from eyehand.diagrams.scenario import (
     load_scenario_text,
     plain,
 )
-from eyehand.diagrams.sweep_report import is_number, summarize, write_plots, write_summary
+from eyehand.diagrams.sweep.report import is_number, summarize, write_plots, write_summary
 
-SWEEP_DIR = Path(__file__).parent / "sweeps"
+SWEEP_DIR = Path(__file__).parent / "specs"
 JOURNAL, RESULTS, SUMMARY, STATE = "journal.jsonl", "results.parquet", "summary.csv", "sweep.json"
 DISTRIBUTIONS = ("grid", "choice", "uniform", "normal", "integers")
 SPEC_KEYS = ("description", "scenarios", "overrides", "parameters", "trials", "seed", "metrics", "timeout_s")
@@ -524,7 +524,7 @@ class _Runner:
 
     def __init__(self):
         parent, child = socket.socketpair()
-        code = f"from eyehand.diagrams.sweep import _worker_main; _worker_main({child.fileno()})"
+        code = f"from eyehand.diagrams.sweep.engine import _worker_main; _worker_main({child.fileno()})"
         self.process = subprocess.Popen([sys.executable, "-c", code], pass_fds=(child.fileno(),),
                                         stdin=subprocess.DEVNULL, start_new_session=True)
         child.close()

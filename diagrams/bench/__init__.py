@@ -1,0 +1,1 @@
+"""Benchmarks that print figures (never timed assertions): renders, whole assemblies, vision, calibration."""
