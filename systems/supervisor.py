@@ -107,7 +107,7 @@ class _State:
 
 
 class Supervisor(LeafSystem):
-    """Sequences the assembly: approach, descend, seal, lift, transfer, align, descend, release, retreat.
+    """Sequences the assembly: approach, descend, seal, lift, transfer, align, place, release, retreat.
 
     .. pydrake_system::
 

@@ -468,14 +468,13 @@ def probe_sample(xy, seen, z, xy0, seen0, z0, slope, slope_ok, *, min_dz: float,
 
     ``xy``, ``seen`` (N x D features in any consistent unit, N flags) and ``z`` (m, the tool's height) are this
     sample's; ``xy0``, ``seen0``, ``z0`` (N each) every feature's reference, ``slope`` (N x D, per metre) and
-    ``slope_ok`` (N) its measurement so far; all start at zero. With ``rest`` the tool stands still before the
-    probe (the servo converged): each feature seen there becomes its reference, the last such sample counting,
-    and nothing is measured. In the probe a feature with no reference takes the first sample that sees it; each
-    sample that sees it at least ``min_dz`` away measures its slope again (the last, at the probe's end where
-    the tool stands still, counts); a sample that does not see it keeps what was measured. So a lost frame
-    (nothing seen) at either end costs nothing: trials 22 and 24 of the ``faults`` sweep began their probe on
-    a lost frame, took it as the reference and measured nothing. Returns the new (xy0, seen0, z0, slope,
-    slope_ok).
+    ``slope_ok`` (N) its measurement so far; all start at zero. With ``rest`` the tool stands still before the probe
+    (the servo converged): the last sample that sees any feature gives the references (a feature it does not see has
+    none), and nothing is measured. In the probe a feature with no reference takes the first sample that sees it;
+    each sample that sees it at least ``min_dz`` away measures its slope again (the last, at the probe's end where
+    the tool stands still, counts); a sample that does not see it keeps what was measured. So a lost frame (nothing
+    seen) at either end costs nothing: trials 22 and 24 of the ``faults`` sweep began their probe on a lost frame,
+    took it as the reference and measured nothing. Returns the new (xy0, seen0, z0, slope, slope_ok).
     """
     seen, seen0, slope_ok = (np.asarray(a, float).ravel() > 0.5 for a in (seen, seen0, slope_ok))
     z0 = np.asarray(z0, float).ravel().copy()
@@ -490,7 +489,9 @@ def probe_sample(xy, seen, z, xy0, seen0, z0, slope, slope_ok, *, min_dz: float,
         raise ServoError(f"min_dz: must be > 0 (got {min_dz})")
     start = seen if rest else seen & ~seen0
     xy0, z0 = np.where(start[:, None], xy, xy0), np.where(start, z, z0)
-    seen0 = seen0 | start
+    # At rest a frame that sees anything is the reference: a feature it misses has none (an older one, from
+    # elsewhere on the servo's way, would mix that motion into the slope); a lost frame keeps the last.
+    seen0 = (seen if seen.any() else seen0) if rest else seen0 | start
     dz = z - z0
     measure = seen & seen0 & (np.abs(dz) >= min_dz) & (not rest)
     slope = np.where(measure[:, None], (xy - xy0) / np.where(measure, dz, 1.0)[:, None], slope)

@@ -7,7 +7,7 @@
     eyehand sweep [SPEC] --out DIR --resume       run only the trials missing from DIR (SPEC: the one DIR used)
     eyehand bench sweep [--trials N]              trials per minute: 1 and 2 local workers, a 2-worker LocalCluster
 
-SPEC is a built-in spec name or a YAML file (its keys: eyehand.diagrams.sweep.parse_spec). Every trial's
+SPEC is a built-in spec name or a YAML file (its keys: eyehand.diagrams.sweep.engine.parse_spec). Every trial's
 scenario is checked before any runs. Exit codes: 0 every trial ran (a task that failed is a result: success
 false); 1 some trials raised (status error; a summary on stderr); 2 bad input, printed as
 "eyehand: error: <key>: <message>"; 130 Ctrl-C, which stops the sweep after recording what finished

@@ -1,6 +1,6 @@
 """What a sweep's results say: the summary table per grid point and the plots against each parameter.
 
-Functions of the results rows (dicts, as :func:`eyehand.diagrams.sweep.read_results` returns them) and the
+Functions of the results rows (dicts, as :func:`eyehand.diagrams.sweep.engine.read_results` returns them) and the
 spec; only ok trials count in the statistics.
 """
 

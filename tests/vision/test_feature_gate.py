@@ -61,3 +61,13 @@ def test_bad_input_names_the_problem():
         gate_jumps([[0.0, 0.0]], [1], 0, new_tracks(2), jump_px=JUMP)
     with pytest.raises(FeatureGateError, match="jump_px"):
         gate_jumps([[0.0, 0.0]], [1], 0, new_tracks(1), jump_px=-1.0)
+
+
+def test_a_feature_moving_steadily_faster_than_the_gate_is_lost_for_one_frame_only():
+    # 25 px per frame from a standing start (jump_px 20): the second frame is held back, the third confirmed by
+    # the raw detections' velocity, the rest continue the track (regression: without the raw velocity every
+    # later frame was held back). A lost capture (index 5 skipped) is extrapolated over.
+    frames = [(k, [[25.0 * k, 0.0]], [1]) for k in (0, 1, 2, 3, 4, 6, 7)]
+    kept, tracks = _run(frames)
+    assert kept == [[True], [False], [True], [True], [True], [True], [True]]
+    np.testing.assert_allclose(tracks[0, 2:4], [25.0, 0.0])

@@ -172,9 +172,13 @@ def test_at_rest_before_the_probe_the_last_sample_seeing_a_feature_is_its_refere
     for v, seen, z in ((1.0, [1, 1], 0.2), (2.0, [1, 0], 0.1)):  # the servo's samples, the tool at rest
         state = probe_sample(xy(v), seen, z, *state, min_dz=0.004, rest=True)
     xy0, seen0, z0, _, ok = state
-    np.testing.assert_array_equal(xy0, [[2.0, 2.0], [1.0, 1.0]])
-    np.testing.assert_allclose(z0, [0.1, 0.2])
+    np.testing.assert_array_equal(xy0[0], [2.0, 2.0])
+    np.testing.assert_allclose(z0[0], 0.1)
+    # Feature 1, unseen in the last sample, has no reference: its sample from elsewhere is not kept.
+    np.testing.assert_array_equal(seen0, [1, 0])
     np.testing.assert_array_equal(ok, [0, 0])  # at rest nothing is measured
+    lost = probe_sample(xy(0.0), [0, 0], 0.1, *state, min_dz=0.004, rest=True)  # a lost frame keeps them
+    np.testing.assert_array_equal(lost[1], [1, 0])
     state = probe_sample(xy(0.0), [0, 0], 0.1, *state, min_dz=0.004)  # the probe's first frame is lost
     state = probe_sample(xy(2.8), [1, 0], 0.092, *state, min_dz=0.004)  # its end: feature 0 moved 0.8 in 8 mm
     np.testing.assert_allclose(state[3][0], [-100.0, -100.0], rtol=1e-9)
