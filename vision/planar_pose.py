@@ -47,7 +47,7 @@ import math
 import numpy as np
 
 from eyehand.vision.camera_model import pixels_to_normalized
-from eyehand.vision.se3 import exp_so3, invert_pose, project_to_so3
+from eyehand.vision.se3 import exp_so3, invert_pose, project_to_so3, skew
 
 __all__ = [
     "PlanarPoseError",
@@ -313,11 +313,8 @@ def residuals_and_jacobian(R, t, p_OQ, xy, fx, fy):
     d_proj[:, 0, 2] = -fx * X / Z**2
     d_proj[:, 1, 1] = fy / Z
     d_proj[:, 1, 2] = -fy * Y / Z**2
-    skew = np.zeros((n, 3, 3))  # d p_CQ / d dw = -[R p_OQ]x
-    skew[:, 0, 1], skew[:, 0, 2] = p[:, 2], -p[:, 1]
-    skew[:, 1, 0], skew[:, 1, 2] = -p[:, 2], p[:, 0]
-    skew[:, 2, 0], skew[:, 2, 1] = p[:, 1], -p[:, 0]
-    J = np.concatenate((d_proj @ skew, d_proj), axis=2).reshape(2 * n, 6)
+    d_rotation = -skew(np.atleast_2d(p))  # d p_CQ / d dw = -[R p_OQ]x
+    J = np.concatenate((d_proj @ d_rotation, d_proj), axis=2).reshape(2 * n, 6)
     return r, J
 
 
