@@ -226,8 +226,9 @@ def test_a_probe_that_starts_on_a_lost_frame_still_measures_the_parallax():
     c.enable_input_port().FixValue(context, [1.0])
     _, holding, error = _step(c, context)
     # The goal is now 2 mm above the seat with the measured parallax: the marks, shown at the modelled one, are
-    # on it within 0.1 px (the parallax is linear in height to some 0.01 px over these 10 mm); the pre-probe
-    # goal, 8 mm higher, is over 1 px away.
+    # on it within 0.1 px (measured 0.04 px: the modelled parallax is not quite linear in height, and the probe
+    # extrapolates its 8 mm slope over the height above the phone); the pre-probe goal, 8 mm higher, is over 1 px
+    # away.
     high = c.desired_marks(phone, hover_m=0.010)
     assert np.sqrt(np.mean(np.sum(((low["left"] - high["left"]) * 1000.0) ** 2, axis=1))) > 1.0
     assert holding == 0 and error[0] < 0.1

@@ -27,7 +27,9 @@ VECTORS = [np.zeros(3), np.array([1e-9, 0.0, 0.0]), np.array([0.3, -0.2, 0.1]), 
 def test_exp_and_log_agree_with_scipy(w):
     np.testing.assert_allclose(exp_so3(w), Rotation.from_rotvec(w).as_matrix(), atol=1e-12)
     if np.linalg.norm(w) < np.pi:
-        np.testing.assert_allclose(rotation_log(exp_so3(w)), w, atol=1e-6 if np.linalg.norm(w) > 3 else 1e-12)
+        # Within 1e-4 rad of pi the log takes the axis from the symmetric part, which loses about eps / (pi -
+        # angle) = 1e-10 here (measured 4.4e-11): 1e-9 there, 1e-12 elsewhere.
+        np.testing.assert_allclose(rotation_log(exp_so3(w)), w, atol=1e-9 if np.linalg.norm(w) > 3 else 1e-12)
     angle = np.degrees(Rotation.from_rotvec(w).magnitude())
     assert rotation_angle_deg(exp_so3(w)) == pytest.approx(angle, abs=1e-9)
 
@@ -44,7 +46,12 @@ def test_skew_pose_and_inverse():
 
 def test_projection_and_mean_give_rotations():
     R = exp_so3([0.1, 0.2, 0.3])
-    np.testing.assert_allclose(project_to_so3(R + 1e-3 * RNG.normal(size=(3, 3))), R, atol=2e-3)
+    # Entries perturbed by N(0, 1e-3): the nearest rotation lies within 4 standard deviations of R entry by entry
+    # (200 draws: at most 2.5e-3), and is a rotation.
+    nearest = project_to_so3(R + 1e-3 * np.random.default_rng(3).normal(size=(3, 3)))
+    np.testing.assert_allclose(nearest, R, atol=4e-3)
+    np.testing.assert_allclose(nearest @ nearest.T, np.eye(3), atol=1e-12)
+    assert np.linalg.det(nearest) > 0
     np.testing.assert_allclose(mean_rotation([exp_so3([0, 0, 0.1]), exp_so3([0, 0, -0.1])]), np.eye(3), atol=1e-12)
 
 
