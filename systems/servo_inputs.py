@@ -23,7 +23,7 @@ def state_layout(fields) -> tuple[dict, int]:
     slice}, and the total size."""
     offsets = np.cumsum([0] + [size for _, size in fields])
     layout = {name: (int(start) if size == 1 else slice(int(start), int(start) + size))
-              for (name, size), start in zip(fields, offsets, strict=False)}
+              for (name, size), start in zip(fields, offsets[:-1], strict=True)}
     return layout, int(offsets[-1])
 
 
