@@ -34,17 +34,21 @@ from pydrake.systems.primitives import ConstantValueSource, ConstantVectorSource
 
 from eyehand.diagrams.assembly import add_camera_holds, make_pbvs_diagram, start_camera_holds, tool_to_camera
 from eyehand.diagrams.beliefs import believed_calibration
-from eyehand.diagrams.cell import (
+from eyehand.diagrams.perception import DEFAULT_LATENCY_S
+from eyehand.diagrams.scenario import Scenario, apply_overrides, pose
+from eyehand.diagrams.station import (
     camera_intrinsics,
     camera_mounting,
     cell_models,
+    command_by_twist,
     export_outputs_of,
     make_arm_control_plant,
-    make_cell_diagram,
     make_simulator,
+    make_station,
+    station_of,
+    suction_off,
 )
-from eyehand.diagrams.perception import DEFAULT_LATENCY_S
-from eyehand.diagrams.scenario import Scenario, apply_overrides, pose
+from eyehand.diagrams.tasks import make_twist_diagram
 from eyehand.systems.ibvs_controller import LEFT_SIDE, RIGHT_SIDE, IbvsController
 from eyehand.systems.inner_loop import InnerLoop
 from eyehand.systems.projected_points import ProjectedPoints
@@ -115,7 +119,7 @@ def _perturbed(X: np.ndarray, dx: np.ndarray) -> np.ndarray:
 
 def goal_tool_pose(scenario: Scenario) -> RigidTransform:
     """X_WG at which the target sits at X_CO_desired in the (true) left camera."""
-    cell = make_cell_diagram(dc.replace(scenario, cameras=dc.replace(scenario.cameras, enabled=True)))
+    cell = make_station(dc.replace(scenario, cameras=dc.replace(scenario.cameras, enabled=True)))
     plant = cell.GetSubsystemByName("plant")
     _, X_EL, _ = camera_mounting(plant, cell.GetSubsystemByName("scene_graph"), cell_models(cell), scenario)
     X_GL = tool_to_camera(cell, X_EL)
@@ -124,7 +128,7 @@ def goal_tool_pose(scenario: Scenario) -> RigidTransform:
 
 def arm_linearization(scenario: Scenario, X_WG_goal: RigidTransform, *, step: float = 1e-6):
     """(A, B, J_G, q_goal) of the arm + InnerLoop (twist mode) linearised at the goal; x = [q; v; q_ref]."""
-    from eyehand.diagrams.cell import solve_start_configuration
+    from eyehand.diagrams.station import solve_start_configuration
 
     goal = dc.replace(scenario, X_WG_start=Transform(X_WG_goal))
     control_plant = make_arm_control_plant(scenario)
@@ -175,13 +179,13 @@ def arm_linearization(scenario: Scenario, X_WG_goal: RigidTransform, *, step: fl
 def arm_step_map(scenario: Scenario, q_goal: np.ndarray, *, step: float = 1e-6):
     """(F, G) of one plant step of the arm + InnerLoop (twist mode) at the goal, as the cell simulates them: the
     cell's own discrete plant (``scenario.plant_time_step``, SAP, with every body of the cell) and the inner
-    loop's reference by explicit Euler at that step (eyehand.diagrams.cell.make_simulator), by central
+    loop's reference by explicit Euler at that step (eyehand.diagrams.station.make_simulator), by central
     differences of one simulated step of the arm's states; x = [q; v; q_ref] as :func:`arm_linearization`'s."""
     h = scenario.plant_time_step
-    cell = make_cell_diagram(dc.replace(scenario, cameras=dc.replace(scenario.cameras, enabled=False)),
-                             twist_only=True)
+    cell = make_twist_diagram(dc.replace(scenario, cameras=dc.replace(scenario.cameras, enabled=False)))
     simulator = make_simulator(cell)
-    plant, inner = cell.GetSubsystemByName("plant"), cell.GetSubsystemByName("inner_loop")
+    station = station_of(cell)
+    plant, inner = station.GetSubsystemByName("plant"), station.GetSubsystemByName("inner_loop")
     arm = cell_models(cell).arm
     context = simulator.get_mutable_context()
     plant_context = plant.GetMyMutableContextFromRoot(context)
@@ -236,7 +240,7 @@ def pbvs_loop_model(scenario: Scenario) -> LoopModel:
     X_WG_goal = goal_tool_pose(scenario)
     A, B, J, q_goal = arm_linearization(scenario, X_WG_goal)
     n = J.shape[1]
-    cell = make_cell_diagram(scenario)
+    cell = make_station(scenario)
     plant = cell.GetSubsystemByName("plant")
     _, X_EL, _ = camera_mounting(plant, cell.GetSubsystemByName("scene_graph"), cell_models(cell), scenario)
     X_GC = tool_to_camera(cell, X_EL).GetAsMatrix4()  # the truth: where the camera is
@@ -331,7 +335,9 @@ def make_place_servo_diagram(scenario: Scenario, *, gain: float | None = None,
         scenario)))
     s = dc.replace(scenario, X_WG_start=Transform(start), cameras=dc.replace(c, enabled=False))
     builder = DiagramBuilder()
-    cell = builder.AddNamedSystem("cell", make_cell_diagram(s, twist_only=True))
+    cell = builder.AddNamedSystem("station", make_station(s))
+    command_by_twist(builder, cell)
+    suction_off(builder, cell)
     plant = cell.GetSubsystemByName("plant")
     models = cell_models(cell)
     rig, X_WL_believed, _ = believed_calibration(cell, scenario)
@@ -504,7 +510,7 @@ def ibvs_loop_model(scenario: Scenario, *, hover_m: float | None = None) -> Loop
     X_WS_goal = X_WG_goal @ np.linalg.inv(X_SG_GRASP.GetAsMatrix4())
     A, B, J, q_goal = arm_linearization(scenario, RigidTransform(X_WG_goal))
     n = J.shape[1]
-    cell = make_cell_diagram(scenario)
+    cell = make_station(scenario)
     plant = cell.GetSubsystemByName("plant")
     _, X_WL, X_WR = camera_mounting(plant, cell.GetSubsystemByName("scene_graph"), cell_models(cell), scenario)
     X_LW, X_RW = X_WL.inverse().GetAsMatrix4(), X_WR.inverse().GetAsMatrix4()

@@ -1,4 +1,4 @@
-"""The assembly Diagram: the cell, perception on its cameras, and the Supervisor fed by the estimates.
+"""The assembly Diagram: the station, perception on its cameras, and the Supervisor fed by the estimates.
 
 Task "look_then_move" (seed 000's open loop, eq 23): the shell's and phone's stereo poses, taken to the world
 through the camera pose the controller believes, become the Supervisor's X_WS and X_WP. The approach follows
@@ -7,7 +7,7 @@ X_SG measured at the lift comes from the same estimates, so a calibration error 
 controllers believe the calibration of :func:`eyehand.diagrams.beliefs.believed_calibration` (the truth with
 ``scenario.calibration_error``), while the simulator keeps the truth.
 
-Exported ports: all of the cell's outputs under their names; task "look_and_move" then adds ``ibvs.error_px``,
+Exported ports: all of the station's outputs under their names; task "look_and_move" then adds ``ibvs.error_px``,
 ``ibvs.converged``, ``ibvs.holding``, ``ibvs.stage`` (the IbvsController's outputs; with ``servo_law``
 "pbvs_pi" instead ``pbvs.error``, ``pbvs.holding`` of the PbvsPiController and ``pbvs.converged``,
 ``pbvs.stage`` of the SightPoseEstimator); both then add
@@ -17,6 +17,8 @@ planner's believed world poses) and ``look_then_move.u_grasp``, ``look_then_move
 
 from __future__ import annotations
 
+import dataclasses as dc
+
 from pydrake.common.value import AbstractValue
 from pydrake.geometry import Meshcat
 from pydrake.math import RigidTransform
@@ -24,9 +26,17 @@ from pydrake.systems.framework import Diagram, DiagramBuilder, PortDataType
 from pydrake.systems.primitives import ConstantValueSource, ConstantVectorSource, ZeroOrderHold
 
 from eyehand.diagrams.beliefs import believed_calibration
-from eyehand.diagrams.cell import camera_mounting, cell_models, export_outputs_of, make_cell_diagram
 from eyehand.diagrams.perception import DEFAULT_LATENCY_S, add_perception
 from eyehand.diagrams.scenario import Scenario, pose
+from eyehand.diagrams.station import (
+    camera_mounting,
+    cell_models,
+    command_by_pose,
+    command_by_twist,
+    export_outputs_of,
+    make_station,
+    suction_off,
+)
 from eyehand.systems.ibvs_controller import IbvsController
 from eyehand.systems.ibvs_eye_in_hand_controller import SIGHT_TARGETS, IbvsEyeInHandController
 from eyehand.systems.kinematic_target_planner import KinematicTargetPlanner
@@ -34,7 +44,8 @@ from eyehand.systems.look_then_move_planner import LookThenMovePlanner
 from eyehand.systems.pbvs_pi_controller import PbvsPiController
 from eyehand.systems.relative_pose import RelativePose
 from eyehand.systems.sight_pose_estimator import SightPoseEstimator
-from eyehand.systems.supervisor import X_SG_GRASP
+from eyehand.systems.supervisor import X_SG_GRASP, Supervisor
+from eyehand.vision.parts import X_PS_SEATED
 
 
 def make_assembly_diagram(scenario: Scenario, *, meshcat: Meshcat | None = None, calibration=None) -> Diagram:
@@ -42,19 +53,19 @@ def make_assembly_diagram(scenario: Scenario, *, meshcat: Meshcat | None = None,
 
     Args:
         scenario: a validated Scenario with task "look_then_move" and the cameras enabled.
-        meshcat: passed to the cell.
+        meshcat: passed to the station.
         calibration: the stereo calibration perception uses; default the scenario's believed one (the exact
             calibration perturbed by ``scenario.calibration_error``, see eyehand.diagrams.beliefs).
 
     Returns:
-        A Diagram named "assembly" with subsystem "cell" and the perception systems.
+        A Diagram named "assembly" with subsystem "station" and the perception systems.
     """
     if scenario.task not in ("look_then_move", "look_and_move"):
         raise ValueError(f"task: make_assembly_diagram builds 'look_then_move' or 'look_and_move' "
                          f"(got {scenario.task!r})")
     builder = DiagramBuilder()
-    cell = builder.AddNamedSystem("cell", make_cell_diagram(scenario, meshcat=meshcat))
-    rig, X_PL_believed, _ = believed_calibration(cell, scenario)
+    station = builder.AddNamedSystem("station", make_station(scenario, meshcat=meshcat))
+    rig, X_PL_believed, _ = believed_calibration(station, scenario)
     rig = calibration or rig
     closed_loop = scenario.task == "look_and_move"
     period = 1.0 / scenario.cameras.fps
@@ -63,10 +74,10 @@ def make_assembly_diagram(scenario: Scenario, *, meshcat: Meshcat | None = None,
         believed = builder.AddNamedSystem("believed_X_WL", ConstantValueSource(AbstractValue.Make(X_WL_believed)))
         X_WL_port = believed.get_output_port()
     else:
-        hand_eye = {"X_GL": tool_to_camera(cell, X_PL_believed)}
+        hand_eye = {"X_GL": tool_to_camera(station, X_PL_believed)}
         X_WL_port = None  # the estimators' own world outputs then use the camera's pose; the planner's do not
     eye_to_hand = scenario.cameras.mounting == "eye_to_hand"
-    perception = add_perception(builder, cell, scenario, calibration=rig, X_WL_port=X_WL_port,
+    perception = add_perception(builder, station, scenario, calibration=rig, X_WL_port=X_WL_port,
                                 marks=closed_loop and eye_to_hand, sight=closed_loop and not eye_to_hand)
     planner = builder.AddNamedSystem("look_then_move", LookThenMovePlanner(
         mounting=scenario.cameras.mounting, X_SG_grasp=X_SG_GRASP, period_s=period, offset_s=2 * DEFAULT_LATENCY_S,
@@ -75,19 +86,19 @@ def make_assembly_diagram(scenario: Scenario, *, meshcat: Meshcat | None = None,
     builder.Connect(perception.shell_pose.valid_output_port(), planner.shell_valid_input_port())
     builder.Connect(perception.phone_pose.X_LP_hat_output_port(), planner.X_LP_hat_input_port())
     builder.Connect(perception.phone_pose.valid_output_port(), planner.phone_valid_input_port())
-    builder.Connect(cell.GetOutputPort("arm.X_WG"), planner.X_WG_input_port())
-    builder.Connect(planner.X_WS_hat_output_port(), cell.GetInputPort("supervisor.X_WS"))
-    builder.Connect(planner.X_WP_hat_output_port(), cell.GetInputPort("supervisor.X_WP"))
-    builder.Connect(planner.shell_valid_output_port(), cell.GetInputPort("supervisor.X_WS_valid"))
-    builder.Connect(planner.phone_valid_output_port(), cell.GetInputPort("supervisor.X_WP_valid"))
-    export_outputs_of(builder, cell)
+    builder.Connect(station.GetOutputPort("arm.X_WG"), planner.X_WG_input_port())
+    supervisor = add_supervisor(builder, station, scenario)
+    builder.Connect(planner.X_WS_hat_output_port(), supervisor.X_WS_input_port())
+    builder.Connect(planner.X_WP_hat_output_port(), supervisor.X_WP_input_port())
+    builder.Connect(planner.shell_valid_output_port(), supervisor.X_WS_valid_input_port())
+    builder.Connect(planner.phone_valid_output_port(), supervisor.X_WP_valid_input_port())
     if closed_loop:
         o = scenario.ibvs
         if eye_to_hand:
-            servo = _add_eye_to_hand_servo(builder, cell, scenario, perception, rig, X_WL_believed, period)
+            servo = _add_eye_to_hand_servo(builder, station, scenario, perception, rig, X_WL_believed, period)
         elif scenario.servo_law == "pbvs_pi":
             servo = None
-            _add_eye_in_hand_pbvs(builder, cell, scenario, perception, rig, hand_eye["X_GL"], period)
+            _add_eye_in_hand_pbvs(builder, station, supervisor, scenario, perception, rig, hand_eye["X_GL"], period)
         else:
             servo = builder.AddNamedSystem("ibvs", IbvsEyeInHandController(
                 rig=rig, X_GL=hand_eye["X_GL"], period_s=period, offset_s=2 * DEFAULT_LATENCY_S, gain=o.gain,
@@ -95,11 +106,11 @@ def make_assembly_diagram(scenario: Scenario, *, meshcat: Meshcat | None = None,
                 w_max=o.w_max, pick_v_max=o.pick_v_max, approach_m=scenario.supervisor.approach_height))
             _connect_sight_inputs(builder, perception, servo)
         if servo is not None:
-            builder.Connect(cell.GetOutputPort("arm.X_WG"), servo.X_WG_input_port())
-            builder.Connect(cell.GetOutputPort("supervisor.servo_enable"), servo.enable_input_port())
-            builder.Connect(servo.V_WG_command_output_port(), cell.GetInputPort("arm.V_WG_command"))
-            builder.Connect(servo.converged_output_port(), cell.GetInputPort("supervisor.servo_converged"))
-            builder.Connect(servo.lost_output_port(), cell.GetInputPort("supervisor.servo_lost"))
+            builder.Connect(station.GetOutputPort("arm.X_WG"), servo.X_WG_input_port())
+            builder.Connect(supervisor.servo_enable_output_port(), servo.enable_input_port())
+            builder.Connect(servo.V_WG_command_output_port(), station.GetInputPort("arm.V_WG_command"))
+            builder.Connect(servo.converged_output_port(), supervisor.servo_converged_input_port())
+            builder.Connect(servo.lost_output_port(), supervisor.servo_lost_input_port())
             for name in ("error_px", "converged", "holding", "stage"):
                 builder.ExportOutput(servo.GetOutputPort(name), f"ibvs.{name}")
     for part, est, frame in (("shell", perception.shell_pose, "S"), ("phone", perception.phone_pose, "P")):
@@ -112,7 +123,51 @@ def make_assembly_diagram(scenario: Scenario, *, meshcat: Meshcat | None = None,
     return diagram
 
 
-def _add_eye_to_hand_servo(builder, cell, scenario, perception, rig, X_WL_believed, period) -> IbvsController:
+def make_truth_diagram(scenario: Scenario, *, meshcat: Meshcat | None = None) -> Diagram:
+    """Task "pick_place_truth": the Supervisor picks and places the shell on the true poses of the shell and phone.
+
+    Exported ports: the station's outputs and ``supervisor.phase``."""
+    builder = DiagramBuilder()
+    station = builder.AddNamedSystem("station", make_station(scenario, meshcat=meshcat))
+    supervisor = add_supervisor(builder, station, scenario)
+    builder.Connect(station.GetOutputPort("shell.X_WS"), supervisor.X_WS_input_port())
+    builder.Connect(station.GetOutputPort("phone.X_WP"), supervisor.X_WP_input_port())
+    for port in (supervisor.X_WS_valid_input_port(), supervisor.X_WP_valid_input_port()):
+        seen = builder.AddNamedSystem(f"{port.get_name()}_truth", ConstantVectorSource([1.0]))  # always there
+        builder.Connect(seen.get_output_port(), port)
+    diagram = builder.Build()
+    diagram.set_name("pick_place_truth")
+    return diagram
+
+
+def add_supervisor(builder: DiagramBuilder, station: Diagram, scenario: Scenario) -> Supervisor:
+    """Adds the Supervisor of a pick-and-place task and wires it to ``station``: the tool pose and suction
+    commands, and with task "look_and_move" the switch to the place servo's twist (the servo's own ports are
+    the caller's). Exports the station's outputs, ``supervisor.phase`` and, with "look_and_move",
+    ``supervisor.servo_enable``. The caller connects the believed poses X_WS, X_WP and their valid flags."""
+    params = scenario.supervisor
+    if scenario.task in ("look_then_move", "look_and_move"):  # X_WS from one look (LookThenMovePlanner)
+        params = dc.replace(params, grasp_at_seal=True)
+    if scenario.task == "look_and_move":  # the align phase is the place servo, hovering ibvs.hover_m up
+        params = dc.replace(params, servo_place=True, servo_pick=True, align_height=scenario.ibvs.hover_m,
+                            probe_height=scenario.ibvs.probe_m)
+    supervisor = builder.AddNamedSystem("supervisor", Supervisor(X_PS_seated=RigidTransform(X_PS_SEATED),
+                                                                 params=params))
+    builder.Connect(station.GetOutputPort("arm.X_WG"), supervisor.X_WG_input_port())
+    builder.Connect(station.GetOutputPort("suction.status"), supervisor.suction_status_input_port())
+    builder.Connect(supervisor.X_WG_command_output_port(), station.GetInputPort("arm.X_WG_command"))
+    builder.Connect(supervisor.suction_command_output_port(), station.GetInputPort("suction.command"))
+    export_outputs_of(builder, station)
+    builder.ExportOutput(supervisor.phase_output_port(), "supervisor.phase")
+    if scenario.task == "look_and_move":
+        builder.Connect(supervisor.twist_active_output_port(), station.GetInputPort("arm.twist_active"))
+        builder.ExportOutput(supervisor.servo_enable_output_port(), "supervisor.servo_enable")
+    else:
+        command_by_pose(builder, station)
+    return supervisor
+
+
+def _add_eye_to_hand_servo(builder, station, scenario, perception, rig, X_WL_believed, period) -> IbvsController:
     """The eye-to-hand IbvsController, fed the marks, the cup and the latched phone and shell."""
     o = scenario.ibvs
     servo = builder.AddNamedSystem("ibvs", IbvsController(
@@ -144,7 +199,7 @@ def _connect_sight_inputs(builder, perception, system) -> None:
     builder.Connect(perception.shell_pose.valid_output_port(), system.shell_valid_input_port())
 
 
-def _add_eye_in_hand_pbvs(builder, cell, scenario, perception, rig, X_GL, period) -> None:
+def _add_eye_in_hand_pbvs(builder, station, supervisor, scenario, perception, rig, X_GL, period) -> None:
     """Seed 001's PI law for the eye-in-hand pick and place (``servo_law`` "pbvs_pi"): the SightPoseEstimator's
     pose and goal in L, 1 ms after the features, into a PbvsPiController with ``goal_input``, 1 ms later."""
     o = scenario.ibvs
@@ -158,12 +213,12 @@ def _add_eye_in_hand_pbvs(builder, cell, scenario, perception, rig, X_GL, period
     for name in ("X_LO_hat", "X_LO_desired", "valid", "active"):
         target = {"X_LO_hat": "X_CO_hat", "X_LO_desired": "X_CO_desired"}.get(name, name)
         builder.Connect(estimator.GetOutputPort(name), controller.GetInputPort(target))
-    builder.Connect(cell.GetOutputPort("arm.X_WG"), estimator.X_WG_input_port())
-    builder.Connect(cell.GetOutputPort("arm.X_WG"), controller.X_WG_input_port())
-    builder.Connect(cell.GetOutputPort("supervisor.servo_enable"), estimator.enable_input_port())
-    builder.Connect(controller.V_WG_command_output_port(), cell.GetInputPort("arm.V_WG_command"))
-    builder.Connect(estimator.converged_output_port(), cell.GetInputPort("supervisor.servo_converged"))
-    builder.Connect(estimator.lost_output_port(), cell.GetInputPort("supervisor.servo_lost"))
+    builder.Connect(station.GetOutputPort("arm.X_WG"), estimator.X_WG_input_port())
+    builder.Connect(station.GetOutputPort("arm.X_WG"), controller.X_WG_input_port())
+    builder.Connect(supervisor.servo_enable_output_port(), estimator.enable_input_port())
+    builder.Connect(controller.V_WG_command_output_port(), station.GetInputPort("arm.V_WG_command"))
+    builder.Connect(estimator.converged_output_port(), supervisor.servo_converged_input_port())
+    builder.Connect(estimator.lost_output_port(), supervisor.servo_lost_input_port())
     builder.ExportOutput(controller.error_output_port(), "pbvs.error")
     builder.ExportOutput(controller.holding_output_port(), "pbvs.holding")
     builder.ExportOutput(estimator.converged_output_port(), "pbvs.converged")
@@ -177,7 +232,7 @@ def make_pbvs_diagram(scenario: Scenario, *, meshcat: Meshcat | None = None, exa
     :func:`eyehand.diagrams.beliefs.believed_calibration` (X_GL and the left camera's intrinsics), exact unless
     ``scenario.calibration_error`` says otherwise.
 
-    Exported ports: the cell's outputs, and ``pbvs.error`` ([p; theta u] of the target in C, m and rad),
+    Exported ports: the station's outputs, and ``pbvs.error`` ([p; theta u] of the target in C, m and rad),
     ``pbvs.holding`` (1 while the target is not seen), ``perception.X_LO_hat``, ``perception.target_valid``.
 
     With ``exact_feedback`` the controller reads the target's true pose in the camera (RelativePose, sampled at
@@ -188,11 +243,11 @@ def make_pbvs_diagram(scenario: Scenario, *, meshcat: Meshcat | None = None, exa
     if scenario.task != "pbvs_track":
         raise ValueError(f"task: make_pbvs_diagram builds 'pbvs_track' (got {scenario.task!r})")
     builder = DiagramBuilder()
-    cell = builder.AddNamedSystem("cell", make_cell_diagram(scenario, meshcat=meshcat))
+    station = builder.AddNamedSystem("station", make_station(scenario, meshcat=meshcat))
     # The controller believes the calibration of eyehand.diagrams.beliefs: the truth with calibration_error.
-    rig, X_EL_believed, _ = believed_calibration(cell, scenario)
-    perception = add_perception(builder, cell, scenario, calibration=rig)
-    X_GL = tool_to_camera(cell, X_EL_believed)
+    rig, X_EL_believed, _ = believed_calibration(station, scenario)
+    perception = add_perception(builder, station, scenario, calibration=rig)
+    X_GL = tool_to_camera(station, X_EL_believed)
     period = 1.0 / scenario.cameras.fps
     controller = builder.AddNamedSystem("pbvs", PbvsPiController(
         X_CO_desired=pose(scenario.X_CO_desired), X_GC=X_GL, Kp=scenario.pbvs_kp, Ki=scenario.pbvs_ki,
@@ -203,13 +258,13 @@ def make_pbvs_diagram(scenario: Scenario, *, meshcat: Meshcat | None = None, exa
         if scenario.target_motion is not None:
             raise ValueError("target_motion: exact_feedback reads the target's body in the plant; a moving target "
                              "is not one (leave target_motion out to analyse the loop)")
-        plant = cell.GetSubsystemByName("plant")
-        models = cell_models(cell)
+        plant = station.GetSubsystemByName("plant")
+        models = cell_models(station)
         flange = plant.GetFrameByName("flange", models.arm).body()
-        _, X_BL, _ = camera_mounting(plant, cell.GetSubsystemByName("scene_graph"), models, scenario)
+        _, X_BL, _ = camera_mounting(plant, station.GetSubsystemByName("scene_graph"), models, scenario)
         truth = builder.AddNamedSystem("exact_X_LO", RelativePose(
             body_A=flange.index(), X_AC=X_BL, body_B=plant.GetBodyByName("dot_target", models.target).index()))
-        builder.Connect(cell.GetOutputPort("plant.body_poses"), truth.body_poses_input_port())
+        builder.Connect(station.GetOutputPort("plant.body_poses"), truth.body_poses_input_port())
         # Sampled at the capture instants, then held back by the camera's delay (a chain of holds at the camera
         # period: each samples the one before it, as it was, one frame later).
         held = add_camera_holds(builder, truth.X_CB_output_port(), name="exact_hold", period=period,
@@ -220,9 +275,11 @@ def make_pbvs_diagram(scenario: Scenario, *, meshcat: Meshcat | None = None, exa
     else:
         builder.Connect(perception.target_pose.X_CO_hat_output_port(), controller.X_CO_hat_input_port())
         builder.Connect(perception.target_pose.valid_output_port(), controller.valid_input_port())
-    builder.Connect(cell.GetOutputPort("arm.X_WG"), controller.X_WG_input_port())
-    builder.Connect(controller.V_WG_command_output_port(), cell.GetInputPort("arm.V_WG_command"))
-    export_outputs_of(builder, cell)
+    builder.Connect(station.GetOutputPort("arm.X_WG"), controller.X_WG_input_port())
+    builder.Connect(controller.V_WG_command_output_port(), station.GetInputPort("arm.V_WG_command"))
+    command_by_twist(builder, station)
+    suction_off(builder, station)
+    export_outputs_of(builder, station)
     builder.ExportOutput(controller.error_output_port(), "pbvs.error")
     builder.ExportOutput(controller.holding_output_port(), "pbvs.holding")
     builder.ExportOutput(perception.target_pose.X_CO_hat_output_port(), "perception.X_LO_hat")
@@ -239,25 +296,27 @@ def make_target_look_then_move_diagram(scenario: Scenario, *, meshcat: Meshcat |
     tool pose that would put the target at ``X_CO_desired``; the InnerLoop in pose mode then moves there, open
     loop (KinematicTargetPlanner).
 
-    Exported ports: the cell's outputs, and ``kinematic.X_WG_command`` (the tool pose commanded),
+    Exported ports: the station's outputs, and ``kinematic.X_WG_command`` (the tool pose commanded),
     ``kinematic.looked`` (1 once the look gave it), ``perception.X_LO_hat``, ``perception.target_valid``.
     """
     if scenario.task != "target_look_then_move":
         raise ValueError(f"task: make_target_look_then_move_diagram builds 'target_look_then_move' "
                          f"(got {scenario.task!r})")
     builder = DiagramBuilder()
-    cell = builder.AddNamedSystem("cell", make_cell_diagram(scenario, meshcat=meshcat))
-    rig, X_EL_believed, _ = believed_calibration(cell, scenario)
-    perception = add_perception(builder, cell, scenario, calibration=rig)
+    station = builder.AddNamedSystem("station", make_station(scenario, meshcat=meshcat))
+    rig, X_EL_believed, _ = believed_calibration(station, scenario)
+    perception = add_perception(builder, station, scenario, calibration=rig)
     planner = builder.AddNamedSystem("kinematic", KinematicTargetPlanner(
-        X_CO_desired=pose(scenario.X_CO_desired), X_GC=tool_to_camera(cell, X_EL_believed),
+        X_CO_desired=pose(scenario.X_CO_desired), X_GC=tool_to_camera(station, X_EL_believed),
         period_s=1.0 / scenario.cameras.fps, offset_s=2 * DEFAULT_LATENCY_S,
         look_until_s=scenario.supervisor.look_time))
     builder.Connect(perception.target_pose.X_CO_hat_output_port(), planner.X_CO_hat_input_port())
     builder.Connect(perception.target_pose.valid_output_port(), planner.valid_input_port())
-    builder.Connect(cell.GetOutputPort("arm.X_WG"), planner.X_WG_input_port())
-    builder.Connect(planner.X_WG_command_output_port(), cell.GetInputPort("arm.X_WG_command"))
-    export_outputs_of(builder, cell)
+    builder.Connect(station.GetOutputPort("arm.X_WG"), planner.X_WG_input_port())
+    builder.Connect(planner.X_WG_command_output_port(), station.GetInputPort("arm.X_WG_command"))
+    command_by_pose(builder, station)
+    suction_off(builder, station)
+    export_outputs_of(builder, station)
     builder.ExportOutput(planner.X_WG_command_output_port(), "kinematic.X_WG_command")
     builder.ExportOutput(planner.looked_output_port(), "kinematic.looked")
     builder.ExportOutput(perception.target_pose.X_CO_hat_output_port(), "perception.X_LO_hat")
@@ -297,22 +356,11 @@ def start_camera_holds(diagram: Diagram, context, port, *, name: str, delay_fram
             hold_context.get_mutable_abstract_state(0).set_value(value)
 
 
-def tool_to_camera(cell: Diagram, X_BL: RigidTransform) -> RigidTransform:
+def tool_to_camera(station: Diagram, X_BL: RigidTransform) -> RigidTransform:
     """X_GL of an eye-in-hand camera mounted at X_BL on the flange body B (the cup is welded to the flange)."""
-    plant = cell.GetSubsystemByName("plant")
-    models = cell_models(cell)
+    plant = station.GetSubsystemByName("plant")
+    models = cell_models(station)
     flange = plant.GetFrameByName("flange", models.arm)
     X_BG = plant.CalcRelativeTransform(plant.CreateDefaultContext(), flange.body().body_frame(),
                                        plant.GetFrameByName("G", models.cup))
     return X_BG.inverse() @ X_BL
-
-
-def make_task_diagram(scenario: Scenario, *, meshcat: Meshcat | None = None) -> Diagram:
-    """The Diagram that runs ``scenario``'s task: the assembly or PBVS Diagram for vision tasks, else the cell."""
-    if scenario.task in ("look_then_move", "look_and_move"):
-        return make_assembly_diagram(scenario, meshcat=meshcat)
-    if scenario.task == "pbvs_track":
-        return make_pbvs_diagram(scenario, meshcat=meshcat)
-    if scenario.task == "target_look_then_move":
-        return make_target_look_then_move_diagram(scenario, meshcat=meshcat)
-    return make_cell_diagram(scenario, meshcat=meshcat)

@@ -7,8 +7,8 @@ from pydrake.common.eigen_geometry import AngleAxis
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.systems.framework import Diagram
 
-from eyehand.diagrams.cell import camera_intrinsics, camera_mounting, cell_models
 from eyehand.diagrams.scenario import Scenario
+from eyehand.diagrams.station import camera_intrinsics, camera_mounting, cell_models
 from eyehand.vision.stereo import StereoRig
 
 

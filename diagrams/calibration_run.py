@@ -65,14 +65,15 @@ from pydrake.multibody.inverse_kinematics import InverseKinematics
 from pydrake.multibody.tree import JacobianWrtVariable
 from pydrake.solvers import Solve
 
-from eyehand.diagrams.cell import (
+from eyehand.diagrams.scenario import Scenario, pose
+from eyehand.diagrams.station import (
     cell_models,
     choose_renderer,
     make_arm_control_plant,
-    make_cell_diagram,
     make_simulator,
+    station_of,
 )
-from eyehand.diagrams.scenario import Scenario, pose
+from eyehand.diagrams.tasks import make_calibrate_diagram
 from eyehand.vision import parts
 from eyehand.vision.calibration import calibrate_camera, save_calibration, stereo_calibrate
 from eyehand.vision.camera_model import pixels_to_normalized, project_points, transform_points
@@ -212,10 +213,10 @@ class _Cell:
 
     def __init__(self, scenario: Scenario):
         self.scenario = scenario
-        self.diagram = make_cell_diagram(scenario)
+        self.diagram = make_calibrate_diagram(scenario)
         self.simulator = make_simulator(self.diagram)
         self.context = self.simulator.get_mutable_context()
-        d = self.diagram
+        d = station_of(self.diagram)
         self.plant = d.GetSubsystemByName("plant")
         self.plant_context = self.plant.GetMyContextFromRoot(self.context)
         models = cell_models(d)
@@ -228,7 +229,7 @@ class _Cell:
         self.arm = models.arm
         self.camera = d.GetSubsystemByName("stereo_camera")
         self.camera_context = self.camera.GetMyContextFromRoot(self.context)
-        self.command = d.GetInputPort("arm.X_WG_command")
+        self.command = self.diagram.GetInputPort("arm.X_WG_command")
         self.period_s = 1.0 / scenario.cameras.fps
         self.time_step = self.plant.time_step()
         self.command.FixValue(self.context, self.X_W("G"))  # hold where the arm starts

@@ -38,7 +38,7 @@ from eyehand.diagrams.sweep.commands import add_bench_sweep_parser, add_sweep_pa
 def _load(args):
     """The scenario the command names, with its --set overrides; one rendering with GL gets an X display
     (an Xvfb server, when there is none) for the rest of the command."""
-    from eyehand.diagrams.cell import needs_display, virtual_display
+    from eyehand.diagrams.station import needs_display, virtual_display
 
     scenario = load_scenario(args.scenario, args.set)
     args.resources.enter_context(virtual_display(needs_display(scenario)))
@@ -59,8 +59,8 @@ def _cmd_scenarios(args) -> int:
 
 
 def _cmd_describe(args) -> int:
-    from eyehand.diagrams.assembly import make_task_diagram
     from eyehand.diagrams.describe import describe_diagram, write_diagram_picture
+    from eyehand.diagrams.tasks import make_task_diagram
 
     scenario = _load(args)
     out = _out_dir(args.out)

@@ -1,6 +1,6 @@
-"""Perception on top of the cell: feature extractors and pose estimators wired to the cell's cameras.
+"""Perception on top of the station: feature extractors and pose estimators wired to the station's cameras.
 
-The cell Diagram (:func:`eyehand.diagrams.cell.make_cell_diagram`) is a subsystem of a bigger Diagram; the
+The station (:func:`eyehand.diagrams.station.make_station`) is a subsystem of a bigger Diagram; the
 perception systems read its exported ports ``camera.left_image``, ``camera.right_image`` and ``camera.X_WL``:
 
 ==============================  =====================================================================
@@ -17,8 +17,8 @@ see each new capture; the estimators sample ``latency_s`` later (default 1 ms), 
 computes simultaneous discrete updates from the same state). So an estimate made from the image captured at
 t_k is on the outputs from t_k + latency_s until t_{k+1} + latency_s.
 
-Exported ports of :func:`make_perception_diagram`: every input and output port of the cell under its own name,
-and
+:func:`make_perception_diagram` holds the station at its start pose (suction off) and exports every output port
+of the station under its own name, and
 
 ==================================  ===========================================================
 ``perception.X_LS_hat``             RigidTransform, the shell S in the left camera L (m)
@@ -45,15 +45,16 @@ from pydrake.geometry import Meshcat
 from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.primitives import ConstantValueSource
 
-from eyehand.diagrams.cell import (
+from eyehand.diagrams.scenario import Scenario
+from eyehand.diagrams.station import (
     camera_intrinsics,
     camera_mounting,
     cell_models,
     export_outputs_of,
-    make_cell_diagram,
+    hold_start_pose,
+    make_station,
     target_pose,
 )
-from eyehand.diagrams.scenario import Scenario
 from eyehand.systems.feature_extractor import FeatureExtractor
 from eyehand.systems.planar_pose_estimator import PlanarPoseEstimator
 from eyehand.systems.stereo_pose_estimator import StereoPoseEstimator
@@ -94,7 +95,7 @@ def add_perception(builder: DiagramBuilder, cell: Diagram, scenario: Scenario, *
 
     Args:
         builder: the builder that holds ``cell``.
-        cell: a cell Diagram made by ``make_cell_diagram(scenario)``.
+        cell: a cell Diagram made by ``make_station(scenario)``.
         scenario: its scenario (for the camera rate, the intrinsics and whether there is a dot target).
         calibration: the stereo calibration the estimators use (an object with K_left, dist_left, K_right,
             dist_right, X_LR, e.g. a StereoRig or a calibration result); default the exact one.
@@ -172,7 +173,7 @@ class _LeftIntrinsics:
 def true_poses(diagram: Diagram, context) -> dict[str, np.ndarray]:
     """Ground truth for a perception Diagram at ``context`` (its root context): X_WS, X_WP (and X_WO), and the
     cameras' X_WL, X_WR of the images shown, as 4x4 arrays (m)."""
-    cell = diagram.GetSubsystemByName("cell")
+    cell = diagram.GetSubsystemByName("station")
     plant = cell.GetSubsystemByName("plant")
     plant_context = plant.GetMyContextFromRoot(context)
     models = cell_models(cell)
@@ -188,7 +189,7 @@ def true_poses(diagram: Diagram, context) -> dict[str, np.ndarray]:
 
 def make_perception_diagram(scenario: Scenario, *, calibration=None, latency_s: float = DEFAULT_LATENCY_S,
                             refine: bool = True, meshcat: Meshcat | None = None) -> Diagram:
-    """The cell of ``scenario`` with perception on its cameras (see the module docstring for the ports).
+    """The station of ``scenario`` at rest, with perception on its cameras (see the module docstring for the ports).
 
     Args:
         scenario: a validated Scenario.
@@ -196,14 +197,13 @@ def make_perception_diagram(scenario: Scenario, *, calibration=None, latency_s: 
         meshcat: passed to the cell.
 
     Returns:
-        A Diagram named "perception_cell" whose subsystems are "cell" and those of :func:`add_perception`.
+        A Diagram named "perception_cell" whose subsystems are "station", "hold_pose" and those of
+        :func:`add_perception`.
     """
     builder = DiagramBuilder()
-    cell = builder.AddNamedSystem("cell", make_cell_diagram(scenario, meshcat=meshcat))
+    cell = builder.AddNamedSystem("station", make_station(scenario, meshcat=meshcat))
     systems = add_perception(builder, cell, scenario, calibration=calibration, latency_s=latency_s, refine=refine)
-    for i in range(cell.num_input_ports()):
-        port = cell.get_input_port(i)
-        builder.ExportInput(port, port.get_name())
+    hold_start_pose(builder, cell, scenario)
     export_outputs_of(builder, cell)
     for part, est, frame in (("shell", systems.shell_pose, "S"), ("phone", systems.phone_pose, "P")):
         builder.ExportOutput(est.pose_output_port(), f"perception.X_L{frame}_hat")

@@ -8,10 +8,10 @@ from pathlib import Path
 
 import numpy as np
 
-from eyehand.diagrams.assembly import make_task_diagram
-from eyehand.diagrams.cell import cell_models, cell_of, choose_renderer, make_cell_diagram, make_simulator, target_pose
 from eyehand.diagrams.progress import progress_bar
 from eyehand.diagrams.scenario import TARGET_TASKS, Scenario, pose
+from eyehand.diagrams.station import cell_models, choose_renderer, make_simulator, make_station, station_of, target_pose
+from eyehand.diagrams.tasks import make_task_diagram
 from eyehand.systems.supervisor import LIFT, PHASES, PLACE
 from eyehand.vision.parts import X_PS_SEATED
 from eyehand.vision.se3 import rotation_log
@@ -44,14 +44,14 @@ def run_scenario(scenario: Scenario, *, name: str = "", out: Path | None = None,
     diagram = make_task_diagram(scenario)
     simulator = make_simulator(diagram)
     context = simulator.get_mutable_context()
-    cell = cell_of(diagram)
+    cell = station_of(diagram)
     plant = cell.GetSubsystemByName("plant")
     plant_context = plant.GetMyContextFromRoot(context)
     models = cell_models(diagram)
     shell = plant.GetBodyByName("back_shell", models.shell)
     phone = plant.GetBodyByName("phone_body", models.phone)
     cup_G = plant.GetFrameByName("G", models.cup)
-    supervisor = cell.GetSubsystemByName("supervisor") if cell.HasSubsystemNamed("supervisor") else None
+    supervisor = diagram.GetSubsystemByName("supervisor") if diagram.HasSubsystemNamed("supervisor") else None
     frames = [] if meshcat is not None else None  # (t, the plant's positions) for the replay
     viewer = _Viewer(scenario, meshcat) if live and meshcat is not None else None
 
@@ -217,7 +217,7 @@ class _Viewer:
     drawing alone (the moving target, a function of time, too): live frame by frame, or as a recording."""
 
     def __init__(self, scenario: Scenario, meshcat):
-        self.meshcat, self.cell = meshcat, make_cell_diagram(scenario, meshcat=meshcat)
+        self.meshcat, self.cell = meshcat, make_station(scenario, meshcat=meshcat)
         self.context = self.cell.CreateDefaultContext()
         self.plant = self.cell.GetSubsystemByName("plant")
         self.plant_context = self.plant.GetMyMutableContextFromRoot(self.context)

@@ -11,14 +11,16 @@ from pydrake.geometry import ClippingRange, ColorRenderCamera, RenderCameraCore
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.systems.sensors import CameraInfo
 
-from eyehand.diagrams.cell import RENDERER_NAME, make_cell_diagram, make_simulator
 from eyehand.diagrams.scenario import Scenario
+from eyehand.diagrams.station import RENDERER_NAME, make_simulator, station_of
+from eyehand.diagrams.tasks import make_hold_diagram
 from eyehand.diagrams.truth import camera_truth
 
 
 def capture_initial(scenario: Scenario):
-    """Builds the cell, initialises it (the first capture happens then) and returns (diagram, context)."""
-    diagram = make_cell_diagram(scenario)
+    """Builds the station holding its start pose (task "hold"'s Diagram, whatever the scenario's task),
+    initialises it (the first capture happens then) and returns (diagram, simulator, context)."""
+    diagram = make_hold_diagram(scenario)
     simulator = make_simulator(diagram)
     return diagram, simulator, simulator.get_context()
 
@@ -31,7 +33,7 @@ def image_array(diagram, context, side: str) -> np.ndarray:
 
 def render_overview(diagram, context, *, width: int = 800, height: int = 600) -> np.ndarray:
     """An RGB picture of the whole cell from an oblique viewpoint in front of the arm (for documentation)."""
-    scene_graph = diagram.GetSubsystemByName("scene_graph")
+    scene_graph = station_of(diagram).GetSubsystemByName("scene_graph")
     query_object = diagram.GetOutputPort("scene_graph.query_object").Eval(context)
     info = CameraInfo(width, height, np.radians(50.0))
     core = RenderCameraCore(RENDERER_NAME, info, ClippingRange(0.05, 10.0), RigidTransform())

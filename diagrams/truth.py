@@ -5,15 +5,15 @@ from __future__ import annotations
 import numpy as np
 from pydrake.systems.framework import Context, Diagram
 
-from eyehand.diagrams.cell import cell_models, cell_of
+from eyehand.diagrams.station import cell_models, station_of
 from eyehand.vision import parts
 from eyehand.vision.camera_model import project_points, transform_points
 
 
 def part_poses(diagram: Diagram, context: Context) -> dict[str, np.ndarray]:
     """Poses X_WS (shell), X_WP (phone) and, when present, X_WO (target), X_WK (board) as 4x4 arrays: the plant's
-    bodies (a moving target is not one; :func:`eyehand.diagrams.cell.target_pose` gives its pose)."""
-    plant = cell_of(diagram).GetSubsystemByName("plant")
+    bodies (a moving target is not one; :func:`eyehand.diagrams.station.target_pose` gives its pose)."""
+    plant = station_of(diagram).GetSubsystemByName("plant")
     plant_context = plant.GetMyContextFromRoot(context)
     models = cell_models(diagram)
     names = {"X_WS": ("back_shell", models.shell), "X_WP": ("phone_body", models.phone),
@@ -35,7 +35,7 @@ def camera_truth(diagram: Diagram, context: Context) -> dict[str, dict]:
     exact for a capture made at ``context``'s time (delay 0, just after a capture), which is how
     ``eyehand snapshot`` uses them.
     """
-    camera = cell_of(diagram).GetSubsystemByName("stereo_camera")
+    camera = station_of(diagram).GetSubsystemByName("stereo_camera")
     camera_context = camera.GetMyContextFromRoot(context)
     i = camera.intrinsics
     poses = part_poses(diagram, context)

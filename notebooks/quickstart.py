@@ -24,8 +24,9 @@ import os
 import matplotlib.pyplot as plt
 import numpy as np
 
-from eyehand.diagrams.cell import make_cell_diagram, make_simulator
 from eyehand.diagrams.scenario import builtin_scenarios, load_scenario
+from eyehand.diagrams.station import make_simulator, station_of
+from eyehand.diagrams.tasks import make_task_diagram
 from eyehand.diagrams.truth import camera_truth
 from eyehand.systems.supervisor import PHASES
 
@@ -39,10 +40,10 @@ print("built-in scenarios:", ", ".join(builtin_scenarios()))
 # %%
 scenario = load_scenario("pick-place-truth")
 scenario.cameras.fps = 10.0
-diagram = make_cell_diagram(scenario)
+diagram = make_task_diagram(scenario)
 simulator = make_simulator(diagram)
 context = simulator.get_context()
-plant = diagram.GetSubsystemByName("plant")
+plant = station_of(diagram).GetSubsystemByName("plant")
 shell = plant.GetBodyByName("back_shell")
 
 t_end = 4.0 if TEST_MODE else scenario.t_max

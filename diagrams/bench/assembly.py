@@ -142,7 +142,7 @@ def inner_loop_step_us(name: str, command: str, steps: int = 2000) -> float:
     from pydrake.common.value import AbstractValue
     from pydrake.math import RigidTransform
 
-    from eyehand.diagrams.cell import make_arm_control_plant, solve_start_configuration
+    from eyehand.diagrams.station import make_arm_control_plant, solve_start_configuration
     from eyehand.systems.inner_loop import InnerLoop
 
     scenario = load_scenario(name)

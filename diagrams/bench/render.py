@@ -11,8 +11,9 @@ import time
 
 import numpy as np
 
-from eyehand.diagrams.cell import make_cell_diagram, make_simulator
 from eyehand.diagrams.scenario import load_scenario
+from eyehand.diagrams.station import make_simulator, station_of
+from eyehand.diagrams.tasks import make_hold_diagram, make_task_diagram
 
 BENCH_SCENARIO = "arm6-eye-to-hand"
 
@@ -29,10 +30,10 @@ def _scenario(renderer: str, width: int, height: int, fps: float = 20.0):
 
 def time_render(renderer: str, width: int, height: int, frames: int) -> tuple[float, float]:
     """Median wall times (ms per image) of a bare render and of a whole capture (render, distortion, noise)."""
-    diagram = make_cell_diagram(_scenario(renderer, width, height))
+    diagram = make_hold_diagram(_scenario(renderer, width, height))
     simulator = make_simulator(diagram)
     # make_simulator initialises: the first capture has warmed up the render engine
-    camera = diagram.GetSubsystemByName("stereo_camera")
+    camera = station_of(diagram).GetSubsystemByName("stereo_camera")
     context = simulator.get_mutable_context()
     camera_context = camera.GetMyMutableContextFromRoot(context)
     query_object = camera.query_object_input_port().Eval(camera_context)
@@ -54,7 +55,7 @@ def real_time_factor(sim_seconds: float, fps: float) -> float:
     approach, a contact-free arm motion from the start pose to above the shell."""
     scenario = _scenario("vtk", 640, 480, fps)
     scenario = dc.replace(scenario, task="pick_place_truth")
-    simulator = make_simulator(make_cell_diagram(scenario))
+    simulator = make_simulator(make_task_diagram(scenario))
     start = time.perf_counter()
     simulator.AdvanceTo(sim_seconds)
     return sim_seconds / (time.perf_counter() - start)

@@ -36,9 +36,9 @@ import cv2
 import numpy as np
 from pydrake.math import RigidTransform, RollPitchYaw
 
-from eyehand.diagrams.cell import cell_models, make_cell_diagram
 from eyehand.diagrams.perception import true_stereo_calibration
 from eyehand.diagrams.scenario import Scenario, load_scenario
+from eyehand.diagrams.station import cell_models, make_station
 from eyehand.vision import parts
 from eyehand.vision.features import dot_target_points, find_features
 from eyehand.vision.planar_pose import PlanarPoseError, planar_pose_closed_form, refine_planar_pose
@@ -149,7 +149,7 @@ def _timed_vision(left, right, rig, corners):
 
 
 def _run_configuration(scenario: Scenario, trials: int, rng: np.random.Generator) -> dict:
-    diagram = make_cell_diagram(scenario)
+    diagram = make_station(scenario)
     rig = true_stereo_calibration(diagram, scenario)
     context = diagram.CreateDefaultContext()
     plant = diagram.GetSubsystemByName("plant")

@@ -233,17 +233,17 @@ def track_relative_pose(scenario) -> dict:
     capture), ``wall_time_s`` and
     ``calibration_error`` (what the controller believed, as run reports it).
     """
-    from eyehand.diagrams.assembly import make_task_diagram
     from eyehand.diagrams.beliefs import believed_calibration
-    from eyehand.diagrams.cell import camera_mounting, cell_models, cell_of, make_simulator, target_pose
     from eyehand.diagrams.perception import DEFAULT_LATENCY_S
     from eyehand.diagrams.scenario import pose
+    from eyehand.diagrams.station import camera_mounting, cell_models, make_simulator, station_of, target_pose
+    from eyehand.diagrams.tasks import make_task_diagram
 
     start = time.perf_counter()
     diagram = make_task_diagram(scenario)
     simulator = make_simulator(diagram)
     context = simulator.get_mutable_context()
-    cell = cell_of(diagram)
+    cell = station_of(diagram)
     plant = cell.GetSubsystemByName("plant")
     models = cell_models(cell)
     flange = plant.GetFrameByName("flange", models.arm).body()

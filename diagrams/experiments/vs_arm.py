@@ -27,9 +27,17 @@ from pydrake.systems.framework import DiagramBuilder
 from eyehand.diagrams.analysis import goal_tool_pose
 from eyehand.diagrams.assembly import make_pbvs_diagram, tool_to_camera
 from eyehand.diagrams.beliefs import believed_calibration
-from eyehand.diagrams.cell import camera_mounting, cell_models, export_outputs_of, make_cell_diagram, make_simulator
 from eyehand.diagrams.perception import DEFAULT_LATENCY_S, add_perception
 from eyehand.diagrams.scenario import Scenario, load_scenario, pose
+from eyehand.diagrams.station import (
+    camera_mounting,
+    cell_models,
+    command_by_twist,
+    export_outputs_of,
+    make_simulator,
+    make_station,
+    suction_off,
+)
 from eyehand.systems.point_ibvs_controller import PointIbvsController
 from eyehand.vision import parts
 from eyehand.vision.features import dot_target_points
@@ -65,7 +73,7 @@ def _diagram(scenario: Scenario, law: str, interaction: str):
         diagram = make_pbvs_diagram(scenario)
         return diagram, "pbvs", diagram.GetSubsystemByName("pbvs")
     builder = DiagramBuilder()
-    cell = builder.AddNamedSystem("cell", make_cell_diagram(scenario))
+    cell = builder.AddNamedSystem("station", make_station(scenario))
     rig, X_EL_believed, _ = believed_calibration(cell, scenario)
     perception = add_perception(builder, cell, scenario, calibration=rig)
     controller = builder.AddNamedSystem("servo", PointIbvsController(
@@ -79,6 +87,8 @@ def _diagram(scenario: Scenario, law: str, interaction: str):
     builder.Connect(perception.target_pose.valid_output_port(), controller.valid_input_port())
     builder.Connect(cell.GetOutputPort("arm.X_WG"), controller.X_WG_input_port())
     builder.Connect(controller.V_WG_command_output_port(), cell.GetInputPort("arm.V_WG_command"))
+    command_by_twist(builder, cell)
+    suction_off(builder, cell)
     export_outputs_of(builder, cell)
     builder.ExportOutput(controller.error_output_port(), "servo.error")
     builder.ExportOutput(controller.holding_output_port(), "servo.holding")
@@ -96,7 +106,7 @@ def servo_on_arm(X_CQ_start, X_CQ_goal, *, law: str = "ibvs", interaction: str =
     diagram, prefix, controller = _diagram(scenario, law, interaction)
     simulator = make_simulator(diagram)
     context = simulator.get_mutable_context()
-    cell = diagram.GetSubsystemByName("cell")
+    cell = diagram.GetSubsystemByName("station")
     plant = cell.GetSubsystemByName("plant")
     models = cell_models(cell)
     flange = plant.GetFrameByName("flange", models.arm).body()

@@ -31,9 +31,9 @@ import numpy as np
 from pydrake.common.schema import Transform
 from pydrake.math import RigidTransform
 
-from eyehand.diagrams.cell import cell_models, make_arm_control_plant, make_cell_diagram, solve_start_configuration
 from eyehand.diagrams.perception import true_stereo_calibration
 from eyehand.diagrams.scenario import Scenario, load_scenario, pose
+from eyehand.diagrams.station import cell_models, make_arm_control_plant, make_station, solve_start_configuration
 from eyehand.systems.supervisor import X_SG_GRASP
 from eyehand.vision import parts
 from eyehand.vision.features import find_features
@@ -57,7 +57,7 @@ class Cell:
     @classmethod
     def of(cls, scenario: Scenario) -> Cell:
         s = dc.replace(scenario, X_WP=Transform(RigidTransform(FAR_AWAY)), phone_fixed=False).validate()
-        diagram = make_cell_diagram(s)
+        diagram = make_station(s)
         return cls(s, diagram, diagram.CreateDefaultContext(), true_stereo_calibration(diagram, s))
 
     def _plant(self):

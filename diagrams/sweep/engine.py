@@ -428,8 +428,8 @@ def check_trials(trials: Iterable[Trial], texts: dict[str, str]) -> set[str]:
 @contextlib.contextmanager
 def _display_for_workers(needed: bool):
     """An X display for the worker processes when some trials render with GL (see
-    :func:`eyehand.diagrams.cell.virtual_display`; they inherit this process's DISPLAY)."""
-    from eyehand.diagrams.cell import virtual_display
+    :func:`eyehand.diagrams.station.virtual_display`; they inherit this process's DISPLAY)."""
+    from eyehand.diagrams.station import virtual_display
 
     try:
         with virtual_display(needed):

@@ -126,7 +126,7 @@ def test_the_look_believes_the_phone_level_when_a_wrong_calibration_tilts_its_st
     import numpy as np
     from pydrake.systems.analysis import Simulator
 
-    from eyehand.diagrams.assembly import make_task_diagram
+    from eyehand.diagrams.tasks import make_task_diagram
 
     scenario = load_scenario("assembly-ibvs-eye-in-hand", [
         "X_WS.translation[0]=0.4524", "X_WS.translation[1]=0.0772", "X_WS.rotation.deg[2]=13.08",

@@ -49,7 +49,7 @@ def test_describe_writes_json_and_picture(tmp_path):
     eyehand("describe", "pa10-eye-in-hand-dots", "--out", str(tmp_path))
     description = json.loads((tmp_path / "diagram.json").read_text())
     names = [s["name"] for s in description["subsystems"]]
-    assert "stereo_camera" in names and "plant" in names
+    assert "station/stereo_camera" in names and "station/plant" in names and "hold_pose" in names
     for subsystem in description["subsystems"]:
         period = subsystem["update_period_s"]
         assert period == "continuous" or period > 0

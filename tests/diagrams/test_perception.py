@@ -93,7 +93,7 @@ def test_dot_target_planar_pose(builtin_run):
 def test_exported_ports(builtin_run):
     name, scenario, diagram, context, _ = builtin_run
     names = [diagram.get_output_port(i).get_name() for i in range(diagram.num_output_ports())]
-    cell = diagram.GetSubsystemByName("cell")
+    cell = diagram.GetSubsystemByName("station")
     assert names[: cell.num_output_ports()] == [cell.get_output_port(i).get_name()
                                                 for i in range(cell.num_output_ports())]
     expected = ["perception.X_LS_hat", "perception.X_WS_hat", "perception.shell_valid", "perception.X_LP_hat",
@@ -105,7 +105,7 @@ def test_exported_ports(builtin_run):
         for t in targets:
             expected += [f"perception.{side}.{t}_uv_px", f"perception.{side}.{t}_visible"]
     assert names[cell.num_output_ports():] == expected
-    for subsystem in ("cell", "left_features", "right_features", "shell_pose", "phone_pose", "stereo_calibration"):
+    for subsystem in ("station", "left_features", "right_features", "shell_pose", "phone_pose", "stereo_calibration"):
         assert diagram.HasSubsystemNamed(subsystem)
     # Before the estimators' first sample (1 ms after the capture) the estimates are not valid yet.
     fresh = Simulator(diagram)

@@ -62,9 +62,9 @@ def test_bad_field_is_named(text, field):
     with pytest.raises(ScenarioError) as info:
         scenario = load_scenario_text(text)
         if field == "X_WG_start":  # reachability is checked when the cell is built
-            from eyehand.diagrams.cell import make_cell_diagram
+            from eyehand.diagrams.station import make_station
 
-            make_cell_diagram(scenario)
+            make_station(scenario)
     assert str(info.value).split(":")[0].endswith(field) or f"{field}:" in str(info.value), str(info.value)
     assert "schema" not in str(info.value) and "pybind11" not in str(info.value)  # Drake's words are not ours
 
@@ -145,11 +145,11 @@ def test_cli_set_option(tmp_path):
 def test_a_fixed_shell_is_welded_where_it_lies():
     # seed 001's target tasks never pick the shell: shell_fixed welds it at X_WS, so the plant has no free body
     # to step in contact with the mat; its pose in the plant is X_WS exactly.
-    from eyehand.diagrams.cell import cell_models, make_cell_diagram
+    from eyehand.diagrams.station import cell_models, make_station
 
     free = load_scenario("seed001-pbvs", ["shell_fixed=false"])
     for scenario, extra in ((load_scenario("seed001-pbvs"), 0), (free, 7)):
-        diagram = make_cell_diagram(scenario)
+        diagram = make_station(scenario)
         plant = diagram.GetSubsystemByName("plant")
         shell = plant.GetBodyByName("back_shell", cell_models(diagram).shell)
         assert shell.is_floating_base_body() == bool(extra)
@@ -162,11 +162,10 @@ def test_a_fixed_shell_is_welded_where_it_lies():
 
 def test_a_zero_search_step_turns_the_align_search_off():
     # 0 means "no search" (supervisor.search_step): the scenario takes it, and the task's Supervisor never searches.
-    from eyehand.diagrams.assembly import make_task_diagram
-    from eyehand.diagrams.cell import cell_of
+    from eyehand.diagrams.tasks import make_task_diagram
 
     def searches(overrides):
         diagram = make_task_diagram(load_scenario("assembly-ibvs-eye-in-hand", overrides))
-        return cell_of(diagram).GetSubsystemByName("supervisor")._search
+        return diagram.GetSubsystemByName("supervisor")._search
 
     assert searches([]) and not searches(["supervisor.search_step=0"])

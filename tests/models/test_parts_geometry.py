@@ -5,7 +5,7 @@ from pydrake.geometry import Box, Role
 from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
 from pydrake.systems.framework import DiagramBuilder
 
-from eyehand.diagrams.cell import make_parser
+from eyehand.diagrams.station import make_parser
 from eyehand.vision import parts
 
 

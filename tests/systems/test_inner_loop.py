@@ -9,8 +9,8 @@ from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantValueSource, ConstantVectorSource
 
-from eyehand.diagrams.cell import add_arm_and_tool, make_arm_control_plant, solve_start_configuration
 from eyehand.diagrams.scenario import load_scenario
+from eyehand.diagrams.station import add_arm_and_tool, make_arm_control_plant, solve_start_configuration
 from eyehand.systems.inner_loop import InnerLoop
 from eyehand.vision.resolved_rate import damped_pseudo_inverse, limit_joint_rates
 from eyehand.vision.se3 import rotation_log

@@ -5,13 +5,14 @@ import pytest
 from pydrake.math import RigidTransform
 from pydrake.systems.sensors import ImageRgba8U
 
-from eyehand.diagrams.cell import make_cell_diagram, make_simulator
 from eyehand.diagrams.scenario import load_scenario
+from eyehand.diagrams.station import make_simulator, station_of
+from eyehand.diagrams.tasks import make_task_diagram
 from tests.conftest import OVERHEAD, scenario_from
 
 
 def _simulate(scenario, t_end):
-    diagram = make_cell_diagram(scenario)
+    diagram = make_task_diagram(scenario)
     simulator = make_simulator(diagram)
     if t_end > 0:
         simulator.AdvanceTo(t_end)
@@ -19,8 +20,8 @@ def _simulate(scenario, t_end):
 
 
 def test_port_contract():
-    diagram = make_cell_diagram(scenario_from(OVERHEAD))
-    camera = diagram.GetSubsystemByName("stereo_camera")
+    diagram = make_task_diagram(scenario_from(OVERHEAD))
+    camera = station_of(diagram).GetSubsystemByName("stereo_camera")
     assert [camera.get_input_port(i).get_name() for i in range(camera.num_input_ports())] == ["query_object"]
     assert [camera.get_output_port(i).get_name() for i in range(camera.num_output_ports())] == [
         "left_image", "right_image", "X_WL", "X_WR", "frame_stamp"]
@@ -43,7 +44,7 @@ def test_renders_only_at_fps(fps):
     # applies the update due at the end time at the start of the next step): exactly ceil(0.6 fps) captures,
     # whatever the plant's 1 ms step (600 steps).
     diagram, context = _simulate(scenario_from(OVERHEAD, fps=fps), 0.6)
-    camera = diagram.GetSubsystemByName("stereo_camera")
+    camera = station_of(diagram).GetSubsystemByName("stereo_camera")
     camera_context = camera.GetMyContextFromRoot(context)
     expected = int(np.ceil(0.6 * fps - 1e-9))
     assert camera.captures_so_far(camera_context) == expected
@@ -55,7 +56,7 @@ def test_renders_only_at_fps(fps):
 def test_output_delay_in_frames():
     # With a delay of 2 frames the images shown at t were captured 2 periods earlier.
     diagram, context = _simulate(scenario_from(OVERHEAD, fps=10.0, delay_frames=2), 0.55)
-    camera = diagram.GetSubsystemByName("stereo_camera")
+    camera = station_of(diagram).GetSubsystemByName("stereo_camera")
     camera_context = camera.GetMyContextFromRoot(context)
     newest = camera.newest_frame(camera_context)
     time_shown, index_shown = camera.frame_stamp_output_port().Eval(camera_context)
@@ -63,7 +64,7 @@ def test_output_delay_in_frames():
     assert time_shown == pytest.approx(0.3, abs=1e-6)
     # Early on, before the first delayed frame arrives, the output is the "no image yet" frame.
     diagram, context = _simulate(scenario_from(OVERHEAD, fps=10.0, delay_frames=2), 0.15)
-    camera = diagram.GetSubsystemByName("stereo_camera")
+    camera = station_of(diagram).GetSubsystemByName("stereo_camera")
     np.testing.assert_array_equal(
         camera.frame_stamp_output_port().Eval(camera.GetMyContextFromRoot(context)), [-1, -1])
 
@@ -89,7 +90,7 @@ def test_noise_is_seeded_and_has_the_configured_spread():
 def test_eye_in_hand_cameras_ride_on_the_flange():
     scenario = load_scenario("arm6-eye-in-hand")
     diagram, context = _simulate(scenario, 0.0)
-    plant = diagram.GetSubsystemByName("plant")
+    plant = station_of(diagram).GetSubsystemByName("plant")
     plant_context = plant.GetMyContextFromRoot(context)
     X_WE = plant.GetFrameByName("flange").CalcPoseInWorld(plant_context)
     X_WL = diagram.GetOutputPort("camera.X_WL").Eval(context)
@@ -112,8 +113,8 @@ def test_injected_faults_black_out_lose_and_add_noise_to_frames():
     base = scenario_from(OVERHEAD, fps=20.0)
     faults = dc.replace(base.faults, blackout_start_s=0.1, blackout_s=0.1, blackout_camera="left",
                         noise_burst_start_s=0.3, noise_burst_s=0.1, noise_burst_std=40.0)
-    diagram = make_cell_diagram(dc.replace(base, faults=faults).validate())
-    camera = diagram.GetSubsystemByName("stereo_camera")
+    diagram = make_task_diagram(dc.replace(base, faults=faults).validate())
+    camera = station_of(diagram).GetSubsystemByName("stereo_camera")
     simulator = make_simulator(diagram)
     context = camera.GetMyContextFromRoot(simulator.get_context())
     frames = {}
@@ -127,8 +128,8 @@ def test_injected_faults_black_out_lose_and_add_noise_to_frames():
     burst = frames[6].right.astype(float)
     assert np.std((burst - clean)[..., :3]) == pytest.approx(40.0, rel=0.1)
     lossy = dc.replace(base, faults=dc.replace(base.faults, frame_drop_rate=0.5)).validate()
-    diagram = make_cell_diagram(lossy)
-    camera = diagram.GetSubsystemByName("stereo_camera")
+    diagram = make_task_diagram(lossy)
+    camera = station_of(diagram).GetSubsystemByName("stereo_camera")
     simulator = make_simulator(diagram)
     context = camera.GetMyContextFromRoot(simulator.get_context())
     stamps = []

@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 from pydrake.math import RigidTransform, RotationMatrix
 
-from eyehand.diagrams.cell import make_cell_diagram, make_simulator
 from eyehand.diagrams.scenario import load_scenario
+from eyehand.diagrams.station import make_simulator, station_of
+from eyehand.diagrams.tasks import make_task_diagram
 from eyehand.systems.suction_gripper import SuctionParams, suction_pull
 
 P = SuctionParams()
@@ -34,7 +35,7 @@ def _transform(X):
 
 
 def _shell_pose(diagram, context):
-    plant = diagram.GetSubsystemByName("plant")
+    plant = station_of(diagram).GetSubsystemByName("plant")
     return plant.EvalBodyPoseInWorld(plant.GetMyContextFromRoot(context), plant.GetBodyByName("back_shell"))
 
 
@@ -50,7 +51,7 @@ def test_pulls_only_within_reach(height, expect_pull):
     X_WG = RigidTransform(X_WG.rotation(), X_WG.translation() + [0, 0, height])
     scenario = dc.replace(scenario, task="hold", X_WG_start=_transform(X_WG), suction_mode="force",
                           plant_time_step=0.001, cameras=dc.replace(scenario.cameras, enabled=False))
-    diagram = make_cell_diagram(scenario)
+    diagram = make_task_diagram(scenario)
     simulator = make_simulator(diagram)
     context = simulator.get_mutable_context()
     source = diagram.GetSubsystemByName("suction_off")
@@ -75,8 +76,8 @@ def test_pulls_only_within_reach(height, expect_pull):
 
 
 def test_port_contract():
-    diagram = make_cell_diagram(dc.replace(load_scenario("pick-place-truth"), task="hold"))
-    gripper = diagram.GetSubsystemByName("suction_gripper")
+    diagram = make_task_diagram(dc.replace(load_scenario("pick-place-truth"), task="hold"))
+    gripper = station_of(diagram).GetSubsystemByName("suction_gripper")
     assert [gripper.get_input_port(i).get_name() for i in range(gripper.num_input_ports())] == [
         "suction_command", "body_poses"]
     assert [gripper.get_output_port(i).get_name() for i in range(gripper.num_output_ports())] == [

@@ -1,4 +1,5 @@
-"""The cell Diagram: every built-in scenario builds and runs; rendering agrees with the camera model."""
+"""The station and the task Diagrams: every built-in scenario builds and runs on the same station ports; rendering
+agrees with the camera model."""
 
 import dataclasses as dc
 import json
@@ -6,19 +7,21 @@ import json
 import numpy as np
 import pytest
 
-from eyehand.diagrams.assembly import make_task_diagram
-from eyehand.diagrams.cell import cell_of, make_cell_diagram, make_simulator
 from eyehand.diagrams.describe import describe_diagram
 from eyehand.diagrams.scenario import builtin_scenarios, load_scenario
 from eyehand.diagrams.snapshot import capture_initial, image_array
+from eyehand.diagrams.station import make_simulator, make_station, station_of
+from eyehand.diagrams.tasks import make_task_diagram
 from eyehand.diagrams.truth import camera_truth, part_poses
 from eyehand.vision.features import quad_corners
 from tests.conftest import OVERHEAD, scenario_from
 
 EXPORTED_OUTPUTS = [
     "camera.left_image", "camera.right_image", "camera.X_WL", "camera.X_WR", "camera.frame_stamp",
-    "plant.state", "plant.body_poses", "arm.state", "arm.X_WG", "suction.status", "scene_graph.query_object",
+    "plant.state", "plant.body_poses", "arm.state", "arm.X_WG", "suction.status", "shell.X_WS", "phone.X_WP",
+    "scene_graph.query_object",
 ]
+STATION_INPUTS = ["arm.X_WG_command", "arm.V_WG_command", "arm.twist_active", "suction.command"]
 
 
 def test_there_are_the_three_required_scenarios():
@@ -33,9 +36,9 @@ def test_builtin_scenario_builds_advances_and_sees_every_corner(name):
     diagram = make_task_diagram(scenario)
     expected = list(EXPORTED_OUTPUTS)
     if scenario.task in ("pick_place_truth", "look_then_move", "look_and_move"):
-        expected.insert(-1, "supervisor.phase")
+        expected.append("supervisor.phase")
     if scenario.task == "look_and_move":
-        expected.insert(-1, "supervisor.servo_enable")
+        expected.append("supervisor.servo_enable")
         expected += (["pbvs.error", "pbvs.holding", "pbvs.converged", "pbvs.stage", "servo.goal_kept"]
                      if scenario.servo_law == "pbvs_pi" else ["ibvs.error_px", "ibvs.converged", "ibvs.holding",
                                                               "ibvs.stage"])
@@ -49,7 +52,7 @@ def test_builtin_scenario_builds_advances_and_sees_every_corner(name):
     context = simulator.get_context()
     if scenario.task == "calibrate":  # the calibration procedure drives the tool pose through this input
         diagram.GetInputPort("arm.X_WG_command").FixValue(context, scenario.X_WG_start.GetDeterministicValue())
-    plant = cell_of(diagram).GetSubsystemByName("plant")
+    plant = station_of(diagram).GetSubsystemByName("plant")
     q_arm0 = diagram.GetOutputPort("arm.state").Eval(context)[: plant.num_actuators()].copy()
     parts0 = part_poses(diagram, context)
 
@@ -103,10 +106,11 @@ def test_projection_agrees_with_rendering(principal_point, dist):
 
 def test_describe_lists_every_subsystem_with_its_period():
     scenario = load_scenario("arm6-eye-to-hand")
-    description = describe_diagram(make_cell_diagram(scenario))
+    description = describe_diagram(make_station(scenario))
     json.dumps(description)  # JSON-ready
     by_name = {s["name"]: s for s in description["subsystems"]}
-    assert {"plant", "scene_graph", "stereo_camera", "inner_loop", "suction_gripper", "hold_pose"} <= set(by_name)
+    assert {"plant", "scene_graph", "stereo_camera", "inner_loop", "suction_gripper", "shell_pose",
+            "phone_pose"} <= set(by_name)
     assert by_name["stereo_camera"]["update_period_s"] == pytest.approx(1 / scenario.cameras.fps)
     assert by_name["plant"]["update_period_s"] == pytest.approx(scenario.plant_time_step)
     assert by_name["inner_loop"]["update_period_s"] == "continuous"
@@ -118,7 +122,7 @@ def test_describe_lists_every_subsystem_with_its_period():
 def test_continuous_plant_option_builds():
     # plant_time_step 0 gives a continuous plant: no periodic update of its own.
     scenario = dc.replace(load_scenario("arm6-eye-to-hand"), plant_time_step=0.0)
-    description = describe_diagram(make_cell_diagram(scenario))
+    description = describe_diagram(make_station(scenario))
     plant = next(s for s in description["subsystems"] if s["name"] == "plant")
     assert plant["update_period_s"] == "continuous"
 
@@ -127,8 +131,24 @@ def test_meshcat_visualisation_is_optional_and_works():
     from pydrake.geometry import Meshcat
 
     meshcat = Meshcat()  # serves on localhost only
-    diagram = make_cell_diagram(load_scenario("arm6-eye-to-hand"), meshcat=meshcat)
-    assert diagram.HasSubsystemNamed("meshcat_visualizer(visualizer)")
+    diagram = make_task_diagram(load_scenario("arm6-eye-to-hand"), meshcat=meshcat)
+    assert station_of(diagram).HasSubsystemNamed("meshcat_visualizer(visualizer)")
     simulator = make_simulator(diagram)
     simulator.AdvanceTo(0.02)
     assert meshcat.HasPath("/drake/visualizer/back_shell")
+
+
+def test_the_station_has_the_same_ports_whatever_the_task():
+    # The station is hardware only: every built-in scenario's station has the same inputs and (cameras on) the
+    # same outputs, and no task system (supervisor, servo, planner) inside it.
+    for name in builtin_scenarios():
+        scenario = load_scenario(name)
+        station = make_station(scenario)
+        inputs = [station.get_input_port(i).get_name() for i in range(station.num_input_ports())]
+        outputs = [station.get_output_port(i).get_name() for i in range(station.num_output_ports())]
+        assert inputs == STATION_INPUTS, name
+        assert outputs == EXPORTED_OUTPUTS if scenario.cameras.enabled else [
+            p for p in EXPORTED_OUTPUTS if not p.startswith("camera.")], name
+        assert not any(station.HasSubsystemNamed(s) for s in ("supervisor", "hold_pose", "ibvs", "pbvs")), name
+        task = make_task_diagram(scenario)
+        assert task.GetSubsystemByName("station").num_input_ports() == len(STATION_INPUTS), name

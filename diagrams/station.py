@@ -1,13 +1,24 @@
-"""The cell builder: one function makes the whole Diagram of a scenario.
+"""The station: the cell's hardware as one Diagram, the same for every task.
 
-The Diagram holds a MultibodyPlant and SceneGraph with the arm (base A welded to the world), the suction cup
+The station holds a MultibodyPlant and SceneGraph with the arm (base A welded to the world), the suction cup
 (tool frame G) welded to the flange E, the table, the phone body P and the back shell S (free bodies resting
 on the table), the optional dot target O and chessboard K; a StereoCamera that renders the left and right
-images when it captures; the continuous InnerLoop that turns a tool pose command into joint torques; the
-SuctionGripper; and what commands them, by ``scenario.task``: "hold" keeps the start pose with suction off,
-"pick_place_truth" runs the Supervisor on the true poses of the shell and phone.
+images when it captures; the continuous InnerLoop that turns a tool pose or twist command into joint torques;
+the SuctionGripper; and the true poses of the parts. What commands it (a Supervisor, a visual servo, a
+calibration procedure, your own controller) is the task's: :func:`eyehand.diagrams.tasks.make_task_diagram`
+adds it on top, wired by these ports' names, which do not depend on the task (manipulation's hardware
+station is the model).
 
-Exported ports (stable names):
+Input ports:
+
+=========================== ====================================================================
+``arm.X_WG_command``        RigidTransform, the tool pose to go to (used while ``arm.twist_active`` is 0)
+``arm.V_WG_command``        [w; v] of G in W (rad/s, m/s), the tool twist (used while ``arm.twist_active`` is 1)
+``arm.twist_active``        [1] to follow the twist command, [0] the pose command
+``suction.command``         [1] suction on, [0] off
+=========================== ====================================================================
+
+Output ports:
 
 =========================== ====================================================================
 ``camera.left_image``       ImageRgba8U, left camera L (distorted, noisy, delayed as configured)
@@ -20,23 +31,15 @@ Exported ports (stable names):
 ``arm.state``               arm joint state [q (rad); v (rad/s)]
 ``arm.X_WG``                RigidTransform, measured tool pose (m)
 ``suction.status``          [sealed, gap (m), pull (N), tilt (rad), part index or -1]
-``supervisor.phase``        phase index into eyehand.systems.supervisor.PHASES (tasks with a supervisor)
+``shell.X_WS``              RigidTransform, true pose of the back shell S in W (m)
+``phone.X_WP``              RigidTransform, true pose of the phone body P in W (m)
 ``scene_graph.query_object`` QueryObject, for users adding their own sensors
 =========================== ====================================================================
 
-The camera ports are absent when ``cameras.enabled`` is false. With task "calibrate" the Diagram has one
-input port, ``arm.X_WG_command`` (RigidTransform, the tool pose to go to), which the caller fixes. With task
-"look_then_move" it has four, ``supervisor.X_WS`` and ``supervisor.X_WP`` (the believed poses of the shell and
-phone in W) and ``supervisor.X_WS_valid``, ``supervisor.X_WP_valid`` (1 once each was measured), which
-:func:`eyehand.diagrams.assembly.make_assembly_diagram` feeds from perception. With task
-"pbvs_track" the inner loop takes a twist, ``arm.V_WG_command`` ([w; v] of G in W), fed by the PBVS controller;
-with task "target_look_then_move" a pose, ``arm.X_WG_command``, fed by the KinematicTargetPlanner. With
-``target_motion`` the dot target is not in the plant: the subsystem "moving_target" (MovingTarget) draws it for
-SceneGraph along its path, and :func:`target_pose` gives its true pose either way.
-Task "look_and_move" has the look_then_move inputs plus ``arm.V_WG_command`` (the place servo's twist, used
-while the supervisor's ``supervisor.servo_enable`` output is 1), ``supervisor.servo_converged`` and
-``supervisor.servo_lost`` (1 while the place servo has nothing to steer on: the align phase searches). Simulate
-with :func:`make_simulator`, which also switches the weld constraint in the "weld" suction mode.
+The camera ports are absent when ``cameras.enabled`` is false. With ``target_motion`` the dot target is not in
+the plant: the subsystem "moving_target" (MovingTarget) draws it for SceneGraph along its path, and
+:func:`target_pose` gives its true pose either way. Simulate with :func:`make_simulator`, which also switches
+the weld constraint in the "weld" suction mode.
 """
 
 from __future__ import annotations
@@ -83,8 +86,7 @@ from eyehand.systems.inner_loop import InnerLoop
 from eyehand.systems.moving_target import MovingTarget
 from eyehand.systems.stereo_camera import CameraFaults, CameraIntrinsics, StereoCamera
 from eyehand.systems.suction_gripper import SuctionGripper, SuctionTarget
-from eyehand.systems.supervisor import X_SG_GRASP, Supervisor
-from eyehand.vision.parts import PHONE_SIZE, SHELL_SIZE, X_PS_SEATED
+from eyehand.vision.parts import PHONE_SIZE, SHELL_SIZE, X_SG_GRASP
 
 RENDERER_NAME = "eyehand_renderer"
 
@@ -265,7 +267,7 @@ def target_pose(diagram: Diagram, context, at_time: float | None = None) -> Rigi
     """The dot target's true pose X_WO at ``context`` (the root context of ``diagram``, a cell or a Diagram
     holding one): welded in the plant, or moved by the cell's MovingTarget, then optionally at another time
     ``at_time`` (s) of its path (e.g. an image's capture time)."""
-    cell = cell_of(diagram)
+    cell = station_of(diagram)
     if cell.HasSubsystemNamed("moving_target"):
         target = cell.GetSubsystemByName("moving_target")
         if at_time is not None:
@@ -345,20 +347,19 @@ def camera_intrinsics(scenario: Scenario) -> CameraIntrinsics:
     return CameraIntrinsics(c.width, c.height, c.fx, c.fy, c.cx, c.cy, c.q1, c.q2)
 
 
-def make_cell_diagram(scenario: Scenario, *, meshcat: Meshcat | None = None, twist_only: bool = False) -> Diagram:
-    """Builds the cell Diagram of ``scenario`` (see the module docstring for its exported ports).
+def make_station(scenario: Scenario, *, meshcat: Meshcat | None = None) -> Diagram:
+    """Builds the station of ``scenario``: the cell's hardware only, whatever the task (see the module docstring
+    for its ports, which do not depend on the task).
 
     Args:
-        scenario: a validated Scenario.
+        scenario: a validated Scenario (its cell settings: arm, parts, suction, cameras, inner loop, plant).
         meshcat: when given, a MeshcatVisualizer draws the scene in it.
-        twist_only: whatever the task, the arm takes its tool twist from the input ``arm.V_WG_command`` and the
-            suction stays off, as for task "pbvs_track": a servo studied apart from the Supervisor
-            (eyehand.diagrams.analysis).
 
     Returns:
-        The Diagram, named "cell", with subsystems "plant", "scene_graph", "inner_loop", "suction_gripper",
-        "stereo_camera" (when enabled), "supervisor", "shell_pose", "phone_pose" (task pick_place_truth) or
-        "hold_pose", "suction_off" (task hold), and "meshcat_visualizer(visualizer)" when asked.
+        The Diagram, named "station", with subsystems "plant", "scene_graph", "inner_loop", "suction_gripper",
+        "shell_pose", "phone_pose", "stereo_camera" (when enabled), "moving_target" (with ``target_motion``) and
+        "meshcat_visualizer(visualizer)" when asked. A task builder (:func:`eyehand.diagrams.tasks.make_task_diagram`)
+        wires its inputs.
     """
     builder = DiagramBuilder()
     config = MultibodyPlantConfig(
@@ -370,77 +371,39 @@ def make_cell_diagram(scenario: Scenario, *, meshcat: Meshcat | None = None, twi
     models = add_cell_models(plant, scenario)
     cup_body = plant.GetBodyByName("cup", models.cup)
     shell_body = plant.GetBodyByName("back_shell", models.shell)
+    phone_body = plant.GetBodyByName("phone_body", models.phone)
     if scenario.suction_mode == "weld":
         # The weld holds the shell at the nominal grasp; make_simulator switches it on when the cup seals.
         X_cup_G = plant.GetFrameByName("G", models.cup).GetFixedPoseInBodyFrame()
-        plant.AddWeldConstraint(cup_body, X_cup_G @ X_SG_GRASP.inverse(), shell_body, RigidTransform())
+        plant.AddWeldConstraint(cup_body, X_cup_G @ RigidTransform(X_SG_GRASP).inverse(), shell_body,
+                                RigidTransform())
     plant.Finalize()
 
     control_plant = make_arm_control_plant(scenario)
     q0 = solve_start_configuration(scenario, control_plant)
     plant.SetDefaultPositions(models.arm, q0)
-    twist_only = twist_only or scenario.task == "pbvs_track"
-    command = "twist" if twist_only else {"look_and_move": "switched"}.get(scenario.task, "pose")
     inner_loop = builder.AddNamedSystem(
-        "inner_loop", InnerLoop(control_plant, q_nominal=q0, command=command, gains=scenario.inner_loop))
+        "inner_loop", InnerLoop(control_plant, q_nominal=q0, command="switched", gains=scenario.inner_loop))
     builder.Connect(plant.get_state_output_port(models.arm), inner_loop.arm_state_input_port())
     builder.Connect(inner_loop.arm_torque_output_port(), plant.get_actuation_input_port(models.arm))
+    builder.ExportInput(inner_loop.X_WG_command_input_port(), "arm.X_WG_command")
+    builder.ExportInput(inner_loop.V_WG_command_input_port(), "arm.V_WG_command")
+    builder.ExportInput(inner_loop.twist_active_input_port(), "arm.twist_active")
 
     targets = [SuctionTarget(shell_body.index(), SHELL_SIZE[0] / 2, SHELL_SIZE[1] / 2),
-               SuctionTarget(plant.GetBodyByName("phone_body", models.phone).index(),
-                             PHONE_SIZE[0] / 2, PHONE_SIZE[1] / 2)]
+               SuctionTarget(phone_body.index(), PHONE_SIZE[0] / 2, PHONE_SIZE[1] / 2)]
     gripper = builder.AddNamedSystem("suction_gripper", SuctionGripper(
         cup_body_index=cup_body.index(), X_BG=plant.GetFrameByName("G", models.cup).GetFixedPoseInBodyFrame(),
         targets=targets, params=scenario.suction, apply_forces=scenario.suction_mode == "force",
         vacuum_drop=vacuum_drop(scenario)))
     builder.Connect(plant.get_body_poses_output_port(), gripper.body_poses_input_port())
     builder.Connect(gripper.spatial_forces_output_port(), plant.get_applied_spatial_force_input_port())
+    builder.ExportInput(gripper.suction_command_input_port(), "suction.command")
 
-    supervisor = None
-    if twist_only or scenario.task in ("hold", "calibrate", "target_look_then_move"):
-        off = builder.AddNamedSystem("suction_off", ConstantVectorSource([0.0]))
-        builder.Connect(off.get_output_port(), gripper.suction_command_input_port())
-        if twist_only:
-            builder.ExportInput(inner_loop.V_WG_command_input_port(), "arm.V_WG_command")
-        elif scenario.task == "hold":
-            hold = builder.AddNamedSystem(
-                "hold_pose", ConstantValueSource(AbstractValue.Make(pose(scenario.X_WG_start))))
-            builder.Connect(hold.get_output_port(), inner_loop.X_WG_command_input_port())
-        else:  # calibrate and target_look_then_move: a procedure or a planner gives the tool pose
-            builder.ExportInput(inner_loop.X_WG_command_input_port(), "arm.X_WG_command")
-    else:
-        params = scenario.supervisor
-        if scenario.task in ("look_then_move", "look_and_move"):  # X_WS from one look (LookThenMovePlanner)
-            params = dc.replace(params, grasp_at_seal=True)
-        if scenario.task == "look_and_move":  # the align phase is the place servo, hovering ibvs.hover_m up
-            params = dc.replace(params, servo_place=True, servo_pick=True, align_height=scenario.ibvs.hover_m,
-                                probe_height=scenario.ibvs.probe_m)
-        supervisor = builder.AddNamedSystem("supervisor", Supervisor(
-            X_PS_seated=RigidTransform(X_PS_SEATED), params=params))
-        for name, body, port in (("shell_pose", shell_body, supervisor.X_WS_input_port()),
-                                 ("phone_pose", plant.GetBodyByName("phone_body", models.phone),
-                                  supervisor.X_WP_input_port())):
-            if scenario.task == "pick_place_truth":
-                truth = builder.AddNamedSystem(name, BodyPose(body.index()))
-                builder.Connect(plant.get_body_poses_output_port(), truth.body_poses_input_port())
-                builder.Connect(truth.X_WB_output_port(), port)
-            else:  # the estimates come from outside the cell (eyehand.diagrams.assembly)
-                builder.ExportInput(port, f"supervisor.{port.get_name()}")
-        for port in (supervisor.X_WS_valid_input_port(), supervisor.X_WP_valid_input_port()):
-            if scenario.task == "pick_place_truth":  # the truth is always there
-                seen = builder.AddNamedSystem(f"{port.get_name()}_truth", ConstantVectorSource([1.0]))
-                builder.Connect(seen.get_output_port(), port)
-            else:
-                builder.ExportInput(port, f"supervisor.{port.get_name()}")
-        builder.Connect(inner_loop.X_WG_output_port(), supervisor.X_WG_input_port())
-        builder.Connect(gripper.status_output_port(), supervisor.suction_status_input_port())
-        builder.Connect(supervisor.X_WG_command_output_port(), inner_loop.X_WG_command_input_port())
-        builder.Connect(supervisor.suction_command_output_port(), gripper.suction_command_input_port())
-        if scenario.task == "look_and_move":  # the place servo (eyehand.diagrams.assembly) drives the align phase
-            builder.Connect(supervisor.twist_active_output_port(), inner_loop.twist_active_input_port())
-            builder.ExportInput(inner_loop.V_WG_command_input_port(), "arm.V_WG_command")
-            builder.ExportInput(supervisor.servo_converged_input_port(), "supervisor.servo_converged")
-            builder.ExportInput(supervisor.servo_lost_input_port(), "supervisor.servo_lost")
+    part_poses = {}
+    for name, body in (("shell_pose", shell_body), ("phone_pose", phone_body)):
+        part_poses[name] = builder.AddNamedSystem(name, BodyPose(body.index()))
+        builder.Connect(plant.get_body_poses_output_port(), part_poses[name].body_poses_input_port())
 
     if scenario.target_motion is not None:
         m = scenario.target_motion
@@ -485,13 +448,11 @@ def make_cell_diagram(scenario: Scenario, *, meshcat: Meshcat | None = None, twi
     builder.ExportOutput(plant.get_state_output_port(models.arm), "arm.state")
     builder.ExportOutput(inner_loop.X_WG_output_port(), "arm.X_WG")
     builder.ExportOutput(gripper.status_output_port(), "suction.status")
-    if supervisor is not None:
-        builder.ExportOutput(supervisor.phase_output_port(), "supervisor.phase")
-        if scenario.task == "look_and_move":
-            builder.ExportOutput(supervisor.servo_enable_output_port(), "supervisor.servo_enable")
+    builder.ExportOutput(part_poses["shell_pose"].X_WB_output_port(), "shell.X_WS")
+    builder.ExportOutput(part_poses["phone_pose"].X_WB_output_port(), "phone.X_WP")
     builder.ExportOutput(scene_graph.get_query_output_port(), "scene_graph.query_object")
     diagram = builder.Build()
-    diagram.set_name("cell")
+    diagram.set_name("station")
     return diagram
 
 
@@ -507,7 +468,7 @@ def make_simulator(diagram: Diagram, *, integrator_accuracy: float = 1e-4) -> Si
     """
     simulator = Simulator(diagram)
     context = simulator.get_mutable_context()
-    cell = cell_of(diagram)
+    cell = station_of(diagram)
     plant = cell.GetSubsystemByName("plant")
     inner_loop = cell.GetSubsystemByName("inner_loop")
     models = cell_models(cell)
@@ -548,14 +509,14 @@ def export_outputs_of(builder: DiagramBuilder, system) -> None:
         builder.ExportOutput(port, port.get_name())
 
 
-def cell_of(diagram: Diagram) -> Diagram:
+def station_of(diagram: Diagram) -> Diagram:
     """The cell Diagram itself, or the one a bigger Diagram holds as its subsystem "cell"."""
-    return diagram.GetSubsystemByName("cell") if diagram.HasSubsystemNamed("cell") else diagram
+    return diagram.GetSubsystemByName("station") if diagram.HasSubsystemNamed("station") else diagram
 
 
 def cell_models(diagram: Diagram) -> CellModels:
     """Recovers the CellModels of a cell Diagram (or of the cell inside a bigger one) from model names."""
-    plant = cell_of(diagram).GetSubsystemByName("plant")
+    plant = station_of(diagram).GetSubsystemByName("plant")
 
     def instance(name):
         return plant.GetModelInstanceByName(name) if plant.HasModelInstanceNamed(name) else None
@@ -565,3 +526,34 @@ def cell_models(diagram: Diagram) -> CellModels:
         arm, instance("suction_cup"), instance("table"), instance("phone_body"), instance("back_shell"),
         instance("dot_target"), instance("chessboard"),
     )
+
+
+def command_by_pose(builder: DiagramBuilder, station: Diagram) -> None:
+    """Has the station's arm follow its pose command ``arm.X_WG_command`` (the caller connects it): the twist
+    command off and zero."""
+    _connect_constant(builder, "twist_off", [0.0], station.GetInputPort("arm.twist_active"))
+    _connect_constant(builder, "twist_zero", np.zeros(6), station.GetInputPort("arm.V_WG_command"))
+
+
+def hold_start_pose(builder: DiagramBuilder, station: Diagram, scenario: Scenario) -> None:
+    """Has the station's arm keep ``scenario.X_WG_start`` with the suction off (the cell at rest)."""
+    hold = builder.AddNamedSystem("hold_pose", ConstantValueSource(AbstractValue.Make(pose(scenario.X_WG_start))))
+    builder.Connect(hold.get_output_port(), station.GetInputPort("arm.X_WG_command"))
+    command_by_pose(builder, station)
+    suction_off(builder, station)
+
+
+def command_by_twist(builder: DiagramBuilder, station: Diagram) -> None:
+    """Has the station's arm follow its twist command ``arm.V_WG_command`` (the caller connects it); the pose
+    command is then never read and stays unconnected."""
+    _connect_constant(builder, "twist_on", [1.0], station.GetInputPort("arm.twist_active"))
+
+
+def suction_off(builder: DiagramBuilder, station: Diagram) -> None:
+    """Keeps the station's suction off."""
+    _connect_constant(builder, "suction_off", [0.0], station.GetInputPort("suction.command"))
+
+
+def _connect_constant(builder: DiagramBuilder, name: str, value, port) -> None:
+    source = builder.AddNamedSystem(name, ConstantVectorSource(np.asarray(value, float)))
+    builder.Connect(source.get_output_port(), port)
