@@ -325,7 +325,7 @@ def make_place_servo_diagram(scenario: Scenario, *, gain: float | None = None,
     look latches them, exact. With no probe the controller servoes to its first goal,
     :func:`first_place_hover` over the seat. The controller believes ``scenario.calibration_error``'s rig and
     X_WL, as in the assembly. ``X_WG_start`` defaults to that goal. Exported: the cell's outputs and
-    ``ibvs.error_px``, ``ibvs.stage``, ``ibvs.holding``.
+    ``ibvs.error``, ``ibvs.stage``, ``ibvs.holding_still``.
     """
     if scenario.task != "look_and_move" or scenario.cameras.mounting != "eye_to_hand":
         raise ValueError(f"task: make_place_servo_diagram builds the eye-to-hand 'look_and_move' place servo "
@@ -383,7 +383,7 @@ def make_place_servo_diagram(scenario: Scenario, *, gain: float | None = None,
     builder.Connect(cell.GetOutputPort("arm.X_WG"), servo.X_WG_input_port())
     builder.Connect(servo.V_WG_command_output_port(), cell.GetInputPort("arm.V_WG_command"))
     export_outputs_of(builder, cell)
-    for name in ("error_px", "stage", "holding"):
+    for name in ("error", "stage", "holding_still"):
         builder.ExportOutput(servo.GetOutputPort(name), f"ibvs.{name}")
     diagram = builder.Build()
     diagram.set_name("place_servo")
@@ -409,7 +409,7 @@ def simulate_place_servo_error(scenario: Scenario, gain: float, *, t_end: float 
     errors = []
     for k in range(1, int(round(t_end / T)) + 1):
         simulator.AdvanceTo(k * T)
-        errors.append(float(np.linalg.norm(diagram.GetOutputPort("ibvs.error_px").Eval(context))))
+        errors.append(float(np.linalg.norm(diagram.GetOutputPort("ibvs.error").Eval(context))))
         if not np.isfinite(errors[-1]) or errors[-1] > PLACE_SERVO_LIMIT_PX:
             break
     return np.array(errors)

@@ -7,9 +7,9 @@ X_SG measured at the lift comes from the same estimates, so a calibration error 
 controllers believe the calibration of :func:`eyehand.diagrams.beliefs.believed_calibration` (the truth with
 ``scenario.calibration_error``), while the simulator keeps the truth.
 
-Exported ports: all of the station's outputs under their names; task "look_and_move" then adds ``ibvs.error_px``,
-``ibvs.converged``, ``ibvs.holding``, ``ibvs.stage`` (the IbvsController's outputs; with ``servo_law``
-"pbvs_pi" instead ``pbvs.error``, ``pbvs.holding`` of the PbvsPiController and ``pbvs.converged``,
+Exported ports: all of the station's outputs under their names; task "look_and_move" then adds ``ibvs.error``,
+``ibvs.converged``, ``ibvs.holding_still``, ``ibvs.stage`` (the IbvsController's outputs; with ``servo_law``
+"pbvs_pi" instead ``pbvs.error``, ``pbvs.holding_still`` of the PbvsPiController and ``pbvs.converged``,
 ``pbvs.stage`` of the SightPoseEstimator); both then add
 ``perception.shell_valid``, ``perception.X_WS_hat``, ``perception.phone_valid``, ``perception.X_WP_hat`` (the
 planner's believed world poses) and ``look_then_move.u_grasp``, ``look_then_move.u_place`` (eq 23's u).
@@ -111,7 +111,7 @@ def make_assembly_diagram(scenario: Scenario, *, meshcat: Meshcat | None = None,
             builder.Connect(servo.V_WG_command_output_port(), station.GetInputPort("arm.V_WG_command"))
             builder.Connect(servo.converged_output_port(), supervisor.servo_converged_input_port())
             builder.Connect(servo.lost_output_port(), supervisor.servo_lost_input_port())
-            for name in ("error_px", "converged", "holding", "stage"):
+            for name in ("error", "converged", "holding_still", "stage"):
                 builder.ExportOutput(servo.GetOutputPort(name), f"ibvs.{name}")
     for part, est, frame in (("shell", perception.shell_pose, "S"), ("phone", perception.phone_pose, "P")):
         builder.ExportOutput(est.valid_output_port(), f"perception.{part}_valid")
@@ -220,7 +220,7 @@ def _add_eye_in_hand_pbvs(builder, station, supervisor, scenario, perception, ri
     builder.Connect(estimator.converged_output_port(), supervisor.servo_converged_input_port())
     builder.Connect(estimator.lost_output_port(), supervisor.servo_lost_input_port())
     builder.ExportOutput(controller.error_output_port(), "pbvs.error")
-    builder.ExportOutput(controller.holding_output_port(), "pbvs.holding")
+    builder.ExportOutput(controller.holding_still_output_port(), "pbvs.holding_still")
     builder.ExportOutput(estimator.converged_output_port(), "pbvs.converged")
     builder.ExportOutput(estimator.stage_output_port(), "pbvs.stage")
     builder.ExportOutput(estimator.goal_kept_output_port(), "servo.goal_kept")
@@ -233,7 +233,8 @@ def make_pbvs_diagram(scenario: Scenario, *, meshcat: Meshcat | None = None, exa
     ``scenario.calibration_error`` says otherwise.
 
     Exported ports: the station's outputs, and ``pbvs.error`` ([p; theta u] of the target in C, m and rad),
-    ``pbvs.holding`` (1 while the target is not seen), ``perception.X_LO_hat``, ``perception.target_valid``.
+    ``pbvs.converged`` (1 within 0.5 mm and 0.5 deg of the goal), ``pbvs.holding_still`` (1 while the target is
+    not seen), ``perception.X_LO_hat``, ``perception.target_valid``.
 
     With ``exact_feedback`` the controller reads the target's true pose in the camera (RelativePose, sampled at
     the capture instants and delayed by ``cameras.delay_frames``, as the estimate would be) instead of the
@@ -281,7 +282,8 @@ def make_pbvs_diagram(scenario: Scenario, *, meshcat: Meshcat | None = None, exa
     suction_off(builder, station)
     export_outputs_of(builder, station)
     builder.ExportOutput(controller.error_output_port(), "pbvs.error")
-    builder.ExportOutput(controller.holding_output_port(), "pbvs.holding")
+    builder.ExportOutput(controller.converged_output_port(), "pbvs.converged")
+    builder.ExportOutput(controller.holding_still_output_port(), "pbvs.holding_still")
     builder.ExportOutput(perception.target_pose.X_CO_hat_output_port(), "perception.X_LO_hat")
     builder.ExportOutput(perception.target_pose.valid_output_port(), "perception.target_valid")
     diagram = builder.Build()

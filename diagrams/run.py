@@ -7,6 +7,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from pydrake.systems.framework import Diagram
 
 from eyehand.diagrams.progress import progress_bar
 from eyehand.diagrams.scenario import TARGET_TASKS, Scenario, pose
@@ -27,8 +28,14 @@ def placement_error(X_WP: np.ndarray, X_WS: np.ndarray) -> tuple[float, float]:
 
 
 def run_scenario(scenario: Scenario, *, name: str = "", out: Path | None = None, meshcat=None,
-                 live: bool = False, progress: bool = False) -> dict:
+                 live: bool = False, progress: bool = False, diagram: Diagram | None = None) -> dict:
     """Simulates ``scenario`` until its task ends (done or failed) or ``t_max``; returns the report.
+
+    ``diagram``: your own Diagram to run and score instead of the scenario's task Diagram: one that holds the
+    scenario's station as its subsystem "station" (:func:`eyehand.diagrams.station.make_station`) and drives
+    its inputs. Without a Supervisor in it (a subsystem "supervisor") it runs until ``t_max`` in one phase,
+    "controller"; it succeeds when the shell ends seated within ``success``'s bounds, its slip measured while
+    the cup holds it sealed.
 
     With ``out`` it also writes report.json, plots.png and, when ``meshcat`` is given, replay.html there: the
     run's plant positions, recorded every RECORD_PERIOD, drawn afterwards by a cell of its own
@@ -41,7 +48,8 @@ def run_scenario(scenario: Scenario, *, name: str = "", out: Path | None = None,
         from eyehand.diagrams.calibration_run import run_calibration
 
         return run_calibration(scenario, name=name, out=out)
-    diagram = make_task_diagram(scenario)
+    own = diagram is not None
+    diagram = diagram if own else make_task_diagram(scenario)
     simulator = make_simulator(diagram)
     context = simulator.get_mutable_context()
     cell = station_of(diagram)
@@ -57,7 +65,7 @@ def run_scenario(scenario: Scenario, *, name: str = "", out: Path | None = None,
 
     rows, X_GS_sealed, max_slip = [], None, 0.0
     within_since = None
-    servo_port = diagram.GetOutputPort("ibvs.error_px") if diagram.HasOutputPort("ibvs.error_px") else None
+    servo_port = diagram.GetOutputPort("ibvs.error") if diagram.HasOutputPort("ibvs.error") else None
     pose_port = diagram.GetOutputPort("pbvs.error") if scenario.task == "look_and_move" and diagram.HasOutputPort(
         "pbvs.error") else None
     servo_error = []  # the place servo's error during the align phase (px, or mm for a position-based one)
@@ -75,8 +83,9 @@ def run_scenario(scenario: Scenario, *, name: str = "", out: Path | None = None,
         X_WG = cup_G.CalcPoseInWorld(plant_context).GetAsMatrix4()
         X_GS = np.linalg.inv(X_WG) @ X_WS
         index = int(diagram.GetOutputPort("supervisor.phase").Eval(context)[0]) if supervisor else -1
-        phase = PHASES[index] if supervisor else "hold"
-        if LIFT <= index <= PLACE:  # the shell is carried: from the lift until the release
+        phase = PHASES[index] if supervisor else "controller" if own else "hold"
+        # The shell is carried: from the lift until the release, or (no Supervisor) while the cup holds it.
+        if LIFT <= index <= PLACE or (own and supervisor is None and status[0] > 0.5 and status[4] == 0):
             if X_GS_sealed is None:
                 X_GS_sealed = X_GS
             max_slip = max(max_slip, 1e3 * float(np.linalg.norm(X_GS[:3, 3] - X_GS_sealed[:3, 3])))
@@ -95,7 +104,7 @@ def run_scenario(scenario: Scenario, *, name: str = "", out: Path | None = None,
                 kept_spans.append([t, None])
             elif not kept and kept_spans and kept_spans[-1][1] is None:
                 kept_spans[-1][1] = t
-        if supervisor is not None:
+        if supervisor is not None or own:
             e_mm, e_deg = placement_error(plant.EvalBodyPoseInWorld(plant_context, phone).GetAsMatrix4(), X_WS)
             within = e_mm <= tol_mm and e_deg <= tol_deg
             within_since = (within_since if within_since is not None else t) if within else None
@@ -110,7 +119,7 @@ def run_scenario(scenario: Scenario, *, name: str = "", out: Path | None = None,
     X_WP = plant.EvalBodyPoseInWorld(plant_context, phone).GetAsMatrix4()
     err_mm, err_deg = placement_error(X_WP, X_WS)
     sim_time = context.get_time()
-    log = supervisor.phase_log(supervisor.GetMyContextFromRoot(context)) if supervisor else [("hold", 0.0)]
+    log = supervisor.phase_log(supervisor.GetMyContextFromRoot(context)) if supervisor else [(phase, 0.0)]
     report = {
         "scenario": name,
         "seed": scenario.random_seed,
@@ -121,7 +130,8 @@ def run_scenario(scenario: Scenario, *, name: str = "", out: Path | None = None,
         "plant_time_step_s": scenario.plant_time_step,
         "renderer": choose_renderer(scenario.cameras.renderer) if scenario.cameras.enabled else "none",
         "suction_mode": scenario.suction_mode,
-        "success": bool(phase == "done" and err_mm <= tol_mm and err_deg <= tol_deg and max_slip <= tol_slip),
+        "success": bool(phase in ("done", "controller") and err_mm <= tol_mm and err_deg <= tol_deg
+                        and max_slip <= tol_slip),
         "failure": "",
         "success_criteria": {"placement_error_mm": tol_mm, "placement_error_deg": tol_deg, "max_slip_mm": tol_slip},
         "placement_error_mm": err_mm,
@@ -135,7 +145,7 @@ def run_scenario(scenario: Scenario, *, name: str = "", out: Path | None = None,
         report["blind_motion_mm"] = blind_motion_mm(scenario, np.array(rows))
     if scenario.task == "hold":  # keep the start pose: nothing to miss
         report["success"], report["success_criteria"] = True, {}
-    if supervisor is not None:
+    if supervisor is not None or own:
         # The time from the start until the shell came within the placement tolerance for good (s).
         report["convergence_time_s"] = within_since
         if scenario.cameras.enabled:
@@ -205,7 +215,7 @@ def _failure(report: dict, supervisor_failure: str, t_max: float) -> str:
     simulated time before the task ended, or each success criterion missed (value > bound)."""
     if supervisor_failure:
         return supervisor_failure
-    if report["final_phase"] not in ("done", "failed", "hold"):
+    if report["final_phase"] not in ("done", "failed", "hold", "controller"):
         return f"t_max ({t_max:g} s) reached in phase {report['final_phase']}"
     missed = [f"{key} {report[key]:.4g} > {bound:g}" for key, bound in report["success_criteria"].items()
               if not report[key] <= bound]

@@ -31,7 +31,7 @@ SCHEMES = ("staged", "stacked")
 LEFT_SIDE, RIGHT_SIDE = (1, 2), (0, 3)
 # The discrete state's fields and sizes (1: a scalar), laid out in this order.
 _STATE, _SIZE = state_layout((
-    ("V", 6), ("error_px", 2), ("converged", 1), ("holding", 1), ("stage", 1), ("latched", 1), ("X_LP", 16),
+    ("V", 6), ("error", 2), ("converged", 1), ("holding_still", 1), ("stage", 1), ("latched", 1), ("X_LP", 16),
     ("shell_latched", 1), ("X_LS", 16), ("phone_uv", 16), ("settled", 1), ("remaining", 6), ("probe_z0", 8),
     ("probe_xy0", 16), ("probe_seen0", 8), ("slope", 16), ("slope_ok", 8), ("lost", 1)))
 SETTLE_SAMPLES = 3
@@ -63,9 +63,9 @@ class IbvsController(ServoInputs, LeafSystem):
         - enable
         output_ports:
         - V_WG_command
-        - error_px
+        - error
         - converged
-        - holding
+        - holding_still
         - stage
         - lost
 
@@ -110,13 +110,13 @@ class IbvsController(ServoInputs, LeafSystem):
     approach point ``approach_m`` above the shell's centre, as the shell latched in the look (X_LS_hat, like the
     phone) gives it: v_L = k (p* - p) (m/s), mapped to W through the believed X_WL, while the tool turns
     towards the grasp orientation the estimate implies; ``converged`` once within ``pick_tol_m``. Both points
-    are seen by the same cameras, so the hand-eye error moves neither; ``error_px`` then holds the position
+    are seen by the same cameras, so the hand-eye error moves neither; ``error`` then holds the position
     error in mm.
 
     Feature loss: when a task lacks the marks it needs (at least 2 per camera used), the output is zero (the arm
-    holds), ``holding`` is 1, and servoing resumes when they return; in place mode ``lost`` is then 1 too (nothing
+    holds), ``holding_still`` is 1, and servoing resumes when they return; in place mode ``lost`` is then 1 too (nothing
     to steer on: the Supervisor may search, as for the eye-in-hand servos). While ``enable`` is 0 the output is zero.
-    Outputs are held between samples and never NaN. ``error_px`` is the RMS error of [left task, right task]
+    Outputs are held between samples and never NaN. ``error`` is the RMS error of [left task, right task]
     (pixels; 0 for a task not running), ``stage`` is 0 (off), 1 or 2.
     """
 
@@ -158,8 +158,8 @@ class IbvsController(ServoInputs, LeafSystem):
         self._state = self.DeclareDiscreteState(_SIZE)
         self.DeclarePeriodicDiscreteUpdateEvent(period_s, offset_s, self._update)
         ticket = {self.discrete_state_ticket(self._state)}
-        for name, key, size in (("V_WG_command", "V", 6), ("error_px", "error_px", 2), ("converged", "converged", 1),
-                                ("holding", "holding", 1), ("stage", "stage", 1), ("lost", "lost", 1)):
+        for name, key, size in (("V_WG_command", "V", 6), ("error", "error", 2), ("converged", "converged", 1),
+                                ("holding_still", "holding_still", 1), ("stage", "stage", 1), ("lost", "lost", 1)):
             self._ports[name] = self.DeclareVectorOutputPort(name, size, self._slice(_STATE[key]),
                                                              prerequisites_of_calc=ticket)
 
@@ -187,14 +187,14 @@ class IbvsController(ServoInputs, LeafSystem):
     def V_WG_command_output_port(self):
         return self._ports["V_WG_command"]
 
-    def error_px_output_port(self):
-        return self._ports["error_px"]
+    def error_output_port(self):
+        return self._ports["error"]
 
     def converged_output_port(self):
         return self._ports["converged"]
 
-    def holding_output_port(self):
-        return self._ports["holding"]
+    def holding_still_output_port(self):
+        return self._ports["holding_still"]
 
     def stage_output_port(self):
         return self._ports["stage"]
@@ -269,16 +269,16 @@ class IbvsController(ServoInputs, LeafSystem):
                     if key == "X_LP":  # the phone's corners as each camera saw them (the estimate used them all)
                         x[_STATE["phone_uv"]] = np.concatenate([self._ports[f"{side}_phone_uv"].Eval(context)
                                                                 for side in ("left", "right")])
-        x[_STATE["V"]], x[_STATE["holding"]], x[_STATE["lost"]] = 0.0, 0.0, 0.0
+        x[_STATE["V"]], x[_STATE["holding_still"]], x[_STATE["lost"]] = 0.0, 0.0, 0.0
         mode = int(round(self._enable_port.Eval(context)[0]))
         if mode == ServoMode.PROBE:
             x[_STATE["converged"]], x[_STATE["settled"]], x[_STATE["remaining"]] = 0, 0, 0.0
             self._probe(context, x)
         elif mode not in (ServoMode.PLACE, ServoMode.PICK):
-            x[_STATE["stage"]], x[_STATE["converged"]], x[_STATE["error_px"]], x[_STATE["settled"]] = 0, 0, 0, 0
+            x[_STATE["stage"]], x[_STATE["converged"]], x[_STATE["error"]], x[_STATE["settled"]] = 0, 0, 0, 0
             x[_STATE["remaining"]] = 0.0
         elif x[_STATE["latched" if mode == ServoMode.PLACE else "shell_latched"]] < 0.5:
-            x[_STATE["holding"]] = 1.0  # the part was never seen: nothing to servo to
+            x[_STATE["holding_still"]] = 1.0  # the part was never seen: nothing to servo to
             x[_STATE["lost"]] = float(mode == ServoMode.PLACE)
         elif mode == ServoMode.PLACE:
             if not (x[_STATE["slope_ok"]] > 0.5).any():
@@ -286,7 +286,7 @@ class IbvsController(ServoInputs, LeafSystem):
             try:
                 self._servo(context, x)
             except (ServoError, CalibrationError, PlanarPoseError):
-                x[_STATE["V"]], x[_STATE["holding"]] = 0.0, 1.0  # a degenerate view of phone or marks: hold
+                x[_STATE["V"]], x[_STATE["holding_still"]] = 0.0, 1.0  # a degenerate view of phone or marks: hold
         else:
             self._pick(context, x)
         discrete_state.get_mutable_vector(self._state).SetFromVector(x)
@@ -317,7 +317,7 @@ class IbvsController(ServoInputs, LeafSystem):
             seen &= bool(self._ports[f"{side}_cup_visible"].Eval(context)[0] > 0.5)
             uv[side] = self._ports[f"{side}_cup_uv"].Eval(context)
         if not seen:
-            x[_STATE["holding"]] = 1.0  # the cup is not in both images: hold still
+            x[_STATE["holding_still"]] = 1.0  # the cup is not in both images: hold still
             return
         r = self._rig
         xy_L = pixels_to_normalized(uv["left"][None], r.K_left, r.dist_left)
@@ -325,7 +325,7 @@ class IbvsController(ServoInputs, LeafSystem):
         try:
             p_L = triangulate_normalized(xy_L, xy_R, np.asarray(r.X_LR, float))[0]
         except StereoError:  # rays that do not meet in front of both cameras: not the cup
-            x[_STATE["holding"]] = 1.0
+            x[_STATE["holding_still"]] = 1.0
             return
         X_LS = x[_STATE["X_LS"]].reshape(4, 4)
         p_Ld = transform_points(X_LS, np.array([[0.0, 0.0, self._approach - CUP_MARK_Z_G]]))[0]
@@ -336,7 +336,7 @@ class IbvsController(ServoInputs, LeafSystem):
         v_W = self._X_WL[:3, :3] @ (self.gain * e_L)
         V_vw = saturate_twist(np.concatenate([v_W, w_W]), self._v_max, self._w_max)
         x[_STATE["V"]] = np.concatenate([V_vw[3:], V_vw[:3]])
-        x[_STATE["error_px"]] = [1e3 * np.linalg.norm(e_L), 0.0]
+        x[_STATE["error"]] = [1e3 * np.linalg.norm(e_L), 0.0]
         x[_STATE["stage"]] = 0.0
         x[_STATE["converged"]] = float(np.linalg.norm(e_L) < self._pick_tol)
 
@@ -391,7 +391,7 @@ class IbvsController(ServoInputs, LeafSystem):
         final = self.scheme == "stacked" or stage == 2
         law = build([[("left", ALL), ("right", ALL)]]) if final and self.scheme == "staged" else built
         if built is None or law is None:
-            x[_STATE["holding"]], x[_STATE["lost"]] = 1.0, 1.0  # marks lost: hold still until they return
+            x[_STATE["holding_still"]], x[_STATE["lost"]] = 1.0, 1.0  # marks lost: hold still until they return
             return
         tasks, rms, scales = built
         if final:
@@ -409,7 +409,7 @@ class IbvsController(ServoInputs, LeafSystem):
         if self.scheme == "stacked":
             rms = [rms[0], rms[0]]
         rms = rms + [0.0] * (2 - len(rms))
-        x[_STATE["error_px"]] = rms
+        x[_STATE["error"]] = rms
         if self.scheme == "staged" and stage == 1 and rms[0] < self._stage_px:
             stage = 2
         x[_STATE["stage"]] = stage

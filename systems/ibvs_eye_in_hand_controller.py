@@ -35,7 +35,7 @@ SIDES = ("left", "right")
 SIGHT_TARGETS = ("sight", "glimpses", "holes", "cup", "phone_dots")
 # The discrete state's fields and sizes (1: a scalar), laid out in this order.
 _STATE, _SIZE = state_layout((
-    ("V", 6), ("error_px", 2), ("converged", 1), ("holding", 1), ("stage", 1), ("settled", 1), ("remaining", 6),
+    ("V", 6), ("error", 2), ("converged", 1), ("holding_still", 1), ("stage", 1), ("settled", 1), ("remaining", 6),
     ("probe_z0", 4), ("probe_xy0", 8), ("probe_seen0", 4), ("slope", 8), ("slope_ok", 4), ("coarse_goal", 12),
     ("coarse_set", 1), ("coarse_done", 1), ("normal_W", 3), ("normal_set", 1), ("lost", 1)))
 SETTLE_SAMPLES = 3
@@ -109,9 +109,9 @@ class IbvsEyeInHandController(SightInputs, LeafSystem):
         - enable
         output_ports:
         - V_WG_command
-        - error_px
+        - error
         - converged
-        - holding
+        - holding_still
         - stage
         - lost
 
@@ -162,7 +162,7 @@ class IbvsEyeInHandController(SightInputs, LeafSystem):
     vertical as believed: v_L = k (p* - p) (m/s) moves the cameras (and the cup) there, mapped to W through the
     believed X_GL (at most ``pick_v_max``), while the tool turns towards the grasp orientation they imply;
     ``converged`` once within ``pick_tol_m``. Both points are seen by the same cameras, so the hand-eye error moves
-    neither; ``error_px`` then holds the position error in mm. Where the holes are not both seen by both cameras
+    neither; ``error`` then holds the position error in mm. Where the holes are not both seen by both cameras
     (the cup's bellows can cut one off the face's outline), the shell's stereo pose (``X_LS_hat`` while
     ``shell_valid``) gives the shell's centre and x axis instead. The cup turns to the believed vertical (it then
     comes down level, by the arm's kinematics, onto the flat shell: turned to the shell's measured normal, taken to
@@ -172,9 +172,9 @@ class IbvsEyeInHandController(SightInputs, LeafSystem):
 
     Feature loss: without both dots seen by some camera (yaw needs two) and no coarse goal to reach (or once the
     servo on the dots has started), the output is zero (the arm holds),
-    ``holding`` is 1, and servoing resumes when they return; ``lost`` is 1 while, in the coarse stage, no dot was
+    ``holding_still`` is 1, and servoing resumes when they return; ``lost`` is 1 while, in the coarse stage, no dot was
     seen anywhere and no goal is kept (the Supervisor then searches). While ``enable`` is 0 the output is zero. Outputs
-    are held between samples and never NaN. ``error_px`` is the RMS error of the [left, right] camera's dots
+    are held between samples and never NaN. ``error`` is the RMS error of the [left, right] camera's dots
     (pixels; 0 for a camera that sees none).
     """
 
@@ -205,22 +205,22 @@ class IbvsEyeInHandController(SightInputs, LeafSystem):
         self._state = self.DeclareDiscreteState(_SIZE)
         self.DeclarePeriodicDiscreteUpdateEvent(period_s, offset_s, self._update)
         ticket = {self.discrete_state_ticket(self._state)}
-        for name, key, size in (("V_WG_command", "V", 6), ("error_px", "error_px", 2), ("converged", "converged", 1),
-                                ("holding", "holding", 1), ("stage", "stage", 1), ("lost", "lost", 1)):
+        for name, key, size in (("V_WG_command", "V", 6), ("error", "error", 2), ("converged", "converged", 1),
+                                ("holding_still", "holding_still", 1), ("stage", "stage", 1), ("lost", "lost", 1)):
             self._ports[name] = self.DeclareVectorOutputPort(name, size, self._slice(_STATE[key]),
                                                              prerequisites_of_calc=ticket)
 
     def V_WG_command_output_port(self):
         return self._ports["V_WG_command"]
 
-    def error_px_output_port(self):
-        return self._ports["error_px"]
+    def error_output_port(self):
+        return self._ports["error"]
 
     def converged_output_port(self):
         return self._ports["converged"]
 
-    def holding_output_port(self):
-        return self._ports["holding"]
+    def holding_still_output_port(self):
+        return self._ports["holding_still"]
 
     def stage_output_port(self):
         return self._ports["stage"]
@@ -260,17 +260,17 @@ class IbvsEyeInHandController(SightInputs, LeafSystem):
 
     def _update(self, context, discrete_state):
         x = context.get_discrete_state(self._state).get_value().copy()
-        x[_STATE["V"]], x[_STATE["holding"]], x[_STATE["lost"]] = 0.0, 0.0, 0.0
+        x[_STATE["V"]], x[_STATE["holding_still"]], x[_STATE["lost"]] = 0.0, 0.0, 0.0
         mode = int(round(self._enable_port.Eval(context)[0]))
         if mode in (ServoMode.PLACE, ServoMode.PICK) and self.blind(context):
-            x[_STATE["holding"]], x[_STATE["converged"]], x[_STATE["settled"]] = 1.0, 0.0, 0.0  # blind: hold
+            x[_STATE["holding_still"]], x[_STATE["converged"]], x[_STATE["settled"]] = 1.0, 0.0, 0.0  # blind: hold
         elif mode == ServoMode.PROBE:
             x[_STATE["converged"]], x[_STATE["settled"]], x[_STATE["remaining"]] = 0, 0, 0.0
             self._probe(context, x)
         elif mode == ServoMode.PICK:
             self._pick(context, x)
         elif mode != ServoMode.PLACE:
-            x[_STATE["stage"]], x[_STATE["converged"]], x[_STATE["error_px"]], x[_STATE["settled"]] = 0, 0, 0, 0
+            x[_STATE["stage"]], x[_STATE["converged"]], x[_STATE["error"]], x[_STATE["settled"]] = 0, 0, 0, 0
             x[_STATE["remaining"]], x[_STATE["coarse_set"]], x[_STATE["coarse_done"]] = 0.0, 0.0, 0.0
             x[_STATE["normal_set"]] = 0.0
         else:
@@ -279,7 +279,7 @@ class IbvsEyeInHandController(SightInputs, LeafSystem):
             try:
                 self._servo(context, x)
             except ServoError:
-                x[_STATE["V"]], x[_STATE["holding"]] = 0.0, 1.0  # a degenerate view: hold
+                x[_STATE["V"]], x[_STATE["holding_still"]] = 0.0, 1.0  # a degenerate view: hold
         discrete_state.get_mutable_vector(self._state).SetFromVector(x)
 
     def _pick(self, context, x):
@@ -294,13 +294,13 @@ class IbvsEyeInHandController(SightInputs, LeafSystem):
             xy[side] = pixels_to_normalized(uv, K, dist)
         outline = self._shell_valid_port.Eval(context)[0] > 0.5
         if not cup_seen or not (holes_seen or outline):
-            x[_STATE["holding"]], x[_STATE["converged"]] = 1.0, 0.0  # cup or shell not in both images: hold
+            x[_STATE["holding_still"]], x[_STATE["converged"]] = 1.0, 0.0  # cup or shell not in both images: hold
             return
         rows = slice(0, 3 if holes_seen else 1)  # the cup, and the holes when both cameras see them
         try:
             p_L = triangulate_normalized(xy["left"][rows], xy["right"][rows], np.asarray(self._rig.X_LR, float))
         except StereoError:  # rays that do not meet in front of both cameras: hold
-            x[_STATE["holding"]], x[_STATE["converged"]] = 1.0, 0.0
+            x[_STATE["holding_still"]], x[_STATE["converged"]] = 1.0, 0.0
             return
         X_WG = self._X_WG_port.Eval(context).GetAsMatrix4()
         R_WL = X_WG[:3, :3] @ self._X_GL[:3, :3]
@@ -317,7 +317,7 @@ class IbvsEyeInHandController(SightInputs, LeafSystem):
                 p, x_axis = X_LS_hat.translation(), X_LS_hat.rotation().matrix()[:, 0]
                 X_LS = pair_frame(p + x_axis, p - x_axis, z_S)
         except ServoError:  # the holes (or the outline's x) along the vertical: hold
-            x[_STATE["holding"]], x[_STATE["converged"]] = 1.0, 0.0
+            x[_STATE["holding_still"]], x[_STATE["converged"]] = 1.0, 0.0
             return
         R_LS, p_LS = X_LS[:3, :3], X_LS[:3, 3]
         # The approach point: above the shell along its own normal (the true vertical: the shell lies flat),
@@ -333,7 +333,7 @@ class IbvsEyeInHandController(SightInputs, LeafSystem):
         w_W = self.gain * rotation_log(R_WGd @ X_WG[:3, :3].T)
         V_vw = saturate_twist(np.concatenate([R_WL @ (self.gain * e_L), w_W]), self._pick_v_max, self._w_max)
         x[_STATE["V"]] = np.concatenate([V_vw[3:], V_vw[:3]])
-        x[_STATE["error_px"]] = [1e3 * np.linalg.norm(e_L), 0.0]
+        x[_STATE["error"]] = [1e3 * np.linalg.norm(e_L), 0.0]
         x[_STATE["converged"]] = float(np.linalg.norm(e_L) < self._pick_tol)
 
     def _probe(self, context, x, *, rest: bool = False):
@@ -388,7 +388,7 @@ class IbvsEyeInHandController(SightInputs, LeafSystem):
             self._coarse(context, x, X_WG, drop)
             return
         if dots_seen != {0, 1}:
-            x[_STATE["holding"]] = 1.0  # a dot lost: hold still until it returns
+            x[_STATE["holding_still"]] = 1.0  # a dot lost: hold still until it returns
             x[_STATE["settled"]], x[_STATE["converged"]] = 0, 0
             return
         x[_STATE["coarse_done"]] = 1.0
@@ -398,7 +398,7 @@ class IbvsEyeInHandController(SightInputs, LeafSystem):
         V_raw, _ = binocular_ibvs_twist([blocks], gain=self.gain, interaction=self.interaction, moving="cameras",
                                         basis=basis)
         V_L = saturate_twist(V_raw, self._v_max, self._w_max)
-        x[_STATE["error_px"]], x[_STATE["stage"]] = rms, 2.0 if full else 1.0
+        x[_STATE["error"]], x[_STATE["stage"]] = rms, 2.0 if full else 1.0
         # The error the law still corrects (J V / k, pixels, each camera's RMS): the four features never agree
         # exactly with one levelled pose (a shell held a little tilted on the cup face, a believed calibration's
         # errors), and that residual no motion of the four degrees of freedom removes (the generalisation sweep's
@@ -453,7 +453,7 @@ class IbvsEyeInHandController(SightInputs, LeafSystem):
         if not x[_STATE["coarse_set"]]:
             # Neither the dots through the holes nor beside the shell, and no goal kept: hold, lost (the
             # Supervisor may search).
-            x[_STATE["holding"]], x[_STATE["lost"]] = 1.0, 1.0
+            x[_STATE["holding_still"]], x[_STATE["lost"]] = 1.0, 1.0
             return
         X_WGd = np.eye(4)
         goal = x[_STATE["coarse_goal"]]

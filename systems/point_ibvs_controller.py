@@ -30,7 +30,8 @@ class PointIbvsController(LeafSystem):
         output_ports:
         - V_WG_command
         - error
-        - holding
+        - converged
+        - holding_still
 
     Frames: C the camera (fixed on the tool, at ``X_GC`` as the controller believes), O the target, G the tool,
     W the world. ``uv_px`` and ``visible`` are a feature extractor's points on the target (2M and M values);
@@ -43,12 +44,13 @@ class PointIbvsController(LeafSystem):
     the interaction matrix at the ``interaction`` features), scaled to ``v_max`` and ``w_max`` keeping its
     direction, then moved to the tool through X_GC (seed 001 eq 12) as V_WG = [w; v] in W for an InnerLoop in
     twist mode. When a used point is not visible or the pose is invalid the output is zero (the arm holds),
-    ``holding`` is 1, and servoing resumes when they return. ``error`` is e (2N, normalised), held; never NaN.
+    ``holding_still`` is 1, and servoing resumes when they return. ``error`` is e (2N, normalised image
+    coordinates), held; ``converged`` is 1 while the last sample's ||e|| was below ``tol``. Never NaN.
     """
 
     def __init__(self, *, K, dist, X_GC: RigidTransform, num_points: int, points, p_OQ,
                  X_CO_desired: RigidTransform, period_s: float, offset_s: float = 0.0, gain: float = 0.5,
-                 interaction: str = "current", v_max: float = 0.2, w_max: float = 0.8):
+                 interaction: str = "current", v_max: float = 0.2, w_max: float = 0.8, tol: float = 0.01):
         super().__init__()
         if interaction not in INTERACTION_CHOICES:
             raise ValueError(f"interaction: must be one of {', '.join(INTERACTION_CHOICES)} (got {interaction!r})")
@@ -69,23 +71,25 @@ class PointIbvsController(LeafSystem):
             raise ValueError("X_CO_desired: puts target points behind the camera")
         self._xy_desired, self._Z_desired = p_desired[:, :2] / p_desired[:, 2:], p_desired[:, 2]
         self.gain, self.interaction, self.period_s = gain, interaction, period_s
-        self._v_max, self._w_max = v_max, w_max
+        self._v_max, self._w_max, self._tol = v_max, w_max, tol
         self._uv_port = self.DeclareVectorInputPort("uv_px", 2 * num_points)
         self._visible_port = self.DeclareVectorInputPort("visible", num_points)
         self._X_CO_port = self.DeclareAbstractInputPort("X_CO_hat", AbstractValue.Make(RigidTransform()))
         self._valid_port = self.DeclareVectorInputPort("valid", 1)
         self._X_WG_port = self.DeclareAbstractInputPort("X_WG", AbstractValue.Make(RigidTransform()))
         n = len(self._points)
-        # State: [V_WG_command (6); error (2N); holding (1)].
-        self._state = self.DeclareDiscreteState(6 + 2 * n + 1)
+        # State: [V_WG_command (6); error (2N); holding_still (1); converged (1)].
+        self._state = self.DeclareDiscreteState(6 + 2 * n + 2)
         self.DeclarePeriodicDiscreteUpdateEvent(period_s, offset_s, self._update)
         ticket = {self.discrete_state_ticket(self._state)}
         self._command_port = self.DeclareVectorOutputPort("V_WG_command", 6, self._slice(0, 6),
                                                           prerequisites_of_calc=ticket)
         self._error_port = self.DeclareVectorOutputPort("error", 2 * n, self._slice(6, 2 * n),
                                                         prerequisites_of_calc=ticket)
-        self._holding_port = self.DeclareVectorOutputPort("holding", 1, self._slice(6 + 2 * n, 1),
+        self._holding_port = self.DeclareVectorOutputPort("holding_still", 1, self._slice(6 + 2 * n, 1),
                                                           prerequisites_of_calc=ticket)
+        self._converged_port = self.DeclareVectorOutputPort("converged", 1, self._slice(7 + 2 * n, 1),
+                                                            prerequisites_of_calc=ticket)
 
     def uv_px_input_port(self):
         return self._uv_port
@@ -108,8 +112,11 @@ class PointIbvsController(LeafSystem):
     def error_output_port(self):
         return self._error_port
 
-    def holding_output_port(self):
+    def holding_still_output_port(self):
         return self._holding_port
+
+    def converged_output_port(self):
+        return self._converged_port
 
     def _slice(self, start, size):
         def calc(context, output: BasicVector):
@@ -120,7 +127,7 @@ class PointIbvsController(LeafSystem):
     def _update(self, context, discrete_state):
         x = context.get_discrete_state(self._state).get_value().copy()
         n = len(self._points)
-        x[:6], x[6 + 2 * n] = 0.0, 1.0  # hold unless every used point and the pose are there
+        x[:6], x[6 + 2 * n], x[7 + 2 * n] = 0.0, 1.0, 0.0  # hold unless every used point and the pose are there
         uv = self._uv_port.Eval(context).reshape(-1, 2)[self._points]
         seen = self._visible_port.Eval(context)[self._points] > 0.5
         X_CO = self._X_CO_port.Eval(context).GetAsMatrix4()
@@ -137,5 +144,5 @@ class PointIbvsController(LeafSystem):
                 X_WG = self._X_WG_port.Eval(context).GetAsMatrix4()
                 X_WC = X_WG @ self._X_GC
                 x[:6] = camera_to_tool_twist(v_C, X_WC[:3, :3], X_WG[:3, 3] - X_WC[:3, 3])
-                x[6:6 + 2 * n], x[6 + 2 * n] = e, 0.0
+                x[6:6 + 2 * n], x[6 + 2 * n], x[7 + 2 * n] = e, 0.0, float(np.linalg.norm(e) < self._tol)
         discrete_state.get_mutable_vector(self._state).SetFromVector(x)

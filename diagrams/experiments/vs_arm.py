@@ -91,7 +91,8 @@ def _diagram(scenario: Scenario, law: str, interaction: str):
     suction_off(builder, cell)
     export_outputs_of(builder, cell)
     builder.ExportOutput(controller.error_output_port(), "servo.error")
-    builder.ExportOutput(controller.holding_output_port(), "servo.holding")
+    builder.ExportOutput(controller.converged_output_port(), "servo.converged")
+    builder.ExportOutput(controller.holding_still_output_port(), "servo.holding_still")
     return builder.Build(), "servo", controller
 
 
@@ -124,7 +125,7 @@ def servo_on_arm(X_CQ_start, X_CQ_goal, *, law: str = "ibvs", interaction: str =
         X_WC = plant.EvalBodyPoseInWorld(plant_context, flange) @ X_BL
         X_CQ = (X_WC.inverse() @ plant.EvalBodyPoseInWorld(plant_context, target)).GetAsMatrix4() @ X_OQ_m
         e = diagram.GetOutputPort(f"{prefix}.error").Eval(context).copy()
-        holding = diagram.GetOutputPort(f"{prefix}.holding").Eval(context)[0] > 0.5
+        holding = diagram.GetOutputPort(f"{prefix}.holding_still").Eval(context)[0] > 0.5
         held = held + 1 if holding else 0
         if held * period >= lost_s:
             break

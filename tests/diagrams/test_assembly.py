@@ -22,11 +22,11 @@ def test_vision_runs_at_the_camera_period_and_the_inner_loop_is_continuous():
     description = describe_diagram(make_assembly_diagram(scenario))
     by_name = {s["name"]: s for s in description["subsystems"]}
     period = 1 / scenario.cameras.fps
-    for name in ("left_features", "right_features", "shell_pose", "phone_pose", "cell/stereo_camera"):
+    for name in ("left_features", "right_features", "shell_pose", "phone_pose", "station/stereo_camera"):
         assert by_name[name]["update_period_s"] == pytest.approx(period), name
-    assert by_name["cell/inner_loop"]["update_period_s"] == "continuous"
-    assert by_name["cell/plant"]["update_period_s"] == pytest.approx(scenario.plant_time_step)
-    assert by_name["cell/supervisor"]["update_period_s"] == pytest.approx(scenario.supervisor.period)
+    assert by_name["station/inner_loop"]["update_period_s"] == "continuous"
+    assert by_name["station/plant"]["update_period_s"] == pytest.approx(scenario.plant_time_step)
+    assert by_name["supervisor"]["update_period_s"] == pytest.approx(scenario.supervisor.period)
 
 
 ERROR = ["calibration_error.hand_eye_mm=10", "calibration_error.hand_eye_deg=3", "calibration_error.intrinsics_pct=3"]
@@ -71,7 +71,7 @@ def test_closed_loop_diagram_runs_vision_and_control_at_the_camera_period():
     period = 1 / scenario.cameras.fps
     for name in ("left_features", "right_features", "shell_pose", "phone_pose", "look_then_move", "ibvs"):
         assert by_name[name]["update_period_s"] == pytest.approx(period), name
-    assert by_name["cell/inner_loop"]["update_period_s"] == "continuous"
+    assert by_name["station/inner_loop"]["update_period_s"] == "continuous"
 
 
 def test_assembly_builder_refuses_other_tasks():

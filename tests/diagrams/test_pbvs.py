@@ -49,7 +49,7 @@ def test_port_contract_and_sign():
     assert [controller.get_input_port(i).get_name() for i in range(controller.num_input_ports())] == [
         "X_CO_hat", "valid", "X_WG"]
     assert [controller.get_output_port(i).get_name() for i in range(controller.num_output_ports())] == [
-        "V_WG_command", "error", "holding"]
+        "V_WG_command", "error", "converged", "holding_still"]
     simulator.AdvanceTo(0.01)  # the update at t = 0
     context = simulator.get_context()
     V = controller.V_WG_command_output_port().Eval(context)
@@ -62,14 +62,14 @@ def test_feature_loss_holds_the_arm_and_recovery_resumes():
     controller, simulator = _controller()
     context = simulator.get_mutable_context()
     simulator.AdvanceTo(0.12)
-    assert controller.holding_output_port().Eval(context)[0] == 0.0
+    assert controller.holding_still_output_port().Eval(context)[0] == 0.0
     controller.valid_input_port().FixValue(context, [0.0])  # the target is lost
     simulator.AdvanceTo(0.22)
     np.testing.assert_array_equal(controller.V_WG_command_output_port().Eval(context), np.zeros(6))
-    assert controller.holding_output_port().Eval(context)[0] == 1.0
+    assert controller.holding_still_output_port().Eval(context)[0] == 1.0
     controller.valid_input_port().FixValue(context, [1.0])  # and found again
     simulator.AdvanceTo(0.32)
-    assert controller.holding_output_port().Eval(context)[0] == 0.0
+    assert controller.holding_still_output_port().Eval(context)[0] == 0.0
     assert controller.V_WG_command_output_port().Eval(context)[3] == pytest.approx(1.5 * 0.02, rel=0.2)
 
 

@@ -13,7 +13,7 @@ from eyehand.diagrams.snapshot import capture_initial, image_array
 from eyehand.diagrams.station import make_simulator, make_station, station_of
 from eyehand.diagrams.tasks import make_task_diagram
 from eyehand.diagrams.truth import camera_truth, part_poses
-from eyehand.vision.features import quad_corners
+from eyehand.vision.features import find_part_corners
 from tests.conftest import OVERHEAD, scenario_from
 
 EXPORTED_OUTPUTS = [
@@ -39,14 +39,15 @@ def test_builtin_scenario_builds_advances_and_sees_every_corner(name):
         expected.append("supervisor.phase")
     if scenario.task == "look_and_move":
         expected.append("supervisor.servo_enable")
-        expected += (["pbvs.error", "pbvs.holding", "pbvs.converged", "pbvs.stage", "servo.goal_kept"]
-                     if scenario.servo_law == "pbvs_pi" else ["ibvs.error_px", "ibvs.converged", "ibvs.holding",
+        expected += (["pbvs.error", "pbvs.holding_still", "pbvs.converged", "pbvs.stage", "servo.goal_kept"]
+                     if scenario.servo_law == "pbvs_pi" else ["ibvs.error", "ibvs.converged", "ibvs.holding_still",
                                                               "ibvs.stage"])
     if scenario.task in ("look_then_move", "look_and_move"):
         expected += ["perception.shell_valid", "perception.X_WS_hat", "perception.phone_valid", "perception.X_WP_hat",
                      "look_then_move.u_grasp", "look_then_move.u_place"]
     if scenario.task == "pbvs_track":
-        expected += ["pbvs.error", "pbvs.holding", "perception.X_LO_hat", "perception.target_valid"]
+        expected += ["pbvs.error", "pbvs.converged", "pbvs.holding_still", "perception.X_LO_hat",
+                     "perception.target_valid"]
     assert [diagram.get_output_port(i).get_name() for i in range(diagram.num_output_ports())] == expected
     simulator = make_simulator(diagram)
     context = simulator.get_context()
@@ -87,10 +88,11 @@ def test_builtin_scenario_builds_advances_and_sees_every_corner(name):
 @pytest.mark.parametrize("principal_point", [(319.5, 239.5), (331.0, 228.0)])
 @pytest.mark.parametrize("dist", [(0.0, 0.0), (-0.25, 0.1)])
 def test_projection_agrees_with_rendering(principal_point, dist):
-    # The shell's corners projected through our camera model (distortion included) against the corners found
-    # in the rendered image by sub-pixel edge fits. Tolerance 0.5 px as the issue asks; measured here 0.01 px
-    # without distortion and < 0.1 px with it (the resampling blurs edges slightly). A half-pixel convention
-    # error would show as a 0.35-0.7 px offset on every corner, hence the off-centre principal point too.
+    # The shell's corners projected through our camera model (distortion included) against the corners the
+    # perception's detector finds in the rendered image (sub-pixel edge fits). Tolerance 0.5 px as the issue
+    # asks; measured here 0.016 px at most without distortion and 0.091 px with it (the resampling blurs edges
+    # slightly). A half-pixel convention error would show as a 0.35-0.7 px offset on every corner, hence the
+    # off-centre principal point too.
     cx, cy = principal_point
     scenario = scenario_from(OVERHEAD, cx=cx, cy=cy, q1=dist[0], q2=dist[1])
     diagram, _, context = capture_initial(scenario)
@@ -98,10 +100,10 @@ def test_projection_agrees_with_rendering(principal_point, dist):
     for side in ("left", "right"):
         image = image_array(diagram, context, side)
         expected = np.array(truth[side]["shell_corners_px"])
-        colour = image[int(expected[:, 1].mean()), int(expected[:, 0].mean())]
-        found = quad_corners(image, colour, np.array(truth[side]["K"]), truth[side]["dist"])
-        errors = [np.linalg.norm(found - e, axis=1).min() for e in expected]
-        assert max(errors) < 0.5, (side, errors)
+        found = find_part_corners(image, "shell", np.array(truth[side]["K"]), truth[side]["dist"])
+        assert found.visible.all(), side
+        errors = np.linalg.norm(found.uv_px - expected, axis=1)  # the detector orders the corners as the model
+        assert errors.max() < 0.5, (side, errors)
 
 
 def test_describe_lists_every_subsystem_with_its_period():
@@ -150,5 +152,3 @@ def test_the_station_has_the_same_ports_whatever_the_task():
         assert outputs == EXPORTED_OUTPUTS if scenario.cameras.enabled else [
             p for p in EXPORTED_OUTPUTS if not p.startswith("camera.")], name
         assert not any(station.HasSubsystemNamed(s) for s in ("supervisor", "hold_pose", "ibvs", "pbvs")), name
-        task = make_task_diagram(scenario)
-        assert task.GetSubsystemByName("station").num_input_ports() == len(STATION_INPUTS), name

@@ -60,8 +60,8 @@ def _step(controller, context):
     """Runs the controller's next periodic update (the simulator owns ``context``)."""
     simulator = _simulators[id(context)]
     simulator.AdvanceTo(context.get_time() + controller.period_s)
-    return (controller.V_WG_command_output_port().Eval(context), controller.holding_output_port().Eval(context)[0],
-            controller.error_px_output_port().Eval(context))
+    return (controller.V_WG_command_output_port().Eval(context),
+            controller.holding_still_output_port().Eval(context)[0], controller.error_output_port().Eval(context))
 
 
 @pytest.mark.parametrize("scheme", ["staged", "stacked"])

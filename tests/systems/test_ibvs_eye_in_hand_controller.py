@@ -57,8 +57,9 @@ def _set_sight(controller, context, offset_px, visible, right_offset_px=None):
 
 def _step(controller, simulator, context):
     simulator.AdvanceTo(context.get_time() + controller.period_s)
-    return (controller.V_WG_command_output_port().Eval(context), controller.holding_output_port().Eval(context)[0],
-            controller.error_px_output_port().Eval(context), controller.stage_output_port().Eval(context)[0])
+    return (controller.V_WG_command_output_port().Eval(context),
+            controller.holding_still_output_port().Eval(context)[0], controller.error_output_port().Eval(context),
+            controller.stage_output_port().Eval(context)[0])
 
 
 def test_feature_loss_holds_and_servoing_resumes():

@@ -60,4 +60,21 @@ def test_the_prediction_adds_the_twist_that_moves_the_camera_with_the_target():
     with_p.valid_input_port().FixValue(context, [0.0])
     sim_p.AdvanceTo(61 * T + 1e-6)
     assert not with_p.V_WG_command_output_port().Eval(context).any()
-    assert with_p.holding_output_port().Eval(context)[0] == 1
+    assert with_p.holding_still_output_port().Eval(context)[0] == 1
+
+
+def test_converged_within_half_a_millimetre_and_half_a_degree_and_not_without_an_estimate():
+    # The default tolerances, 0.5 mm and 0.5 deg (seed 001's success bounds are 1 mm and 0.5 deg): 0.3 mm and
+    # 0.3 deg off is converged, 0.8 mm is not, and a sample without an estimate is not.
+    def converged(X_CO, valid=1.0):
+        c, simulator = _controller(None)
+        context = simulator.get_mutable_context()
+        c.X_CO_hat_input_port().FixValue(context, X_CO)
+        c.valid_input_port().FixValue(context, [valid])
+        simulator.AdvanceTo(1e-6)
+        return c.converged_output_port().Eval(context)[0]
+
+    near = RigidTransform(RollPitchYaw(np.pi + np.radians(0.3), 0, 0), [0.0003, 0.0, 0.3])
+    assert converged(near) == 1.0
+    assert converged(RigidTransform(X_CO_DESIRED.rotation(), [0.0008, 0.0, 0.3])) == 0.0
+    assert converged(near, valid=0.0) == 0.0

@@ -31,7 +31,7 @@ def _step(X_CO: RigidTransform, visible=(1.0,) * 4):
     c.X_WG_input_port().FixValue(context, X_WG)
     simulator.AdvanceTo(1e-3)
     return (c.V_WG_command_output_port().Eval(context), c.error_output_port().Eval(context),
-            c.holding_output_port().Eval(context)[0])
+            c.holding_still_output_port().Eval(context)[0])
 
 
 def test_one_step_reduces_the_error_and_the_twist_is_the_cameras_moved_to_the_tool():
@@ -68,3 +68,25 @@ def test_bad_input_is_named():
         PointIbvsController(points=(0, 1, 2, 3), interaction="median", **kwargs)
     with pytest.raises(ValueError, match="X_CO_desired"):
         PointIbvsController(points=(0, 1, 2, 3), **dict(kwargs, X_CO_desired=RigidTransform([0, 0, -0.3])))
+
+
+def test_converged_within_its_tolerance_and_not_before_or_while_holding():
+    # At the goal the features are the desired ones: ||e|| = 0 < tol (0.01). 5 mm off at 0.25 m is an error of
+    # 0.02 in normalised coordinates per point (0.04 for the four): not converged; a lost point: not converged.
+    def converged(X_CO, visible=(1.0,) * 4):
+        c = PointIbvsController(K=K, dist=DIST, X_GC=X_GC, num_points=4, points=(0, 1, 2, 3), p_OQ=P_OQ,
+                                X_CO_desired=X_CO_GOAL, period_s=0.04, gain=0.5)
+        simulator = Simulator(c)
+        context = simulator.get_mutable_context()
+        uv = project_points(transform_points(X_CO.GetAsMatrix4(), P_OQ), K, DIST)
+        for port, value in ((c.uv_px_input_port(), uv.ravel()), (c.visible_input_port(), np.array(visible)),
+                            (c.X_CO_hat_input_port(), X_CO), (c.valid_input_port(), [1.0]),
+                            (c.X_WG_input_port(), X_WG)):
+            port.FixValue(context, value)
+        before = c.converged_output_port().Eval(context)[0]
+        simulator.AdvanceTo(1e-3)
+        return before, c.converged_output_port().Eval(context)[0]
+
+    assert converged(X_CO_GOAL) == (0.0, 1.0)
+    assert converged(RigidTransform(X_CO_GOAL.rotation(), [0.005, 0.0, 0.25]))[1] == 0.0
+    assert converged(X_CO_GOAL, visible=(1.0, 0.0, 1.0, 1.0))[1] == 0.0

@@ -161,6 +161,13 @@ OBLIQUE_TOL_PX = 0.1
 
 
 @pytest.mark.parametrize("yaw", [0.0, 37.0, 90.0, 152.0, 180.0, 241.0, 270.0, 333.0])
+def _total_least_squares_line(xy: np.ndarray) -> np.ndarray:
+    """The reference: the total least squares line n . x = c through ``xy`` by SVD, as (nx, ny, c), |n| = 1."""
+    mean = xy.mean(axis=0)
+    n = np.linalg.svd(xy - mean, full_matrices=False)[2][-1]
+    return np.array([n[0], n[1], n @ mean])
+
+
 def test_corners_are_found_and_ordered_whatever_the_in_plane_rotation(yaw):
     image, truth = scene(shell_xy_yaw=(0.01, 0.09, yaw), phone_xy_yaw=(-0.01, -0.09, yaw + 11.0))
     found = find_features(image, K, DIST)
@@ -324,7 +331,7 @@ def test_block_line_fits_match_total_least_squares_per_side():
     start = 0
     for k, n in enumerate(counts):
         kept = keep[start:start + n] > 0
-        ref = features._fit_line(np.column_stack((xs[k][kept], ys[k][kept])))
+        ref = _total_least_squares_line(np.column_stack((xs[k][kept], ys[k][kept])))
         sign = 1.0 if ref[:2] @ lines[k, :2] > 0 else -1.0
         np.testing.assert_allclose(lines[k], sign * ref, atol=1e-9)
         start += n
