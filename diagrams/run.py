@@ -13,7 +13,6 @@ from eyehand.diagrams.progress import progress_bar
 from eyehand.diagrams.scenario import TARGET_TASKS, Scenario, pose
 from eyehand.diagrams.station import cell_models, choose_renderer, make_simulator, make_station, station_of, target_pose
 from eyehand.diagrams.tasks import make_task_diagram
-from eyehand.systems.supervisor import LIFT, PHASES, PLACE
 from eyehand.vision.parts import X_PS_SEATED
 from eyehand.vision.se3 import rotation_log
 
@@ -73,6 +72,7 @@ def run_scenario(scenario: Scenario, *, name: str = "", out: Path | None = None,
     kept_spans = []  # [start, end]: the servo steered on a goal kept from its last measurement
     tol_mm, tol_deg, tol_slip = (scenario.success.placement_error_mm, scenario.success.placement_error_deg,
                                  scenario.success.max_slip_mm)
+    phase_port = diagram.GetOutputPort("supervisor.phase") if supervisor else None
     bar = progress_bar(total=scenario.t_max, enabled=progress,
                        bar_format="simulated {n:.2f}/{total:.2f} s |{bar}| {desc} [{elapsed}<{remaining}]")
     wall_start, cpu_start = time.perf_counter(), time.process_time()
@@ -82,10 +82,10 @@ def run_scenario(scenario: Scenario, *, name: str = "", out: Path | None = None,
         X_WS = plant.EvalBodyPoseInWorld(plant_context, shell).GetAsMatrix4()
         X_WG = cup_G.CalcPoseInWorld(plant_context).GetAsMatrix4()
         X_GS = np.linalg.inv(X_WG) @ X_WS
-        index = int(diagram.GetOutputPort("supervisor.phase").Eval(context)[0]) if supervisor else -1
-        phase = PHASES[index] if supervisor else "controller" if own else "hold"
+        step = supervisor.phases[int(phase_port.Eval(context)[0])] if supervisor else None
+        phase = step.name if step else "controller" if own else "hold"
         # The shell is carried: from the lift until the release, or (no Supervisor) while the cup holds it.
-        if LIFT <= index <= PLACE or (own and supervisor is None and status[0] > 0.5 and status[4] == 0):
+        if (step.carrying if step else own and status[0] > 0.5 and status[4] == 0):
             if X_GS_sealed is None:
                 X_GS_sealed = X_GS
             max_slip = max(max_slip, 1e3 * float(np.linalg.norm(X_GS[:3, 3] - X_GS_sealed[:3, 3])))
@@ -94,9 +94,10 @@ def run_scenario(scenario: Scenario, *, name: str = "", out: Path | None = None,
             frames.append((t, plant.GetPositions(plant_context).copy()))
             if viewer is not None:
                 viewer.draw(*frames[-1])
-        if servo_port is not None and phase == "align":
+        aligning = step is not None and step.group == "align"  # the place servo's phases
+        if servo_port is not None and aligning:
             servo_error.append(float(max(servo_port.Eval(context))))
-        if pose_port is not None and phase == "align":
+        if pose_port is not None and aligning:
             servo_error.append(1e3 * float(np.linalg.norm(pose_port.Eval(context)[:3])))
         if kept_port is not None:
             kept = kept_port.Eval(context)[0] > 0.5
@@ -157,8 +158,11 @@ def run_scenario(scenario: Scenario, *, name: str = "", out: Path | None = None,
     if scenario.task == "look_and_move":
         key = "servo_final_error_mm" if pose_port is not None else "servo_final_error_px"
         report[key] = servo_error[-1] if servo_error else None
-        spans = zip(log[:-1], log[1:], strict=True)
-        report["servo_time_s"] = next((b - a for (n, a), (_, b) in spans if n == "align"), None)
+        # From the place servo's first phase to the phase after its last (the place descent, or "failed").
+        groups = [(supervisor.phases[supervisor.phase_names.index(n)].group, t0) for n, t0 in log]
+        inside = [k for k, (group, _) in enumerate(groups) if group == "align"]
+        report["servo_time_s"] = (groups[inside[-1] + 1][1] - groups[inside[0]][1]
+                                  if inside and inside[-1] + 1 < len(groups) else None)
     if scenario.task in TARGET_TASKS:
         # The target's true pose in the left camera against the desired one (the shell is not moved here).
         X_WO = target_pose(diagram, context)

@@ -28,7 +28,6 @@ from eyehand.diagrams.scenario import builtin_scenarios, load_scenario
 from eyehand.diagrams.station import make_simulator, station_of
 from eyehand.diagrams.tasks import make_task_diagram
 from eyehand.diagrams.truth import camera_truth
-from eyehand.systems.supervisor import PHASES
 
 TEST_MODE = os.environ.get("EYEHAND_TEST_MODE") == "1"
 print("built-in scenarios:", ", ".join(builtin_scenarios()))
@@ -44,6 +43,7 @@ diagram = make_task_diagram(scenario)
 simulator = make_simulator(diagram)
 context = simulator.get_context()
 plant = station_of(diagram).GetSubsystemByName("plant")
+supervisor = diagram.GetSubsystemByName("supervisor")  # its phases: supervisor.phase_names
 shell = plant.GetBodyByName("back_shell")
 
 t_end = 4.0 if TEST_MODE else scenario.t_max
@@ -53,7 +53,7 @@ while context.get_time() < t_end:
     times.append(context.get_time())
     heights.append(plant.EvalBodyPoseInWorld(plant.GetMyContextFromRoot(context), shell).translation()[2])
     pulls.append(diagram.GetOutputPort("suction.status").Eval(context)[2])
-    phases.append(PHASES[int(diagram.GetOutputPort("supervisor.phase").Eval(context)[0])])
+    phases.append(supervisor.phase_names[int(diagram.GetOutputPort("supervisor.phase").Eval(context)[0])])
     if phases[-1] in ("done", "failed"):
         break
 print("final phase:", phases[-1], "at", round(times[-1], 2), "s")

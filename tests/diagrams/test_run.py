@@ -39,8 +39,8 @@ def test_default_configuration_places_the_shell(default_report):
     assert r["placement_error_mm"] <= PLACE_MM and r["placement_error_deg"] <= PLACE_DEG
     assert r["max_slip_mm"] <= SLIP_MM
     names = [p["name"] for p in r["phases"]]
-    assert names == ["approach", "descend", "seal", "lift", "transfer", "align", "place", "release", "retreat",
-                     "done"]
+    assert names == ["look", "approach", "descend", "seal", "lift", "transfer", "align", "place", "release",
+                     "retreat", "done"]
     starts = [p["start_s"] for p in r["phases"]]
     assert starts == sorted(starts) and starts[0] == 0.0
 
@@ -104,8 +104,8 @@ def test_timeout_moves_to_the_failure_phase():
     r = run_scenario(scenario, name="unreachable")
     assert not r["success"] and r["final_phase"] == "failed"
     assert "approach timed out" in r["failure"]
-    assert [p["name"] for p in r["phases"]] == ["approach", "failed"]
-    assert r["phases"][1]["start_s"] == pytest.approx(1.0, abs=0.02)
+    assert [p["name"] for p in r["phases"]] == ["look", "approach", "failed"]
+    assert r["phases"][2]["start_s"] == pytest.approx(0.1 + 1.0, abs=0.02)  # the look, then the approach's 1 s
 
 
 @pytest.mark.skipif(shutil.which("chromium") is None, reason="Debian chromium is installed by `make test`")

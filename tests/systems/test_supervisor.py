@@ -6,7 +6,7 @@ from pydrake.math import RigidTransform
 from pydrake.multibody.tree import BodyIndex
 
 from eyehand.systems.body_pose import BodyPose
-from eyehand.systems.supervisor import PHASES, X_SG_GRASP, Supervisor, SupervisorParams
+from eyehand.systems.supervisor import X_SG_GRASP, Supervisor, SupervisorParams
 
 X_PS = RigidTransform([0, 0, 0.003])
 X_WS = RigidTransform([0.45, 0.06, 0.003])
@@ -56,7 +56,7 @@ def _apply(simulator, t):
 def test_looks_first_then_approaches_above_the_grasp_and_descends_when_reached():
     supervisor, simulator, X_WG0 = _fixture()
     context = simulator.get_mutable_context()
-    assert supervisor.phase(context) == "approach"
+    assert supervisor.phase(context) == "look"
     assert supervisor.suction_command_output_port().Eval(context)[0] == 0.0
     _apply(simulator, 0.055)  # still looking (updates at 0, 0.01, ... 0.05 s): holds the start pose
     np.testing.assert_allclose(supervisor.X_WG_command_output_port().Eval(context).translation(),
@@ -70,8 +70,9 @@ def test_looks_first_then_approaches_above_the_grasp_and_descends_when_reached()
     _apply(simulator, 0.215)
     assert supervisor.phase(context) == "descend"
     assert supervisor.suction_command_output_port().Eval(context)[0] == 1.0
-    assert [name for name, _ in supervisor.phase_log(context)] == ["approach", "descend"]
-    assert supervisor.phase_log(context)[1][1] == pytest.approx(0.21)  # the first update after it got there
+    assert [name for name, _ in supervisor.phase_log(context)] == ["look", "approach", "descend"]
+    assert supervisor.phase_log(context)[1][1] == pytest.approx(0.1)  # the look's end
+    assert supervisor.phase_log(context)[2][1] == pytest.approx(0.21)  # the first update after it got there
 
 
 def test_times_out_into_failure_and_holds():
@@ -81,7 +82,7 @@ def test_times_out_into_failure_and_holds():
     _apply(simulator, timeout + 0.5)
     assert supervisor.phase(context) == "failed"
     assert "approach timed out" in supervisor.failure(context)
-    assert PHASES[int(supervisor.phase_output_port().Eval(context)[0])] == "failed"
+    assert supervisor.phase_names[int(supervisor.phase_output_port().Eval(context)[0])] == "failed"
     np.testing.assert_allclose(supervisor.X_WG_command_output_port().Eval(context).translation(),
                                X_WG0.translation())  # holds where the tool is
 
@@ -104,7 +105,7 @@ def test_a_part_never_seen_holds_the_tool_still_and_fails_saying_so():
     np.testing.assert_allclose(supervisor.X_WG_command_output_port().Eval(context).translation(),
                                expected.translation() + [0, 0, 0.05], atol=1e-12)
     supervisor, simulator, _ = _fixture(seen=(False, True))
-    _apply(simulator, supervisor.params.timeout + 0.1)
+    _apply(simulator, supervisor.params.look_time + supervisor.params.timeout + 0.02)  # the approach's own 6 s
     assert supervisor.failure(simulator.get_context()) == "approach timed out after 6.0 s: the shell has not been seen"
 
 
@@ -118,7 +119,7 @@ def test_the_transfer_waits_for_the_phone_and_a_grasp_unmeasured_is_the_nominal_
     context = simulator.get_mutable_context()
     _apply(simulator, 0.5)  # approach (converged), descend (sealed), seal (dwell 0.2 s), lift, reached
     log = [name for name, _ in supervisor.phase_log(context)]
-    assert log[:4] == ["approach", "descend", "seal", "lift"], log
+    assert log[:5] == ["look", "approach servo", "descend", "seal", "lift"], log
     assert "the place assumes the nominal grasp" in supervisor.notes(context)[0][1]
     lift_target = supervisor.X_WG_command_output_port().Eval(context)
     supervisor.X_WG_input_port().FixValue(context, RigidTransform(lift_target))  # the tool got there
@@ -136,7 +137,7 @@ def test_the_transfer_waits_for_the_phone_and_a_grasp_unmeasured_is_the_nominal_
 def test_the_transfer_ends_offset_along_the_tool_and_a_bad_offset_is_named():
     # The transfer's target: above the seat by transfer_height, then transfer_offset along the tool's x and y
     # there (exact: the offset is applied to the pose the phase commands, no simulation in between).
-    from eyehand.systems.supervisor import TRANSFER, _State
+    from eyehand.systems.supervisor import _State
 
     params = SupervisorParams(transfer_offset=[0.01, 0.04])
     supervisor = Supervisor(X_PS_seated=X_PS, params=params)
@@ -144,7 +145,8 @@ def test_the_transfer_ends_offset_along_the_tool_and_a_bad_offset_is_named():
     supervisor.X_WS_input_port().FixValue(context, X_WS)
     supervisor.X_WP_input_port().FixValue(context, X_WP)
     supervisor.X_WP_valid_input_port().FixValue(context, [1.0])
-    target = supervisor._target(context, _State(phase=TRANSFER, X_SG_held=X_SG_GRASP))
+    transfer = supervisor.phase_names.index("transfer")
+    target = supervisor._target(context, _State(phase=transfer, X_SG_held=X_SG_GRASP), RigidTransform())
     seat = X_WP @ X_PS @ X_SG_GRASP
     expected = seat.translation() + [0, 0, params.transfer_height] + seat.rotation().matrix()[:, :2] @ [0.01, 0.04]
     np.testing.assert_allclose(target.translation(), expected, atol=1e-12)
@@ -173,7 +175,7 @@ def test_the_pick_servo_can_start_at_the_look():
     assert supervisor.servo_enable_output_port().Eval(context)[0] == 0.0  # still looking
     _apply(simulator, 0.125)
     assert supervisor.servo_enable_output_port().Eval(context)[0] == 2.0
-    assert supervisor.phase(context) == "approach"
+    assert supervisor.phase(context) == "approach servo"
 
 
 def test_the_pick_probe_goes_straight_down_between_two_servos():
@@ -186,9 +188,11 @@ def test_the_pick_probe_goes_straight_down_between_two_servos():
     context = simulator.get_mutable_context()
     _apply(simulator, 0.125)
     assert supervisor.servo_enable_output_port().Eval(context)[0] == 2.0
+    assert supervisor.phase(context) == "approach servo above"
     supervisor.servo_converged_input_port().FixValue(context, [1.0])  # the servo at the higher hover
     _apply(simulator, 0.135)
     assert supervisor.servo_enable_output_port().Eval(context)[0] == 4.0
+    assert supervisor.phase(context) == "approach probe"
     assert supervisor.twist_active_output_port().Eval(context)[0] == 0.0
     X_WG_low = RigidTransform(X_WG_high.translation() - [0, 0, 0.02])
     np.testing.assert_allclose(supervisor.X_WG_command_output_port().Eval(context).translation(),
@@ -196,14 +200,14 @@ def test_the_pick_probe_goes_straight_down_between_two_servos():
     supervisor.servo_converged_input_port().FixValue(context, [0.0])  # the servo is off in the probe
     supervisor.X_WG_input_port().FixValue(context, X_WG_low)  # the tool got there, then dwells
     _apply(simulator, 0.145 + params.probe_dwell)
-    assert supervisor.servo_enable_output_port().Eval(context)[0] == 2.0 and supervisor.phase(context) == "approach"
+    assert supervisor.servo_enable_output_port().Eval(context)[0] == 2.0
+    assert supervisor.phase(context) == "approach servo"
     supervisor.servo_converged_input_port().FixValue(context, [1.0])
     _apply(simulator, 0.155 + params.probe_dwell)
     assert supervisor.phase(context) == "descend"
-    # The probe's steps are in the phase log's notes.
-    notes = [text for _, text in supervisor.notes(context)]
-    assert any(n.startswith("approach: the servo converged; probe: the tool straight down 20.0 mm") for n in notes)
-    assert "approach: probe done; the servo again" in notes, notes
+    # The probe's steps are phases of their own in the log.
+    log = [name for name, _ in supervisor.phase_log(context)]
+    assert log == ["look", "approach servo above", "approach probe", "approach servo", "descend"], log
     with pytest.raises(ValueError, match="pick_probe_height"):
         Supervisor(X_PS_seated=X_PS, params=SupervisorParams(pick_probe_height=-0.01))
 
@@ -269,7 +273,7 @@ def test_a_place_servo_with_nothing_to_steer_on_searches_along_the_offset_then_f
     # control (servo off), the servo again at each; past search_max either way, the task fails, saying so. Exact:
     # fixed inputs, the tool put where each phase commands.
     params, supervisor, simulator, context = _to_the_align(lost=1.0)
-    assert supervisor.phase(context) == "align" and supervisor.servo_enable_output_port().Eval(context)[0] == 1.0
+    assert supervisor.phase(context) == "align above" and supervisor.servo_enable_output_port().Eval(context)[0] == 1.0
     X_WG = RigidTransform(supervisor.X_WG_input_port().Eval(context))  # a copy: FixValue reuses the value
     for step, distance in enumerate((10, -10, 20, -20, 30, -30, 40, -40), start=1):
         _apply(simulator, context.get_time() + params.search_dwell + 0.05)
@@ -285,8 +289,8 @@ def test_a_place_servo_with_nothing_to_steer_on_searches_along_the_offset_then_f
         supervisor.servo_lost_input_port().FixValue(context, [1.0])
     _apply(simulator, context.get_time() + params.search_dwell + 0.05)
     assert supervisor.phase(context) == "failed"
-    assert supervisor.failure(context) == ("align: the servo saw nothing to steer on after a search of 40 mm either "
-                                           "way along the transfer's offset")
+    assert supervisor.failure(context) == ("align above: the servo saw nothing to steer on after a search of 40 mm "
+                                           "either way along the transfer's offset")
     notes = [text for _, text in supervisor.notes(context)]
     assert len(notes) == 8 and "search 1: the tool 10 mm back" in notes[0] and "40 mm forward" in notes[-1], notes
 
@@ -299,15 +303,44 @@ def test_a_search_ends_when_the_servo_sees_its_target():
     _apply(simulator, context.get_time() + 0.02)
     t_found = context.get_time()
     _apply(simulator, t_found + 2.0)
-    assert supervisor.phase(context) == "align" and supervisor.servo_enable_output_port().Eval(context)[0] == 1.0
-    assert supervisor.notes(context)[-1][1] == "align: the search found the servo's target"
-    assert [phase for phase, _ in supervisor.phase_log(context)][-1] == "align"
+    assert supervisor.phase(context) == "align above" and supervisor.servo_enable_output_port().Eval(context)[0] == 1.0
+    assert supervisor.notes(context)[-1][1] == "align above: the search found the servo's target"
+    assert [phase for phase, _ in supervisor.phase_log(context)][-1] == "align above"
 
 
 def test_a_place_servo_that_sees_its_target_is_not_searched_for():
     params, supervisor, simulator, context = _to_the_align(lost=0.0)
     _apply(simulator, context.get_time() + 2.0)
-    assert supervisor.phase(context) == "align" and supervisor.servo_enable_output_port().Eval(context)[0] == 1.0
+    assert supervisor.phase(context) == "align above" and supervisor.servo_enable_output_port().Eval(context)[0] == 1.0
     assert not supervisor.notes(context)
     with pytest.raises(ValueError, match="search_step"):
         Supervisor(X_PS_seated=X_PS, params=SupervisorParams(search_step=float("nan")))
+
+
+@pytest.mark.parametrize("params, names", [
+    (SupervisorParams(), ["look", "approach", "descend", "seal", "lift", "transfer", "align", "place", "release",
+                          "retreat"]),
+    (SupervisorParams(servo_pick=True, servo_place=True),
+     ["look", "approach", "approach servo", "descend", "seal", "lift", "transfer", "align above", "probe", "align",
+      "place", "release", "retreat"]),
+    (SupervisorParams(servo_pick=True, servo_pick_from_look=True, pick_probe_height=0.02, servo_place=True),
+     ["look", "approach servo above", "approach probe", "approach servo", "descend", "seal", "lift", "transfer",
+      "align above", "probe", "align", "place", "release", "retreat"]),
+])
+def test_the_phases_are_assembled_from_the_task_each_with_its_own_name(params, names):
+    from eyehand.systems.servo_inputs import ServoMode
+
+    supervisor = Supervisor(X_PS_seated=X_PS, params=params)
+    assert supervisor.phase_names == names + ["done", "failed"]
+    assert len(set(supervisor.phase_names)) == len(supervisor.phase_names)
+    by_name = {phase.name: phase for phase in supervisor.phases}
+    # Suction from the descent to the place; carried (the drop check) from the lift to the place.
+    suction = [phase.name for phase in supervisor.phases if phase.suction]
+    assert suction == names[names.index("descend"):names.index("place") + 1]
+    assert [phase.name for phase in supervisor.phases if phase.carrying] == suction[2:]
+    modes = {name: by_name[name].servo for name in names if by_name[name].servo != ServoMode.OFF}
+    expected = {"approach servo above": ServoMode.PICK, "approach probe": ServoMode.PICK_PROBE,
+                "approach servo": ServoMode.PICK, "align above": ServoMode.PLACE, "probe": ServoMode.PROBE,
+                "align": ServoMode.PLACE}
+    assert modes == {name: mode for name, mode in expected.items() if name in names and (
+        params.servo_place or not name.startswith(("align", "probe")))}
