@@ -1,7 +1,7 @@
 """The linear sampled-data model of the project's own visual loops, and its stability against simulation.
 
 :func:`pbvs_loop_model` builds, for a "pbvs_track" scenario (seed 001's PI position-based loop), the pieces of
-:mod:`eyehand.vision.stability` from the project's own systems at the goal configuration:
+:mod:`eyehand.vision.servo.stability` from the project's own systems at the goal configuration:
 
 - the arm and its inner loop: the same InnerLoop (resolved rate, computed torque) on the arm's MultibodyPlant,
   in a Diagram of their own, linearised about the goal (q = q_goal, v = 0, q_ref = q_goal, no command) by
@@ -49,15 +49,16 @@ from eyehand.diagrams.station import (
     suction_off,
 )
 from eyehand.diagrams.tasks import make_twist_diagram
-from eyehand.systems.ibvs_controller import LEFT_SIDE, RIGHT_SIDE, IbvsController
-from eyehand.systems.inner_loop import InnerLoop
-from eyehand.systems.projected_points import ProjectedPoints
-from eyehand.systems.relative_pose import RelativePose
-from eyehand.systems.servo_inputs import ServoMode
-from eyehand.systems.supervisor import X_SG_GRASP
+from eyehand.systems.perception.projected_points import ProjectedPoints
+from eyehand.systems.perception.relative_pose import RelativePose
+from eyehand.systems.servo.ibvs_controller import LEFT_SIDE, RIGHT_SIDE, IbvsController
+from eyehand.systems.servo.servo_inputs import ServoMode
+from eyehand.systems.station.inner_loop import InnerLoop
+from eyehand.systems.task.supervisor import X_SG_GRASP
 from eyehand.vision import parts
 from eyehand.vision.camera_model import intrinsic_matrix, transform_points
-from eyehand.vision.stability import (
+from eyehand.vision.servo.laws import binocular_ibvs_twist, camera_to_tool_twist, pose_error_camera
+from eyehand.vision.servo.stability import (
     closed_loop_matrix,
     critical_gain,
     ideal_critical_gain,
@@ -65,12 +66,11 @@ from eyehand.vision.stability import (
     stepped_discretize,
     zoh_discretize,
 )
-from eyehand.vision.visual_servo import binocular_ibvs_twist, camera_to_tool_twist, pose_error_camera
 
 
 @dc.dataclass
 class LoopModel:
-    """The pieces of a sampled-data visual loop (see :func:`eyehand.vision.stability.closed_loop_matrix`)."""
+    """The pieces of a sampled-data visual loop (see :func:`eyehand.vision.servo.stability.closed_loop_matrix`)."""
 
     A: np.ndarray  # continuous arm + inner loop, x' = A x + B u (u the tool twist [w; v] in W)
     B: np.ndarray
@@ -85,7 +85,7 @@ class LoopModel:
     step: tuple | None = None
 
     def discretized(self):
-        """(Phi, Gamma0, Gamma1) of the held arm over one camera period (eyehand.vision.stability)."""
+        """(Phi, Gamma0, Gamma1) of the held arm over one camera period (eyehand.vision.servo.stability)."""
         if self.step is not None:
             F, G, h = self.step
             return stepped_discretize(F, G, h, self.T, self.tau)

@@ -37,14 +37,14 @@ from eyehand.diagrams.station import (
     make_station,
     suction_off,
 )
-from eyehand.systems.ibvs_controller import IbvsController
-from eyehand.systems.ibvs_eye_in_hand_controller import SIGHT_TARGETS, IbvsEyeInHandController
-from eyehand.systems.kinematic_target_planner import KinematicTargetPlanner
-from eyehand.systems.look_then_move_planner import LookThenMovePlanner
-from eyehand.systems.pbvs_pi_controller import PbvsPiController
-from eyehand.systems.relative_pose import RelativePose
-from eyehand.systems.sight_pose_estimator import SightPoseEstimator
-from eyehand.systems.supervisor import X_SG_GRASP, Supervisor
+from eyehand.systems.perception.relative_pose import RelativePose
+from eyehand.systems.perception.sight_pose_estimator import SightPoseEstimator
+from eyehand.systems.servo.ibvs_controller import IbvsController
+from eyehand.systems.servo.ibvs_eye_in_hand_controller import SIGHT_TARGETS, IbvsEyeInHandController
+from eyehand.systems.servo.pbvs_pi_controller import PbvsPiController
+from eyehand.systems.task.kinematic_target_planner import KinematicTargetPlanner
+from eyehand.systems.task.look_then_move_planner import LookThenMovePlanner
+from eyehand.systems.task.supervisor import X_SG_GRASP, Supervisor
 from eyehand.vision.parts import X_PS_SEATED
 
 

@@ -9,7 +9,7 @@ from pydrake.systems.framework import Diagram
 
 from eyehand.diagrams.scenario import Scenario
 from eyehand.diagrams.station import camera_intrinsics, camera_mounting, cell_models
-from eyehand.vision.stereo import StereoRig
+from eyehand.vision.pose.stereo import StereoRig
 
 
 def _unit(rng) -> np.ndarray:

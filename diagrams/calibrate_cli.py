@@ -7,15 +7,15 @@
 ``--board`` counts inner corners (columns x rows, OpenCV's patternSize); ``--square`` is the side of a square in
 the length unit you want translations in (default 1: board squares). Stereo pairs are the left and right images
 in sorted name order. The output files are OpenCV FileStorage YAML (see
-:func:`eyehand.vision.calibration.save_calibration`), readable by ``cv2.FileStorage``.
+:func:`eyehand.vision.calibration.camera.save_calibration`), readable by ``cv2.FileStorage``.
 
-Hand-eye pose files (see :func:`eyehand.vision.hand_eye.load_poses`): camodocal's ``TransformPairsOutput.yml``
-(``T1_i`` the flange pose in the base ``X_AE_i``, ``T2_i`` the target pose in the camera ``X_CK_i``; give the
-same file to both options), an OpenCV FileStorage file with a ``poses`` sequence of 4x4 matrices, or plain
-YAML/JSON holding a list of 4x4 matrices (or ``{poses: [...]}``). Robot poses are ``X_AE`` (flange in base),
-target poses ``X_CK`` (board or marker in camera), one per station, in the same order. Eye-in-hand writes
-``X_EC`` (camera on the flange); eye-to-hand writes ``X_AC`` (camera in the base frame, the board on the flange).
-Poses that do not close the chain (:func:`eyehand.vision.hand_eye.diagnose_closure`) are an error naming the
+Hand-eye pose files (see :func:`eyehand.vision.calibration.hand_eye.load_poses`): camodocal's
+``TransformPairsOutput.yml`` (``T1_i`` the flange pose in the base ``X_AE_i``, ``T2_i`` the target pose in the
+camera ``X_CK_i``; give the same file to both options), an OpenCV FileStorage file with a ``poses`` sequence of 4x4
+matrices, or plain YAML/JSON holding a list of 4x4 matrices (or ``{poses: [...]}``). Robot poses are ``X_AE``
+(flange in base), target poses ``X_CK`` (board or marker in camera), one per station, in the same order. Eye-in-hand
+writes ``X_EC`` (camera on the flange); eye-to-hand writes ``X_AC`` (camera in the base frame, the board on the flange).
+Poses that do not close the chain (:func:`eyehand.vision.calibration.hand_eye.diagnose_closure`) are an error naming the
 likely cause, unless ``--keep-unclosed``.
 
 Bad input prints ``eyehand: error: <option>: <message>`` to stderr and returns exit code 2.
@@ -31,14 +31,20 @@ from pathlib import Path
 
 import numpy as np
 
-from eyehand.vision.calibration import CalibrationError, calibrate_camera, save_calibration, stereo_calibrate
-from eyehand.vision.chessboard import (
+from eyehand.vision.calibration.camera import CalibrationError, calibrate_camera, save_calibration, stereo_calibrate
+from eyehand.vision.calibration.hand_eye import (
+    MAX_SPREAD_DEG,
+    MAX_SPREAD_RATIO,
+    SETUPS,
+    calibrate_hand_eye_tsai,
+    load_poses,
+)
+from eyehand.vision.features.chessboard import (
     BoardDetections,
     chessboard_object_points,
     find_boards_in_files,
     parse_pattern_size,
 )
-from eyehand.vision.hand_eye import MAX_SPREAD_DEG, MAX_SPREAD_RATIO, SETUPS, calibrate_hand_eye_tsai, load_poses
 
 MIN_VIEWS = 3
 

@@ -7,10 +7,10 @@ cameras capture, the board's inner corners are detected in the rendered images a
 from the plant's forward kinematics. From these, everything in :mod:`eyehand.vision` is estimated and scored
 against the simulator's truth:
 
-* the intrinsics of each camera (Zhang's method, :func:`~eyehand.vision.calibration.calibrate_camera`);
-* the stereo extrinsics (:func:`~eyehand.vision.calibration.stereo_calibrate`);
-* the hand-eye pose by AX = XB (Tsai-Lenz, :func:`~eyehand.vision.hand_eye.calibrate_hand_eye_tsai`) from the
-  robot poses and the left camera's per-view board poses: ``X_EL`` eye-in-hand, ``X_AL`` eye-to-hand;
+* the intrinsics of each camera (Zhang's method, :func:`~eyehand.vision.calibration.camera.calibrate_camera`);
+* the stereo extrinsics (:func:`~eyehand.vision.calibration.camera.stereo_calibrate`);
+* the hand-eye pose by AX = XB (Tsai-Lenz, :func:`~eyehand.vision.calibration.hand_eye.calibrate_hand_eye_tsai`)
+  from the robot poses and the left camera's per-view board poses: ``X_EL`` eye-in-hand, ``X_AL`` eye-to-hand;
 * the hand-eye pose by seed 000's touched points (eq 16-22): points reconstructed by the calibrated stereo pair
   and touched by the tool tip, their positions then read from the arm's kinematics (below).
 
@@ -19,7 +19,7 @@ Touched points (seed 000 eq 16-22 need at least 4 non-coplanar points)
     ``X_GK`` puts it there, 3 mm beyond the cup face: the plate's thickness), so the tool's tip is a point
     both cameras see at every station: its stereo reconstruction ``p_LQ`` and its kinematic position ``p_AQ``
     form one pair, and the stations, at different depths and places, make the set non-coplanar.
-    :func:`~eyehand.vision.hand_eye.calibrate_hand_eye_touched_points` then gives ``X_AL``.
+    :func:`~eyehand.vision.calibration.hand_eye.calibrate_hand_eye_touched_points` then gives ``X_AL``.
     Eye-in-hand: after the stations, the tool tip (cup axis down) touches :data:`TOUCHED_CORNERS`, four corners of
     the board lying on the table, once each: the tool is commanded onto the corner's true position (the
     operator guiding the tip onto the mark) and the touched position ``p_AQ`` is read from the kinematics. At
@@ -75,18 +75,18 @@ from eyehand.diagrams.station import (
 )
 from eyehand.diagrams.tasks import make_calibrate_diagram
 from eyehand.vision import parts
-from eyehand.vision.calibration import calibrate_camera, save_calibration, stereo_calibrate
-from eyehand.vision.camera_model import pixels_to_normalized, project_points, transform_points
-from eyehand.vision.chessboard import find_chessboard_corners
-from eyehand.vision.hand_eye import (
+from eyehand.vision.calibration.camera import calibrate_camera, save_calibration, stereo_calibrate
+from eyehand.vision.calibration.hand_eye import (
     HandEyeCalibration,
     calibrate_hand_eye_touched_points,
     calibrate_hand_eye_tsai,
     fit_rigid_kabsch,
     fit_rigid_linear,
 )
+from eyehand.vision.camera_model import pixels_to_normalized, project_points, transform_points
+from eyehand.vision.features.chessboard import find_chessboard_corners
+from eyehand.vision.pose.stereo import StereoError, triangulate
 from eyehand.vision.se3 import exp_so3, invert_pose, pose_matrix, rotation_angle_deg, rotation_log
-from eyehand.vision.stereo import StereoError, triangulate
 
 __all__ = ["run_calibration", "collect_calibration_data", "estimate_calibration", "calibration_errors",
            "CalibrationData", "StationSampling", "SAMPLING", "DEFAULT_VIEWS", "TOUCHED_CORNERS", "SUCCESS_CRITERIA",

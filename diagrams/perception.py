@@ -55,11 +55,11 @@ from eyehand.diagrams.station import (
     make_station,
     target_pose,
 )
-from eyehand.systems.feature_extractor import FeatureExtractor
-from eyehand.systems.planar_pose_estimator import PlanarPoseEstimator
-from eyehand.systems.stereo_pose_estimator import StereoPoseEstimator
-from eyehand.vision.features import dot_target_points
-from eyehand.vision.stereo import StereoRig
+from eyehand.systems.perception.feature_extractor import FeatureExtractor
+from eyehand.systems.perception.planar_pose_estimator import PlanarPoseEstimator
+from eyehand.systems.perception.stereo_pose_estimator import StereoPoseEstimator
+from eyehand.vision.features.detect import dot_target_points
+from eyehand.vision.pose.stereo import StereoRig
 
 # Default delay of the pose estimators after the feature extractors (s): the processing latency.
 DEFAULT_LATENCY_S = 1e-3

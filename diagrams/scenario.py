@@ -22,9 +22,9 @@ from pydrake.common.schema import Rotation, Transform
 from pydrake.common.yaml import yaml_load_typed
 from pydrake.math import RigidTransform, RollPitchYaw
 
-from eyehand.systems.inner_loop import InnerLoopGains
-from eyehand.systems.suction_gripper import SuctionParams
-from eyehand.systems.supervisor import SupervisorParams
+from eyehand.systems.station.inner_loop import InnerLoopGains
+from eyehand.systems.station.suction_gripper import SuctionParams
+from eyehand.systems.task.supervisor import SupervisorParams
 
 SCENARIO_DIR = Path(__file__).parent / "scenarios"
 
@@ -80,7 +80,7 @@ class StereoCameraConfig:
     # Standard deviation of additive Gaussian image noise (grey levels of 255).
     noise_std: float = 0.0
     # The feature extractors hold back a detection this far (pixels) from where its track predicts it, until a
-    # second frame confirms it (eyehand.vision.feature_gate: one noisy frame's false mark is no measurement);
+    # second frame confirms it (eyehand.vision.features.gate: one noisy frame's false mark is no measurement);
     # 0 keeps every detection.
     jump_px: float = 20.0
     # Clipping range of the renderer (m).
@@ -134,7 +134,7 @@ class Faults:
 @dc.dataclass
 class TargetPredictor:
     """Task pbvs_track: predict the target's motion from its estimated poses and feed it forward into the PI
-    law (eyehand.systems.pbvs_pi_controller, ``predictor``).
+    law (eyehand.systems.servo.pbvs_pi_controller, ``predictor``).
 
     The defaults are the steady-state Kalman filter of a target of constant velocity driven by white
     acceleration, in Benedict and Bordner's pairing beta = alpha^2 / (2 - alpha), at the tracking index
@@ -148,8 +148,8 @@ class TargetPredictor:
 
 @dc.dataclass
 class IbvsOptions:
-    """Task look_and_move: seed 000's binocular look-and-move place (eyehand.systems.ibvs_controller, or
-    eyehand.systems.ibvs_eye_in_hand_controller with the cameras on the tool; there scheme and stage_px do not
+    """Task look_and_move: seed 000's binocular look-and-move place (eyehand.systems.servo.ibvs_controller, or
+    eyehand.systems.servo.ibvs_eye_in_hand_controller with the cameras on the tool; there scheme and stage_px do not
     apply: one stacked task on the sight dots)."""
 
     gain: float = 2.0  # k of u = -k L+ e (1/s)
@@ -167,12 +167,12 @@ class IbvsOptions:
 
 @dc.dataclass
 class TargetMotion:
-    """The dot target moved as a hand would move it (seed 001 Figs 10-11; eyehand.vision.target_motion).
+    """The dot target moved as a hand would move it (seed 001 Figs 10-11; eyehand.vision.servo.target_motion).
 
     Each axis of the target's rest frame (its pose X_WO) follows amplitude sin(2 pi frequency t + phase),
     faded in from rest by a minimum-jerk ramp: X_WO(t) = X_WO [Rz(yaw) Ry(pitch) Rx(roll), (x, y, z)]. The
     target is then not welded to the table: it is drawn and rendered from a geometry source of its own
-    (eyehand.systems.moving_target), held by an unseen hand (no mass, no contact).
+    (eyehand.systems.station.moving_target), held by an unseen hand (no mass, no contact).
     """
 
     # Amplitudes along the rest frame's x, y, z (m) and of roll, pitch, yaw about its x, y, z (deg).

@@ -81,11 +81,11 @@ from pydrake.systems.primitives import ConstantValueSource, ConstantVectorSource
 
 from eyehand.diagrams.scenario import Scenario, ScenarioError, pose
 from eyehand.models import models_dir
-from eyehand.systems.body_pose import BodyPose
-from eyehand.systems.inner_loop import InnerLoop
-from eyehand.systems.moving_target import MovingTarget
-from eyehand.systems.stereo_camera import CameraFaults, CameraIntrinsics, StereoCamera
-from eyehand.systems.suction_gripper import SuctionGripper, SuctionTarget
+from eyehand.systems.perception.body_pose import BodyPose
+from eyehand.systems.perception.stereo_camera import CameraFaults, CameraIntrinsics, StereoCamera
+from eyehand.systems.station.inner_loop import InnerLoop
+from eyehand.systems.station.moving_target import MovingTarget
+from eyehand.systems.station.suction_gripper import SuctionGripper, SuctionTarget
 from eyehand.vision.parts import PHONE_SIZE, SHELL_SIZE, X_SG_GRASP
 
 RENDERER_NAME = "eyehand_renderer"

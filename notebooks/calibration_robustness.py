@@ -34,8 +34,8 @@ import numpy as np
 
 from eyehand.diagrams.analysis import is_stable, pbvs_loop_model, simulate_pbvs_error
 from eyehand.diagrams.scenario import load_scenario
-from eyehand.vision.free_camera import SQUARE_4
-from eyehand.vision.visual_servo import point_interaction_matrix
+from eyehand.vision.servo.free_camera import SQUARE_4
+from eyehand.vision.servo.laws import point_interaction_matrix
 
 TEST = os.environ.get("EYEHAND_TEST_MODE") == "1"
 T = 0.05

@@ -43,7 +43,7 @@ from eyehand.diagrams.analysis import (
     simulate_place_servo_error,
 )
 from eyehand.diagrams.scenario import apply_overrides, load_scenario
-from eyehand.vision.stability import spectral_radius
+from eyehand.vision.servo.stability import spectral_radius
 
 TEST = os.environ.get("EYEHAND_TEST_MODE") == "1"
 scenario = load_scenario("assembly-ibvs-eye-to-hand")

@@ -36,7 +36,7 @@ from eyehand.diagrams.analysis import (
     simulate_pbvs_error,
 )
 from eyehand.diagrams.scenario import apply_overrides, load_scenario
-from eyehand.vision.stability import closed_loop_matrix, spectral_radius, zoh_discretize
+from eyehand.vision.servo.stability import closed_loop_matrix, spectral_radius, zoh_discretize
 
 TEST = os.environ.get("EYEHAND_TEST_MODE") == "1"
 scenario = load_scenario("seed001-pbvs")

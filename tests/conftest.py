@@ -59,7 +59,7 @@ def pose_xyz_rpy(xyz, rpy):
     """A 4x4 pose from a position (m) and X-Y-Z fixed angles (rad), for tests of the vision layer."""
     import numpy as np
 
-    from eyehand.vision.stereo import rotation_from_fixed_angles_xyz
+    from eyehand.vision.pose.stereo import rotation_from_fixed_angles_xyz
 
     X = np.eye(4)
     X[:3, :3] = rotation_from_fixed_angles_xyz(*rpy)

@@ -2,7 +2,7 @@
 
 Rotations are 3 x 3 matrices or rotation vectors (axis times angle, rad); poses are 4 x 4 homogeneous
 transforms named by monogram, X_AB the pose of B in A. Twists are [v; w] (linear then angular), as in
-:mod:`eyehand.vision.visual_servo`. Drake's RigidTransform and RotationMatrix are used where the diagrams hold
+:mod:`eyehand.vision.servo.laws`. Drake's RigidTransform and RotationMatrix are used where the diagrams hold
 poses; these are for the Drake-free math.
 """
 

@@ -44,21 +44,21 @@ DEFAULT_SCENARIOS = ("assembly-look-then-move", "assembly-look-then-move-eye-in-
 KINDS = ("render", "vision", "control", "physics")
 # (kind, module, class, method): the systems' callbacks whose time is that kind's.
 _CALLBACKS = (
-    ("render", "eyehand.systems.stereo_camera", "StereoCamera", "_capture"),
-    ("vision", "eyehand.systems.feature_extractor", "FeatureExtractor", "_update"),
-    ("vision", "eyehand.systems.stereo_pose_estimator", "StereoPoseEstimator", "_update"),
-    ("vision", "eyehand.systems.planar_pose_estimator", "PlanarPoseEstimator", "_update"),
-    ("vision", "eyehand.systems.sight_pose_estimator", "SightPoseEstimator", "_update"),
-    ("control", "eyehand.systems.ibvs_controller", "IbvsController", "_update"),
-    ("control", "eyehand.systems.ibvs_eye_in_hand_controller", "IbvsEyeInHandController", "_update"),
-    ("control", "eyehand.systems.pbvs_pi_controller", "PbvsPiController", "_update"),
-    ("control", "eyehand.systems.supervisor", "Supervisor", "_update"),
-    ("control", "eyehand.systems.look_then_move_planner", "LookThenMovePlanner", "_update"),
-    ("control", "eyehand.systems.kinematic_target_planner", "KinematicTargetPlanner", "_update"),
-    ("control", "eyehand.systems.inner_loop", "InnerLoop", "_calc_rates"),
-    ("control", "eyehand.systems.inner_loop", "InnerLoop", "_calc_torque"),
-    ("control", "eyehand.systems.inner_loop", "InnerLoop", "_calc_X_WG"),
-    ("control", "eyehand.systems.inner_loop", "InnerLoop", "DoCalcTimeDerivatives"),
+    ("render", "eyehand.systems.perception.stereo_camera", "StereoCamera", "_capture"),
+    ("vision", "eyehand.systems.perception.feature_extractor", "FeatureExtractor", "_update"),
+    ("vision", "eyehand.systems.perception.stereo_pose_estimator", "StereoPoseEstimator", "_update"),
+    ("vision", "eyehand.systems.perception.planar_pose_estimator", "PlanarPoseEstimator", "_update"),
+    ("vision", "eyehand.systems.perception.sight_pose_estimator", "SightPoseEstimator", "_update"),
+    ("control", "eyehand.systems.servo.ibvs_controller", "IbvsController", "_update"),
+    ("control", "eyehand.systems.servo.ibvs_eye_in_hand_controller", "IbvsEyeInHandController", "_update"),
+    ("control", "eyehand.systems.servo.pbvs_pi_controller", "PbvsPiController", "_update"),
+    ("control", "eyehand.systems.task.supervisor", "Supervisor", "_update"),
+    ("control", "eyehand.systems.task.look_then_move_planner", "LookThenMovePlanner", "_update"),
+    ("control", "eyehand.systems.task.kinematic_target_planner", "KinematicTargetPlanner", "_update"),
+    ("control", "eyehand.systems.station.inner_loop", "InnerLoop", "_calc_rates"),
+    ("control", "eyehand.systems.station.inner_loop", "InnerLoop", "_calc_torque"),
+    ("control", "eyehand.systems.station.inner_loop", "InnerLoop", "_calc_X_WG"),
+    ("control", "eyehand.systems.station.inner_loop", "InnerLoop", "DoCalcTimeDerivatives"),
 )
 
 
@@ -143,7 +143,7 @@ def inner_loop_step_us(name: str, command: str, steps: int = 2000) -> float:
     from pydrake.math import RigidTransform
 
     from eyehand.diagrams.station import make_arm_control_plant, solve_start_configuration
-    from eyehand.systems.inner_loop import InnerLoop
+    from eyehand.systems.station.inner_loop import InnerLoop
 
     scenario = load_scenario(name)
     plant = make_arm_control_plant(scenario)

@@ -18,9 +18,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from eyehand.vision import calibration as cal
-from eyehand.vision import hand_eye as he
-from eyehand.vision.chessboard import as_points, chessboard_object_points, detect_in_files
+from eyehand.vision.calibration import camera as cal
+from eyehand.vision.calibration import hand_eye as he
+from eyehand.vision.features.chessboard import as_points, chessboard_object_points, detect_in_files
 
 DATA_DIR = Path(__file__).resolve().parents[2] / "tests" / "data"
 RADIAL = cv2.CALIB_ZERO_TANGENT_DIST | cv2.CALIB_FIX_K3  # OpenCV flags for our model (k1, k2, zero skew)

@@ -40,9 +40,9 @@ from eyehand.diagrams.perception import true_stereo_calibration
 from eyehand.diagrams.scenario import Scenario, load_scenario
 from eyehand.diagrams.station import cell_models, make_station
 from eyehand.vision import parts
-from eyehand.vision.features import dot_target_points, find_features
-from eyehand.vision.planar_pose import PlanarPoseError, planar_pose_closed_form, refine_planar_pose
-from eyehand.vision.stereo import StereoError, stereo_part_pose, stereo_rectangle_pose
+from eyehand.vision.features.detect import dot_target_points, find_features
+from eyehand.vision.pose.planar import PlanarPoseError, planar_pose_closed_form, refine_planar_pose
+from eyehand.vision.pose.stereo import StereoError, stereo_part_pose, stereo_rectangle_pose
 
 CONFIGURATIONS = {
     "eye_in_hand_640": ("arm6-eye-in-hand", 640, 480),

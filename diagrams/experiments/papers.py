@@ -4,7 +4,7 @@ Each experiment writes ``DIR/report.json``, ``DIR/summary.md`` (a table, with th
 where there is one) and PNG figures with labelled axes and units.
 
 vs-canonical
-    The standard cases on a free-flying camera (:mod:`eyehand.vision.free_camera`; the camera moves by the
+    The standard cases on a free-flying camera (:mod:`eyehand.vision.servo.free_camera`; the camera moves by the
     commanded twist through the SE(3) exponential at 25 Hz, as ViSP's vpSimulatorCamera does), four points of
     a 0.2 m square:
 
@@ -26,7 +26,7 @@ seed001-stationary
 
 seed001-moving
     Seed 001 Figs 10-11 on the seed001-moving scenario: the target moved as a hand would (its
-    ``target_motion``, eyehand.vision.target_motion), rendered where it is, the arm keeping it at the desired
+    ``target_motion``, eyehand.vision.servo.target_motion), rendered where it is, the arm keeping it at the desired
     pose with the PI law, alone (gains from the stability analysis) and with the target's motion predicted by an
     alpha-beta filter and fed forward (``pbvs_predictor``). Reports the maximum position and orientation
     tracking errors (overall and per axis) of both beside the paper's 35.5 mm (X) and 16.5 deg (pitch), and the
@@ -45,10 +45,10 @@ from pathlib import Path
 
 import numpy as np
 
-from eyehand.vision.free_camera import pose_from_translation_theta_u, servo
+from eyehand.vision.pose.stereo import fixed_angles_xyz
 from eyehand.vision.se3 import rotation_log
-from eyehand.vision.stereo import fixed_angles_xyz
-from eyehand.vision.target_motion import AXES, hand_motion_offset
+from eyehand.vision.servo.free_camera import pose_from_translation_theta_u, servo
+from eyehand.vision.servo.target_motion import AXES, hand_motion_offset
 
 EXPERIMENTS = {"vs-canonical": "the classic visual servoing cases on a free-flying camera (ViSP's 4-point IBVS, "
                                "90 and 180 deg about the optical axis, interaction-matrix choices, PBVS)",
@@ -498,7 +498,7 @@ def _plot_target_motion(t: np.ndarray, offsets: np.ndarray, path: Path) -> None:
     axes[0].set_ylabel("target offset from rest (mm)")
     axes[1].set_ylabel("target rotation from rest (deg)")
     axes[1].set_xlabel("time (s)")
-    axes[0].set_title("the hand-like target motion (eyehand.vision.target_motion)")
+    axes[0].set_title("the hand-like target motion (eyehand.vision.servo.target_motion)")
     for ax in axes:
         ax.legend(fontsize=8, ncol=3)
     fig.tight_layout()

@@ -1,4 +1,4 @@
-"""The canonical visual servoing cases on the arm: the free-flying camera's cases (eyehand.vision.free_camera)
+"""The canonical visual servoing cases on the arm: the free-flying camera's cases (eyehand.vision.servo.free_camera)
 run by the PA-10-like arm of seed 001, its eye-in-hand camera and the nine-dot target, from rendered images.
 
 The target's four edge-midpoint dots, (0, +-p) and (+-p, 0) with p = 40 mm, form a square of half-side
@@ -38,10 +38,10 @@ from eyehand.diagrams.station import (
     make_station,
     suction_off,
 )
-from eyehand.systems.point_ibvs_controller import PointIbvsController
+from eyehand.systems.servo.point_ibvs_controller import PointIbvsController
 from eyehand.vision import parts
-from eyehand.vision.features import dot_target_points
-from eyehand.vision.free_camera import ServoRun
+from eyehand.vision.features.detect import dot_target_points
+from eyehand.vision.servo.free_camera import ServoRun
 
 SQUARE_DOTS = (1, 3, 5, 7)  # the used dots (0, -p), (-p, 0), (p, 0), (0, p): a square turned 45 deg
 SCALE = parts.DOT_PITCH / np.sqrt(2) / 0.1  # our square's half-side over ViSP's

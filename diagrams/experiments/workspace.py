@@ -34,10 +34,10 @@ from pydrake.math import RigidTransform
 from eyehand.diagrams.perception import true_stereo_calibration
 from eyehand.diagrams.scenario import Scenario, load_scenario, pose
 from eyehand.diagrams.station import cell_models, make_arm_control_plant, make_station, solve_start_configuration
-from eyehand.systems.supervisor import X_SG_GRASP
+from eyehand.systems.task.supervisor import X_SG_GRASP
 from eyehand.vision import parts
-from eyehand.vision.features import find_features
-from eyehand.vision.stereo import StereoError, stereo_part_pose
+from eyehand.vision.features.detect import find_features
+from eyehand.vision.pose.stereo import StereoError, stereo_part_pose
 
 POS_BOUND_MM, ROT_BOUND_DEG = 1.0, 1.0  # usable: the stereo pose this close (look-then-move's acceptance bound)
 APPROACH_M = 0.05  # the grasp is reachable when the tool can be this far above the shell's top face

@@ -16,7 +16,7 @@ from eyehand.diagrams.analysis import (
     simulate_place_servo_error,
 )
 from eyehand.diagrams.scenario import load_scenario
-from eyehand.vision.stability import ideal_critical_gain
+from eyehand.vision.servo.stability import ideal_critical_gain
 
 
 @pytest.fixture(scope="module")

@@ -12,7 +12,7 @@ import pytest
 
 from eyehand.diagrams.calibrate_cli import add_calibrate_parser, plain_text
 from eyehand.diagrams.cli import main
-from eyehand.vision.hand_eye import load_poses
+from eyehand.vision.calibration.hand_eye import load_poses
 from eyehand.vision.se3 import invert_pose
 
 DATA = Path(__file__).resolve().parents[1] / "data"

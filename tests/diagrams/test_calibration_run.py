@@ -17,8 +17,8 @@ from eyehand.diagrams.calibration_run import (
     run_calibration,
 )
 from eyehand.diagrams.scenario import load_scenario
-from eyehand.vision.calibration import CameraCalibration, StereoCalibration, load_calibration
-from eyehand.vision.hand_eye import HandEyeCalibration
+from eyehand.vision.calibration.camera import CameraCalibration, StereoCalibration, load_calibration
+from eyehand.vision.calibration.hand_eye import HandEyeCalibration
 
 SCENARIOS = ("calibrate-eye-in-hand", "calibrate-eye-to-hand")
 REPORT_KEYS = {"scenario", "seed", "setup", "sim_time_s", "wall_time_s", "real_time_factor", "plant_time_step_s",
@@ -157,7 +157,7 @@ def test_errors_are_zero_for_perfect_estimates():
     # calibration_errors against synthetic "estimates" equal to the truth: every error is zero (the scoring's
     # signs and units are checked in the runs above).
     from eyehand.diagrams.calibration_run import CalibrationData
-    from eyehand.systems.stereo_camera import CameraIntrinsics
+    from eyehand.systems.perception.stereo_camera import CameraIntrinsics
 
     i = CameraIntrinsics(640, 480, 800.0, 810.0, 320.0, 240.0, -0.1, 0.02)
     X_LR = np.eye(4)

@@ -16,8 +16,8 @@ from eyehand.diagrams.experiments.papers import (
 )
 from eyehand.diagrams.experiments.vs_arm import SCALE, scaled, servo_on_arm
 from eyehand.diagrams.scenario import load_scenario
-from eyehand.vision.free_camera import pose_from_translation_theta_u, servo
 from eyehand.vision.se3 import se3_exp
+from eyehand.vision.servo.free_camera import pose_from_translation_theta_u, servo
 
 # Measured maxima over the first 4 s of seed001-moving (`run_experiment("seed001-moving", out, t_max=4.0)`).
 MOVING_4S = {"position_mm": 26.6, "orientation_deg": 5.0}

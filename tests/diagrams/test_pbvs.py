@@ -7,7 +7,7 @@ from pydrake.systems.analysis import Simulator
 
 from eyehand.diagrams.run import run_scenario
 from eyehand.diagrams.scenario import load_scenario
-from eyehand.systems.pbvs_pi_controller import PbvsPiController
+from eyehand.systems.servo.pbvs_pi_controller import PbvsPiController
 
 
 def test_pbvs_pi_holds_the_target_at_its_desired_pose():

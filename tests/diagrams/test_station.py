@@ -13,7 +13,7 @@ from eyehand.diagrams.snapshot import capture_initial, image_array
 from eyehand.diagrams.station import make_simulator, make_station, station_of
 from eyehand.diagrams.tasks import make_task_diagram
 from eyehand.diagrams.truth import camera_truth, part_poses
-from eyehand.vision.features import find_part_corners
+from eyehand.vision.features.detect import find_part_corners
 from tests.conftest import OVERHEAD, scenario_from
 
 EXPORTED_OUTPUTS = [

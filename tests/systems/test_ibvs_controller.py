@@ -5,10 +5,10 @@ import pytest
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.systems.analysis import Simulator
 
-from eyehand.systems.ibvs_controller import IbvsController
+from eyehand.systems.servo.ibvs_controller import IbvsController
 from eyehand.vision import parts
 from eyehand.vision.camera_model import project_points, transform_points
-from eyehand.vision.stereo import StereoRig
+from eyehand.vision.pose.stereo import StereoRig
 
 K = np.array([[1000.0, 0, 320.0], [0, 1000.0, 240.0], [0, 0, 1]])
 X_LR = np.eye(4)
@@ -104,7 +104,7 @@ def test_an_error_no_motion_removes_does_not_keep_it_from_converging():
     # fell below tol_px (0.5) and the align timed out with the tool at rest. Here the marks sit 0.8 px above
     # their goal in the left image and 0.8 px below it in the right one: a vertical disparity, which no pose of
     # the shell in front of a horizontal pair gives. The twist is nil and the servo converges.
-    from eyehand.systems.ibvs_controller import SETTLE_SAMPLES
+    from eyehand.systems.servo.ibvs_controller import SETTLE_SAMPLES
 
     c = IbvsController(rig=RIG, X_WL=RigidTransform(), period_s=0.05, scheme="stacked", latch_until_s=1.0)
     context = _context(c)

@@ -5,12 +5,12 @@ import pytest
 from pydrake.math import RigidTransform, RollPitchYaw
 from pydrake.systems.analysis import Simulator
 
-from eyehand.systems.ibvs_eye_in_hand_controller import IbvsEyeInHandController
-from eyehand.systems.supervisor import X_SG_GRASP
+from eyehand.systems.servo.ibvs_eye_in_hand_controller import IbvsEyeInHandController
+from eyehand.systems.task.supervisor import X_SG_GRASP
 from eyehand.vision import parts
 from eyehand.vision.camera_model import transform_points
-from eyehand.vision.stereo import StereoRig
-from eyehand.vision.visual_servo import sight_goal
+from eyehand.vision.pose.stereo import StereoRig
+from eyehand.vision.servo.laws import sight_goal
 
 K = np.array([[600.0, 0, 319.5], [0, 600.0, 239.5], [0, 0, 1]])
 X_LR = np.eye(4)

@@ -11,9 +11,9 @@ from pydrake.systems.primitives import ConstantValueSource, ConstantVectorSource
 
 from eyehand.diagrams.scenario import load_scenario
 from eyehand.diagrams.station import add_arm_and_tool, make_arm_control_plant, solve_start_configuration
-from eyehand.systems.inner_loop import InnerLoop
-from eyehand.vision.resolved_rate import damped_pseudo_inverse, limit_joint_rates
+from eyehand.systems.station.inner_loop import InnerLoop
 from eyehand.vision.se3 import rotation_log
+from eyehand.vision.servo.resolved_rate import damped_pseudo_inverse, limit_joint_rates
 
 
 def _arm_diagram(arm="arm6", *, time_step=0.001, command="twist", value=None):

@@ -5,8 +5,8 @@ import pytest
 from pydrake.math import RigidTransform, RollPitchYaw
 from pydrake.systems.analysis import Simulator
 
-from eyehand.systems.kinematic_target_planner import KinematicTargetPlanner
-from eyehand.vision.look_then_move import relative_pose_goal
+from eyehand.systems.task.kinematic_target_planner import KinematicTargetPlanner
+from eyehand.vision.servo.look_then_move import relative_pose_goal
 
 X_COd = RigidTransform(RollPitchYaw(np.radians([180.0, 0.0, 0.0])), [0.0, 0.0, 0.3])
 X_GC = RigidTransform(RollPitchYaw(np.radians([10.0, 4.0, 0.7])), [-0.04, 0.08, -0.08])

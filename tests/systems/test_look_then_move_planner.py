@@ -5,10 +5,10 @@ import pytest
 from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 from pydrake.systems.analysis import Simulator
 
-from eyehand.systems.look_then_move_planner import LookThenMovePlanner
-from eyehand.systems.supervisor import X_SG_GRASP
-from eyehand.vision.look_then_move import pose_command
+from eyehand.systems.task.look_then_move_planner import LookThenMovePlanner
+from eyehand.systems.task.supervisor import X_SG_GRASP
 from eyehand.vision.parts import X_PS_SEATED
+from eyehand.vision.servo.look_then_move import pose_command
 
 X_WL = RigidTransform(RollPitchYaw(np.radians([-143.0, 0.0, 3.0])), [0.45, -0.40, 0.55])
 X_LS = RigidTransform(RollPitchYaw(np.radians([150.0, 2.0, -8.0])), [0.01, 0.05, 0.62])

@@ -6,8 +6,8 @@ from pydrake.geometry import Box, GeometryInstance, PerceptionProperties, Role, 
 from pydrake.math import RigidTransform
 from pydrake.systems.framework import DiagramBuilder
 
-from eyehand.systems.moving_target import MovingTarget
-from eyehand.vision.target_motion import hand_motion_offset, offset_pose
+from eyehand.systems.station.moving_target import MovingTarget
+from eyehand.vision.servo.target_motion import hand_motion_offset, offset_pose
 
 MOTION = dict(amplitude=[0.04, 0.03, 0.02, 0.17, 0.26, 0.17], frequency_hz=[0.15, 0.12, 0.18, 0.1, 0.12, 0.11],
               phase_rad=np.radians([0, 90, 45, 30, 0, 60]), ramp_s=1.0)

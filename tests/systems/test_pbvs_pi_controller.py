@@ -5,10 +5,10 @@ import numpy as np
 from pydrake.math import RigidTransform, RollPitchYaw
 from pydrake.systems.analysis import Simulator
 
-from eyehand.systems.pbvs_pi_controller import PbvsPiController
+from eyehand.systems.servo.pbvs_pi_controller import PbvsPiController
 from eyehand.vision.se3 import exp_so3
-from eyehand.vision.target_motion import benedict_bordner_beta
-from eyehand.vision.visual_servo import camera_to_tool_twist
+from eyehand.vision.servo.laws import camera_to_tool_twist
+from eyehand.vision.servo.target_motion import benedict_bordner_beta
 
 X_CO_DESIRED = RigidTransform(RollPitchYaw(np.pi, 0, 0), [0.0, 0.0, 0.3])
 X_GC = RigidTransform(RollPitchYaw(np.radians(10), 0, 0), [0.0, 0.08, 0.0])

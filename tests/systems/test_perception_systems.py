@@ -9,13 +9,13 @@ from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.sensors import ImageRgba8U
 
-from eyehand.systems.feature_extractor import FeatureExtractor
-from eyehand.systems.planar_pose_estimator import PlanarPoseEstimator
-from eyehand.systems.stereo_pose_estimator import StereoPoseEstimator
+from eyehand.systems.perception.feature_extractor import FeatureExtractor
+from eyehand.systems.perception.planar_pose_estimator import PlanarPoseEstimator
+from eyehand.systems.perception.stereo_pose_estimator import StereoPoseEstimator
 from eyehand.vision import parts
 from eyehand.vision.camera_model import intrinsic_matrix, project_points, transform_points
-from eyehand.vision.features import dot_target_points, find_features
-from eyehand.vision.stereo import StereoRig, rotation_from_fixed_angles_xyz
+from eyehand.vision.features.detect import dot_target_points, find_features
+from eyehand.vision.pose.stereo import StereoRig, rotation_from_fixed_angles_xyz
 from tests.conftest import pose_xyz_rpy
 from tests.vision.test_features import DIST, K, scene
 

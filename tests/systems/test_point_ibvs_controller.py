@@ -5,9 +5,9 @@ import pytest
 from pydrake.math import RigidTransform, RollPitchYaw
 from pydrake.systems.analysis import Simulator
 
-from eyehand.systems.point_ibvs_controller import PointIbvsController
+from eyehand.systems.servo.point_ibvs_controller import PointIbvsController
 from eyehand.vision.camera_model import intrinsic_matrix, project_points, transform_points
-from eyehand.vision.visual_servo import point_interaction_matrix
+from eyehand.vision.servo.laws import point_interaction_matrix
 
 K = intrinsic_matrix(600.0, 600.0, 319.5, 239.5)
 DIST = (-0.1, 0.03)

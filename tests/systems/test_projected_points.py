@@ -3,7 +3,7 @@
 import numpy as np
 from pydrake.math import RigidTransform, RollPitchYaw
 
-from eyehand.systems.projected_points import ProjectedPoints
+from eyehand.systems.perception.projected_points import ProjectedPoints
 from eyehand.vision.camera_model import intrinsic_matrix, project_points, transform_points
 
 K = intrinsic_matrix(600.0, 600.0, 320.0, 240.0)

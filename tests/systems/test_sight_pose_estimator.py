@@ -5,12 +5,12 @@ import numpy as np
 from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 from pydrake.systems.analysis import Simulator
 
-from eyehand.systems.sight_pose_estimator import SightPoseEstimator
-from eyehand.systems.supervisor import X_SG_GRASP
+from eyehand.systems.perception.sight_pose_estimator import SightPoseEstimator
+from eyehand.systems.task.supervisor import X_SG_GRASP
 from eyehand.vision import parts
 from eyehand.vision.camera_model import transform_points
-from eyehand.vision.stereo import StereoRig
-from eyehand.vision.visual_servo import pose_error_camera
+from eyehand.vision.pose.stereo import StereoRig
+from eyehand.vision.servo.laws import pose_error_camera
 
 K = np.array([[600.0, 0, 319.5], [0, 600.0, 239.5], [0, 0, 1]])
 X_LR = np.eye(4)
@@ -140,7 +140,7 @@ def test_the_pick_probe_measures_the_descent_that_the_believed_cup_axis_gets_wro
     # its 75 mm lever (the approach, the probe and the bellows 5 mm behind the face) reads as 75 mm x 2 sin(1 deg)
     # = 2.6 mm of error. The probe, straight down by 20 mm, measures the descent as the pair sees it; at the
     # approach height only the bellows' 5 mm along the believed axis remain: 0.17 mm. (2 um: rounding.)
-    from eyehand.vision.marks import CUP_MARK_Z_G
+    from eyehand.vision.features.marks import CUP_MARK_Z_G
 
     approach, probe = 0.05, 0.02
     X_GL_turned = X_GL @ RigidTransform(RotationMatrix.MakeYRotation(np.radians(2.0)), [0, 0, 0])
@@ -186,7 +186,7 @@ def test_the_pick_keeps_the_shell_in_the_world_while_its_holes_are_hidden():
     # 10 mm along the world's x, the shell is where that motion puts it in L (to 1e-9 m: exact pixels and
     # calibration), the goal (from the cup, seen as before) is unchanged, and the sample is marked goal_kept
     # and never converged. Once the holes show again, the measurement takes over.
-    from eyehand.vision.marks import CUP_MARK_Z_G
+    from eyehand.vision.features.marks import CUP_MARK_Z_G
 
     estimator = SightPoseEstimator(rig=RIG, X_GL=X_GL, period_s=0.05, approach_m=0.05)
     simulator = Simulator(estimator)

@@ -9,7 +9,7 @@ from pydrake.math import RigidTransform, RotationMatrix
 from eyehand.diagrams.scenario import load_scenario
 from eyehand.diagrams.station import make_simulator, station_of
 from eyehand.diagrams.tasks import make_task_diagram
-from eyehand.systems.suction_gripper import SuctionParams, suction_pull
+from eyehand.systems.station.suction_gripper import SuctionParams, suction_pull
 
 P = SuctionParams()
 FULL = P.vacuum_pressure * np.pi * P.cup_radius**2  # 27.1 N for 60 kPa on a 12 mm cup

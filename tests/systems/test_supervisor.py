@@ -5,8 +5,8 @@ import pytest
 from pydrake.math import RigidTransform
 from pydrake.multibody.tree import BodyIndex
 
-from eyehand.systems.body_pose import BodyPose
-from eyehand.systems.supervisor import X_SG_GRASP, Supervisor, SupervisorParams
+from eyehand.systems.perception.body_pose import BodyPose
+from eyehand.systems.task.supervisor import X_SG_GRASP, Supervisor, SupervisorParams
 
 X_PS = RigidTransform([0, 0, 0.003])
 X_WS = RigidTransform([0.45, 0.06, 0.003])
@@ -137,7 +137,7 @@ def test_the_transfer_waits_for_the_phone_and_a_grasp_unmeasured_is_the_nominal_
 def test_the_transfer_ends_offset_along_the_tool_and_a_bad_offset_is_named():
     # The transfer's target: above the seat by transfer_height, then transfer_offset along the tool's x and y
     # there (exact: the offset is applied to the pose the phase commands, no simulation in between).
-    from eyehand.systems.supervisor import _State
+    from eyehand.systems.task.supervisor import _State
 
     params = SupervisorParams(transfer_offset=[0.01, 0.04])
     supervisor = Supervisor(X_PS_seated=X_PS, params=params)
@@ -328,7 +328,7 @@ def test_a_place_servo_that_sees_its_target_is_not_searched_for():
       "align above", "probe", "align", "place", "release", "retreat"]),
 ])
 def test_the_phases_are_assembled_from_the_task_each_with_its_own_name(params, names):
-    from eyehand.systems.servo_inputs import ServoMode
+    from eyehand.systems.servo.servo_inputs import ServoMode
 
     supervisor = Supervisor(X_PS_seated=X_PS, params=params)
     assert supervisor.phase_names == names + ["done", "failed"]

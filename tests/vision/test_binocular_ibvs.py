@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from eyehand.vision.se3 import rotation_log
-from eyehand.vision.visual_servo import ServoError, _stage_jacobian, binocular_ibvs_twist, twist_transform
+from eyehand.vision.servo.laws import ServoError, _stage_jacobian, binocular_ibvs_twist, twist_transform
 
 
 def _exp(w):
@@ -117,7 +117,7 @@ def test_bad_tasks_are_named():
 def test_task_jacobians_predict_the_features_change_under_a_small_twist():
     # J V against the features after moving the part by V for 1 ms (first order: the difference is second
     # order in the step, below 1e-9 in normalised coordinates here, where the change is about 1e-5).
-    from eyehand.vision.visual_servo import task_jacobians
+    from eyehand.vision.servo.laws import task_jacobians
 
     X_LS = np.eye(4)
     X_LS[:3, 3] = [0.1, 0.0, 0.6]
@@ -132,7 +132,7 @@ def test_task_jacobians_predict_the_features_change_under_a_small_twist():
 
 def test_a_face_lies_flat_within_the_calibration_errors():
     # 10 deg: the hand-eye rotation error (3 deg) and an intrinsic error's shear (some 4 deg at 3 %) with margin.
-    from eyehand.vision.visual_servo import lies_flat
+    from eyehand.vision.servo.laws import lies_flat
 
     tilted = lambda deg: [np.sin(np.radians(deg)), 0.0, np.cos(np.radians(deg))]  # noqa: E731
     assert lies_flat([0, 0, 2.0]) and lies_flat(tilted(9.9))
@@ -145,7 +145,7 @@ def test_a_basis_restricts_every_task_to_its_degrees_of_freedom(scheme):
     # Translation and the turn about an axis u (the world's vertical in L): the twist lies in that span, one task
     # or two, and it is the unrestricted law run on the reduced Jacobians J B (mapped back by B). From a goal
     # off by a yaw about u and a translation only, the restricted law still converges (to 1e-6 px).
-    from eyehand.vision.visual_servo import task_jacobians, yaw_and_translation_basis
+    from eyehand.vision.servo.laws import task_jacobians, yaw_and_translation_basis
 
     u = np.array([0.05, -0.99, 0.1])
     u /= np.linalg.norm(u)
@@ -169,7 +169,7 @@ def test_a_basis_restricts_every_task_to_its_degrees_of_freedom(scheme):
 
 
 def test_the_levelling_turn_points_the_cup_axis_down():
-    from eyehand.vision.visual_servo import level_rotation_vector
+    from eyehand.vision.servo.laws import level_rotation_vector
 
     R = _exp([0.03, -0.02, 0.4]) @ _exp([np.pi, 0, 0])  # cup axis down, then tilted and yawed
     w = level_rotation_vector(R)

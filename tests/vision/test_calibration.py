@@ -1,4 +1,4 @@
-"""Zhang's method and stereo calibration (eyehand.vision.calibration), side by side with OpenCV on real data.
+"""Zhang's method and stereo calibration (eyehand.vision.calibration.camera), side by side with OpenCV on real data.
 
 Real data (tests/data, see each folder's SOURCE.txt): Zhang's own points and published result (zhang_msr) and
 OpenCV's stereo chessboard sample (opencv_stereo). OpenCV's side of every comparison is computed here, on the
@@ -12,8 +12,8 @@ import cv2
 import numpy as np
 import pytest
 
-from eyehand.vision import calibration as cal
-from eyehand.vision.chessboard import (
+from eyehand.vision.calibration import camera as cal
+from eyehand.vision.features.chessboard import (
     as_points,
     chessboard_object_points,
     detect_in_files,

@@ -8,7 +8,7 @@ import cv2
 import numpy as np
 import pytest
 
-from eyehand.vision import contours
+from eyehand.vision.features import contours
 
 TRIALS = 1500
 

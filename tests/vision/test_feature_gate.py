@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from eyehand.vision.feature_gate import FeatureGateError, gate_jumps, new_tracks
+from eyehand.vision.features.gate import FeatureGateError, gate_jumps, new_tracks
 
 # Gate of 20 px (the scenario default) against motions of a few px per frame (the align) and jumps of 25-200 px
 # (the faults sweep's noisy frames).

@@ -13,7 +13,7 @@ import cv2
 import numpy as np
 import pytest
 
-from eyehand.vision import features, parts
+from eyehand.vision import parts
 from eyehand.vision.camera_model import (
     apply_distortion,
     distortion_remap,
@@ -21,8 +21,9 @@ from eyehand.vision.camera_model import (
     project_points,
     transform_points,
 )
-from eyehand.vision.features import PHONE, SHELL, dot_target_points, find_dots, find_features, find_part_corners
-from eyehand.vision.stereo import rotation_from_fixed_angles_xyz
+from eyehand.vision.features import detect as features
+from eyehand.vision.features.detect import PHONE, SHELL, dot_target_points, find_dots, find_features, find_part_corners
+from eyehand.vision.pose.stereo import rotation_from_fixed_angles_xyz
 
 W, H = 640, 480
 K = intrinsic_matrix(600.0, 600.0, 319.5, 239.5)
@@ -160,7 +161,6 @@ CORNER_TOL_PX = 0.2
 OBLIQUE_TOL_PX = 0.1
 
 
-@pytest.mark.parametrize("yaw", [0.0, 37.0, 90.0, 152.0, 180.0, 241.0, 270.0, 333.0])
 def _total_least_squares_line(xy: np.ndarray) -> np.ndarray:
     """The reference: the total least squares line n . x = c through ``xy`` by SVD, as (nx, ny, c), |n| = 1."""
     mean = xy.mean(axis=0)
@@ -168,6 +168,7 @@ def _total_least_squares_line(xy: np.ndarray) -> np.ndarray:
     return np.array([n[0], n[1], n @ mean])
 
 
+@pytest.mark.parametrize("yaw", [0.0, 37.0, 90.0, 152.0, 180.0, 241.0, 270.0, 333.0])
 def test_corners_are_found_and_ordered_whatever_the_in_plane_rotation(yaw):
     image, truth = scene(shell_xy_yaw=(0.01, 0.09, yaw), phone_xy_yaw=(-0.01, -0.09, yaw + 11.0))
     found = find_features(image, K, DIST)
@@ -453,7 +454,7 @@ def test_safeguarded_undistortion_fallbacks_give_the_same_corners(monkeypatch, f
     # compiled call; where it does not converge (strong distortion) the safeguarded solver takes over. Forced
     # here for every part: both solve the same equation, so the corners agree to round-off (1e-9 px leaves a
     # thousand times the differences seen; the feature only picks the corners' order, so there they are equal).
-    import eyehand.vision.features as features
+    import eyehand.vision.features.detect as features
 
     image, _ = scene(eye=(0.15, 0.20, 0.42), roll_deg=8.0)
     newton = find_features(image, K, DIST)

@@ -1,6 +1,6 @@
-"""Hand-eye calibration (eyehand.vision.hand_eye): touched points (seed 000 eq 16-22) and AX = XB (Tsai-Lenz),
-side by side with the Kabsch fit and cv2.calibrateHandEye, on synthetic ground truth and on camodocal's real
-pose pairs (tests/data/camodocal_handeye, see its SOURCE.txt)."""
+"""Hand-eye calibration (eyehand.vision.calibration.hand_eye): touched points (seed 000 eq 16-22) and AX = XB
+(Tsai-Lenz), side by side with the Kabsch fit and cv2.calibrateHandEye, on synthetic ground truth and on camodocal's
+real pose pairs (tests/data/camodocal_handeye, see its SOURCE.txt)."""
 
 import json
 from pathlib import Path
@@ -9,9 +9,9 @@ import cv2
 import numpy as np
 import pytest
 
-from eyehand.vision import calibration as cal
-from eyehand.vision import hand_eye as he
-from eyehand.vision.calibration import CalibrationError
+from eyehand.vision.calibration import camera as cal
+from eyehand.vision.calibration import hand_eye as he
+from eyehand.vision.calibration.camera import CalibrationError
 from eyehand.vision.se3 import invert_pose, pose_matrix, rotation_angle_deg
 
 CAMODOCAL = Path(__file__).resolve().parents[1] / "data" / "camodocal_handeye" / "TransformPairsOutput.yml"

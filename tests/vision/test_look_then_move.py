@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from eyehand.vision.look_then_move import camera_in_base, grasp_command, part_in_base, place_command, pose_command
-from eyehand.vision.stereo import rotation_from_fixed_angles_xyz
+from eyehand.vision.pose.stereo import rotation_from_fixed_angles_xyz
+from eyehand.vision.servo.look_then_move import camera_in_base, grasp_command, part_in_base, place_command, pose_command
 
 
 def _pose(rotvec, p):
@@ -49,7 +49,7 @@ def test_pose_command_angles_round_trip():
 
 
 def test_relative_pose_goal_reaches_the_desired_pose_only_with_the_true_eye_hand_relation():
-    from eyehand.vision.look_then_move import relative_pose_goal
+    from eyehand.vision.servo.look_then_move import relative_pose_goal
 
     rng = np.random.default_rng(1)
     X_AG = _pose(rng.normal(size=3) * 0.5, [0.6, 0.05, 0.33])

@@ -6,8 +6,8 @@ import pytest
 from eyehand.diagrams.scenario import load_scenario
 from eyehand.diagrams.snapshot import capture_initial, image_array
 from eyehand.diagrams.truth import camera_truth
-from eyehand.vision.features import FeatureError
-from eyehand.vision.marks import find_cup, find_shell_marks
+from eyehand.vision.features.detect import FeatureError
+from eyehand.vision.features.marks import find_cup, find_shell_marks
 
 
 @pytest.fixture(scope="module")
@@ -81,7 +81,7 @@ def test_one_hole_beside_the_bellows_is_reported_in_its_slot(rendered):
     # shell's -y edge (so that, as the real bellows, it is no hole of the face): the other hole is reported
     # alone, in slot 0 (left of the bellows), at the pixel the unpainted image gives it (0.01 px: the same
     # pixels of the same hole), and none is reported without the bellows over the shell.
-    from eyehand.vision.marks import find_shell_holes
+    from eyehand.vision.features.marks import find_shell_holes
 
     for side, (image, truth) in rendered.items():
         both = find_shell_holes(image)

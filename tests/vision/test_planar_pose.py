@@ -8,16 +8,16 @@ import pytest
 
 from eyehand.vision import parts
 from eyehand.vision.camera_model import intrinsic_matrix, project_points, transform_points
-from eyehand.vision.features import dot_target_points
-from eyehand.vision.planar_pose import (
+from eyehand.vision.features.detect import dot_target_points
+from eyehand.vision.pose.planar import (
     PlanarPoseError,
     planar_pose,
     planar_pose_closed_form,
     refine_planar_pose,
     residuals_and_jacobian,
 )
+from eyehand.vision.pose.stereo import rotation_from_fixed_angles_xyz
 from eyehand.vision.se3 import exp_so3
-from eyehand.vision.stereo import rotation_from_fixed_angles_xyz
 from tests.conftest import pose_xyz_rpy
 
 K = intrinsic_matrix(600.0, 620.0, 321.0, 238.5)

@@ -10,9 +10,9 @@ from eyehand.diagrams.snapshot import capture_initial, image_array
 from eyehand.diagrams.truth import camera_truth
 from eyehand.vision import parts
 from eyehand.vision.camera_model import pixels_to_normalized, project_points, transform_points
-from eyehand.vision.marks import find_phone_dots, find_shell_holes, find_sight_dots
-from eyehand.vision.stereo import triangulate_normalized
-from eyehand.vision.visual_servo import sight_coarse_move
+from eyehand.vision.features.marks import find_phone_dots, find_shell_holes, find_sight_dots
+from eyehand.vision.pose.stereo import triangulate_normalized
+from eyehand.vision.servo.laws import sight_coarse_move
 
 
 def _replace_once(text, old, new):
@@ -127,7 +127,7 @@ def test_dots_beside_the_shell_are_found_and_give_the_coarse_move(beside):
 def test_the_targets_of_one_image_share_its_face_but_never_another_images(seated, beside):
     # marks memoises the shell's face and the dots' colour masks per HSV array: each target must still see its
     # own image's (exactly: the same numbers as computed alone, image after image).
-    from eyehand.vision.marks import image_hsv
+    from eyehand.vision.features.marks import image_hsv
 
     first = find_shell_holes(beside["left"][0])
     seated_holes = find_shell_holes(None, hsv=image_hsv(seated["left"][0]))
@@ -146,7 +146,7 @@ def test_the_colour_classes_and_the_cropped_blobs_match_the_whole_image_formulas
     # (cv2.connectedComponentsWithStats on the full mask, np.percentile over every blue pixel), bit for bit.
     import cv2
 
-    from eyehand.vision import marks
+    from eyehand.vision.features import marks
 
     hsv = np.random.default_rng(1).integers(0, 256, (512, 512, 3), dtype=np.uint8)
     hsv[..., 0] %= 181

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from eyehand.vision.stability import (
+from eyehand.vision.servo.stability import (
     StabilityError,
     closed_loop_matrix,
     critical_gain,

@@ -8,8 +8,8 @@ import pytest
 
 from eyehand.vision import parts
 from eyehand.vision.camera_model import intrinsic_matrix, project_points, transform_points
-from eyehand.vision.planar_pose import residuals_and_jacobian
-from eyehand.vision.stereo import (
+from eyehand.vision.pose.planar import residuals_and_jacobian
+from eyehand.vision.pose.stereo import (
     StereoError,
     StereoRig,
     _stereo_residuals,

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from eyehand.vision.target_motion import hand_motion_offset, minimum_jerk, offset_pose
+from eyehand.vision.servo.target_motion import hand_motion_offset, minimum_jerk, offset_pose
 
 A = [0.04, 0.03, 0.02, np.radians(10), np.radians(15), np.radians(10)]
 F = [0.15, 0.12, 0.18, 0.1, 0.12, 0.11]
@@ -62,7 +62,7 @@ def test_alpha_beta_filter_finds_a_constant_velocity_and_the_camera_twist_that_f
     # A body moving at constant v and spatial w, sampled every 50 ms: the filter's velocities converge on them
     # (to 1e-9: the filter's error decays geometrically, exact arithmetic otherwise), and the camera twist that
     # keeps a camera fixed to the body is its w and its v carried to the camera's origin, expressed in C.
-    from eyehand.vision.target_motion import (
+    from eyehand.vision.servo.target_motion import (
         ALPHA_BETA_STATE_SIZE,
         alpha_beta_pose_step,
         benedict_bordner_beta,

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from eyehand.vision.se3 import rotation_log
-from eyehand.vision.visual_servo import (
+from eyehand.vision.servo.laws import (
     PiLaw,
     ServoError,
     camera_to_tool_twist,

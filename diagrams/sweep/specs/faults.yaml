@@ -3,7 +3,7 @@
 # and a burst of image noise (up to 0.3 s of 30 grey levels), on top of the generalisation sweep's placement
 # spread. The loops must hold still while blind and resume (each trial's report gives blind_motion_mm, how far
 # the tool moved while the cameras saw nothing) or fail safe with the reason. A vacuum fault fails the task
-# by design (eyehand.systems.supervisor, min_pull), so it is not drawn here; tests/diagrams/test_faults.py
+# by design (eyehand.systems.task.supervisor, min_pull), so it is not drawn here; tests/diagrams/test_faults.py
 # runs one.
 description: "closed loops under camera faults: a blackout, lost frames, a burst of noise"
 scenarios:

@@ -29,7 +29,7 @@ corners in both images, which also uses each image's perspective of the known re
 accurate for the same corners (tests/vision/test_stereo.py).
 
 Calibration objects: any object with attributes ``K_left``, ``dist_left``, ``K_right``, ``dist_right`` and
-``X_LR`` (4x4) works, e.g. :class:`StereoRig` here or ``eyehand.vision.calibration.StereoCalibration``.
+``X_LR`` (4x4) works, e.g. :class:`StereoRig` here or ``eyehand.vision.calibration.camera.StereoCalibration``.
 """
 
 from __future__ import annotations
@@ -41,7 +41,7 @@ import numba
 import numpy as np
 
 from eyehand.vision.camera_model import _newton_undistort, pixels_to_normalized, pixels_to_normalized_newton
-from eyehand.vision.planar_pose import residuals_and_jacobian
+from eyehand.vision.pose.planar import residuals_and_jacobian
 from eyehand.vision.se3 import exp_so3, exp_so3_compiled, project_to_so3
 
 __all__ = [

@@ -7,7 +7,7 @@ from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform
 from pydrake.systems.framework import BasicVector, LeafSystem
 
-from eyehand.systems.servo_inputs import ServoMode
+from eyehand.systems.servo.servo_inputs import ServoMode
 from eyehand.vision import parts
 from eyehand.vision.se3 import rotation_log
 

@@ -7,9 +7,9 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, LeafSystem
 from pydrake.systems.sensors import ImageRgba8U
 
-from eyehand.vision.feature_gate import TRACK_COLUMNS, gate_jumps, new_tracks
-from eyehand.vision.features import USED_DOTS, PartFeatures, find_features
-from eyehand.vision.marks import (
+from eyehand.vision.features.detect import USED_DOTS, PartFeatures, find_features
+from eyehand.vision.features.gate import TRACK_COLUMNS, gate_jumps, new_tracks
+from eyehand.vision.features.marks import (
     find_cup,
     find_phone_dots,
     find_shell_holes,
@@ -55,17 +55,17 @@ class FeatureExtractor(LeafSystem):
     distorted image coordinates, as seen); ``<target>_visible``: N flags, 1 where the feature was found and
     checked, else 0, and then its pixels read 0. A detection further than ``jump_px`` from where the feature's
     track predicts it is held back (reads not visible) until a second frame confirms it
-    (:func:`eyehand.vision.feature_gate.gate_jumps`; 0 keeps every detection). For "shell" and "phone" N = 4,
+    (:func:`eyehand.vision.features.gate.gate_jumps`; 0 keeps every detection). For "shell" and "phone" N = 4,
     the top-face corners in the
     order of ``eyehand.vision.parts.outline_corners``; for "dots" N = 8, the used dots in the order of
-    ``eyehand.vision.features.dot_target_points`` (see ``eyehand.vision.features`` for the method); for
+    ``eyehand.vision.features.detect.dot_target_points`` (see ``eyehand.vision.features.detect`` for the method); for
     "marks" N = 4, the shell's servo marks in the order of ``eyehand.vision.parts.shell_marks`` (see
-    ``eyehand.vision.marks``); for "cup" N = 1, the suction cup's green bellows; for "sight" N = 4, the phone's
+    ``eyehand.vision.features.marks``); for "cup" N = 1, the suction cup's green bellows; for "sight" N = 4, the phone's
     two sight dots seen through the carried shell's holes and the holes' rims
-    (``eyehand.vision.marks.find_sight_dots``), and for "glimpses" the same with dots partly hidden by their
+    (``eyehand.vision.features.marks.find_sight_dots``), and for "glimpses" the same with dots partly hidden by their
     hole counted too; for "holes" N = 2, the rims of the shell's two holes
-    (``eyehand.vision.marks.find_shell_holes``); for "phone_dots" N = 2, the sight dots wherever they show whole
-    (``eyehand.vision.marks.find_phone_dots``).
+    (``eyehand.vision.features.marks.find_shell_holes``); for "phone_dots" N = 2, the sight dots wherever they show
+    whole (``eyehand.vision.features.marks.find_phone_dots``).
 
     Frames: none; pixels of the camera whose image comes in, with intrinsics K (pixels) and radial
     distortion (q1, q2) given to the constructor (they straighten edges before lines are fitted).
@@ -112,7 +112,7 @@ class FeatureExtractor(LeafSystem):
         self._size = start
         # The features, then the index of the frame they came from (-1: none yet).
         self._state_index = self.DeclareDiscreteState(np.concatenate([np.zeros(start), [-1.0]]))
-        # Each feature's track for the jump gate (eyehand.vision.feature_gate), targets in order.
+        # Each feature's track for the jump gate (eyehand.vision.features.gate), targets in order.
         if not jump_px >= 0:
             raise ValueError(f"jump_px: must be >= 0 (got {jump_px})")
         self.jump_px = float(jump_px)

@@ -5,18 +5,18 @@ from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform
 from pydrake.systems.framework import BasicVector, LeafSystem
 
-from eyehand.systems.ibvs_eye_in_hand_controller import (
+from eyehand.systems.servo.ibvs_eye_in_hand_controller import (
     SETTLE_SAMPLES,
     SIDES,
     SightInputs,
     dots_and_holes,
 )
-from eyehand.systems.servo_inputs import ServoMode, set_fields, state_layout
+from eyehand.systems.servo.servo_inputs import ServoMode, set_fields, state_layout
 from eyehand.vision import parts
 from eyehand.vision.camera_model import pixels_to_normalized
-from eyehand.vision.marks import CUP_MARK_Z_G
-from eyehand.vision.stereo import StereoError, triangulate, triangulate_normalized
-from eyehand.vision.visual_servo import (
+from eyehand.vision.features.marks import CUP_MARK_Z_G
+from eyehand.vision.pose.stereo import StereoError, triangulate, triangulate_normalized
+from eyehand.vision.servo.laws import (
     ServoError,
     lies_flat,
     pair_frame,
@@ -89,7 +89,7 @@ class SightPoseEstimator(SightInputs, LeafSystem):
 
     - place (1): O = D, from the two dots seen through the carried shell's holes; the goal is D at the holes'
       rims' midpoint plus the drop (shell thickness + ``hover_m``, and ``probe_m`` more before the probe), its z
-      along the shell's normal, its x from rim to rim (:func:`eyehand.vision.visual_servo.sight_pose_goal`).
+      along the shell's normal, its x from rim to rim (:func:`eyehand.vision.servo.laws.sight_pose_goal`).
       The holes ride with the cameras, so the goal is (nearly) fixed in L, as seed 001's X_CO_desired, yet
       measured in the same images: neither the grasp nor the hand-eye position enters it. The error's turn
       levels the shell onto the phone (the tilt between the arm's vertical and the cup's axis, both in L

@@ -7,7 +7,7 @@ from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.systems.framework import BasicVector, LeafSystem
 
-from eyehand.vision.planar_pose import PlanarPoseError, planar_pose
+from eyehand.vision.pose.planar import PlanarPoseError, planar_pose
 
 
 class _Intrinsics:
@@ -35,7 +35,7 @@ class PlanarPoseEstimator(LeafSystem):
 
     Ports: ``uv_px`` (2N-vector [u0, v0, ...], pixels of the distorted image) and ``visible`` (N flags) are a
     FeatureExtractor's outputs for the target, in the order of the model points ``p_OQ`` given to the
-    constructor (for the dots, ``eyehand.vision.features.dot_target_points()``); ``calibration`` (abstract) is
+    constructor (for the dots, ``eyehand.vision.features.detect.dot_target_points()``); ``calibration`` (abstract) is
     the camera's calibration, any object with ``K`` (3x3, pixels) and ``dist`` ((q1, q2)), e.g. the camera's
     ``CameraIntrinsics``; ``X_WC`` (RigidTransform, m) the camera's pose at the capture, used only for
     ``X_WO_hat`` (optional: identity when not connected). ``X_CO_hat`` (RigidTransform, m) is the estimate,
@@ -47,7 +47,7 @@ class PlanarPoseEstimator(LeafSystem):
     Method: the visible points (at least 4) go to seed 001's closed form (the linear system in the 8 unknowns
     of eq 6 by least squares over all points, Z from the two orthonormality estimates of eq 10 averaged, then
     X, Y and R), then, with ``refine`` (the default), Levenberg-Marquardt on the reprojection error from it
-    (``eyehand.vision.planar_pose``).
+    (``eyehand.vision.pose.planar``).
 
     Timing: a periodic discrete update every ``period_s`` s from ``offset_s`` (and one at initialisation);
     outputs come from the state only (zero-order hold, no direct feedthrough); offset it a little after its

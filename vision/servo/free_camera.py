@@ -10,7 +10,7 @@ import dataclasses as dc
 import numpy as np
 
 from eyehand.vision.se3 import pose_matrix, se3_exp
-from eyehand.vision.visual_servo import ServoError, ibvs_twist, pose_error_camera
+from eyehand.vision.servo.laws import ServoError, ibvs_twist, pose_error_camera
 
 SQUARE_4 = np.array([[-0.1, -0.1, 0.0], [0.1, -0.1, 0.0], [0.1, 0.1, 0.0], [-0.1, 0.1, 0.0]])  # ViSP's target (m)
 

@@ -6,7 +6,7 @@ from pydrake.math import RigidTransform
 from pydrake.systems.framework import BasicVector, LeafSystem
 
 from eyehand.vision.camera_model import pixels_to_normalized, transform_points
-from eyehand.vision.visual_servo import (
+from eyehand.vision.servo.laws import (
     INTERACTION_CHOICES,
     ServoError,
     camera_to_tool_twist,
@@ -40,7 +40,7 @@ class PointIbvsController(LeafSystem):
     ``X_CO_hat`` (a planar pose estimate), as ViSP's examples take Z from a pose.
 
     Every ``period_s`` (at ``offset_s``): the points, undistorted to normalised coordinates by ``K`` and
-    ``dist``, give e = s - s* and the camera twist v_C = -k L+ e (:func:`eyehand.vision.visual_servo.ibvs_twist`,
+    ``dist``, give e = s - s* and the camera twist v_C = -k L+ e (:func:`eyehand.vision.servo.laws.ibvs_twist`,
     the interaction matrix at the ``interaction`` features), scaled to ``v_max`` and ``w_max`` keeping its
     direction, then moved to the tool through X_GC (seed 001 eq 12) as V_WG = [w; v] in W for an InnerLoop in
     twist mode. When a used point is not visible or the pose is invalid the output is zero (the arm holds),

@@ -17,7 +17,7 @@ import math
 
 import numpy as np
 
-from eyehand.vision.stereo import rotation_from_fixed_angles_xyz
+from eyehand.vision.pose.stereo import rotation_from_fixed_angles_xyz
 
 AXES = ("x", "y", "z", "roll", "pitch", "yaw")
 

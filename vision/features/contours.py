@@ -6,7 +6,7 @@ compares them on seeded random masks): ``findContours`` with ``RETR_EXTERNAL`` (
 ``contourArea``, ``boundingRect`` (:func:`bounding_box`), ``convexHull`` with ``returnPoints=False``
 (:func:`convex_hull_indices`), ``arcLength`` and ``approxPolyDP`` on closed curves (:func:`closed_arc_length`,
 :func:`closed_dp_polygon`), ``drawContours`` with ``FILLED`` (:func:`filled_blob`) and ``pointPolygonTest``
-without distance (:func:`inside_or_on`). They exist so that the feature detector (:mod:`eyehand.vision.features`)
+without distance (:func:`inside_or_on`). They exist so that the feature detector (:mod:`eyehand.vision.features.detect`)
 finds a part in one compiled call where the OpenCV route took some twenty calls through Python, each on code the
 frame's render had evicted from the caches. No Drake, no OpenCV.
 

@@ -5,15 +5,15 @@ from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform
 from pydrake.systems.framework import BasicVector, LeafSystem
 
-from eyehand.systems.servo_inputs import ServoInputs, ServoMode, set_fields, state_layout
+from eyehand.systems.servo.servo_inputs import ServoInputs, ServoMode, set_fields, state_layout
 from eyehand.vision import parts
-from eyehand.vision.calibration import CalibrationError, estimate_homography
+from eyehand.vision.calibration.camera import CalibrationError, estimate_homography
 from eyehand.vision.camera_model import pixels_to_normalized, transform_points
-from eyehand.vision.marks import CUP_MARK_Z_G
-from eyehand.vision.planar_pose import PlanarPoseError, planar_pose
+from eyehand.vision.features.marks import CUP_MARK_Z_G
+from eyehand.vision.pose.planar import PlanarPoseError, planar_pose
+from eyehand.vision.pose.stereo import StereoError, triangulate_normalized
 from eyehand.vision.se3 import rotation_log
-from eyehand.vision.stereo import StereoError, triangulate_normalized
-from eyehand.vision.visual_servo import (
+from eyehand.vision.servo.laws import (
     INTERACTION_CHOICES,
     ServoError,
     binocular_ibvs_twist,
@@ -83,7 +83,7 @@ class IbvsController(ServoInputs, LeafSystem):
 
     While ``enable`` is 1, every ``period_s`` (at ``offset_s``) the marks (pixels, undistorted to normalised
     points by the believed intrinsics) give e = s - s* and the shell's twist about L from
-    :func:`eyehand.vision.visual_servo.binocular_ibvs_twist`, with depths from the desired pose (``Z``) and
+    :func:`eyehand.vision.servo.laws.binocular_ibvs_twist`, with depths from the desired pose (``Z``) and
     the interaction matrix chosen by ``interaction``. Scheme "staged" (seed 000): stage 1 servos the left side
     with the left camera; once its RMS error is below ``stage_px``, stage 2 servos the right side with the right
     camera in the null space of stage 1 (its task also holds every mark in both images: two marks in one camera
@@ -302,7 +302,7 @@ class IbvsController(ServoInputs, LeafSystem):
 
     def _probe(self, context, x, *, rest: bool = False):
         """The tool goes straight down (the Supervisor's kinematic move): the marks' image motion per metre of
-        descent, measured here (:func:`eyehand.vision.visual_servo.probe_sample`), is the parallax of height
+        descent, measured here (:func:`eyehand.vision.servo.laws.probe_sample`), is the parallax of height
         above the phone, with no calibration in it. With ``rest`` (the servo before the probe) the marks seen
         become the probe's references."""
         xy, seen = self._marks_xy(context)

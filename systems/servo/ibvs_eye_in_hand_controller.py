@@ -4,15 +4,14 @@ import numpy as np
 from pydrake.math import RigidTransform
 from pydrake.systems.framework import BasicVector, LeafSystem
 
-from eyehand.systems.feature_extractor import TARGET_SIZES
-from eyehand.systems.servo_inputs import ServoInputs, ServoMode, set_fields, state_layout
+from eyehand.systems.perception.feature_extractor import TARGET_SIZES
+from eyehand.systems.servo.servo_inputs import ServoInputs, ServoMode, set_fields, state_layout
 from eyehand.vision import parts
 from eyehand.vision.camera_model import pixels_to_normalized, transform_points
-from eyehand.vision.marks import CUP_MARK_Z_G
-from eyehand.vision.resolved_rate import pose_error_twist
+from eyehand.vision.features.marks import CUP_MARK_Z_G
+from eyehand.vision.pose.stereo import StereoError, triangulate, triangulate_normalized
 from eyehand.vision.se3 import exp_so3, invert_pose, rotation_log
-from eyehand.vision.stereo import StereoError, triangulate, triangulate_normalized
-from eyehand.vision.visual_servo import (
+from eyehand.vision.servo.laws import (
     INTERACTION_CHOICES,
     ServoError,
     binocular_ibvs_twist,
@@ -28,6 +27,7 @@ from eyehand.vision.visual_servo import (
     task_jacobians,
     yaw_and_translation_basis,
 )
+from eyehand.vision.servo.resolved_rate import pose_error_twist
 
 SIDES = ("left", "right")
 # The FeatureExtractor targets both eye-in-hand servos read from each camera (this controller and the
@@ -117,17 +117,17 @@ class IbvsEyeInHandController(SightInputs, LeafSystem):
 
     Frames: L, R the cameras, carried by the tool G (eye-in-hand); S the shell, held by the cup; P the phone;
     W the world. ``<side>_sight_*`` are the FeatureExtractor's target "sight"
-    (:func:`eyehand.vision.marks.find_sight_dots`): rows 0, 1 the dots, rows 2, 3 the rims of their holes.
+    (:func:`eyehand.vision.features.marks.find_sight_dots`): rows 0, 1 the dots, rows 2, 3 the rims of their holes.
 
     Endpoint-closed: with the shell on the tool the rims are (nearly) fixed in the images and the dots move;
     the error of each dot, in each camera that sees it whole, is against where its own hole's rim, seen in the
     same image at the same instant, says it must be with the shell ``hover_m`` above its seat (the dot
-    thickness + hover straight below the rim centre; :func:`eyehand.vision.visual_servo.sight_goal`). Neither
+    thickness + hover straight below the rim centre; :func:`eyehand.vision.servo.laws.sight_goal`). Neither
     the grasp nor the hand-eye relation X_GL enters the goal; the believed X_GL only maps the twist to the tool
     and gives the depths of the interaction matrix (path, not goal).
 
     While ``enable`` is 1, every ``period_s`` (at ``offset_s``): e = s - s* over the dots seen, and the cameras'
-    twist about L from :func:`eyehand.vision.visual_servo.binocular_ibvs_twist` (moving "cameras", one stacked task,
+    twist about L from :func:`eyehand.vision.servo.laws.binocular_ibvs_twist` (moving "cameras", one stacked task,
     on translation and the turn about the world's vertical: two dots leave the turn about the line through them
     nearly unseen), saturated (direction kept) and moved to the tool through the believed X_GL; the tilt is the
     arm's own, by kinematics: the cup face turns level at the same rate (the phone lies flat, its normal the arm's
@@ -146,15 +146,15 @@ class IbvsEyeInHandController(SightInputs, LeafSystem):
     parallax's residual) and the correction still to make at the shell (twist / k, a running mean) is below
     ``settle_m`` and ``settle_rad``.
 
-    Coarse stage: until both dots show through the holes (whole or in part), the servo moves the shell by what
-    the pair sees of the dots beside it (``<side>_phone_dots``, :func:`eyehand.vision.marks.find_phone_dots`: the
-    transfer ends short of the phone, where both cameras see both dots past the shell's far edge). Dots and
-    rims (``<side>_holes``), triangulated in L at the same instant, give the rigid move that puts each rim over
-    its dot at the unprobed goal's height (:func:`eyehand.vision.visual_servo.sight_coarse_move`); the goal (a
-    tool pose in W, through the believed X_GL, the cup face level) is renewed at every sample that sees them and
-    kept once the shell covers them; the tool goes there by the pose law (gain ``gain``, saturated). ``stage`` is
-    0 meanwhile. The move is measured, not believed: the hand-eye error enters only as a turn of the move (3 deg
-    of the 25 mm left after the last sample that sees the dots: about 1 mm), which the glimpses then capture.
+    Coarse stage: until both dots show through the holes (whole or in part), the servo moves the shell by what the
+    pair sees of the dots beside it (``<side>_phone_dots``, :func:`eyehand.vision.features.marks.find_phone_dots`:
+    the transfer ends short of the phone, where both cameras see both dots past the shell's far edge). Dots and rims
+    (``<side>_holes``), triangulated in L at the same instant, give the rigid move that puts each rim over its dot
+    at the unprobed goal's height (:func:`eyehand.vision.servo.laws.sight_coarse_move`); the goal (a tool pose in W,
+    through the believed X_GL, the cup face level) is renewed at every sample that sees them and kept once the shell
+    covers them; the tool goes there by the pose law (gain ``gain``, saturated). ``stage`` is 0 meanwhile. The move
+    is measured, not believed: the hand-eye error enters only as a turn of the move (3 deg of the 25 mm left after
+    the last sample that sees the dots: about 1 mm), which the glimpses then capture.
 
     Pick (``enable`` 2): the cup's green bellows and the shell's two holes on the table (FeatureExtractor
     targets "cup" and "holes"), each triangulated from both images, give the bellows and the point
@@ -338,7 +338,7 @@ class IbvsEyeInHandController(SightInputs, LeafSystem):
 
     def _probe(self, context, x, *, rest: bool = False):
         """The tool goes straight down by probe_m (the Supervisor's kinematic move): each dot's image motion
-        over it, measured here (:func:`eyehand.vision.visual_servo.probe_sample`), is the parallax of the hover
+        over it, measured here (:func:`eyehand.vision.servo.laws.probe_sample`), is the parallax of the hover
         goal. With ``rest`` (the servo before the probe) the dots seen become the probe's references."""
         sight = self._sight(context)
         dots = np.vstack([sight[side][0] for side in SIDES])

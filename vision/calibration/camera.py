@@ -1169,7 +1169,7 @@ def save_calibration(path, result) -> Path:
     ``distortion_coefficients_left``, ``camera_matrix_right``, ``distortion_coefficients_right``, ``R``, ``T``
     (OpenCV's: ``p_R = R p_L + T``), ``X_LR`` (4x4 pose of R in L), ``baseline``, ``rms``, ``rms_left``,
     ``rms_right``.
-    Hand-eye results (:mod:`eyehand.vision.hand_eye`) save their ``X_...`` matrices.
+    Hand-eye results (:mod:`eyehand.vision.calibration.hand_eye`) save their ``X_...`` matrices.
 
     Args:
         path: file to write (``.yaml``/``.yml``); parent folders are created.
@@ -1197,7 +1197,7 @@ def save_calibration(path, result) -> Path:
             "rms": result.rms_px, "rms_left": result.rms_left_px, "rms_right": result.rms_right_px,
             "fix_intrinsics": int(result.fix_intrinsics),
         })
-    from eyehand.vision.hand_eye import HandEyeCalibration, hand_eye_storage_fields
+    from eyehand.vision.calibration.hand_eye import HandEyeCalibration, hand_eye_storage_fields
 
     if isinstance(result, HandEyeCalibration):
         return _write_storage(path, hand_eye_storage_fields(result))
@@ -1221,7 +1221,7 @@ def load_calibration(path):
         node = fs.getNode("calibration_type")
         kind = "camera" if node.empty() else node.string()
         if kind == "hand_eye":
-            from eyehand.vision.hand_eye import hand_eye_from_storage
+            from eyehand.vision.calibration.hand_eye import hand_eye_from_storage
 
             return hand_eye_from_storage(fs, path)
         size = (int(_node_real(fs, "image_width", path)), int(_node_real(fs, "image_height", path)))

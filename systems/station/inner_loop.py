@@ -9,7 +9,7 @@ from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import JacobianWrtVariable, MultibodyForces
 from pydrake.systems.framework import BasicVector, LeafSystem, ValueProducer
 
-from eyehand.vision.resolved_rate import pose_error_twist, resolved_rates
+from eyehand.vision.servo.resolved_rate import pose_error_twist, resolved_rates
 
 
 @dc.dataclass

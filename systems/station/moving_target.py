@@ -8,11 +8,11 @@ from pydrake.geometry import FramePoseVector, GeometryFrame, GeometryInstance, S
 from pydrake.math import RigidTransform
 from pydrake.systems.framework import LeafSystem
 
-from eyehand.vision.target_motion import check_motion, hand_motion_offset, offset_pose
+from eyehand.vision.servo.target_motion import check_motion, hand_motion_offset, offset_pose
 
 
 class MovingTarget(LeafSystem):
-    """The pose X_WO(t) = X_WO0 X_O0O(t) of a target moved by a hand (eyehand.vision.target_motion), and its
+    """The pose X_WO(t) = X_WO0 X_O0O(t) of a target moved by a hand (eyehand.vision.servo.target_motion), and its
     geometry's pose for SceneGraph.
 
     .. pydrake_system::

@@ -7,7 +7,7 @@ X_AL = X_AG(at capture) X_GL with X_GL from the calibration. Poses are 4x4 homog
 
 import numpy as np
 
-from eyehand.vision.stereo import fixed_angles_xyz
+from eyehand.vision.pose.stereo import fixed_angles_xyz
 
 
 def camera_in_base(*, X_AL: np.ndarray | None = None, X_AG_capture: np.ndarray | None = None,

@@ -3,7 +3,7 @@
 Pure numpy/OpenCV; no Drake. The image's subsampling and colour classes (OpenCV's HSV arithmetic) are one pass,
 and every part is then found in one call, both compiled by Numba (``cache=True``: compiled once per
 installation, on first use): steps 1-6 below, with OpenCV's contour, hull, polygon, fill and point tests done by
-:mod:`eyehand.vision.contours`, which gives their results point for point. Pixels follow
+:mod:`eyehand.vision.features.contours`, which gives their results point for point. Pixels follow
 OpenCV (the centre of the top-left pixel is (0, 0)); the images are RGB (or RGBA) uint8 as the cameras render
 them, lens-distorted by (q1, q2). Part frames and corner order are those of :mod:`eyehand.vision.parts`:
 corners (+x, +y), (-x, +y), (-x, -y), (+x, -y) of the top face.
@@ -77,13 +77,13 @@ import numba
 import numpy as np
 
 from eyehand.vision import parts
-from eyehand.vision.calibration import CalibrationError, estimate_homography
+from eyehand.vision.calibration.camera import CalibrationError, estimate_homography
 from eyehand.vision.camera_model import (
     _newton_undistort,
     pixels_to_normalized,
     pixels_to_normalized_newton,
 )
-from eyehand.vision.contours import (
+from eyehand.vision.features.contours import (
     blank_padded,
     bounding_box,
     closed_arc_length,
@@ -248,7 +248,7 @@ def _subsampled_classes(words, f):
     """The subsampled image and its colour classes from the packed pixels (see :meth:`_Image.words`): the
     centre pixel of each f x f block (offset f // 2, as cv2.resize with INTER_NEAREST_EXACT keeps it), packed,
     and the masks (255 in, 0 out) of the blue, red and dark classes of its HSV colours (H in 0..180, S and V in
-    0..255, as cv2.cvtColor(..., COLOR_RGB2HSV) computes them), padded for :mod:`eyehand.vision.contours` (the
+    0..255, as cv2.cvtColor(..., COLOR_RGB2HSV) computes them), padded for :mod:`eyehand.vision.features.contours` (the
     subsampled pixel (x, y) at [y + 1, x + 1]).
 
     Blue: the shell renders at (38, 101, 214), H 109, S 210; its side faces are as blue but dark (V < 60
@@ -760,7 +760,7 @@ def _coarse_blob(shell, blue, red, dark, min_area):
     hull holds the centre of one of the 4 largest red blobs (the mean of its outline's vertices), its marker:
     the marker is the centroid of the red pixels in that red blob's box. (Inside the hull: the marker lies 2.5
     mm from the phone's edge, which the subsampled image may not resolve, opening the marker's hole into a
-    notch.) Borders and areas are OpenCV's (:mod:`eyehand.vision.contours`)."""
+    notch.) Borders and areas are OpenCV's (:mod:`eyehand.vision.features.contours`)."""
     none = (False, (0, 0, 0, 0), (0.0, 0.0))
     if shell:
         points, area2 = largest_outer_border(blue.copy())

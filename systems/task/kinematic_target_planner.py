@@ -5,7 +5,7 @@ from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform
 from pydrake.systems.framework import BasicVector, LeafSystem
 
-from eyehand.vision.look_then_move import relative_pose_goal
+from eyehand.vision.servo.look_then_move import relative_pose_goal
 
 
 class KinematicTargetPlanner(LeafSystem):
@@ -26,7 +26,7 @@ class KinematicTargetPlanner(LeafSystem):
     ``X_CO_hat`` and ``valid`` come from a pose estimator, ``X_WG`` is the tool's measured pose. The planner
     believes the camera sits at ``X_GC`` on the tool. At initialisation the command is the tool's pose (hold);
     every ``period_s`` (at ``offset_s``) until ``look_until_s`` a valid estimate sets the command to
-    :func:`eyehand.vision.look_then_move.relative_pose_goal` (X_WG X_GC X_CO_hat X_CO_desired^-1 X_GC^-1, the
+    :func:`eyehand.vision.servo.look_then_move.relative_pose_goal` (X_WG X_GC X_CO_hat X_CO_desired^-1 X_GC^-1, the
     tool pose at that sample); after ``look_until_s`` the command is held and images are no longer used (look,
     then move). ``looked`` is 1 once a valid estimate has set the command. The target must not move: this is
     the approach seed 001 compares its PI control against, whose accuracy rests on X_GC.

@@ -5,8 +5,8 @@ from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform
 from pydrake.systems.framework import BasicVector, LeafSystem
 
-from eyehand.vision.look_then_move import camera_in_base, grasp_command, part_in_base, place_command, pose_command
 from eyehand.vision.parts import X_PS_SEATED
+from eyehand.vision.servo.look_then_move import camera_in_base, grasp_command, part_in_base, place_command, pose_command
 
 MOUNTINGS = ("eye_to_hand", "eye_in_hand")
 _STATE = {"X_WS": slice(0, 16), "X_WP": slice(16, 32), "shell_valid": 32, "phone_valid": 33,
@@ -41,7 +41,7 @@ class LookThenMovePlanner(LeafSystem):
     arm takes them, and a carried or covered part is no longer seen reliably). An invalid estimate never
     replaces a valid one; ``<part>_valid`` is 1 once a part has been seen. With ``resting`` (the default) the
     parts lie flat on the horizontal table, so a believed pose keeps only the estimate's yaw about the world's
-    vertical (:func:`eyehand.vision.look_then_move.part_in_base`): the tilt a wrong calibration gives a stereo
+    vertical (:func:`eyehand.vision.servo.look_then_move.part_in_base`): the tilt a wrong calibration gives a stereo
     estimate (some 10 deg under 2.4 % of intrinsic error, eye-in-hand) never reaches the tool.
 
     ``u_grasp`` and ``u_place`` are seed 000's eq 23 u = [x y z alpha beta gamma] (m; X-Y-Z fixed angles, rad)

@@ -8,7 +8,7 @@ from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.systems.framework import BasicVector, LeafSystem
 
 from eyehand.vision import parts
-from eyehand.vision.stereo import StereoError, StereoRig, stereo_part_pose
+from eyehand.vision.pose.stereo import StereoError, StereoRig, stereo_part_pose
 
 # The part's frame letter (for port names) and its top-face corners in that frame (m).
 PARTS = {"shell": ("S", parts.shell_corners()), "phone": ("P", parts.phone_corners())}
@@ -39,10 +39,10 @@ class StereoPoseEstimator(LeafSystem):
     ``left_visible``, ``right_visible`` (4 flags) are a FeatureExtractor's outputs for this part;
     ``calibration`` (abstract) is the stereo calibration, any object with ``K_left``, ``dist_left``,
     ``K_right``, ``dist_right`` (pixels, dimensionless) and ``X_LR`` (4x4, m), e.g.
-    :class:`eyehand.vision.stereo.StereoRig`; ``X_WL`` (RigidTransform, m) is the left camera's pose at the
+    :class:`eyehand.vision.pose.stereo.StereoRig`; ``X_WL`` (RigidTransform, m) is the left camera's pose at the
     capture, used only for ``X_WS_hat`` (optional: identity when not connected). ``X_LS_hat`` (RigidTransform,
     m) is the estimate, ``X_WS_hat = X_WL X_LS_hat``, ``fixed_angles_LS`` its X-Y-Z fixed angles (alpha, beta,
-    gamma) (rad, see ``eyehand.vision.stereo.fixed_angles_xyz``), ``valid`` 1 when the last sample gave an
+    gamma) (rad, see ``eyehand.vision.pose.stereo.fixed_angles_xyz``), ``valid`` 1 when the last sample gave an
     estimate, else 0.
 
     Frames: L and R the left and right camera optical frames (+z forward, +x right, +y down); W the world; S
@@ -51,7 +51,7 @@ class StereoPoseEstimator(LeafSystem):
     Method: seed 000's closed form (corners and the diagonals' intersection triangulated after the lens
     distortion is removed; x* to the midpoint of the shorter edge, y* to that of the longer edge, z* = x* cross
     y*, orthonormalised), then, with ``refine`` (the default), the pose that minimises the reprojection error of
-    the part's known corners in both images, started from it (``eyehand.vision.stereo.refine_stereo_pose``).
+    the part's known corners in both images, started from it (``eyehand.vision.pose.stereo.refine_stereo_pose``).
 
     Timing: a periodic discrete update every ``period_s`` s from ``offset_s`` (and one at initialisation);
     outputs come from the state only (zero-order hold, no direct feedthrough). Features and pose updating at

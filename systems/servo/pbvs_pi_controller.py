@@ -5,8 +5,8 @@ from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform
 from pydrake.systems.framework import BasicVector, LeafSystem
 
-from eyehand.vision.target_motion import ALPHA_BETA_STATE_SIZE, alpha_beta_pose_step, follow_twist
-from eyehand.vision.visual_servo import PiLaw, camera_to_tool_twist, pose_error_camera, saturate_twist
+from eyehand.vision.servo.laws import PiLaw, camera_to_tool_twist, pose_error_camera, saturate_twist
+from eyehand.vision.servo.target_motion import ALPHA_BETA_STATE_SIZE, alpha_beta_pose_step, follow_twist
 
 
 class PbvsPiController(LeafSystem):
@@ -50,7 +50,7 @@ class PbvsPiController(LeafSystem):
 
     With ``predictor`` = (alpha, beta) the target's motion is predicted and fed forward (for a moving target,
     seed 001 Figs 10-11): each valid estimate, placed in W as X_WG X_GC X_CO_hat, updates an alpha-beta filter
-    of the target's pose and spatial velocity (eyehand.vision.target_motion.alpha_beta_pose_step), and the
+    of the target's pose and spatial velocity (eyehand.vision.servo.target_motion.alpha_beta_pose_step), and the
     camera twist that would move the camera with the target (follow_twist) is added to the PI law's before the
     saturation: the PI law then corrects what the prediction misses instead of chasing the whole motion. The
     filter starts again, at rest, after a sample without an estimate.

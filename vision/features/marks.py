@@ -31,7 +31,7 @@ import numba
 import numpy as np
 
 from eyehand.vision import parts
-from eyehand.vision.features import FeatureError, PartFeatures
+from eyehand.vision.features.detect import FeatureError, PartFeatures
 
 _TOP_BRIGHTNESS = 0.6  # of the brightest blue: brighter is the top face; darker are side faces and marks
 _MIN_SATURATION = 110  # OpenCV's 0..255 saturation for "saturated blue"

@@ -37,7 +37,7 @@ Chain closure
     and the fixed pose exchanged (``X_AK`` is returned as ``X_EC``, ``X_EK`` as ``X_AC``); only the noise weighs
     differently in the least squares.
 
-Degenerate input raises :class:`~eyehand.vision.calibration.CalibrationError` (a ValueError) naming the
+Degenerate input raises :class:`~eyehand.vision.calibration.camera.CalibrationError` (a ValueError) naming the
 problem: fewer than 4 or coplanar touched points; fewer than 3 stations, no two motions rotating by at least
 ``min_rotation_deg`` (pure translations), or motions whose rotation axes are all parallel (Tsai-Lenz needs two
 motions with non-parallel axes, which takes at least 3 stations).
@@ -53,7 +53,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from eyehand.vision.calibration import CalibrationError, _node_matrix, _read_storage
+from eyehand.vision.calibration.camera import CalibrationError, _node_matrix, _read_storage
 from eyehand.vision.se3 import invert_pose, mean_rotation, pose_matrix, project_to_so3, rotation_angle_deg, skew
 
 __all__ = [
@@ -507,7 +507,8 @@ def calibrate_hand_eye_tsai(X_AE, X_CK, *, setup: str, pairs: str = "all", recen
 
     Args:
         X_AE: (n, 4, 4) flange poses in the base (kinematics), n >= 3.
-        X_CK: (n, 4, 4) board poses in the camera (e.g. from :func:`~eyehand.vision.calibration.estimate_board_pose`).
+        X_CK: (n, 4, 4) board poses in the camera (e.g. from
+            :func:`~eyehand.vision.calibration.camera.estimate_board_pose`).
         setup: "eye-in-hand" (camera on the flange: returns X_EC) or "eye-to-hand" (camera fixed, board on the
             flange: returns X_AC).
         pairs: "all" station pairs (as OpenCV) or "consecutive" ones.

@@ -1,0 +1,1 @@
+"""Cameras and perception: the stereo camera, feature extraction, pose estimators, exact features."""

@@ -1,0 +1,1 @@
+"""The station's hardware systems: the inner loop, the suction gripper, a moving target."""

@@ -1,0 +1,1 @@
+"""Task systems: the Supervisor's phases, the look-then-move and kinematic planners."""

@@ -1,0 +1,1 @@
+"""Calibration: Zhang's camera and stereo calibration, hand-eye (touched points, AX = XB)."""

@@ -1,0 +1,1 @@
+"""Image features: part outlines and dots, contours, marks and holes, chessboard corners, the jump gate."""

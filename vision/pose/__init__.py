@@ -1,0 +1,1 @@
+"""Pose from features: stereo triangulation and pose, closed-form planar pose."""

@@ -1,0 +1,1 @@
+"""Visual servo math: the control laws, resolved rates, stability models, the free camera, target motion."""
