@@ -23,9 +23,8 @@ from eyehand.vision.servo.laws import (
     pose_error_camera,
     probe_sample,
     ray_plane_points,
-    shell_from_holes,
-    sight_pose_goal,
 )
+from eyehand.vision.servo.sight import shell_from_holes, sight_pose_goal
 
 # The discrete state's fields and sizes (1: a scalar), laid out in this order.
 _FIELDS = (("X", 16), ("X_desired", 16), ("valid", 1), ("active", 1), ("converged", 1), ("settled", 1),
@@ -89,7 +88,7 @@ class SightPoseEstimator(SightInputs, LeafSystem):
 
     - place (1): O = D, from the two dots seen through the carried shell's holes; the goal is D at the holes'
       rims' midpoint plus the drop (shell thickness + ``hover_m``, and ``probe_m`` more before the probe), its z
-      along the shell's normal, its x from rim to rim (:func:`eyehand.vision.servo.laws.sight_pose_goal`).
+      along the shell's normal, its x from rim to rim (:func:`eyehand.vision.servo.sight.sight_pose_goal`).
       The holes ride with the cameras, so the goal is (nearly) fixed in L, as seed 001's X_CO_desired, yet
       measured in the same images: neither the grasp nor the hand-eye position enters it. The error's turn
       levels the shell onto the phone (the tilt between the arm's vertical and the cup's axis, both in L

@@ -21,13 +21,11 @@ from eyehand.vision.servo.laws import (
     pair_frame,
     probe_sample,
     saturate_twist,
-    shell_from_holes,
-    sight_coarse_move,
-    sight_goal,
     task_jacobians,
     yaw_and_translation_basis,
 )
 from eyehand.vision.servo.resolved_rate import pose_error_twist
+from eyehand.vision.servo.sight import shell_from_holes, sight_coarse_move, sight_goal
 
 SIDES = ("left", "right")
 # The FeatureExtractor targets both eye-in-hand servos read from each camera (this controller and the
@@ -122,7 +120,7 @@ class IbvsEyeInHandController(SightInputs, LeafSystem):
     Endpoint-closed: with the shell on the tool the rims are (nearly) fixed in the images and the dots move;
     the error of each dot, in each camera that sees it whole, is against where its own hole's rim, seen in the
     same image at the same instant, says it must be with the shell ``hover_m`` above its seat (the dot
-    thickness + hover straight below the rim centre; :func:`eyehand.vision.servo.laws.sight_goal`). Neither
+    thickness + hover straight below the rim centre; :func:`eyehand.vision.servo.sight.sight_goal`). Neither
     the grasp nor the hand-eye relation X_GL enters the goal; the believed X_GL only maps the twist to the tool
     and gives the depths of the interaction matrix (path, not goal).
 
@@ -150,7 +148,7 @@ class IbvsEyeInHandController(SightInputs, LeafSystem):
     pair sees of the dots beside it (``<side>_phone_dots``, :func:`eyehand.vision.features.marks.find_phone_dots`:
     the transfer ends short of the phone, where both cameras see both dots past the shell's far edge). Dots and rims
     (``<side>_holes``), triangulated in L at the same instant, give the rigid move that puts each rim over its dot
-    at the unprobed goal's height (:func:`eyehand.vision.servo.laws.sight_coarse_move`); the goal (a tool pose in W,
+    at the unprobed goal's height (:func:`eyehand.vision.servo.sight.sight_coarse_move`); the goal (a tool pose in W,
     through the believed X_GL, the cup face level) is renewed at every sample that sees them and kept once the shell
     covers them; the tool goes there by the pose law (gain ``gain``, saturated). ``stage`` is 0 meanwhile. The move
     is measured, not believed: the hand-eye error enters only as a turn of the move (3 deg of the 25 mm left after

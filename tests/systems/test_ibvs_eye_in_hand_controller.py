@@ -10,7 +10,7 @@ from eyehand.systems.task.supervisor import X_SG_GRASP
 from eyehand.vision import parts
 from eyehand.vision.camera_model import transform_points
 from eyehand.vision.pose.stereo import StereoRig
-from eyehand.vision.servo.laws import sight_goal
+from eyehand.vision.servo.sight import sight_goal
 
 K = np.array([[600.0, 0, 319.5], [0, 600.0, 239.5], [0, 0, 1]])
 X_LR = np.eye(4)

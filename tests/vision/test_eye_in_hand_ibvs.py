@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 from pydrake.math import RigidTransform, RollPitchYaw
 
-from eyehand.vision.servo.laws import ServoError, binocular_ibvs_twist, sight_coarse_move, sight_goal
+from eyehand.vision.servo.laws import ServoError, binocular_ibvs_twist
+from eyehand.vision.servo.sight import sight_coarse_move, sight_goal
 
 # Two cameras 70 mm apart looking down at two dots 70 mm apart; two rims rigid with the rig, 5 mm above the
 # dots at the goal. The world's z is up; the cameras' optical axes point down.

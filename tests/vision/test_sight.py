@@ -12,7 +12,7 @@ from eyehand.vision import parts
 from eyehand.vision.camera_model import pixels_to_normalized, project_points, transform_points
 from eyehand.vision.features.marks import find_phone_dots, find_shell_holes, find_sight_dots
 from eyehand.vision.pose.stereo import triangulate_normalized
-from eyehand.vision.servo.laws import sight_coarse_move
+from eyehand.vision.servo.sight import sight_coarse_move
 
 
 def _replace_once(text, old, new):

@@ -1,5 +1,5 @@
 """Seed 001's PI law on the eye-in-hand place through the shell's holes: the dot pair's pose against the one
-its holes give (eyehand.vision.servo.laws.sight_pose_goal), closed on a kinematic model of the rig."""
+its holes give (eyehand.vision.servo.sight.sight_pose_goal), closed on a kinematic model of the rig."""
 
 import numpy as np
 import pytest
@@ -7,14 +7,8 @@ import pytest
 from eyehand.vision import parts
 from eyehand.vision.camera_model import transform_points
 from eyehand.vision.se3 import rotation_log
-from eyehand.vision.servo.laws import (
-    PiLaw,
-    ServoError,
-    pair_frame,
-    pose_error_camera,
-    ray_plane_points,
-    sight_pose_goal,
-)
+from eyehand.vision.servo.laws import PiLaw, ServoError, pair_frame, pose_error_camera, ray_plane_points
+from eyehand.vision.servo.sight import sight_pose_goal
 
 
 def _exp(w):
