@@ -43,15 +43,7 @@ def make_calibrate_diagram(scenario: Scenario, *, meshcat: Meshcat | None = None
     """Task "calibrate": the calibration procedure (:mod:`eyehand.diagrams.calibration_run`) moves the tool by
     fixing the input ``arm.X_WG_command`` (RigidTransform); the suction stays off. Exports the station's
     outputs."""
-    builder = DiagramBuilder()
-    station = builder.AddNamedSystem("station", make_station(scenario, meshcat=meshcat))
-    builder.ExportInput(station.GetInputPort("arm.X_WG_command"), "arm.X_WG_command")
-    command_by_pose(builder, station)
-    suction_off(builder, station)
-    export_outputs_of(builder, station)
-    diagram = builder.Build()
-    diagram.set_name("calibrate")
-    return diagram
+    return _driven_from_outside(scenario, meshcat, "calibrate", "arm.X_WG_command", command_by_pose)
 
 
 # One builder per task; each takes (scenario, *, meshcat) and returns a Diagram holding the station.
@@ -75,12 +67,18 @@ def make_twist_diagram(scenario: Scenario, *, meshcat: Meshcat | None = None) ->
     """The station taking its tool twist from the input ``arm.V_WG_command`` ([w; v] of G in W, rad/s and m/s),
     suction off, whatever the task: a servo studied apart from the Supervisor (eyehand.diagrams.analysis).
     Exports the station's outputs."""
+    return _driven_from_outside(scenario, meshcat, "twist", "arm.V_WG_command", command_by_twist)
+
+
+def _driven_from_outside(scenario: Scenario, meshcat, name: str, command_port: str, command) -> Diagram:
+    """The station with its input ``command_port`` exported for the caller to drive (``command``: which of the
+    arm's commands it follows), the suction off, its outputs exported; named ``name``."""
     builder = DiagramBuilder()
     station = builder.AddNamedSystem("station", make_station(scenario, meshcat=meshcat))
-    builder.ExportInput(station.GetInputPort("arm.V_WG_command"), "arm.V_WG_command")
-    command_by_twist(builder, station)
+    builder.ExportInput(station.GetInputPort(command_port), command_port)
+    command(builder, station)
     suction_off(builder, station)
     export_outputs_of(builder, station)
     diagram = builder.Build()
-    diagram.set_name("twist")
+    diagram.set_name(name)
     return diagram
