@@ -44,18 +44,6 @@ def test_ibvs_places_the_shell_within_half_a_mm_eye_to_hand():
     assert r["servo_final_error_px"] < 0.5 and r["convergence_time_s"] is not None
 
 
-def test_the_closed_loop_keeps_its_precision_under_calibration_error_and_the_open_loop_does_not():
-    # Seed 000's central claim: 10 mm / 3 deg hand-eye and 3 % intrinsic error. The closed loop (pick by the
-    # cup's image, place by the marks, the parallax probed) still seats within 0.5 mm, 0.5 deg; look-then-move
-    # misses the shell (its believed pose is some 30 mm off) and never picks it.
-    closed = run_scenario(load_scenario("assembly-ibvs-eye-to-hand", ERROR), name="ibvs")
-    assert closed["success"], closed
-    assert closed["placement_error_mm"] <= 0.5 and closed["placement_error_deg"] <= 0.5
-    assert closed["calibration_error"]["hand_eye"]["deg"] == 3.0
-    open_loop = run_scenario(load_scenario("assembly-look-then-move", ERROR), name="look-then-move")
-    assert not open_loop["success"] and open_loop["placement_error_mm"] > 10 * closed["placement_error_mm"]
-
-
 def test_look_then_move_eye_in_hand_places_the_shell():
     # One look from 0.3 m above with the pair on the tool, exact calibration: within the open loop's 1 mm (its
     # scenario's bound; measured 0.54 mm: the shell, believed and placed level, slides some 0.4 mm as it is pressed

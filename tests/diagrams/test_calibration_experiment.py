@@ -13,10 +13,11 @@ def test_settings_ramp_all_errors_together_then_each_alone():
 
 
 def test_with_the_full_error_ibvs_keeps_its_bound_and_look_then_move_does_not(tmp_path):
-    # The shortened experiment: the full error (10 mm, 3 deg, 3 %) only, eye-to-hand only. Binocular IBVS
-    # places within the issue's eye-to-hand bound, 0.5 mm and 0.5 deg (measured 0.34 mm, 0.24 deg); look-then-
-    # move, at its own bound of 1 mm with exact calibration, either misses the shell or ends beyond 1 mm
-    # (measured: it misses it, 130 mm off).
+    # Seed 000's central claim, as the experiment runs it (the suite's only run of these two loops under the full
+    # error): 10 mm / 3 deg hand-eye and 3 % intrinsic error, eye-to-hand. The closed loop (pick by the cup's
+    # image, place by the marks, the parallax probed) seats within the eye-to-hand bound, 0.5 mm and 0.5 deg
+    # (measured 0.34 mm, 0.24 deg); look-then-move, its believed shell some 30 mm off, misses it (measured 130 mm
+    # off): not a success, and over ten times the closed loop's error.
     seed000_calibration(tmp_path, levels=(1.0,), singles=False,
                         scenarios=("assembly-look-then-move", "assembly-ibvs-eye-to-hand"))
     report = json.loads((tmp_path / "report.json").read_text())
@@ -25,6 +26,7 @@ def test_with_the_full_error_ibvs_keeps_its_bound_and_look_then_move_does_not(tm
     ltm = runs["look-then-move, eye-to-hand"]
     assert ibvs["status"] == "ok" and ibvs["success"]
     assert ibvs["placement_error_mm"] < 0.5 and ibvs["placement_error_deg"] < 0.5
-    assert ltm["status"] == "ok" and (not ltm["success"] or ltm["placement_error_mm"] > 1.0)
+    assert ltm["status"] == "ok" and not ltm["success"]
+    assert ltm["placement_error_mm"] > 10 * ibvs["placement_error_mm"]
     assert "all x 1" in (tmp_path / "summary.md").read_text()
     assert (tmp_path / "placement_error.png").stat().st_size > 0
