@@ -10,8 +10,8 @@
   controller's latency (the twist from the image captured at t_k starts 2 ms later);
 - the error map e = C x: the target's pose error in the camera (seed 001's e_t) against the tool's pose,
   by central differences of the same geometry the estimator sees (X_CO = (X_WG X_GC)^-1 X_WO);
-- the controller: the PI law as PbvsPiController runs it, U = Kp e + Ki (z + T e), z += T e, mapped to the
-  tool by eq 12 through the X_GC the controller believes (``scenario.calibration_error``), while the error map
+- the controller: the PbvsPiLaw as the VisualServoController runs it, U = Kp e + Ki (z + T e), z += T e, mapped
+  to the tool by eq 12 through the X_GC the controller believes (``scenario.calibration_error``), while the error map
   uses the true one: a hand-eye error moves the eigenvalues, not the goal;
 - the camera's output delay of ``cameras.delay_frames`` whole frames.
 

@@ -9,7 +9,7 @@ controllers believe the calibration of :func:`eyehand.diagrams.beliefs.believed_
 
 Exported ports: all of the station's outputs under their names; task "look_and_move" then adds ``ibvs.error``,
 ``ibvs.converged``, ``ibvs.holding_still``, ``ibvs.stage`` (the IbvsController's outputs; with ``servo_law``
-"pbvs_pi" instead ``pbvs.error``, ``pbvs.holding_still`` of the PbvsPiController and ``pbvs.converged``,
+"pbvs_pi" instead ``pbvs.error``, ``pbvs.holding_still`` of the VisualServoController and ``pbvs.converged``,
 ``pbvs.stage`` of the SightPoseEstimator); both then add
 ``perception.shell_valid``, ``perception.X_WS_hat``, ``perception.phone_valid``, ``perception.X_WP_hat`` (the
 planner's believed world poses) and ``look_then_move.u_grasp``, ``look_then_move.u_place`` (eq 23's u).
@@ -41,11 +41,15 @@ from eyehand.systems.perception.relative_pose import RelativePose
 from eyehand.systems.perception.sight_pose_estimator import SightPoseEstimator
 from eyehand.systems.servo.ibvs_controller import IbvsController
 from eyehand.systems.servo.ibvs_eye_in_hand_controller import SIGHT_TARGETS, IbvsEyeInHandController
-from eyehand.systems.servo.pbvs_pi_controller import PbvsPiController
+from eyehand.systems.servo.pose_goal import PoseGoal
+from eyehand.systems.servo.visual_servo_controller import VisualServoController
 from eyehand.systems.task.kinematic_target_planner import KinematicTargetPlanner
 from eyehand.systems.task.look_then_move_planner import LookThenMovePlanner
 from eyehand.systems.task.supervisor import X_SG_GRASP, Supervisor
 from eyehand.vision.parts import X_PS_SEATED
+from eyehand.vision.servo.laws import PbvsPiLaw
+
+PBVS_V_MAX, PBVS_W_MAX = 0.2, 0.8  # seed 001's tracking loop: the PI law's and the twist's limits (m/s, rad/s)
 
 
 def make_assembly_diagram(scenario: Scenario, *, meshcat: Meshcat | None = None, calibration=None) -> Diagram:
@@ -201,19 +205,25 @@ def _connect_sight_inputs(builder, perception, system) -> None:
 
 def _add_eye_in_hand_pbvs(builder, station, supervisor, scenario, perception, rig, X_GL, period) -> None:
     """Seed 001's PI law for the eye-in-hand pick and place (``servo_law`` "pbvs_pi"): the SightPoseEstimator's
-    pose and goal in L, 1 ms after the features, into a PbvsPiController with ``goal_input``, 1 ms later."""
+    pose and goal in L, 1 ms after the features, made a PoseTask (PoseGoal) for the VisualServoController
+    running the PbvsPiLaw, 1 ms later."""
     o = scenario.ibvs
     estimator = builder.AddNamedSystem("sight_pose", SightPoseEstimator(
         rig=rig, X_GL=X_GL, period_s=period, offset_s=DEFAULT_LATENCY_S, hover_m=o.hover_m, probe_m=o.probe_m,
         approach_m=scenario.supervisor.approach_height, pick_probe_m=scenario.supervisor.pick_probe_height))
     _connect_sight_inputs(builder, perception, estimator)
-    controller = builder.AddNamedSystem("pbvs", PbvsPiController(
-        X_CO_desired=RigidTransform(), X_GC=X_GL, Kp=scenario.pbvs_kp, Ki=scenario.pbvs_ki, period_s=period,
-        offset_s=2 * DEFAULT_LATENCY_S, v_max=o.v_max, w_max=o.w_max, goal_input=True))
-    for name in ("X_LO_hat", "X_LO_desired", "valid", "active"):
+    goal = builder.AddNamedSystem("pbvs_goal", PoseGoal(X_CO_desired=RigidTransform(), X_GC=X_GL, goal_input=True))
+    law = PbvsPiLaw(Kp=scenario.pbvs_kp, Ki=scenario.pbvs_ki, period=period, v_max=o.v_max, w_max=o.w_max)
+    controller = builder.AddNamedSystem("pbvs", VisualServoController(
+        law, X_GC=X_GL, period_s=period, offset_s=2 * DEFAULT_LATENCY_S, v_max=o.v_max, w_max=o.w_max,
+        switchable=True))
+    for name in ("X_LO_hat", "X_LO_desired", "valid"):
         target = {"X_LO_hat": "X_CO_hat", "X_LO_desired": "X_CO_desired"}.get(name, name)
-        builder.Connect(estimator.GetOutputPort(name), controller.GetInputPort(target))
+        builder.Connect(estimator.GetOutputPort(name), goal.GetInputPort(target))
+    builder.Connect(estimator.GetOutputPort("active"), controller.active_input_port())
+    builder.Connect(goal.task_output_port(), controller.task_input_port())
     builder.Connect(station.GetOutputPort("arm.X_WG"), estimator.X_WG_input_port())
+    builder.Connect(station.GetOutputPort("arm.X_WG"), goal.X_WG_input_port())
     builder.Connect(station.GetOutputPort("arm.X_WG"), controller.X_WG_input_port())
     builder.Connect(supervisor.servo_enable_output_port(), estimator.enable_input_port())
     builder.Connect(controller.V_WG_command_output_port(), station.GetInputPort("arm.V_WG_command"))
@@ -250,11 +260,14 @@ def make_pbvs_diagram(scenario: Scenario, *, meshcat: Meshcat | None = None, exa
     perception = add_perception(builder, station, scenario, calibration=rig)
     X_GL = tool_to_camera(station, X_EL_believed)
     period = 1.0 / scenario.cameras.fps
-    controller = builder.AddNamedSystem("pbvs", PbvsPiController(
-        X_CO_desired=pose(scenario.X_CO_desired), X_GC=X_GL, Kp=scenario.pbvs_kp, Ki=scenario.pbvs_ki,
-        period_s=period, offset_s=2 * DEFAULT_LATENCY_S,
-        predictor=None if scenario.pbvs_predictor is None else (scenario.pbvs_predictor.alpha,
-                                                                scenario.pbvs_predictor.beta)))
+    goal = builder.AddNamedSystem("pbvs_goal", PoseGoal(X_CO_desired=pose(scenario.X_CO_desired), X_GC=X_GL))
+    law = PbvsPiLaw(Kp=scenario.pbvs_kp, Ki=scenario.pbvs_ki, period=period, v_max=PBVS_V_MAX, w_max=PBVS_W_MAX,
+                    predictor=None if scenario.pbvs_predictor is None else (scenario.pbvs_predictor.alpha,
+                                                                            scenario.pbvs_predictor.beta))
+    controller = builder.AddNamedSystem("pbvs", VisualServoController(
+        law, X_GC=X_GL, period_s=period, offset_s=2 * DEFAULT_LATENCY_S, v_max=PBVS_V_MAX, w_max=PBVS_W_MAX))
+    builder.Connect(goal.task_output_port(), controller.task_input_port())
+    builder.Connect(station.GetOutputPort("arm.X_WG"), goal.X_WG_input_port())
     if exact_feedback:
         if scenario.target_motion is not None:
             raise ValueError("target_motion: exact_feedback reads the target's body in the plant; a moving target "
@@ -271,11 +284,11 @@ def make_pbvs_diagram(scenario: Scenario, *, meshcat: Meshcat | None = None, exa
         held = add_camera_holds(builder, truth.X_CB_output_port(), name="exact_hold", period=period,
                                 delay_frames=scenario.cameras.delay_frames)
         one = builder.AddNamedSystem("exact_valid", ConstantVectorSource([1.0]))
-        builder.Connect(held, controller.X_CO_hat_input_port())
-        builder.Connect(one.get_output_port(), controller.valid_input_port())
+        builder.Connect(held, goal.X_CO_hat_input_port())
+        builder.Connect(one.get_output_port(), goal.valid_input_port())
     else:
-        builder.Connect(perception.target_pose.X_CO_hat_output_port(), controller.X_CO_hat_input_port())
-        builder.Connect(perception.target_pose.valid_output_port(), controller.valid_input_port())
+        builder.Connect(perception.target_pose.X_CO_hat_output_port(), goal.X_CO_hat_input_port())
+        builder.Connect(perception.target_pose.valid_output_port(), goal.valid_input_port())
     builder.Connect(station.GetOutputPort("arm.X_WG"), controller.X_WG_input_port())
     builder.Connect(controller.V_WG_command_output_port(), station.GetInputPort("arm.V_WG_command"))
     command_by_twist(builder, station)

@@ -134,7 +134,7 @@ class Faults:
 @dc.dataclass
 class TargetPredictor:
     """Task pbvs_track: predict the target's motion from its estimated poses and feed it forward into the PI
-    law (eyehand.systems.servo.pbvs_pi_controller, ``predictor``).
+    law (eyehand.vision.servo.laws.PbvsPiLaw, ``predictor``).
 
     The defaults are the steady-state Kalman filter of a target of constant velocity driven by white
     acceleration, in Benedict and Bordner's pairing beta = alpha^2 / (2 - alpha), at the tracking index

@@ -15,12 +15,12 @@
 # # Stability of seed 001's PI position-based loop, from the project's own Diagram
 #
 # `eyehand.diagrams.analysis.pbvs_loop_model` linearises the project's InnerLoop and arm at the goal of the
-# `seed001-pbvs` scenario, discretises them over the camera period with the zero-order hold and the 2 ms
-# latency, and closes the loop with the PI law as `PbvsPiController` runs it (Kp, Ki; eq 12 to the tool) and
-# the camera's delay of d frames. Below: the eigenvalues against the gain, the critical gain against frame rate
-# and delay, the stability region in the (Kp, Ki) plane, what the integrator buys under a moving target, and a
-# simulation of the full Diagram just inside and just outside the predicted boundary. In the test suite this
-# runs with `EYEHAND_TEST_MODE=1` (fewer points, shorter simulations).
+# `seed001-pbvs` scenario, discretises them over the camera period with the zero-order hold and the 2 ms latency,
+# and closes the loop with the `PbvsPiLaw` as the `VisualServoController` runs it (Kp, Ki; eq 12 to the tool) and
+# the camera's delay of d frames. Below: the eigenvalues against the gain, the critical gain against frame rate and
+# delay, the stability region in the (Kp, Ki) plane, what the integrator buys under a moving target, and a
+# simulation of the full Diagram just inside and just outside the predicted boundary. In the test suite this runs
+# with `EYEHAND_TEST_MODE=1` (fewer points, shorter simulations).
 
 # %%
 import os

@@ -51,7 +51,7 @@ _CALLBACKS = (
     ("vision", "eyehand.systems.perception.sight_pose_estimator", "SightPoseEstimator", "_update"),
     ("control", "eyehand.systems.servo.ibvs_controller", "IbvsController", "_update"),
     ("control", "eyehand.systems.servo.ibvs_eye_in_hand_controller", "IbvsEyeInHandController", "_update"),
-    ("control", "eyehand.systems.servo.pbvs_pi_controller", "PbvsPiController", "_update"),
+    ("control", "eyehand.systems.servo.visual_servo_controller", "VisualServoController", "_update"),
     ("control", "eyehand.systems.task.supervisor", "Supervisor", "_update"),
     ("control", "eyehand.systems.task.look_then_move_planner", "LookThenMovePlanner", "_update"),
     ("control", "eyehand.systems.task.kinematic_target_planner", "KinematicTargetPlanner", "_update"),

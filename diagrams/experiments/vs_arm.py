@@ -8,12 +8,11 @@ image point (x = X / Z) is the same as ViSP's and the free camera would take exa
 square's frame Q (ViSP's object frame: z into the plate) is our target O turned: X_OQ = [Rz(45 deg) Rx(180 deg)].
 
 On the arm the loop is the project's: the StereoCamera's left image at 25 Hz, the FeatureExtractor's dots, the
-PlanarPoseEstimator (for the current depths Z), PointIbvsController (u = -k L+ e, gain 0.5) or
-PbvsPiController (Ki = 0: v = k e, the free camera's PBVS), the tool twist to the InnerLoop and the discrete
-plant. The camera no longer moves by exactly the twist commanded: the inner loop lags it, the arm's joint
-limits bound it, and the image is rendered and measured. A run stops when ||e||^2 < 1e-4 (the free camera's
-test), when the target leaves the view for good, or at its time limit.
-"""
+PlanarPoseEstimator (for the current depths Z), the VisualServoController running IbvsLaw (u = -k L+ e, gain 0.5) or
+PbvsPiLaw (Ki = 0: v = k e, the free camera's PBVS), the tool twist to the InnerLoop and the discrete plant. The
+camera no longer moves by exactly the twist commanded: the inner loop lags it, the arm's joint limits bound it, and
+the image is rendered and measured. A run stops when ||e||^2 < 1e-4 (the free camera's test), when the target leaves
+the view for good, or at its time limit. """
 
 from __future__ import annotations
 
@@ -38,10 +37,12 @@ from eyehand.diagrams.station import (
     make_station,
     suction_off,
 )
-from eyehand.systems.servo.point_ibvs_controller import PointIbvsController
+from eyehand.systems.servo.point_goal import PointGoal
+from eyehand.systems.servo.visual_servo_controller import VisualServoController
 from eyehand.vision import parts
 from eyehand.vision.features.detect import dot_target_points
 from eyehand.vision.servo.free_camera import ServoRun
+from eyehand.vision.servo.laws import IbvsLaw
 
 SQUARE_DOTS = (1, 3, 5, 7)  # the used dots (0, -p), (-p, 0), (p, 0), (0, p): a square turned 45 deg
 SCALE = parts.DOT_PITCH / np.sqrt(2) / 0.1  # our square's half-side over ViSP's
@@ -68,7 +69,7 @@ def _scenario(X_CQ_start: np.ndarray, X_CQ_goal: np.ndarray, t_max: float) -> Sc
 
 def _diagram(scenario: Scenario, law: str, interaction: str):
     """(Diagram, prefix of its servo's exported ports, the servo): make_pbvs_diagram for PBVS; for IBVS the same
-    cell and perception with PointIbvsController on the square's dots."""
+    cell and perception with the VisualServoController running the IbvsLaw on the square's dots (PointGoal)."""
     if law == "pbvs":
         diagram = make_pbvs_diagram(scenario)
         return diagram, "pbvs", diagram.GetSubsystemByName("pbvs")
@@ -76,15 +77,18 @@ def _diagram(scenario: Scenario, law: str, interaction: str):
     cell = builder.AddNamedSystem("station", make_station(scenario))
     rig, X_EL_believed, _ = believed_calibration(cell, scenario)
     perception = add_perception(builder, cell, scenario, calibration=rig)
-    controller = builder.AddNamedSystem("servo", PointIbvsController(
-        K=rig.K_left, dist=rig.dist_left, X_GC=tool_to_camera(cell, X_EL_believed),
-        num_points=len(dot_target_points()), points=SQUARE_DOTS, p_OQ=dot_target_points()[list(SQUARE_DOTS)],
-        X_CO_desired=pose(scenario.X_CO_desired), period_s=1.0 / scenario.cameras.fps,
-        offset_s=2 * DEFAULT_LATENCY_S, gain=GAIN, interaction=interaction))
-    builder.Connect(perception.left_features.dots_uv_px_output_port(), controller.uv_px_input_port())
-    builder.Connect(perception.left_features.dots_visible_output_port(), controller.visible_input_port())
-    builder.Connect(perception.target_pose.X_CO_hat_output_port(), controller.X_CO_hat_input_port())
-    builder.Connect(perception.target_pose.valid_output_port(), controller.valid_input_port())
+    goal = builder.AddNamedSystem("servo_goal", PointGoal(
+        K=rig.K_left, dist=rig.dist_left, num_points=len(dot_target_points()), points=SQUARE_DOTS,
+        p_OQ=dot_target_points()[list(SQUARE_DOTS)], X_CO_desired=pose(scenario.X_CO_desired)))
+    controller = builder.AddNamedSystem("servo", VisualServoController(
+        IbvsLaw(num_points=len(SQUARE_DOTS), gain=GAIN, interaction=interaction),
+        X_GC=tool_to_camera(cell, X_EL_believed), period_s=1.0 / scenario.cameras.fps,
+        offset_s=2 * DEFAULT_LATENCY_S))
+    builder.Connect(perception.left_features.dots_uv_px_output_port(), goal.uv_px_input_port())
+    builder.Connect(perception.left_features.dots_visible_output_port(), goal.visible_input_port())
+    builder.Connect(perception.target_pose.X_CO_hat_output_port(), goal.X_CO_hat_input_port())
+    builder.Connect(perception.target_pose.valid_output_port(), goal.valid_input_port())
+    builder.Connect(goal.task_output_port(), controller.task_input_port())
     builder.Connect(cell.GetOutputPort("arm.X_WG"), controller.X_WG_input_port())
     builder.Connect(controller.V_WG_command_output_port(), cell.GetInputPort("arm.V_WG_command"))
     command_by_twist(builder, cell)

@@ -38,8 +38,8 @@ _SMOOTHING = 0.2  # weight of the newest sample in the running mean of the pose 
 
 
 class SightPoseEstimator(SightInputs, LeafSystem):
-    """The target's pose and its goal in the left camera L, for seed 001's PI law (PbvsPiController with
-    ``goal_input``) in the eye-in-hand assembly of seed 000's parts.
+    """The target's pose and its goal in the left camera L, for seed 001's PI law (a PoseGoal with ``goal_input``
+    feeding a VisualServoController that runs the PbvsPiLaw) in the eye-in-hand assembly of seed 000's parts.
 
     .. pydrake_system::
 

@@ -7,7 +7,7 @@ from pydrake.systems.analysis import Simulator
 
 from eyehand.diagrams.run import run_scenario
 from eyehand.diagrams.scenario import load_scenario
-from eyehand.systems.servo.pbvs_pi_controller import PbvsPiController
+from tests.servo_rigs import pbvs_servo
 
 
 def test_pbvs_pi_holds_the_target_at_its_desired_pose():
@@ -33,68 +33,68 @@ def test_pbvs_pi_does_not_care_about_the_hand_eye_error():
 
 def _controller():
     X_COd = RigidTransform(RotationMatrix.MakeXRotation(np.pi), [0, 0, 0.3])
-    controller = PbvsPiController(X_CO_desired=X_COd, X_GC=RigidTransform([0, 0.08, 0]), Kp=1.5, Ki=0.3,
+    controller = pbvs_servo(X_CO_desired=X_COd, X_GC=RigidTransform([0, 0.08, 0]), Kp=1.5, Ki=0.3,
                                   period_s=0.05)
-    simulator = Simulator(controller)
+    simulator = Simulator(controller.diagram)
     context = simulator.get_mutable_context()
     X_CO = RigidTransform(RotationMatrix.MakeXRotation(np.pi), [0.02, 0, 0.3])  # target 2 cm to the right
-    controller.X_CO_hat_input_port().FixValue(context, X_CO)
-    controller.X_WG_input_port().FixValue(context, RigidTransform())
-    controller.valid_input_port().FixValue(context, [1.0])
+    controller.input("X_CO_hat").FixValue(context, X_CO)
+    controller.input("X_WG").FixValue(context, RigidTransform())
+    controller.input("valid").FixValue(context, [1.0])
     return controller, simulator
 
 
 def test_port_contract_and_sign():
     controller, simulator = _controller()
-    assert [controller.get_input_port(i).get_name() for i in range(controller.num_input_ports())] == [
+    assert [controller.diagram.get_input_port(i).get_name() for i in range(controller.diagram.num_input_ports())] == [
         "X_CO_hat", "valid", "X_WG"]
-    assert [controller.get_output_port(i).get_name() for i in range(controller.num_output_ports())] == [
+    assert [controller.diagram.get_output_port(i).get_name() for i in range(controller.diagram.num_output_ports())] == [
         "V_WG_command", "error", "converged", "holding_still"]
     simulator.AdvanceTo(0.01)  # the update at t = 0
     context = simulator.get_context()
-    V = controller.V_WG_command_output_port().Eval(context)
+    V = controller.output("V_WG_command").Eval(context)
     # The target appears too far right: the camera (and the tool, same rotation here) moves right (+x).
     assert V[3] > 0 and np.allclose(V[:3], 0) and np.allclose(V[4:], 0, atol=1e-12)
-    np.testing.assert_allclose(controller.error_output_port().Eval(context), [0.02, 0, 0, 0, 0, 0], atol=1e-12)
+    np.testing.assert_allclose(controller.output("error").Eval(context), [0.02, 0, 0, 0, 0, 0], atol=1e-12)
 
 
 def test_feature_loss_holds_the_arm_and_recovery_resumes():
     controller, simulator = _controller()
     context = simulator.get_mutable_context()
     simulator.AdvanceTo(0.12)
-    assert controller.holding_still_output_port().Eval(context)[0] == 0.0
-    controller.valid_input_port().FixValue(context, [0.0])  # the target is lost
+    assert controller.output("holding_still").Eval(context)[0] == 0.0
+    controller.input("valid").FixValue(context, [0.0])  # the target is lost
     simulator.AdvanceTo(0.22)
-    np.testing.assert_array_equal(controller.V_WG_command_output_port().Eval(context), np.zeros(6))
-    assert controller.holding_still_output_port().Eval(context)[0] == 1.0
-    controller.valid_input_port().FixValue(context, [1.0])  # and found again
+    np.testing.assert_array_equal(controller.output("V_WG_command").Eval(context), np.zeros(6))
+    assert controller.output("holding_still").Eval(context)[0] == 1.0
+    controller.input("valid").FixValue(context, [1.0])  # and found again
     simulator.AdvanceTo(0.32)
-    assert controller.holding_still_output_port().Eval(context)[0] == 0.0
-    assert controller.V_WG_command_output_port().Eval(context)[3] == pytest.approx(1.5 * 0.02, rel=0.2)
+    assert controller.output("holding_still").Eval(context)[0] == 0.0
+    assert controller.output("V_WG_command").Eval(context)[3] == pytest.approx(1.5 * 0.02, rel=0.2)
 
 
 def test_a_goal_from_its_input_and_the_active_switch_that_empties_the_integral():
     # goal_input (the eye-in-hand place, where the shell's holes give the goal): the error is against the pose
     # on the X_CO_desired port; active 0 silences the law and empties its integral, so the next servo starts
     # with U = Kp e + Ki e T (one sample's integral), exactly.
-    controller = PbvsPiController(X_CO_desired=RigidTransform(), X_GC=RigidTransform(), Kp=1.0, Ki=0.5,
+    controller = pbvs_servo(X_CO_desired=RigidTransform(), X_GC=RigidTransform(), Kp=1.0, Ki=0.5,
                                   period_s=0.05, goal_input=True)
-    assert [controller.get_input_port(i).get_name() for i in range(controller.num_input_ports())] == [
+    assert [controller.diagram.get_input_port(i).get_name() for i in range(controller.diagram.num_input_ports())] == [
         "X_CO_hat", "valid", "X_WG", "X_CO_desired", "active"]
-    simulator = Simulator(controller)
+    simulator = Simulator(controller.diagram)
     context = simulator.get_mutable_context()
-    controller.X_CO_hat_input_port().FixValue(context, RigidTransform([0.002, 0, 0.3]))  # 2 mm right, in band
-    controller.X_CO_desired_input_port().FixValue(context, RigidTransform([0, 0, 0.3]))
-    controller.X_WG_input_port().FixValue(context, RigidTransform())
-    controller.valid_input_port().FixValue(context, [1.0])
-    controller.active_input_port().FixValue(context, [1.0])
+    controller.input("X_CO_hat").FixValue(context, RigidTransform([0.002, 0, 0.3]))  # 2 mm right, in band
+    controller.input("X_CO_desired").FixValue(context, RigidTransform([0, 0, 0.3]))
+    controller.input("X_WG").FixValue(context, RigidTransform())
+    controller.input("valid").FixValue(context, [1.0])
+    controller.input("active").FixValue(context, [1.0])
     simulator.AdvanceTo(0.12)  # samples at 0, 0.05, 0.1: three periods of integral
-    np.testing.assert_allclose(controller.error_output_port().Eval(context), [0.002, 0, 0, 0, 0, 0], atol=1e-12)
-    assert controller.V_WG_command_output_port().Eval(context)[3] == pytest.approx(0.002 + 0.5 * 3 * 0.002 * 0.05)
-    controller.active_input_port().FixValue(context, [0.0])
+    np.testing.assert_allclose(controller.output("error").Eval(context), [0.002, 0, 0, 0, 0, 0], atol=1e-12)
+    assert controller.output("V_WG_command").Eval(context)[3] == pytest.approx(0.002 + 0.5 * 3 * 0.002 * 0.05)
+    controller.input("active").FixValue(context, [0.0])
     simulator.AdvanceTo(0.17)
-    np.testing.assert_array_equal(controller.V_WG_command_output_port().Eval(context), np.zeros(6))
-    np.testing.assert_array_equal(controller.error_output_port().Eval(context), np.zeros(6))
-    controller.active_input_port().FixValue(context, [1.0])
+    np.testing.assert_array_equal(controller.output("V_WG_command").Eval(context), np.zeros(6))
+    np.testing.assert_array_equal(controller.output("error").Eval(context), np.zeros(6))
+    controller.input("active").FixValue(context, [1.0])
     simulator.AdvanceTo(0.21)
-    assert controller.V_WG_command_output_port().Eval(context)[3] == pytest.approx(0.002 + 0.5 * 0.002 * 0.05)
+    assert controller.output("V_WG_command").Eval(context)[3] == pytest.approx(0.002 + 0.5 * 0.002 * 0.05)

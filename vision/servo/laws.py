@@ -9,9 +9,12 @@ Image points are normalised, undistorted coordinates (x, y) = (X/Z, Y/Z) in the 
 right, +y down).
 """
 
+import dataclasses as dc
+
 import numpy as np
 
 from eyehand.vision.se3 import rotation_log
+from eyehand.vision.servo.target_motion import ALPHA_BETA_STATE_SIZE, alpha_beta_pose_step, follow_twist
 
 INTERACTION_CHOICES = ("current", "desired", "mean")
 MOVING_CHOICES = ("part", "cameras")
@@ -372,3 +375,95 @@ def probe_sample(xy, seen, z, xy0, seen0, z0, slope, slope_ok, *, min_dz: float,
     measure = seen & seen0 & (np.abs(dz) >= min_dz) & (not rest)
     slope = np.where(measure[:, None], (xy - xy0) / np.where(measure, dz, 1.0)[:, None], slope)
     return xy0, seen0.astype(float), z0, slope, (slope_ok | measure).astype(float)
+
+
+# Laws as objects: what a visual servo controller (eyehand.systems.servo.visual_servo_controller) runs, after
+# ViSP's vpServo. A law sees only its task (features and goals, no images, robots or parts); it keeps what it
+# remembers between samples (an integral, a filter) in a flat state vector that the controller holds.
+@dc.dataclass(frozen=True)
+class PointTask:
+    """N image points of one camera and where they must be seen: normalised, undistorted ``xy`` and
+    ``xy_desired`` (N x 2) and the points' depths ``Z``, ``Z_desired`` (N, m)."""
+
+    xy: np.ndarray
+    xy_desired: np.ndarray
+    Z: np.ndarray
+    Z_desired: np.ndarray
+
+
+@dc.dataclass(frozen=True)
+class PoseTask:
+    """The target's pose in the camera ``X_CO`` and where it must be, ``X_CO_desired`` (4 x 4, m); ``X_WC``, the
+    camera's pose in the world (for a law that predicts the target's motion there)."""
+
+    X_CO: np.ndarray
+    X_CO_desired: np.ndarray
+    X_WC: np.ndarray
+
+
+class IbvsLaw:
+    """u = -k L+ e on a :class:`PointTask` of ``num_points`` points (seed 000 eq 28; ViSP's vpServo on
+    vpFeaturePoint), the interaction matrix at the ``interaction`` features (:func:`ibvs_twist`). Converged while
+    ||e|| (normalised image coordinates) is below ``tol``. No memory."""
+
+    state_size = 0
+
+    def __init__(self, *, num_points: int, gain: float, interaction: str = "current", tol: float = 0.01):
+        if interaction not in INTERACTION_CHOICES:
+            raise ValueError(f"interaction: must be one of {', '.join(INTERACTION_CHOICES)} (got {interaction!r})")
+        if not gain > 0:
+            raise ValueError(f"gain: must be > 0 (got {gain})")
+        self.gain, self.interaction, self.tol = gain, interaction, tol
+        self.error_size = 2 * num_points
+
+    def initial_state(self) -> np.ndarray:
+        return np.zeros(0)
+
+    def hold(self, state: np.ndarray) -> np.ndarray:
+        return state
+
+    def step(self, task: PointTask, state: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """One sample: (v_C = [v; w] in C, e, the new state)."""
+        v_C, e = ibvs_twist(task.xy, task.xy_desired, task.Z, task.Z_desired, gain=self.gain,
+                            interaction=self.interaction)
+        return v_C, e, state
+
+    def converged(self, e: np.ndarray) -> bool:
+        return bool(np.linalg.norm(e) < self.tol)
+
+
+class PbvsPiLaw:
+    """Seed 001's PI law (eq 11, :class:`PiLaw`) on a :class:`PoseTask`'s error e = [p; theta u]
+    (:func:`pose_error_camera`), with optionally the target's motion predicted and fed forward (``predictor`` =
+    (alpha, beta): an alpha-beta filter of the target's pose in W, eyehand.vision.servo.target_motion). Its state:
+    the integral (6), then the filter. Converged while |p| <= ``tol_m`` and |theta| <= ``tol_rad``. Without a task
+    (the target not seen) it keeps the integral and predicts afresh from the next one."""
+
+    def __init__(self, *, Kp, Ki, period: float, v_max: float, w_max: float, windup_limit=(0.05,) * 3 + (0.2,) * 3,
+                 predictor: tuple[float, float] | None = None, tol_m: float = 0.0005, tol_rad: float = np.radians(0.5)):
+        if predictor is not None and not (0 < predictor[0] < 1 and 0 < predictor[1] < 2):
+            raise ValueError(f"predictor: (alpha, beta) must be in (0, 1) x (0, 2) (got {predictor})")
+        self.pi = PiLaw(Kp, Ki, period=period, windup_limit=windup_limit, output_limit=[v_max] * 3 + [w_max] * 3)
+        self.period, self.predictor, self.tol_m, self.tol_rad = period, predictor, tol_m, tol_rad
+        self.error_size = 6
+        self.state_size = 6 + ALPHA_BETA_STATE_SIZE
+
+    def initial_state(self) -> np.ndarray:
+        return np.zeros(self.state_size)
+
+    def hold(self, state: np.ndarray) -> np.ndarray:
+        return np.concatenate([state[:6], np.zeros(self.state_size - 6)])
+
+    def step(self, task: PoseTask, state: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """One sample: (v_C = [v; w] in C, e, the new state)."""
+        e = pose_error_camera(task.X_CO, task.X_CO_desired)
+        v_C, integral = self.pi.step(e, state[:6])
+        motion = state[6:]
+        if self.predictor is not None:
+            X_WC = task.X_WC
+            motion = alpha_beta_pose_step(motion, X_WC @ task.X_CO, self.period, *self.predictor)
+            v_C = v_C + follow_twist(motion, X_WC[:3, 3], X_WC[:3, :3])
+        return v_C, e, np.concatenate([integral, motion])
+
+    def converged(self, e: np.ndarray) -> bool:
+        return bool(np.linalg.norm(e[:3]) <= self.tol_m and np.linalg.norm(e[3:]) <= self.tol_rad)

@@ -1,13 +1,14 @@
-"""PointIbvsController: the sign of its step, its mapping to the tool, holding on feature loss, bad input."""
+"""The point IBVS servo (PointGoal, IbvsLaw, VisualServoController): the sign of its step, its mapping to the tool,
+holding on feature loss, bad input."""
 
 import numpy as np
 import pytest
 from pydrake.math import RigidTransform, RollPitchYaw
 from pydrake.systems.analysis import Simulator
 
-from eyehand.systems.servo.point_ibvs_controller import PointIbvsController
 from eyehand.vision.camera_model import intrinsic_matrix, project_points, transform_points
 from eyehand.vision.servo.laws import point_interaction_matrix
+from tests.servo_rigs import point_servo
 
 K = intrinsic_matrix(600.0, 600.0, 319.5, 239.5)
 DIST = (-0.1, 0.03)
@@ -19,19 +20,19 @@ X_CO_GOAL = RigidTransform(RollPitchYaw(np.pi, 0.0, 0.0), [0.0, 0.0, 0.25])
 
 def _step(X_CO: RigidTransform, visible=(1.0,) * 4):
     """The controller's output after one sample with the target at X_CO (exact features and pose)."""
-    c = PointIbvsController(K=K, dist=DIST, X_GC=X_GC, num_points=4, points=(0, 1, 2, 3), p_OQ=P_OQ,
+    c = point_servo(K=K, dist=DIST, X_GC=X_GC, num_points=4, points=(0, 1, 2, 3), p_OQ=P_OQ,
                             X_CO_desired=X_CO_GOAL, period_s=0.04, gain=0.5)
-    simulator = Simulator(c)
+    simulator = Simulator(c.diagram)
     context = simulator.get_mutable_context()
     uv = project_points(transform_points(X_CO.GetAsMatrix4(), P_OQ), K, DIST)
-    c.uv_px_input_port().FixValue(context, uv.ravel())
-    c.visible_input_port().FixValue(context, np.array(visible))
-    c.X_CO_hat_input_port().FixValue(context, X_CO)
-    c.valid_input_port().FixValue(context, [1.0])
-    c.X_WG_input_port().FixValue(context, X_WG)
+    c.input("uv_px").FixValue(context, uv.ravel())
+    c.input("visible").FixValue(context, np.array(visible))
+    c.input("X_CO_hat").FixValue(context, X_CO)
+    c.input("valid").FixValue(context, [1.0])
+    c.input("X_WG").FixValue(context, X_WG)
     simulator.AdvanceTo(1e-3)
-    return (c.V_WG_command_output_port().Eval(context), c.error_output_port().Eval(context),
-            c.holding_still_output_port().Eval(context)[0])
+    return (c.output("V_WG_command").Eval(context), c.output("error").Eval(context),
+            c.output("holding_still").Eval(context)[0])
 
 
 def test_one_step_reduces_the_error_and_the_twist_is_the_cameras_moved_to_the_tool():
@@ -63,29 +64,29 @@ def test_a_lost_point_holds_the_arm_and_it_resumes():
 def test_bad_input_is_named():
     kwargs = dict(K=K, dist=DIST, X_GC=X_GC, num_points=4, p_OQ=P_OQ, X_CO_desired=X_CO_GOAL, period_s=0.04)
     with pytest.raises(ValueError, match="points: indices"):
-        PointIbvsController(points=(0, 1, 2, 4), **kwargs)
+        point_servo(points=(0, 1, 2, 4), **kwargs)
     with pytest.raises(ValueError, match="interaction"):
-        PointIbvsController(points=(0, 1, 2, 3), interaction="median", **kwargs)
+        point_servo(points=(0, 1, 2, 3), interaction="median", **kwargs)
     with pytest.raises(ValueError, match="X_CO_desired"):
-        PointIbvsController(points=(0, 1, 2, 3), **dict(kwargs, X_CO_desired=RigidTransform([0, 0, -0.3])))
+        point_servo(points=(0, 1, 2, 3), **dict(kwargs, X_CO_desired=RigidTransform([0, 0, -0.3])))
 
 
 def test_converged_within_its_tolerance_and_not_before_or_while_holding():
     # At the goal the features are the desired ones: ||e|| = 0 < tol (0.01). 5 mm off at 0.25 m is an error of
     # 0.02 in normalised coordinates per point (0.04 for the four): not converged; a lost point: not converged.
     def converged(X_CO, visible=(1.0,) * 4):
-        c = PointIbvsController(K=K, dist=DIST, X_GC=X_GC, num_points=4, points=(0, 1, 2, 3), p_OQ=P_OQ,
+        c = point_servo(K=K, dist=DIST, X_GC=X_GC, num_points=4, points=(0, 1, 2, 3), p_OQ=P_OQ,
                                 X_CO_desired=X_CO_GOAL, period_s=0.04, gain=0.5)
-        simulator = Simulator(c)
+        simulator = Simulator(c.diagram)
         context = simulator.get_mutable_context()
         uv = project_points(transform_points(X_CO.GetAsMatrix4(), P_OQ), K, DIST)
-        for port, value in ((c.uv_px_input_port(), uv.ravel()), (c.visible_input_port(), np.array(visible)),
-                            (c.X_CO_hat_input_port(), X_CO), (c.valid_input_port(), [1.0]),
-                            (c.X_WG_input_port(), X_WG)):
+        for port, value in ((c.input("uv_px"), uv.ravel()), (c.input("visible"), np.array(visible)),
+                            (c.input("X_CO_hat"), X_CO), (c.input("valid"), [1.0]),
+                            (c.input("X_WG"), X_WG)):
             port.FixValue(context, value)
-        before = c.converged_output_port().Eval(context)[0]
+        before = c.output("converged").Eval(context)[0]
         simulator.AdvanceTo(1e-3)
-        return before, c.converged_output_port().Eval(context)[0]
+        return before, c.output("converged").Eval(context)[0]
 
     assert converged(X_CO_GOAL) == (0.0, 1.0)
     assert converged(RigidTransform(X_CO_GOAL.rotation(), [0.005, 0.0, 0.25]))[1] == 0.0

@@ -1,14 +1,15 @@
-"""PbvsPiController on fixed inputs: the predictor's feed-forward is the twist that moves the camera with the
-target, added to the PI law's; without an estimate the arm holds and the prediction starts afresh."""
+"""The PBVS-PI servo (PoseGoal, PbvsPiLaw, VisualServoController) on fixed inputs: the predictor's feed-forward is
+the twist that moves the camera with the target, added to the PI law's; without an estimate the arm holds and the
+prediction starts afresh."""
 
 import numpy as np
 from pydrake.math import RigidTransform, RollPitchYaw
 from pydrake.systems.analysis import Simulator
 
-from eyehand.systems.servo.pbvs_pi_controller import PbvsPiController
 from eyehand.vision.se3 import exp_so3
 from eyehand.vision.servo.laws import camera_to_tool_twist
 from eyehand.vision.servo.target_motion import benedict_bordner_beta
+from tests.servo_rigs import pbvs_servo
 
 X_CO_DESIRED = RigidTransform(RollPitchYaw(np.pi, 0, 0), [0.0, 0.0, 0.3])
 X_GC = RigidTransform(RollPitchYaw(np.radians(10), 0, 0), [0.0, 0.08, 0.0])
@@ -18,10 +19,10 @@ T = 0.05
 
 
 def _controller(predictor):
-    c = PbvsPiController(X_CO_desired=X_CO_DESIRED, X_GC=X_GC, Kp=5.0, Ki=1.0, period_s=T, v_max=1.0, w_max=5.0,
+    c = pbvs_servo(X_CO_desired=X_CO_DESIRED, X_GC=X_GC, Kp=5.0, Ki=1.0, period_s=T, v_max=1.0, w_max=5.0,
                          predictor=predictor)
-    simulator = Simulator(c)
-    c.X_WG_input_port().FixValue(simulator.get_mutable_context(), X_WG)
+    simulator = Simulator(c.diagram)
+    c.input("X_WG").FixValue(simulator.get_mutable_context(), X_WG)
     return c, simulator
 
 
@@ -44,11 +45,11 @@ def test_the_prediction_adds_the_twist_that_moves_the_camera_with_the_target():
     for k in range(61):
         for c, sim in ((with_p, sim_p), (alone, sim_a)):
             context = sim.get_mutable_context()
-            c.X_CO_hat_input_port().FixValue(context, _target(k * T))
-            c.valid_input_port().FixValue(context, [1.0])
+            c.input("X_CO_hat").FixValue(context, _target(k * T))
+            c.input("valid").FixValue(context, [1.0])
             sim.AdvanceTo(k * T + 1e-6)
-    difference = (with_p.V_WG_command_output_port().Eval(sim_p.get_context())
-                  - alone.V_WG_command_output_port().Eval(sim_a.get_context()))
+    difference = (with_p.output("V_WG_command").Eval(sim_p.get_context())
+                  - alone.output("V_WG_command").Eval(sim_a.get_context()))
     X_WC = (X_WG @ X_GC).GetAsMatrix4()
     p_WO = (X_WC @ _target(60 * T).GetAsMatrix4())[:3, 3]
     v_C = X_WC[:3, :3].T @ (V + np.cross(W, X_WC[:3, 3] - p_WO))
@@ -57,10 +58,10 @@ def test_the_prediction_adds_the_twist_that_moves_the_camera_with_the_target():
     np.testing.assert_allclose(difference, expected, atol=1e-9)
     # No estimate: the arm holds (a zero command), and the prediction starts again, at rest, from the next one.
     context = sim_p.get_mutable_context()
-    with_p.valid_input_port().FixValue(context, [0.0])
+    with_p.input("valid").FixValue(context, [0.0])
     sim_p.AdvanceTo(61 * T + 1e-6)
-    assert not with_p.V_WG_command_output_port().Eval(context).any()
-    assert with_p.holding_still_output_port().Eval(context)[0] == 1
+    assert not with_p.output("V_WG_command").Eval(context).any()
+    assert with_p.output("holding_still").Eval(context)[0] == 1
 
 
 def test_converged_within_half_a_millimetre_and_half_a_degree_and_not_without_an_estimate():
@@ -69,10 +70,10 @@ def test_converged_within_half_a_millimetre_and_half_a_degree_and_not_without_an
     def converged(X_CO, valid=1.0):
         c, simulator = _controller(None)
         context = simulator.get_mutable_context()
-        c.X_CO_hat_input_port().FixValue(context, X_CO)
-        c.valid_input_port().FixValue(context, [valid])
+        c.input("X_CO_hat").FixValue(context, X_CO)
+        c.input("valid").FixValue(context, [valid])
         simulator.AdvanceTo(1e-6)
-        return c.converged_output_port().Eval(context)[0]
+        return c.output("converged").Eval(context)[0]
 
     near = RigidTransform(RollPitchYaw(np.pi + np.radians(0.3), 0, 0), [0.0003, 0.0, 0.3])
     assert converged(near) == 1.0
