@@ -324,7 +324,7 @@ def make_place_servo_diagram(scenario: Scenario, *, gain: float | None = None,
     frames, as the camera and feature extractor would deliver them; and the phone's corners and pose as the
     look latches them, exact. With no probe the controller servoes to its first goal,
     :func:`first_place_hover` over the seat. The controller believes ``scenario.calibration_error``'s rig and
-    X_WL, as in the assembly. ``X_WG_start`` defaults to that goal. Exported: the cell's outputs and
+    X_WL, as in the assembly. ``X_WG_start`` defaults to that goal. Exported: the station's outputs and
     ``ibvs.error``, ``ibvs.stage``, ``ibvs.holding_still``.
     """
     if scenario.task != "look_and_move" or scenario.cameras.mounting != "eye_to_hand":

@@ -209,7 +209,8 @@ class _Station:
 
 
 class _Cell:
-    """The cell Diagram with its simulator, and the moves, captures and kinematics of the procedure."""
+    """The calibration task's Diagram (the station, its pose command exported) with its simulator, and the moves,
+    captures and kinematics of the procedure."""
 
     def __init__(self, scenario: Scenario):
         self.scenario = scenario

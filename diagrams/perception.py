@@ -95,7 +95,7 @@ def add_perception(builder: DiagramBuilder, cell: Diagram, scenario: Scenario, *
 
     Args:
         builder: the builder that holds ``cell``.
-        cell: a cell Diagram made by ``make_station(scenario)``.
+        cell: a station made by ``make_station(scenario)``.
         scenario: its scenario (for the camera rate, the intrinsics and whether there is a dot target).
         calibration: the stereo calibration the estimators use (an object with K_left, dist_left, K_right,
             dist_right, X_LR, e.g. a StereoRig or a calibration result); default the exact one.

@@ -457,8 +457,8 @@ def make_station(scenario: Scenario, *, meshcat: Meshcat | None = None) -> Diagr
 
 
 def make_simulator(diagram: Diagram, *, integrator_accuracy: float = 1e-4) -> Simulator:
-    """A Simulator for a cell Diagram (or a Diagram holding one as "cell"), initialised, with the inner loop's
-    reference at the arm's pose.
+    """A Simulator for a task Diagram (one holding the station as its subsystem "station", or the station itself),
+    initialised, with the inner loop's reference at the arm's pose.
 
     With a discrete plant the continuous states (the inner loop's reference) are integrated by explicit Euler
     at the plant's step; with a continuous plant by Drake's error-controlled RK3 at ``integrator_accuracy``.
@@ -510,12 +510,12 @@ def export_outputs_of(builder: DiagramBuilder, system) -> None:
 
 
 def station_of(diagram: Diagram) -> Diagram:
-    """The cell Diagram itself, or the one a bigger Diagram holds as its subsystem "cell"."""
+    """The station itself, or the one a bigger Diagram holds as its subsystem "station"."""
     return diagram.GetSubsystemByName("station") if diagram.HasSubsystemNamed("station") else diagram
 
 
 def cell_models(diagram: Diagram) -> CellModels:
-    """Recovers the CellModels of a cell Diagram (or of the cell inside a bigger one) from model names."""
+    """Recovers the CellModels of a station (or of the station inside a bigger Diagram) from model names."""
     plant = station_of(diagram).GetSubsystemByName("plant")
 
     def instance(name):
