@@ -13,7 +13,8 @@ SIMULATION_MODULES = {
     "diagrams/test_analysis.py", "diagrams/test_assembly.py", "diagrams/test_bench_assembly.py",
     "diagrams/test_calibration_experiment.py", "diagrams/test_calibration_run.py", "diagrams/test_experiments.py",
     "diagrams/test_faults.py",
-    "diagrams/test_pbvs.py", "diagrams/test_run.py", "diagrams/test_sweep.py", "diagrams/test_workspace.py",
+    "diagrams/test_pbvs.py", "diagrams/test_readme.py", "diagrams/test_run.py", "diagrams/test_sweep.py",
+    "diagrams/test_workspace.py",
     "notebooks/test_notebooks.py",
 }
 
