@@ -212,7 +212,7 @@ def _add_eye_in_hand_pbvs(builder, station, supervisor, scenario, perception, ri
         rig=rig, X_GL=X_GL, period_s=period, offset_s=DEFAULT_LATENCY_S, hover_m=o.hover_m, probe_m=o.probe_m,
         approach_m=scenario.supervisor.approach_height, pick_probe_m=scenario.supervisor.pick_probe_height))
     _connect_sight_inputs(builder, perception, estimator)
-    goal = builder.AddNamedSystem("pbvs_goal", PoseGoal(X_CO_desired=RigidTransform(), X_GC=X_GL, goal_input=True))
+    goal = builder.AddNamedSystem("pbvs_goal", PoseGoal(X_CO_desired=RigidTransform(), goal_input=True))
     law = PbvsPiLaw(Kp=scenario.pbvs_kp, Ki=scenario.pbvs_ki, period=period, v_max=o.v_max, w_max=o.w_max)
     controller = builder.AddNamedSystem("pbvs", VisualServoController(
         law, X_GC=X_GL, period_s=period, offset_s=2 * DEFAULT_LATENCY_S, v_max=o.v_max, w_max=o.w_max,
@@ -223,7 +223,6 @@ def _add_eye_in_hand_pbvs(builder, station, supervisor, scenario, perception, ri
     builder.Connect(estimator.GetOutputPort("active"), controller.active_input_port())
     builder.Connect(goal.task_output_port(), controller.task_input_port())
     builder.Connect(station.GetOutputPort("arm.X_WG"), estimator.X_WG_input_port())
-    builder.Connect(station.GetOutputPort("arm.X_WG"), goal.X_WG_input_port())
     builder.Connect(station.GetOutputPort("arm.X_WG"), controller.X_WG_input_port())
     builder.Connect(supervisor.servo_enable_output_port(), estimator.enable_input_port())
     builder.Connect(controller.V_WG_command_output_port(), station.GetInputPort("arm.V_WG_command"))
@@ -260,14 +259,13 @@ def make_pbvs_diagram(scenario: Scenario, *, meshcat: Meshcat | None = None, exa
     perception = add_perception(builder, station, scenario, calibration=rig)
     X_GL = tool_to_camera(station, X_EL_believed)
     period = 1.0 / scenario.cameras.fps
-    goal = builder.AddNamedSystem("pbvs_goal", PoseGoal(X_CO_desired=pose(scenario.X_CO_desired), X_GC=X_GL))
+    goal = builder.AddNamedSystem("pbvs_goal", PoseGoal(X_CO_desired=pose(scenario.X_CO_desired)))
     law = PbvsPiLaw(Kp=scenario.pbvs_kp, Ki=scenario.pbvs_ki, period=period, v_max=PBVS_V_MAX, w_max=PBVS_W_MAX,
                     predictor=None if scenario.pbvs_predictor is None else (scenario.pbvs_predictor.alpha,
                                                                             scenario.pbvs_predictor.beta))
     controller = builder.AddNamedSystem("pbvs", VisualServoController(
         law, X_GC=X_GL, period_s=period, offset_s=2 * DEFAULT_LATENCY_S, v_max=PBVS_V_MAX, w_max=PBVS_W_MAX))
     builder.Connect(goal.task_output_port(), controller.task_input_port())
-    builder.Connect(station.GetOutputPort("arm.X_WG"), goal.X_WG_input_port())
     if exact_feedback:
         if scenario.target_motion is not None:
             raise ValueError("target_motion: exact_feedback reads the target's body in the plant; a moving target "

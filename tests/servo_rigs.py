@@ -20,20 +20,20 @@ class ServoRig:
         controller = builder.AddNamedSystem("controller", VisualServoController(
             law, X_GC=X_GC, period_s=period_s, switchable=switchable, **limits))
         builder.Connect(goal.task_output_port(), controller.task_input_port())
-        for i in range(goal.num_input_ports()):
-            port = goal.get_input_port(i)
-            builder.ExportInput(port, port.get_name())
-        if goal.HasInputPort("X_WG"):
-            builder.ConnectInput("X_WG", controller.X_WG_input_port())
-        else:
-            builder.ExportInput(controller.X_WG_input_port(), "X_WG")
+        # The goal's estimate and flag, the tool's pose, then the goal's other inputs (the replaced controllers'
+        # order).
+        names = [goal.get_input_port(i).get_name() for i in range(goal.num_input_ports())]
+        for name in names[:2]:
+            builder.ExportInput(goal.GetInputPort(name), name)
+        builder.ExportInput(controller.X_WG_input_port(), "X_WG")
+        for name in names[2:]:
+            builder.ExportInput(goal.GetInputPort(name), name)
         if switchable:
             builder.ExportInput(controller.active_input_port(), "active")
         for i in range(controller.num_output_ports()):
             port = controller.get_output_port(i)
             builder.ExportOutput(port, port.get_name())
         self.diagram = builder.Build()
-        self.period_s = period_s
 
     def input(self, name):
         return self.diagram.GetInputPort(name)
@@ -45,7 +45,7 @@ class ServoRig:
 def pbvs_servo(*, X_CO_desired, X_GC, Kp, Ki, period_s, v_max=0.2, w_max=0.8, goal_input=False, predictor=None,
                **law) -> ServoRig:
     """Seed 001's PBVS-PI: PoseGoal and the PbvsPiLaw (the arguments of the controller it replaced)."""
-    return ServoRig(PoseGoal(X_CO_desired=X_CO_desired, X_GC=X_GC, goal_input=goal_input),
+    return ServoRig(PoseGoal(X_CO_desired=X_CO_desired, goal_input=goal_input),
                     PbvsPiLaw(Kp=Kp, Ki=Ki, period=period_s, v_max=v_max, w_max=w_max, predictor=predictor, **law),
                     X_GC=X_GC, period_s=period_s, switchable=goal_input, v_max=v_max, w_max=w_max)
 

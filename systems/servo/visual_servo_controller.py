@@ -38,8 +38,9 @@ class VisualServoController(LeafSystem):
     of it. With ``switchable`` an input ``active`` below 0.5 zeroes everything, the law's memory included
     (another controller drives the arm; the next servo starts afresh). Outputs are held between samples.
 
-    The law: ``error_size``, ``state_size``, ``initial_state()``, ``hold(state)``, ``step(task, state)`` ->
-    (v_C, e, new state), ``converged(e)``; its state is part of this system's discrete state.
+    The law: ``error_size``, ``state_size``, ``initial_state()``, ``hold(state)``, ``step(task, state, X_WC)`` ->
+    (v_C, e, new state) with X_WC = X_WG X_GC the camera's pose as this system believes it (for a law that
+    predicts the target's motion in W), ``converged(e)``; its state is part of this system's discrete state.
     """
 
     def __init__(self, law, *, X_GC: RigidTransform, period_s: float, offset_s: float = 0.0, v_max: float = 0.2,
@@ -105,10 +106,12 @@ class VisualServoController(LeafSystem):
             discrete_state.get_mutable_vector(self._state).SetFromVector(self._x0)  # off: the next servo starts afresh
             return
         task = self._task_port.Eval(context)
+        X_WG = self._X_WG_port.Eval(context).GetAsMatrix4()
+        X_WC = X_WG @ self._X_GC
         step = None
         if task is not None:
             try:
-                step = self.law.step(task, x[L["law"]])
+                step = self.law.step(task, x[L["law"]], X_WC)
             except ServoError:
                 step = None  # a degenerate view (a point behind the camera, a singular pose): hold
         if step is None:
@@ -117,8 +120,6 @@ class VisualServoController(LeafSystem):
         else:
             v_C, e, law_state = step
             v_C = saturate_twist(v_C, self._v_max, self._w_max)
-            X_WG = self._X_WG_port.Eval(context).GetAsMatrix4()
-            X_WC = X_WG @ self._X_GC
             # The tool's twist from the camera's (seed 001 eq 12): same body, shifted from C to G.
             x[L["V"]] = camera_to_tool_twist(v_C, X_WC[:3, :3], X_WG[:3, 3] - X_WC[:3, 3])
             x[L["error"]], x[L["law"]] = e, law_state

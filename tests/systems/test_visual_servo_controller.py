@@ -25,7 +25,7 @@ class CountingLaw:
     def hold(self, state):
         return state
 
-    def step(self, task, state):
+    def step(self, task, state, X_WC):
         e = task.X_CO[:3, 3] - task.X_CO_desired[:3, 3]
         if not np.isfinite(e).all():
             raise ServoError("e: not finite")
@@ -47,7 +47,7 @@ def _rig(switchable=False):
 def _task(p):
     X_CO = np.eye(4)
     X_CO[:3, 3] = p
-    return PoseTask(X_CO, np.eye(4), np.eye(4))
+    return PoseTask(X_CO, np.eye(4))
 
 
 def test_a_law_of_ones_own_runs_and_its_memory_is_the_controllers_state():

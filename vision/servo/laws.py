@@ -378,7 +378,8 @@ def probe_sample(xy, seen, z, xy0, seen0, z0, slope, slope_ok, *, min_dz: float,
 
 
 # Laws as objects: what a visual servo controller (eyehand.systems.servo.visual_servo_controller) runs, after
-# ViSP's vpServo. A law sees only its task (features and goals, no images, robots or parts); it keeps what it
+# ViSP's vpServo. A law sees only its task (features and goals, no images, robots or parts) and, for a law that
+# predicts the target's motion in W, the camera's pose there as the controller believes it; it keeps what it
 # remembers between samples (an integral, a filter) in a flat state vector that the controller holds.
 @dc.dataclass(frozen=True)
 class PointTask:
@@ -393,12 +394,10 @@ class PointTask:
 
 @dc.dataclass(frozen=True)
 class PoseTask:
-    """The target's pose in the camera ``X_CO`` and where it must be, ``X_CO_desired`` (4 x 4, m); ``X_WC``, the
-    camera's pose in the world (for a law that predicts the target's motion there)."""
+    """The target's pose in the camera ``X_CO`` and where it must be, ``X_CO_desired`` (4 x 4, m)."""
 
     X_CO: np.ndarray
     X_CO_desired: np.ndarray
-    X_WC: np.ndarray
 
 
 class IbvsLaw:
@@ -422,8 +421,8 @@ class IbvsLaw:
     def hold(self, state: np.ndarray) -> np.ndarray:
         return state
 
-    def step(self, task: PointTask, state: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """One sample: (v_C = [v; w] in C, e, the new state)."""
+    def step(self, task: PointTask, state: np.ndarray, X_WC: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """One sample: (v_C = [v; w] in C, e, the new state); the camera's pose ``X_WC`` is not needed."""
         v_C, e = ibvs_twist(task.xy, task.xy_desired, task.Z, task.Z_desired, gain=self.gain,
                             interaction=self.interaction)
         return v_C, e, state
@@ -454,13 +453,13 @@ class PbvsPiLaw:
     def hold(self, state: np.ndarray) -> np.ndarray:
         return np.concatenate([state[:6], np.zeros(self.state_size - 6)])
 
-    def step(self, task: PoseTask, state: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """One sample: (v_C = [v; w] in C, e, the new state)."""
+    def step(self, task: PoseTask, state: np.ndarray, X_WC: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """One sample: (v_C = [v; w] in C, e, the new state); ``X_WC`` (4 x 4, the camera in W) places the
+        target in W for the prediction."""
         e = pose_error_camera(task.X_CO, task.X_CO_desired)
         v_C, integral = self.pi.step(e, state[:6])
         motion = state[6:]
         if self.predictor is not None:
-            X_WC = task.X_WC
             motion = alpha_beta_pose_step(motion, X_WC @ task.X_CO, self.period, *self.predictor)
             v_C = v_C + follow_twist(motion, X_WC[:3, 3], X_WC[:3, :3])
         return v_C, e, np.concatenate([integral, motion])
