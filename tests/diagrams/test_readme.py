@@ -3,9 +3,11 @@
 import re
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from eyehand.diagrams.scenario import builtin_scenarios
+from eyehand.diagrams.station import cell_models, station_of
 
 README = Path(__file__).parents[2] / "README.md"
 
@@ -21,6 +23,11 @@ def test_the_readme_python_section_runs_for_every_builtin_scenario(name):
     assert f'load_scenario("{name}")' in code
     namespace = {}
     exec(compile(code, "README.md", "exec"), namespace)  # noqa: S102 (our own README)
-    # Half a second simulated: the tool is where the station says (a pose, the identity's last row).
-    assert namespace["simulator"].get_context().get_time() == pytest.approx(0.5)
-    assert namespace["X_WG"].GetAsMatrix4()[3].tolist() == [0.0, 0.0, 0.0, 1.0]
+    # Half a second simulated, and the task Diagram's arm.X_WG is the station's: the cup frame G's pose in the
+    # plant at that instant, to round-off (1e-12 m: the same kinematics evaluated twice).
+    context = namespace["simulator"].get_context()
+    assert context.get_time() == pytest.approx(0.5)
+    plant = station_of(namespace["diagram"]).GetSubsystemByName("plant")
+    cup_G = plant.GetFrameByName("G", cell_models(namespace["diagram"]).cup)
+    X_WG_plant = cup_G.CalcPoseInWorld(plant.GetMyContextFromRoot(context)).GetAsMatrix4()
+    np.testing.assert_allclose(namespace["X_WG"].GetAsMatrix4(), X_WG_plant, atol=1e-12)
