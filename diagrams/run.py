@@ -11,7 +11,15 @@ from pydrake.systems.framework import Diagram
 
 from eyehand.diagrams.progress import progress_bar
 from eyehand.diagrams.scenario import TARGET_TASKS, Scenario, pose
-from eyehand.diagrams.station import cell_models, choose_renderer, make_simulator, make_station, station_of, target_pose
+from eyehand.diagrams.station import (
+    SHELL_TARGET,
+    cell_models,
+    choose_renderer,
+    make_simulator,
+    make_station,
+    station_of,
+    target_pose,
+)
 from eyehand.diagrams.tasks import make_task_diagram
 from eyehand.vision.parts import X_PS_SEATED
 from eyehand.vision.se3 import rotation_log
@@ -85,7 +93,7 @@ def run_scenario(scenario: Scenario, *, name: str = "", out: Path | None = None,
         step = supervisor.phases[int(phase_port.Eval(context)[0])] if supervisor else None
         phase = step.name if step else "controller" if own else "hold"
         # The shell is carried: from the lift until the release, or (no Supervisor) while the cup holds it.
-        if (step.carrying if step else own and status[0] > 0.5 and status[4] == 0):
+        if (step.carrying if step else own and status[0] > 0.5 and status[4] == SHELL_TARGET):
             if X_GS_sealed is None:
                 X_GS_sealed = X_GS
             max_slip = max(max_slip, 1e3 * float(np.linalg.norm(X_GS[:3, 3] - X_GS_sealed[:3, 3])))

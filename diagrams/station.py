@@ -89,6 +89,7 @@ from eyehand.systems.station.suction_gripper import SuctionGripper, SuctionTarge
 from eyehand.vision.parts import PHONE_SIZE, SHELL_SIZE, X_SG_GRASP
 
 RENDERER_NAME = "eyehand_renderer"
+SHELL_TARGET = 0  # the shell's index among the suction gripper's targets (suction.status[4] while it holds it)
 
 
 @dc.dataclass(frozen=True)
@@ -390,7 +391,7 @@ def make_station(scenario: Scenario, *, meshcat: Meshcat | None = None) -> Diagr
     builder.ExportInput(inner_loop.V_WG_command_input_port(), "arm.V_WG_command")
     builder.ExportInput(inner_loop.twist_active_input_port(), "arm.twist_active")
 
-    targets = [SuctionTarget(shell_body.index(), SHELL_SIZE[0] / 2, SHELL_SIZE[1] / 2),
+    targets = [SuctionTarget(shell_body.index(), SHELL_SIZE[0] / 2, SHELL_SIZE[1] / 2),  # SHELL_TARGET
                SuctionTarget(phone_body.index(), PHONE_SIZE[0] / 2, PHONE_SIZE[1] / 2)]
     gripper = builder.AddNamedSystem("suction_gripper", SuctionGripper(
         cup_body_index=cup_body.index(), X_BG=plant.GetFrameByName("G", models.cup).GetFixedPoseInBodyFrame(),
@@ -491,7 +492,7 @@ def make_simulator(diagram: Diagram, *, integrator_accuracy: float = 1e-4) -> Si
             command = gripper.suction_command_input_port().Eval(gripper.GetMyContextFromRoot(root_context))[0]
             plant_context = plant.GetMyMutableContextFromRoot(root_context)
             active = plant.GetConstraintActiveStatus(plant_context, weld)
-            if not active and status[0] > 0.5 and status[4] == 0:
+            if not active and status[0] > 0.5 and status[4] == SHELL_TARGET:
                 plant.SetConstraintActiveStatus(plant_context, weld, True)
             elif active and command < 0.5:
                 plant.SetConstraintActiveStatus(plant_context, weld, False)
